@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Installs every Debian package that hazmap's build, tests and clients need.
+# Idempotent and non-interactive; safe to run again. Needs root (or sudo).
+set -euo pipefail
+
+packages=(
+  # toolchain
+  build-essential cmake pkg-config ccache git
+  # RPC and wire format
+  libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc
+  # storage
+  libsqlite3-dev sqlite3 libopenvdb-dev libtbb-dev libblosc-dev libboost-iostreams-dev
+  # processing and ingest
+  libeigen3-dev libpcl-dev
+  # utilities
+  nlohmann-json3-dev libspdlog-dev libcli11-dev libssl-dev
+  # tests: GoogleTest, the Python gRPC client, openssl for test TLS certificates
+  libgtest-dev libgmock-dev python3 python3-grpcio python3-protobuf openssl
+)
+
+as_root() {
+  if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi
+}
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "setup: all ${#packages[@]} packages already installed"
+  exit 0
+fi
+
+echo "setup: installing ${#missing[@]} packages: ${missing[*]}"
+export DEBIAN_FRONTEND=noninteractive
+as_root apt-get update -q
+as_root apt-get install -y -q --no-install-recommends "${missing[@]}"
+echo "setup: done"

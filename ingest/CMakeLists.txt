@@ -1,0 +1,7 @@
+# Session format v1: readers, validators, importers.
+add_library(hazmap_ingest STATIC sha256.cpp session.cpp pcd.cpp importers.cpp)
+add_library(hazmap::ingest ALIAS hazmap_ingest)
+target_link_libraries(hazmap_ingest
+  PUBLIC hazmap::processing hazmap::storage
+  PRIVATE nlohmann_json::nlohmann_json OpenSSL::Crypto hazmap::pcl)
+hazmap_target_warnings(hazmap_ingest)

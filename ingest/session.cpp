@@ -1,0 +1,292 @@
+#include "ingest/session.h"
+
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <iomanip>
+#include <sstream>
+
+#include "ingest/pcd.h"
+#include "ingest/sha256.h"
+#include "storage/files.h"
+
+namespace hazmap::ingest {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+Result<std::string> ReadText(const fs::path& path, const std::string& name) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return NotFound(name + ": missing (required by " + kSessionFormat + ")");
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+Result<json> ParseJson(const std::string& text, const std::string& name) {
+  try {
+    return json::parse(text);
+  } catch (const json::parse_error& e) {
+    // e.what() carries "line L, column C".
+    return InvalidArgument(name + ": invalid JSON: " + std::string(e.what()));
+  }
+}
+
+bool IsFrameName(const std::string& file) {
+  if (file.size() != 10 || file.substr(6) != ".pcd") return false;
+  return std::all_of(file.begin(), file.begin() + 6, [](char c) { return c >= '0' && c <= '9'; });
+}
+
+}  // namespace
+
+Status ValidateRelativePath(const std::string& path) {
+  if (path.empty()) return InvalidArgument("empty file path");
+  if (path.size() > 1024) return InvalidArgument("file path longer than 1024 bytes");
+  if (path.front() == '/') return InvalidArgument("path '" + path + "' is absolute");
+  if (path.find('\\') != std::string::npos || path.find('\0') != std::string::npos) {
+    return InvalidArgument("path '" + path + "' contains a backslash or NUL");
+  }
+  std::stringstream ss(path);
+  for (std::string part; std::getline(ss, part, '/');) {
+    if (part.empty() || part == "." || part == "..") {
+      return InvalidArgument("path '" + path + "' escapes the session or has an empty, '.' or '..' component");
+    }
+    if (part.front() == '.') {
+      return InvalidArgument("path '" + path + "' has a hidden component '" + part + "'");
+    }
+  }
+  if (path.back() == '/') return InvalidArgument("path '" + path + "' names a directory");
+  return Status::Ok();
+}
+
+Result<SessionManifest> ParseSessionJson(const std::string& text, const std::string& name) {
+  Result<json> parsed = ParseJson(text, name);
+  if (!parsed.ok()) return parsed.status();
+  const json& j = *parsed;
+  if (!j.is_object()) return InvalidArgument(name + ": top level must be an object");
+  if (!j.contains("format") || j["format"] != kSessionFormat) {
+    return InvalidArgument(name + ": \"format\" must be \"" + kSessionFormat + "\"");
+  }
+  SessionManifest m;
+  for (auto [key, target] : {std::pair{"ship", &m.ship}, std::pair{"session", &m.session},
+                             std::pair{"rig", &m.rig}, std::pair{"started", &m.started}}) {
+    if (!j.contains(key)) {
+      if (std::string(key) == "ship" || std::string(key) == "session") {
+        return InvalidArgument(name + ": missing \"" + key + "\"");
+      }
+      continue;
+    }
+    if (!j[key].is_string()) return InvalidArgument(name + ": \"" + key + "\" must be a string");
+    *target = j[key].get<std::string>();
+  }
+  if (m.ship.empty() || m.session.empty()) {
+    return InvalidArgument(name + ": \"ship\" and \"session\" must not be empty");
+  }
+  if (!j.contains("files") || !j["files"].is_object()) {
+    return InvalidArgument(name + ": \"files\" must be an object of path -> sha256");
+  }
+  for (const auto& [path, sha] : j["files"].items()) {
+    HAZMAP_RETURN_IF_ERROR(ValidateRelativePath(path));
+    if (!sha.is_string() || !IsSha256Hex(sha.get<std::string>())) {
+      return InvalidArgument(name + ": files[\"" + path + "\"] is not a lower-case hex sha256");
+    }
+    m.files[path] = sha.get<std::string>();
+  }
+  return m;
+}
+
+Status ValidateCalibrationJson(const std::string& text, const std::string& name) {
+  Result<json> parsed = ParseJson(text, name);
+  if (!parsed.ok()) return parsed.status();
+  const json& j = *parsed;
+  if (!j.is_object() || !j.contains("lidar") || !j["lidar"].is_object()) {
+    return InvalidArgument(name + ": needs a \"lidar\" object");
+  }
+  if (j.contains("camera")) {
+    const json& c = j["camera"];
+    for (const char* k : {"width", "height", "fx", "fy", "cx", "cy"}) {
+      if (!c.contains(k) || !c[k].is_number() || !(c[k].get<double>() > 0)) {
+        return InvalidArgument(name + ": camera." + k + " must be a positive number");
+      }
+    }
+  }
+  for (const char* k : {"T_lidar_camera", "T_lidar_imu"}) {
+    if (!j.contains(k)) continue;
+    const json& t = j[k];
+    if (!t.is_array() || t.size() != 16 ||
+        !std::all_of(t.begin(), t.end(), [](const json& v) { return v.is_number(); })) {
+      return InvalidArgument(name + ": " + k + " must be 16 numbers (4x4, row-major)");
+    }
+  }
+  return Status::Ok();
+}
+
+Result<std::vector<StampedPose>> ParseTumTrajectory(const std::string& text,
+                                                    const std::string& name) {
+  std::vector<StampedPose> out;
+  std::istringstream in(text);
+  std::string line;
+  int line_no = 0;
+  while (std::getline(in, line)) {
+    ++line_no;
+    const size_t first = line.find_first_not_of(" \t\r");
+    if (first == std::string::npos || line[first] == '#') continue;
+    std::istringstream ls(line);
+    std::vector<double> v;
+    std::string tok;
+    while (ls >> tok) {
+      try {
+        size_t used = 0;
+        v.push_back(std::stod(tok, &used));
+        if (used != tok.size()) throw std::invalid_argument(tok);
+      } catch (const std::exception&) {
+        return InvalidArgument(name + " line " + std::to_string(line_no) + ": '" + tok +
+                               "' is not a number");
+      }
+    }
+    const std::string at = name + " line " + std::to_string(line_no) + ": ";
+    if (v.size() != 8) {
+      return InvalidArgument(at + "expected 8 values (stamp x y z qx qy qz qw), got " +
+                             std::to_string(v.size()));
+    }
+    if (!std::all_of(v.begin(), v.end(), [](double x) { return std::isfinite(x); })) {
+      return InvalidArgument(at + "NaN or infinite value in pose");
+    }
+    if (!out.empty() && !(v[0] > out.back().stamp_s)) {
+      return InvalidArgument(at + "stamp " + std::to_string(v[0]) +
+                             " is not after the previous stamp " +
+                             std::to_string(out.back().stamp_s) + " (stamps must increase)");
+    }
+    Eigen::Quaterniond q(v[7], v[4], v[5], v[6]);
+    if (std::abs(q.norm() - 1.0) > 1e-3) {
+      return InvalidArgument(at + "quaternion norm is " + std::to_string(q.norm()) +
+                             ", expected 1");
+    }
+    q.normalize();
+    StampedPose pose;
+    pose.stamp_s = v[0];
+    pose.T_world_lidar = Eigen::Translation3d(v[1], v[2], v[3]) * q;
+    out.push_back(pose);
+  }
+  if (out.empty()) return InvalidArgument(name + ": no poses");
+  return out;
+}
+
+Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOptions& options) {
+  SessionInfo info;
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return NotFound(dir.string() + " is not a directory");
+
+  // Every regular file, relative path -> size; links refused.
+  std::map<std::string, uint64_t> present;
+  for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator();
+       it.increment(ec)) {
+    if (ec) return Internal("listing " + dir.string() + ": " + ec.message());
+    const std::string rel = fs::relative(it->path(), dir).generic_string();
+    if (it->is_symlink()) return InvalidArgument(rel + ": symbolic links are not allowed in a session");
+    if (it->is_regular_file()) {
+      present[rel] = it->file_size();
+      info.raw_bytes += it->file_size();
+    }
+  }
+
+  Result<std::string> session_text = ReadText(dir / "session.json", "session.json");
+  if (!session_text.ok()) return session_text.status();
+  Result<SessionManifest> manifest = ParseSessionJson(*session_text, "session.json");
+  if (!manifest.ok()) return manifest.status();
+  info.manifest = std::move(manifest).value();
+
+  for (const auto& [path, sha] : info.manifest.files) {
+    if (!present.count(path)) {
+      return InvalidArgument("session.json lists '" + path + "' but the session has no such file");
+    }
+    std::string actual;
+    if (auto known = options.known_sha256.find(path); known != options.known_sha256.end()) {
+      actual = known->second;
+    } else {
+      Result<std::string> h = Sha256File(dir / path);
+      if (!h.ok()) return h.status();
+      actual = *h;
+    }
+    if (actual != sha) {
+      return InvalidArgument(path + ": sha256 " + actual + " does not match session.json's " + sha);
+    }
+  }
+  for (const auto& [path, size] : present) {
+    if (path != "session.json" && !info.manifest.files.count(path)) {
+      return InvalidArgument(path + ": not listed in session.json's \"files\"");
+    }
+  }
+
+  Result<std::string> calib = ReadText(dir / "calibration.json", "calibration.json");
+  if (!calib.ok()) return calib.status();
+  HAZMAP_RETURN_IF_ERROR(ValidateCalibrationJson(*calib, "calibration.json"));
+
+  Result<std::string> traj_text = ReadText(dir / "trajectory.txt", "trajectory.txt");
+  if (!traj_text.ok()) return traj_text.status();
+  Result<std::vector<StampedPose>> traj = ParseTumTrajectory(*traj_text, "trajectory.txt");
+  if (!traj.ok()) return traj.status();
+  info.trajectory = std::move(traj).value();
+
+  for (const auto& [path, size] : present) {
+    if (path.rfind("lidar/", 0) != 0) continue;
+    const std::string file = path.substr(6);
+    if (!IsFrameName(file)) {
+      return InvalidArgument(path + ": lidar frames must be named lidar/NNNNNN.pcd");
+    }
+    info.frame_paths.push_back(path);
+  }
+  if (info.frame_paths.empty()) return InvalidArgument("lidar/: no frames (lidar/NNNNNN.pcd)");
+  if (info.frame_paths.size() > info.trajectory.size()) {
+    return InvalidArgument(info.frame_paths[info.trajectory.size()] +
+                           ": frame has no pose (trajectory.txt has " +
+                           std::to_string(info.trajectory.size()) + " poses for " +
+                           std::to_string(info.frame_paths.size()) + " frames)");
+  }
+  if (info.frame_paths.size() < info.trajectory.size()) {
+    return InvalidArgument("trajectory.txt has " + std::to_string(info.trajectory.size()) +
+                           " poses for " + std::to_string(info.frame_paths.size()) +
+                           " lidar frames; format v1 needs one pose per frame");
+  }
+  for (const std::string& path : info.frame_paths) {
+    Result<PcdHeader> h = ReadPcdHeader(dir / path, path);
+    if (!h.ok()) return h.status();
+    info.total_points += h->points;
+  }
+  return info;
+}
+
+Status WriteSessionJson(const fs::path& dir, const SessionManifest& manifest) {
+  json files = json::object();
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator();
+       it.increment(ec)) {
+    if (!it->is_regular_file()) continue;
+    const std::string rel = fs::relative(it->path(), dir).generic_string();
+    if (rel == "session.json") continue;
+    Result<std::string> h = Sha256File(it->path());
+    if (!h.ok()) return h.status();
+    files[rel] = *h;
+  }
+  if (ec) return Internal("listing " + dir.string() + ": " + ec.message());
+  json j = {{"format", kSessionFormat}, {"ship", manifest.ship},   {"session", manifest.session},
+            {"rig", manifest.rig},      {"started", manifest.started}, {"files", files}};
+  return storage::WriteFileAtomic(dir / "session.json", j.dump(2) + "\n");
+}
+
+Status WriteTumTrajectory(const fs::path& path, const std::vector<StampedPose>& trajectory) {
+  std::ostringstream out;
+  out << "# stamp x y z qx qy qz qw (world <- lidar)\n" << std::setprecision(17);
+  for (const StampedPose& p : trajectory) {
+    const Eigen::Vector3d t = p.T_world_lidar.translation();
+    const Eigen::Quaterniond q(p.T_world_lidar.rotation());
+    out << p.stamp_s << ' ' << t.x() << ' ' << t.y() << ' ' << t.z() << ' ' << q.x() << ' '
+        << q.y() << ' ' << q.z() << ' ' << q.w() << '\n';
+  }
+  return storage::WriteFileAtomic(path, out.str());
+}
+
+}  // namespace hazmap::ingest

@@ -1,0 +1,64 @@
+// Rig session format v1 (README, "Session format"): reading and validation.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "processing/status.h"
+#include "processing/types.h"
+
+namespace hazmap::ingest {
+
+inline constexpr const char* kSessionFormat = "hazmap-session/1";
+
+struct SessionManifest {
+  std::string ship;
+  std::string session;
+  std::string rig;
+  std::string started;  // ISO-8601
+  std::map<std::string, std::string> files;  // relative path -> sha256
+};
+
+struct SessionInfo {
+  SessionManifest manifest;
+  std::vector<std::string> frame_paths;  // "lidar/NNNNNN.pcd", in frame order
+  std::vector<StampedPose> trajectory;   // one per frame
+  uint64_t total_points = 0;             // from the PCD headers
+  uint64_t raw_bytes = 0;
+};
+
+// Checks an upload path: relative, '/'-separated, no '..', '.', empty or
+// hidden components, no backslashes or NUL. Returns the path unchanged when valid.
+Status ValidateRelativePath(const std::string& path);
+
+Result<SessionManifest> ParseSessionJson(const std::string& text, const std::string& name);
+Status ValidateCalibrationJson(const std::string& text, const std::string& name);
+// TUM: "stamp x y z qx qy qz qw" per line; '#' comments. Stamps strictly
+// increasing, all values finite, quaternions of unit norm (1e-3).
+Result<std::vector<StampedPose>> ParseTumTrajectory(const std::string& text,
+                                                    const std::string& name);
+
+struct ValidateOptions {
+  // sha256 per relative path already verified by the caller (an upload); files
+  // not in it are hashed here.
+  std::map<std::string, std::string> known_sha256;
+};
+
+// Validates a whole session directory: required files, session.json's file
+// list and checksums, calibration, trajectory, every lidar frame's header, one
+// pose per frame; refuses symbolic links. Does not read point bodies.
+Result<SessionInfo> ValidateSessionDir(const std::filesystem::path& dir,
+                                       const ValidateOptions& options = {});
+
+// Writes session.json for the files already in `dir`, hashing them all.
+Status WriteSessionJson(const std::filesystem::path& dir, const SessionManifest& manifest);
+
+// Writes trajectory.txt in TUM format.
+Status WriteTumTrajectory(const std::filesystem::path& path,
+                          const std::vector<StampedPose>& trajectory);
+
+}  // namespace hazmap::ingest

@@ -1,0 +1,441 @@
+#include "server/core.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
+#include <random>
+#include <set>
+
+#include "ingest/session.h"
+#include "ingest/sha256.h"
+
+namespace hazmap::server {
+namespace {
+
+namespace fs = std::filesystem;
+
+uint64_t FileSizeOr0(const fs::path& p) {
+  std::error_code ec;
+  const uint64_t n = fs::file_size(p, ec);
+  return ec ? 0 : n;
+}
+
+Status AppendToFile(const fs::path& path, std::string_view data) {
+  std::error_code ec;
+  fs::create_directories(path.parent_path(), ec);
+  if (ec) return Internal("create " + path.parent_path().string() + ": " + ec.message());
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  if (fd < 0) return Internal("open " + path.string() + ": " + std::strerror(errno));
+  size_t done = 0;
+  while (done < data.size()) {
+    const ssize_t n = ::write(fd, data.data() + done, data.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) {
+      const Status s = Internal("write " + path.string() + ": " + std::strerror(errno));
+      ::close(fd);
+      return s;
+    }
+    done += static_cast<size_t>(n);
+  }
+  ::close(fd);
+  return Status::Ok();
+}
+
+std::string ManifestDigest(std::vector<storage::UploadFileRecord> files) {
+  std::sort(files.begin(), files.end(), [](const auto& a, const auto& b) { return a.path < b.path; });
+  ingest::Sha256 h;
+  for (const auto& f : files) {
+    h.Update(f.path + '\t' + std::to_string(f.size_bytes) + '\t' + f.sha256 + '\n');
+  }
+  return h.HexDigest();
+}
+
+}  // namespace
+
+std::string NewId() {
+  thread_local std::mt19937_64 rng{std::random_device{}()};
+  static const char* kHex = "0123456789abcdef";
+  std::string id(16, '0');
+  uint64_t v = rng();
+  for (char& c : id) c = kHex[v & 15], v >>= 4;
+  return id;
+}
+
+Core::Core(const CoreOptions& options) : options_(options), dir_(options.data_dir) {}
+
+Core::~Core() { Shutdown(); }
+
+void Core::Shutdown() {
+  if (jobs_) jobs_->Stop();
+}
+
+Result<std::unique_ptr<Core>> Core::Open(const CoreOptions& options) {
+  std::unique_ptr<Core> core(new Core(options));
+  HAZMAP_RETURN_IF_ERROR(core->dir_.Create());
+  Result<std::unique_ptr<storage::Catalog>> catalog =
+      storage::Catalog::Open(core->dir_.catalog().string());
+  if (!catalog.ok()) return catalog.status();
+  core->catalog_ = std::move(catalog).value();
+  HAZMAP_RETURN_IF_ERROR(core->RecoverAfterCrash());
+  Core* raw = core.get();
+  core->jobs_ = std::make_unique<JobQueue>(
+      *core->catalog_, options.queue_capacity, options.workers,
+      [raw](const storage::JobRecord& job, const pipeline::JobProgress& progress) {
+        return raw->RunJob(job, progress);
+      });
+  HAZMAP_RETURN_IF_ERROR(core->jobs_->Start());
+  return core;
+}
+
+// A crash can leave: a commit half done (raw moved, catalog not written), an
+// upload directory of a failed or committed upload, a deletion in trash/, a
+// temporary grid file, a job marked running. Each is put back or removed.
+Status Core::RecoverAfterCrash() {
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(dir_.trash(), ec)) {
+    HAZMAP_RETURN_IF_ERROR(storage::RemoveAll(entry.path()));
+  }
+  for (const auto& entry : fs::directory_iterator(dir_.root() / "sessions", ec)) {
+    const std::string id = entry.path().filename().string();
+    if (catalog_->GetSession(id).ok()) {
+      for (const auto& f : fs::directory_iterator(dir_.session_map(id), ec)) {
+        if (f.path().filename().string().find(".tmp-") != std::string::npos) {
+          HAZMAP_RETURN_IF_ERROR(storage::RemoveAll(f.path()));
+        }
+      }
+      continue;
+    }
+    Result<storage::UploadRecord> upload = catalog_->GetUpload(id);
+    if (upload.ok() && upload->state == "open" && fs::exists(dir_.session_raw(id)) &&
+        !fs::exists(dir_.upload(id))) {
+      HAZMAP_RETURN_IF_ERROR(storage::RenameDurable(dir_.session_raw(id), dir_.upload(id)));
+    }
+    HAZMAP_RETURN_IF_ERROR(storage::RemoveAll(entry.path()));
+  }
+  for (const auto& entry : fs::directory_iterator(dir_.root() / "uploads", ec)) {
+    Result<storage::UploadRecord> upload = catalog_->GetUpload(entry.path().filename().string());
+    if (!upload.ok() || upload->state != "open") {
+      HAZMAP_RETURN_IF_ERROR(storage::RemoveAll(entry.path()));
+    }
+  }
+  Result<std::vector<storage::JobRecord>> running = catalog_->ListJobs("running");
+  if (!running.ok()) return running.status();
+  for (storage::JobRecord job : *running) {
+    constexpr uint32_t kMaxAttempts = 3;
+    if (job.attempts >= kMaxAttempts) {
+      job.state = "failed";
+      job.error = "interrupted " + std::to_string(job.attempts) +
+                  " times by a server stop while running; not retried";
+      job.message = "failed";
+      HAZMAP_RETURN_IF_ERROR(catalog_->SetSessionState(job.session_id, "failed"));
+    } else {
+      job.state = "queued";
+      job.message = "server stopped while running (attempt " + std::to_string(job.attempts) +
+                    "); resumes from the start";
+    }
+    HAZMAP_RETURN_IF_ERROR(catalog_->UpdateJob(job));
+  }
+  return Status::Ok();
+}
+
+std::shared_ptr<std::mutex> Core::UploadLock(const std::string& upload_id) {
+  std::lock_guard lock(upload_locks_mu_);
+  auto& m = upload_locks_[upload_id];
+  if (!m) m = std::make_shared<std::mutex>();
+  return m;
+}
+
+Result<UploadState> Core::StateOf(storage::UploadRecord record, bool resumed) {
+  UploadState state;
+  for (const auto& f : record.files) {
+    state.received_bytes.push_back(f.complete ? f.size_bytes
+                                              : FileSizeOr0(dir_.upload(record.id) / f.path));
+  }
+  state.record = std::move(record);
+  state.resumed = resumed;
+  return state;
+}
+
+Result<UploadState> Core::StartUpload(const std::vector<storage::UploadFileRecord>& manifest) {
+  if (manifest.empty()) return InvalidArgument("the upload manifest lists no files");
+  if (manifest.size() > options_.max_manifest_files) {
+    return ResourceExhausted("the manifest lists " + std::to_string(manifest.size()) +
+                             " files; the server accepts at most " +
+                             std::to_string(options_.max_manifest_files));
+  }
+  std::set<std::string> paths;
+  uint64_t total = 0;
+  for (const auto& f : manifest) {
+    HAZMAP_RETURN_IF_ERROR(ingest::ValidateRelativePath(f.path));
+    if (!ingest::IsSha256Hex(f.sha256)) {
+      return InvalidArgument(f.path + ": sha256 must be 64 lower-case hex characters");
+    }
+    if (!paths.insert(f.path).second) return InvalidArgument(f.path + ": listed twice");
+    total += f.size_bytes;
+  }
+  if (!paths.count("session.json")) return InvalidArgument("the manifest has no session.json");
+  if (total > options_.max_upload_bytes) {
+    return ResourceExhausted("the session has " + std::to_string(total) +
+                             " bytes; the server accepts at most " +
+                             std::to_string(options_.max_upload_bytes) + " per upload");
+  }
+  const std::string digest = ManifestDigest(manifest);
+  std::lock_guard lock(upload_locks_mu_);  // one StartUpload at a time: no duplicate uploads
+  Result<std::optional<storage::UploadRecord>> existing = catalog_->FindOpenUpload(digest);
+  if (!existing.ok()) return existing.status();
+  if (*existing) return StateOf(std::move(**existing), /*resumed=*/true);
+
+  storage::UploadRecord record;
+  record.id = NewId();
+  record.manifest_sha256 = digest;
+  record.files = manifest;
+  const std::string empty_sha = ingest::Sha256Hex("");
+  for (auto& f : record.files) {
+    if (f.size_bytes == 0 && f.sha256 != empty_sha) {
+      return InvalidArgument(f.path + ": size 0 but the sha256 is not that of an empty file");
+    }
+  }
+  std::error_code ec;
+  fs::create_directories(dir_.upload(record.id), ec);
+  if (ec) return Internal("create upload directory: " + ec.message());
+  HAZMAP_RETURN_IF_ERROR(catalog_->CreateUpload(record));
+  for (auto& f : record.files) {
+    if (f.size_bytes != 0) continue;
+    HAZMAP_RETURN_IF_ERROR(storage::WriteFileAtomic(dir_.upload(record.id) / f.path, ""));
+    HAZMAP_RETURN_IF_ERROR(catalog_->SetUploadFileComplete(record.id, f.path, true));
+    f.complete = true;
+  }
+  return StateOf(std::move(record), /*resumed=*/false);
+}
+
+Result<UploadState> Core::GetUploadStatus(const std::string& upload_id) {
+  Result<storage::UploadRecord> record = catalog_->GetUpload(upload_id);
+  if (!record.ok()) return record.status();
+  return StateOf(std::move(record).value(), false);
+}
+
+Status Core::WriteChunk(const std::string& upload_id, const std::string& path, uint64_t offset,
+                        std::string_view data) {
+  HAZMAP_RETURN_IF_ERROR(ingest::ValidateRelativePath(path));
+  auto mu = UploadLock(upload_id);
+  std::lock_guard lock(*mu);
+  Result<storage::UploadRecord> upload = catalog_->GetUpload(upload_id);
+  if (!upload.ok()) return upload.status();
+  if (upload->state != "open") {
+    return FailedPrecondition("upload " + upload_id + " is " + upload->state + ", not open");
+  }
+  const auto file = std::find_if(upload->files.begin(), upload->files.end(),
+                                 [&](const auto& f) { return f.path == path; });
+  if (file == upload->files.end()) {
+    return InvalidArgument(path + ": not in the manifest of upload " + upload_id);
+  }
+  if (file->complete) return FailedPrecondition(path + ": already received and verified");
+  const fs::path target = dir_.upload(upload_id) / path;
+  const uint64_t received = FileSizeOr0(target);
+  if (offset != received) {
+    return FailedPrecondition(path + ": chunk at offset " + std::to_string(offset) +
+                              " but the server holds " + std::to_string(received) +
+                              " bytes; resume from there (GetUploadStatus)");
+  }
+  if (offset + data.size() > file->size_bytes) {
+    return OutOfRange(path + ": chunk ends at byte " + std::to_string(offset + data.size()) +
+                      ", past the declared size " + std::to_string(file->size_bytes));
+  }
+  HAZMAP_RETURN_IF_ERROR(AppendToFile(target, data));
+  if (offset + data.size() < file->size_bytes) return Status::Ok();
+
+  HAZMAP_RETURN_IF_ERROR(storage::FsyncPath(target));
+  Result<std::string> sha = ingest::Sha256File(target);
+  if (!sha.ok()) return sha.status();
+  if (*sha != file->sha256) {
+    std::error_code ec;
+    fs::remove(target, ec);
+    return InvalidArgument(path + ": sha256 of the received bytes is " + *sha +
+                           " but the manifest says " + file->sha256 +
+                           "; the file was discarded, send it again");
+  }
+  return catalog_->SetUploadFileComplete(upload_id, path, true);
+}
+
+Result<CommitResult> Core::CommitUpload(const std::string& upload_id) {
+  auto mu = UploadLock(upload_id);
+  std::lock_guard lock(*mu);
+  Result<storage::UploadRecord> upload = catalog_->GetUpload(upload_id);
+  if (!upload.ok()) return upload.status();
+  if (upload->state == "committed") {
+    return FailedPrecondition("upload " + upload_id + " is already committed as session " +
+                              upload_id);
+  }
+  if (upload->state == "failed") {
+    return FailedPrecondition("upload " + upload_id + " failed: " + upload->error);
+  }
+  size_t missing = 0;
+  std::string first_missing;
+  for (const auto& f : upload->files) {
+    if (f.complete) continue;
+    if (missing++ == 0) {
+      first_missing = f.path + " has " +
+                      std::to_string(FileSizeOr0(dir_.upload(upload_id) / f.path)) + " of " +
+                      std::to_string(f.size_bytes) + " bytes";
+    }
+  }
+  if (missing > 0) {
+    return FailedPrecondition("upload " + upload_id + " is incomplete: " + std::to_string(missing) +
+                              " of " + std::to_string(upload->files.size()) +
+                              " files are missing bytes (first: " + first_missing + ")");
+  }
+  HAZMAP_RETURN_IF_ERROR(jobs_->CheckCapacity());
+
+  ingest::ValidateOptions validate;
+  for (const auto& f : upload->files) validate.known_sha256[f.path] = f.sha256;
+  Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(dir_.upload(upload_id), validate);
+  if (!info.ok()) {
+    const std::string error = "session validation failed: " + info.status().message();
+    HAZMAP_RETURN_IF_ERROR(catalog_->FailUpload(upload_id, error));
+    HAZMAP_RETURN_IF_ERROR(storage::RemoveAll(dir_.upload(upload_id)));
+    return InvalidArgument(error + " (the upload was discarded; fix the session and upload again)");
+  }
+
+  storage::SessionRecord session;
+  session.id = upload_id;
+  session.ship = info->manifest.ship;
+  session.name = info->manifest.session;
+  session.rig = info->manifest.rig;
+  session.started = info->manifest.started;
+  session.state = "processing";
+  session.frame_count = static_cast<uint32_t>(info->frame_paths.size());
+  session.raw_bytes = info->raw_bytes;
+  session.upload_id = upload_id;
+  std::vector<storage::FrameRecord> frames;
+  for (size_t i = 0; i < info->frame_paths.size(); ++i) {
+    frames.push_back({static_cast<uint32_t>(i), info->frame_paths[i], info->trajectory[i]});
+  }
+  storage::JobRecord job;
+  job.id = NewId();
+  job.kind = "process";
+  job.options_json = pipeline::ProcessOptionsToJson(options_.process);
+
+  std::error_code ec;
+  fs::create_directories(dir_.session(session.id), ec);
+  if (ec) return Internal("create session directory: " + ec.message());
+  HAZMAP_RETURN_IF_ERROR(storage::RenameDurable(dir_.upload(upload_id), dir_.session_raw(session.id)));
+  if (Status s = catalog_->CommitSession(session, frames, job); !s.ok()) {
+    (void)storage::RenameDurable(dir_.session_raw(session.id), dir_.upload(upload_id));
+    (void)storage::RemoveAll(dir_.session(session.id));
+    return s;
+  }
+  HAZMAP_RETURN_IF_ERROR(jobs_->Enqueue(job.id));
+  return CommitResult{session.id, job.id};
+}
+
+Status Core::RunJob(const storage::JobRecord& job, const pipeline::JobProgress& progress) {
+  Result<pipeline::ProcessOptions> options = pipeline::ProcessOptionsFromJson(job.options_json);
+  if (!options.ok()) return options.status();
+  Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(job.session_id);
+  if (!frames.ok()) return frames.status();
+  Result<storage::MapRecord> map =
+      pipeline::ProcessSession(dir_.session_raw(job.session_id), *frames,
+                               dir_.session(job.session_id), *options, progress);
+  if (!map.ok()) return map.status();
+  map->session_id = job.session_id;
+  EvictMap(job.session_id);
+  return catalog_->PutMap(*map);
+}
+
+Result<std::vector<SessionView>> Core::ListSessions(const std::string& ship) {
+  Result<std::vector<storage::SessionRecord>> sessions = catalog_->ListSessions(ship);
+  if (!sessions.ok()) return sessions.status();
+  std::vector<SessionView> out;
+  for (auto& s : *sessions) {
+    Result<SessionView> view = GetSession(s.id);
+    if (view.ok()) out.push_back(std::move(view).value());
+  }
+  return out;
+}
+
+Result<SessionView> Core::GetSession(const std::string& session_id) {
+  SessionView view;
+  Result<storage::SessionRecord> s = catalog_->GetSession(session_id);
+  if (!s.ok()) return s.status();
+  view.session = std::move(s).value();
+  Result<std::optional<storage::JobRecord>> job = catalog_->LatestJob(session_id);
+  if (!job.ok()) return job.status();
+  view.job = std::move(job).value();
+  if (view.job) {
+    Result<storage::JobRecord> live = jobs_->Get(view.job->id);
+    if (live.ok()) view.job = std::move(live).value();
+  }
+  Result<std::optional<storage::MapRecord>> map = catalog_->GetMap(session_id);
+  if (!map.ok()) return map.status();
+  view.map = std::move(map).value();
+  return view;
+}
+
+Status Core::DeleteSession(const std::string& session_id) {
+  Result<storage::SessionRecord> s = catalog_->GetSession(session_id);
+  if (!s.ok()) return s.status();
+  jobs_->CancelSessionAndWait(session_id);
+  EvictMap(session_id);
+  HAZMAP_RETURN_IF_ERROR(catalog_->DeleteSession(session_id));
+  const fs::path trash = dir_.trash() / (session_id + "-" + NewId());
+  HAZMAP_RETURN_IF_ERROR(storage::RenameDurable(dir_.session(session_id), trash));
+  return storage::RemoveAll(trash);
+}
+
+Result<std::shared_ptr<const storage::PointGrid>> Core::OpenMap(const std::string& session_id) {
+  {
+    std::lock_guard lock(maps_mu_);
+    for (auto it = maps_.begin(); it != maps_.end(); ++it) {
+      if (it->first == session_id) {
+        maps_.splice(maps_.begin(), maps_, it);
+        return maps_.front().second;
+      }
+    }
+  }
+  Result<std::optional<storage::MapRecord>> record = catalog_->GetMap(session_id);
+  if (!record.ok()) return record.status();
+  if (!*record) return FailedPrecondition("session " + session_id + " has no map yet");
+  Result<std::shared_ptr<const storage::PointGrid>> grid =
+      storage::PointGrid::Open(dir_.session(session_id) / (*record)->file);
+  if (!grid.ok()) return grid.status();
+  std::lock_guard lock(maps_mu_);
+  maps_.emplace_front(session_id, *grid);
+  while (maps_.size() > std::max<size_t>(1, options_.map_cache_size)) maps_.pop_back();
+  return *grid;
+}
+
+void Core::EvictMap(const std::string& session_id) {
+  std::lock_guard lock(maps_mu_);
+  maps_.remove_if([&](const auto& e) { return e.first == session_id; });
+}
+
+Result<PointsQuery> Core::PreparePointsQuery(const std::string& session_id, const Region& region,
+                                             uint64_t client_max_points) {
+  Result<SessionView> view = GetSession(session_id);
+  if (!view.ok()) return view.status();
+  if (!view->map) {
+    return FailedPrecondition("session " + session_id + " has no map yet (processing job " +
+                              (view->job ? view->job->state : std::string("missing")) +
+                              "); wait for it with 'hazmap jobs watch'");
+  }
+  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMap(session_id);
+  if (!grid.ok()) return grid.status();
+  PointsQuery q;
+  q.grid = *grid;
+  q.total_points = q.grid->CountInRegion(region);
+  const uint64_t limit = options_.max_result_points;
+  const bool client_binds = client_max_points != 0 && client_max_points <= limit;
+  if (!client_binds && q.total_points > limit) {
+    return ResourceExhausted("the region holds " + std::to_string(q.total_points) +
+                             " points, more than the server's limit of " + std::to_string(limit) +
+                             "; narrow the box or set max_points");
+  }
+  q.send_points = client_binds ? std::min(q.total_points, client_max_points) : q.total_points;
+  q.truncated = q.send_points < q.total_points;
+  return q;
+}
+
+}  // namespace hazmap::server

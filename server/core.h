@@ -1,0 +1,110 @@
+// hazmapd's core: uploads, sessions, jobs and map queries over the data
+// directory and catalog. Knows nothing of gRPC; server/services.cpp translates.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <list>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "pipeline/process_session.h"
+#include "processing/region.h"
+#include "server/job_queue.h"
+#include "storage/catalog.h"
+#include "storage/files.h"
+#include "storage/point_grid.h"
+
+namespace hazmap::server {
+
+struct CoreOptions {
+  std::filesystem::path data_dir;
+  uint64_t max_upload_bytes = uint64_t{256} << 30;  // one session, all files
+  uint64_t max_manifest_files = 1'000'000;
+  uint64_t max_result_points = 50'000'000;  // PointsInRegion limit
+  size_t map_cache_size = 4;                // open session maps kept in memory
+  size_t queue_capacity = 64;               // jobs waiting
+  int workers = 1;                          // processing threads
+  pipeline::ProcessOptions process;         // defaults for new jobs
+};
+
+struct UploadState {
+  storage::UploadRecord record;
+  std::vector<uint64_t> received_bytes;  // parallel to record.files
+  bool resumed = false;
+};
+
+struct CommitResult {
+  std::string session_id;
+  std::string job_id;
+};
+
+struct SessionView {
+  storage::SessionRecord session;
+  std::optional<storage::JobRecord> job;
+  std::optional<storage::MapRecord> map;
+};
+
+struct PointsQuery {
+  std::shared_ptr<const storage::PointGrid> grid;
+  uint64_t total_points = 0;  // in the region
+  uint64_t send_points = 0;   // after the client's maximum
+  bool truncated = false;
+};
+
+class Core {
+ public:
+  // Opens the catalog, recovers from an interrupted run (see RecoverAfterCrash)
+  // and starts the job workers.
+  static Result<std::unique_ptr<Core>> Open(const CoreOptions& options);
+  ~Core();
+  void Shutdown();
+
+  Result<UploadState> StartUpload(const std::vector<storage::UploadFileRecord>& manifest);
+  Result<UploadState> GetUploadStatus(const std::string& upload_id);
+  Status WriteChunk(const std::string& upload_id, const std::string& path, uint64_t offset,
+                    std::string_view data);
+  Result<CommitResult> CommitUpload(const std::string& upload_id);
+
+  Result<std::vector<SessionView>> ListSessions(const std::string& ship);
+  Result<SessionView> GetSession(const std::string& session_id);
+  Status DeleteSession(const std::string& session_id);
+
+  JobQueue& jobs() { return *jobs_; }
+
+  // Validates and counts; RESOURCE_EXHAUSTED past the server's limit.
+  Result<PointsQuery> PreparePointsQuery(const std::string& session_id, const Region& region,
+                                         uint64_t client_max_points);
+
+  const CoreOptions& options() const { return options_; }
+  storage::Catalog& catalog() { return *catalog_; }
+
+ private:
+  explicit Core(const CoreOptions& options);
+  Status RecoverAfterCrash();
+  Status RunJob(const storage::JobRecord& job, const pipeline::JobProgress& progress);
+  Result<std::shared_ptr<const storage::PointGrid>> OpenMap(const std::string& session_id);
+  void EvictMap(const std::string& session_id);
+  std::shared_ptr<std::mutex> UploadLock(const std::string& upload_id);
+  Result<UploadState> StateOf(storage::UploadRecord record, bool resumed);
+
+  CoreOptions options_;
+  storage::DataDir dir_;
+  std::unique_ptr<storage::Catalog> catalog_;
+  std::unique_ptr<JobQueue> jobs_;
+
+  std::mutex upload_locks_mu_;
+  std::map<std::string, std::shared_ptr<std::mutex>> upload_locks_;
+
+  std::mutex maps_mu_;  // LRU of open maps, most recent first
+  std::list<std::pair<std::string, std::shared_ptr<const storage::PointGrid>>> maps_;
+};
+
+// 16 random hex characters.
+std::string NewId();
+
+}  // namespace hazmap::server

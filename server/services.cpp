@@ -1,0 +1,550 @@
+#include "server/services.h"
+
+#include <chrono>
+#include <condition_variable>
+#include <mutex>
+
+#include "hazmap/v1/job.grpc.pb.h"
+#include "hazmap/v1/map.grpc.pb.h"
+#include "hazmap/v1/session.grpc.pb.h"
+#include "server/grpc_status.h"
+#include "server/log.h"
+
+namespace hazmap::server {
+namespace {
+
+namespace pb = hazmap::v1;
+using Clock = std::chrono::steady_clock;
+
+Result<Principal> Authorize(grpc::CallbackServerContext* ctx, const TokenStore& tokens,
+                            Role needed) {
+  const auto& md = ctx->client_metadata();
+  const auto it = md.find("authorization");
+  const std::string_view value =
+      it == md.end() ? std::string_view() : std::string_view(it->second.data(), it->second.size());
+  return tokens.Authorize(value, needed);
+}
+
+// Finishes a unary call and logs it.
+void Done(grpc::ServerUnaryReactor* reactor, std::string_view method, Clock::time_point start,
+          const Status& status) {
+  const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+  Log(status.ok() ? LogLevel::kInfo : LogLevel::kWarn, "rpc",
+      {{"method", std::string(method)},
+       {"code", StatusCodeName(status.code())},
+       {"ms", std::to_string(ms)},
+       {"error", status.message()}});
+  reactor->Finish(ToGrpcStatus(status));
+}
+
+void ToProto(const Eigen::Vector3d& v, pb::Vec3* out) {
+  out->set_x(v.x());
+  out->set_y(v.y());
+  out->set_z(v.z());
+}
+
+void ToProto(const storage::JobRecord& j, pb::Job* out) {
+  out->set_job_id(j.id);
+  out->set_session_id(j.session_id);
+  out->set_kind(j.kind);
+  out->set_state(j.state);
+  out->set_stage(j.stage);
+  out->set_fraction(j.fraction);
+  out->set_message(j.message);
+  out->set_error(j.error);
+  out->set_attempts(j.attempts);
+  out->set_created_at(j.created_at);
+  out->set_updated_at(j.updated_at);
+}
+
+void ToProto(const UploadState& s, pb::UploadStatus* out) {
+  out->Clear();
+  out->set_upload_id(s.record.id);
+  out->set_state(s.record.state);
+  out->set_error(s.record.error);
+  uint64_t total = 0, received = 0;
+  for (size_t i = 0; i < s.record.files.size(); ++i) {
+    const auto& f = s.record.files[i];
+    auto* fs = out->add_files();
+    fs->set_path(f.path);
+    fs->set_size_bytes(f.size_bytes);
+    fs->set_received_bytes(s.received_bytes[i]);
+    fs->set_complete(f.complete);
+    total += f.size_bytes;
+    received += s.received_bytes[i];
+  }
+  out->set_total_bytes(total);
+  out->set_received_bytes(received);
+}
+
+void ToProto(const SessionView& v, pb::Session* out) {
+  out->set_session_id(v.session.id);
+  out->set_ship(v.session.ship);
+  out->set_name(v.session.name);
+  out->set_rig(v.session.rig);
+  out->set_started(v.session.started);
+  out->set_state(v.session.state);
+  out->set_frame_count(v.session.frame_count);
+  out->set_raw_bytes(v.session.raw_bytes);
+  out->set_created_at(v.session.created_at);
+  if (v.job) out->set_job_id(v.job->id);
+  auto* map = out->mutable_map();
+  map->set_available(v.map.has_value());
+  if (v.map) {
+    map->set_point_count(v.map->point_count);
+    map->set_voxel_size_m(v.map->voxel_size_m);
+    ToProto(v.map->bounds_min_m, map->mutable_bounds_min_m());
+    ToProto(v.map->bounds_max_m, map->mutable_bounds_max_m());
+    for (const auto& a : v.map->attributes) map->add_attributes(a);
+  }
+}
+
+Eigen::Vector3d FromProto(const pb::Vec3& v) { return {v.x(), v.y(), v.z()}; }
+
+Result<Region> RegionFromProto(const pb::Region& r) {
+  if (r.has_aabb()) {
+    if (!r.aabb().has_min_m() || !r.aabb().has_max_m()) {
+      return InvalidArgument("region.aabb needs min_m and max_m");
+    }
+    return Region::FromAxisAligned({FromProto(r.aabb().min_m()), FromProto(r.aabb().max_m())});
+  }
+  if (r.has_obb()) {
+    const auto& q = r.obb().rotation();
+    return Region::FromOriented({FromProto(r.obb().center_m()), FromProto(r.obb().half_extents_m()),
+                                 Eigen::Quaterniond(q.w(), q.x(), q.y(), q.z())});
+  }
+  return InvalidArgument("region must be an aabb or an obb");
+}
+
+// --- SessionService ---------------------------------------------------------
+
+class UploadReactor : public grpc::ServerReadReactor<pb::UploadChunk> {
+ public:
+  UploadReactor(Core& core, WorkPool& pool, pb::UploadStatus* reply, const Status& auth)
+      : core_(core), pool_(pool), reply_(reply) {
+    if (!auth.ok()) {
+      End(auth);
+      return;
+    }
+    StartRead(&chunk_);
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {  // the client closed its side (or went away)
+      pool_.Submit([this] {
+        if (upload_id_.empty()) return End(InvalidArgument("the upload stream carried no chunk"));
+        Result<UploadState> state = core_.GetUploadStatus(upload_id_);
+        if (state.ok()) ToProto(*state, reply_);
+        End(state.status());
+      });
+      return;
+    }
+    if (upload_id_.empty()) {
+      if (chunk_.upload_id().empty()) {
+        return End(InvalidArgument("the first chunk must carry upload_id (from StartUpload)"));
+      }
+      upload_id_ = chunk_.upload_id();
+    } else if (!chunk_.upload_id().empty() && chunk_.upload_id() != upload_id_) {
+      return End(InvalidArgument("one stream carries one upload; got " + chunk_.upload_id() +
+                                 " after " + upload_id_));
+    }
+    pool_.Submit([this] {
+      const Status s = core_.WriteChunk(upload_id_, chunk_.path(), chunk_.offset(), chunk_.data());
+      bytes_ += chunk_.data().size();
+      if (!s.ok()) return End(s);
+      StartRead(&chunk_);
+    });
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  void End(const Status& s) {
+    Log(s.ok() ? LogLevel::kInfo : LogLevel::kWarn, "rpc",
+        {{"method", "UploadFiles"},
+         {"upload", upload_id_},
+         {"bytes", std::to_string(bytes_)},
+         {"code", StatusCodeName(s.code())},
+         {"error", s.message()}});
+    Finish(ToGrpcStatus(s));
+  }
+
+  Core& core_;
+  WorkPool& pool_;
+  pb::UploadStatus* reply_;
+  pb::UploadChunk chunk_;
+  std::string upload_id_;
+  uint64_t bytes_ = 0;
+};
+
+class SessionServiceImpl final : public pb::SessionService::CallbackService {
+ public:
+  SessionServiceImpl(Core& core, const TokenStore& tokens, WorkPool& pool)
+      : core_(core), tokens_(tokens), pool_(pool) {}
+
+  grpc::ServerUnaryReactor* StartUpload(grpc::CallbackServerContext* ctx,
+                                        const pb::StartUploadRequest* req,
+                                        pb::StartUploadResponse* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    if (auto a = Authorize(ctx, tokens_, Role::kUploader); !a.ok()) {
+      Done(reactor, "StartUpload", start, a.status());
+      return reactor;
+    }
+    std::vector<storage::UploadFileRecord> manifest;
+    for (const auto& f : req->files()) manifest.push_back({f.path(), f.size_bytes(), f.sha256(), false});
+    pool_.Submit([=, this, manifest = std::move(manifest)] {
+      Result<UploadState> state = core_.StartUpload(manifest);
+      if (state.ok()) {
+        resp->set_upload_id(state->record.id);
+        resp->set_resumed(state->resumed);
+        ToProto(*state, resp->mutable_status());
+      }
+      Done(reactor, "StartUpload", start, state.status());
+    });
+    return reactor;
+  }
+
+  grpc::ServerUnaryReactor* GetUploadStatus(grpc::CallbackServerContext* ctx,
+                                            const pb::GetUploadStatusRequest* req,
+                                            pb::UploadStatus* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    Status s = Authorize(ctx, tokens_, Role::kUploader).status();
+    if (s.ok()) {
+      Result<UploadState> state = core_.GetUploadStatus(req->upload_id());
+      if (state.ok()) ToProto(*state, resp);
+      s = state.status();
+    }
+    Done(reactor, "GetUploadStatus", start, s);
+    return reactor;
+  }
+
+  grpc::ServerReadReactor<pb::UploadChunk>* UploadFiles(grpc::CallbackServerContext* ctx,
+                                                        pb::UploadStatus* reply) override {
+    return new UploadReactor(core_, pool_, reply,
+                             Authorize(ctx, tokens_, Role::kUploader).status());
+  }
+
+  grpc::ServerUnaryReactor* CommitUpload(grpc::CallbackServerContext* ctx,
+                                         const pb::CommitUploadRequest* req,
+                                         pb::CommitUploadResponse* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    if (auto a = Authorize(ctx, tokens_, Role::kUploader); !a.ok()) {
+      Done(reactor, "CommitUpload", start, a.status());
+      return reactor;
+    }
+    pool_.Submit([=, this] {
+      Result<CommitResult> r = core_.CommitUpload(req->upload_id());
+      if (r.ok()) {
+        resp->set_session_id(r->session_id);
+        resp->set_job_id(r->job_id);
+        Log(LogLevel::kInfo, "session.committed", {{"session", r->session_id}, {"job", r->job_id}});
+      }
+      Done(reactor, "CommitUpload", start, r.status());
+    });
+    return reactor;
+  }
+
+  grpc::ServerUnaryReactor* ListSessions(grpc::CallbackServerContext* ctx,
+                                         const pb::ListSessionsRequest* req,
+                                         pb::ListSessionsResponse* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    Status s = Authorize(ctx, tokens_, Role::kReader).status();
+    if (s.ok()) {
+      Result<std::vector<SessionView>> list = core_.ListSessions(req->ship());
+      if (list.ok()) {
+        for (const auto& v : *list) ToProto(v, resp->add_sessions());
+      }
+      s = list.status();
+    }
+    Done(reactor, "ListSessions", start, s);
+    return reactor;
+  }
+
+  grpc::ServerUnaryReactor* GetSession(grpc::CallbackServerContext* ctx,
+                                       const pb::GetSessionRequest* req,
+                                       pb::Session* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    Status s = Authorize(ctx, tokens_, Role::kReader).status();
+    if (s.ok()) {
+      Result<SessionView> v = core_.GetSession(req->session_id());
+      if (v.ok()) ToProto(*v, resp);
+      s = v.status();
+    }
+    Done(reactor, "GetSession", start, s);
+    return reactor;
+  }
+
+  grpc::ServerUnaryReactor* DeleteSession(grpc::CallbackServerContext* ctx,
+                                          const pb::DeleteSessionRequest* req,
+                                          pb::DeleteSessionResponse*) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    if (auto a = Authorize(ctx, tokens_, Role::kAdmin); !a.ok()) {
+      Done(reactor, "DeleteSession", start, a.status());
+      return reactor;
+    }
+    pool_.Submit([=, this] {
+      Done(reactor, "DeleteSession", start, core_.DeleteSession(req->session_id()));
+    });
+    return reactor;
+  }
+
+ private:
+  Core& core_;
+  const TokenStore& tokens_;
+  WorkPool& pool_;
+};
+
+// --- JobService -------------------------------------------------------------
+
+class WatchReactor : public grpc::ServerWriteReactor<pb::Job> {
+ public:
+  WatchReactor(JobQueue& jobs, const std::string& job_id, const Status& auth) : jobs_(jobs) {
+    if (!auth.ok()) {
+      Finish(ToGrpcStatus(auth));
+      return;
+    }
+    Result<storage::JobRecord> job = jobs_.Get(job_id);
+    if (!job.ok()) {
+      Finish(ToGrpcStatus(job.status()));
+      return;
+    }
+    token_ = jobs_.Watch(job_id, [this](const storage::JobRecord& j) { OnJob(j); });
+    // Read again after Watch so no change between Get and Watch is lost.
+    Result<storage::JobRecord> now = jobs_.Get(job_id);
+    OnJob(now.ok() ? *now : *job);
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::unique_lock lock(mu_);
+    writing_ = false;
+    if (!ok) return FinishLocked(lock, grpc::Status(grpc::StatusCode::CANCELLED, "write failed"));
+    WriteNextLocked(lock);
+  }
+
+  void OnCancel() override {
+    std::unique_lock lock(mu_);
+    FinishLocked(lock, grpc::Status(grpc::StatusCode::CANCELLED, "watch cancelled"));
+  }
+
+  void OnDone() override {
+    if (token_) jobs_.Unwatch(token_);
+    delete this;
+  }
+
+ private:
+  void OnJob(const storage::JobRecord& j) {
+    std::unique_lock lock(mu_);
+    if (final_queued_ || finished_) return;
+    pending_ = j;
+    has_pending_ = true;
+    final_queued_ = storage::IsTerminalJobState(j.state);
+    if (!writing_) WriteNextLocked(lock);
+  }
+
+  void WriteNextLocked(std::unique_lock<std::mutex>& lock) {
+    if (finished_) return;
+    if (!has_pending_) {
+      if (final_queued_) FinishLocked(lock, grpc::Status::OK);
+      return;
+    }
+    message_.Clear();
+    ToProto(pending_, &message_);
+    has_pending_ = false;
+    writing_ = true;
+    lock.unlock();
+    StartWrite(&message_);
+  }
+
+  void FinishLocked(std::unique_lock<std::mutex>& lock, const grpc::Status& status) {
+    if (finished_) return;
+    finished_ = true;
+    lock.unlock();
+    Finish(status);
+  }
+
+  JobQueue& jobs_;
+  uint64_t token_ = 0;
+  std::mutex mu_;
+  pb::Job message_;
+  storage::JobRecord pending_;
+  bool has_pending_ = false;
+  bool writing_ = false;
+  bool final_queued_ = false;
+  bool finished_ = false;
+};
+
+class JobServiceImpl final : public pb::JobService::CallbackService {
+ public:
+  JobServiceImpl(Core& core, const TokenStore& tokens) : core_(core), tokens_(tokens) {}
+
+  grpc::ServerUnaryReactor* GetJob(grpc::CallbackServerContext* ctx, const pb::GetJobRequest* req,
+                                   pb::Job* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    Status s = Authorize(ctx, tokens_, Role::kReader).status();
+    if (s.ok()) {
+      Result<storage::JobRecord> job = core_.jobs().Get(req->job_id());
+      if (job.ok()) ToProto(*job, resp);
+      s = job.status();
+    }
+    Done(reactor, "GetJob", start, s);
+    return reactor;
+  }
+
+  grpc::ServerWriteReactor<pb::Job>* WatchJob(grpc::CallbackServerContext* ctx,
+                                              const pb::WatchJobRequest* req) override {
+    return new WatchReactor(core_.jobs(), req->job_id(),
+                            Authorize(ctx, tokens_, Role::kReader).status());
+  }
+
+  grpc::ServerUnaryReactor* CancelJob(grpc::CallbackServerContext* ctx,
+                                      const pb::CancelJobRequest* req, pb::Job* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    Status s = Authorize(ctx, tokens_, Role::kUploader).status();
+    if (s.ok()) {
+      Result<storage::JobRecord> job = core_.jobs().Cancel(req->job_id());
+      if (job.ok()) ToProto(*job, resp);
+      s = job.status();
+    }
+    Done(reactor, "CancelJob", start, s);
+    return reactor;
+  }
+
+ private:
+  Core& core_;
+  const TokenStore& tokens_;
+};
+
+// --- MapService -------------------------------------------------------------
+
+// Streams chunks from a pool thread; one write in flight at a time.
+class PointsReactor : public grpc::ServerWriteReactor<pb::PointChunk> {
+ public:
+  PointsReactor(Core& core, WorkPool& pool, const pb::PointsInRegionRequest* req,
+                const Status& auth, const ServiceOptions& options)
+      : core_(core), req_(req), options_(options) {
+    if (!auth.ok()) {
+      End(auth);
+      return;
+    }
+    pool.Submit([this] { Produce(); });
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::lock_guard lock(mu_);
+    writing_ = false;
+    if (!ok) cancelled_ = true;
+    cv_.notify_all();
+  }
+  void OnCancel() override {
+    std::lock_guard lock(mu_);
+    cancelled_ = true;
+    cv_.notify_all();
+  }
+  void OnDone() override { delete this; }
+
+ private:
+  void Produce() {
+    Result<Region> region = RegionFromProto(req_->region());
+    if (!region.ok()) return End(region.status());
+    Result<PointsQuery> q = core_.PreparePointsQuery(req_->session_id(), *region, req_->max_points());
+    if (!q.ok()) return End(q.status());
+    uint32_t chunk = req_->chunk_points() ? req_->chunk_points() : options_.default_chunk_points;
+    chunk = std::min(chunk, options_.max_chunk_points);
+    const std::vector<std::string> attributes = q->grid->attributes();
+    uint64_t sent = 0;
+    bool first = true;
+    auto send = [&](const PointCloud& c) -> bool {
+      std::unique_lock lock(mu_);
+      cv_.wait(lock, [&] { return !writing_ || cancelled_; });
+      if (cancelled_) return false;
+      message_.Clear();
+      if (first) {
+        for (const auto& a : attributes) message_.add_attributes(a);
+        message_.set_total_points(q->total_points);
+        first = false;
+      }
+      auto* xyz = message_.mutable_xyz_m();
+      xyz->Reserve(static_cast<int>(3 * c.size()));
+      for (const auto& p : c.xyz_m) xyz->Add(p.x()), xyz->Add(p.y()), xyz->Add(p.z());
+      for (float v : c.intensity) message_.add_intensity(v);
+      sent += c.size();
+      if (sent >= q->send_points) {
+        message_.set_last(true);
+        message_.set_truncated(q->truncated);
+      }
+      writing_ = true;
+      lock.unlock();
+      StartWrite(&message_);
+      return true;
+    };
+    if (q->send_points == 0) {
+      send(PointCloud{});
+    } else {
+      q->grid->VisitRegion(*region, chunk, q->send_points, send);
+    }
+    std::unique_lock lock(mu_);
+    cv_.wait(lock, [&] { return !writing_ || cancelled_; });
+    const bool cancelled = cancelled_;
+    lock.unlock();
+    End(cancelled ? Cancelled("client cancelled or deadline passed") : Status::Ok(), sent);
+  }
+
+  void End(const Status& s, uint64_t points = 0) {
+    Log(s.ok() ? LogLevel::kInfo : LogLevel::kWarn, "rpc",
+        {{"method", "PointsInRegion"},
+         {"session", req_->session_id()},
+         {"points", std::to_string(points)},
+         {"code", StatusCodeName(s.code())},
+         {"error", s.message()}});
+    Finish(ToGrpcStatus(s));
+  }
+
+  Core& core_;
+  const pb::PointsInRegionRequest* req_;
+  ServiceOptions options_;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  pb::PointChunk message_;
+  bool writing_ = false;
+  bool cancelled_ = false;
+};
+
+class MapServiceImpl final : public pb::MapService::CallbackService {
+ public:
+  MapServiceImpl(Core& core, const TokenStore& tokens, WorkPool& pool, const ServiceOptions& o)
+      : core_(core), tokens_(tokens), pool_(pool), options_(o) {}
+
+  grpc::ServerWriteReactor<pb::PointChunk>* PointsInRegion(
+      grpc::CallbackServerContext* ctx, const pb::PointsInRegionRequest* req) override {
+    return new PointsReactor(core_, pool_, req, Authorize(ctx, tokens_, Role::kReader).status(),
+                             options_);
+  }
+
+ private:
+  Core& core_;
+  const TokenStore& tokens_;
+  WorkPool& pool_;
+  ServiceOptions options_;
+};
+
+}  // namespace
+
+std::vector<std::unique_ptr<grpc::Service>> MakeServices(Core& core, const TokenStore& tokens,
+                                                         WorkPool& pool,
+                                                         const ServiceOptions& options) {
+  std::vector<std::unique_ptr<grpc::Service>> out;
+  out.push_back(std::make_unique<SessionServiceImpl>(core, tokens, pool));
+  out.push_back(std::make_unique<JobServiceImpl>(core, tokens));
+  out.push_back(std::make_unique<MapServiceImpl>(core, tokens, pool, options));
+  return out;
+}
+
+}  // namespace hazmap::server

@@ -1,0 +1,569 @@
+#include "storage/catalog.h"
+
+#include <chrono>
+#include <cstdio>
+#include <ctime>
+#include <sstream>
+
+#include "storage/sqlite.h"
+
+namespace hazmap::storage {
+namespace {
+
+using sqlite::Statement;
+
+// Migration k takes the schema from version k to k+1. Append only.
+const char* const kMigrations[] = {
+    R"sql(
+CREATE TABLE ships (
+  id INTEGER PRIMARY KEY,
+  name TEXT NOT NULL UNIQUE
+);
+CREATE TABLE uploads (
+  id TEXT PRIMARY KEY,
+  manifest_sha256 TEXT NOT NULL,
+  state TEXT NOT NULL CHECK (state IN ('open', 'committed', 'failed')),
+  error TEXT NOT NULL DEFAULT '',
+  created_at TEXT NOT NULL,
+  updated_at TEXT NOT NULL
+);
+CREATE UNIQUE INDEX uploads_open_manifest ON uploads (manifest_sha256) WHERE state = 'open';
+CREATE TABLE upload_files (
+  upload_id TEXT NOT NULL REFERENCES uploads (id) ON DELETE CASCADE,
+  path TEXT NOT NULL,
+  size_bytes INTEGER NOT NULL CHECK (size_bytes >= 0),
+  sha256 TEXT NOT NULL,
+  complete INTEGER NOT NULL DEFAULT 0,
+  PRIMARY KEY (upload_id, path)
+);
+CREATE TABLE sessions (
+  id TEXT PRIMARY KEY,
+  ship_id INTEGER NOT NULL REFERENCES ships (id),
+  name TEXT NOT NULL,
+  rig TEXT NOT NULL DEFAULT '',
+  started TEXT NOT NULL DEFAULT '',
+  state TEXT NOT NULL CHECK (state IN ('processing', 'ready', 'failed')),
+  frame_count INTEGER NOT NULL,
+  raw_bytes INTEGER NOT NULL,
+  created_at TEXT NOT NULL,
+  upload_id TEXT REFERENCES uploads (id) ON DELETE SET NULL
+);
+CREATE TABLE frames (
+  session_id TEXT NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+  idx INTEGER NOT NULL,
+  path TEXT NOT NULL,
+  stamp_s REAL NOT NULL,
+  PRIMARY KEY (session_id, idx)
+);
+CREATE TABLE poses (
+  session_id TEXT NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+  source TEXT NOT NULL,  -- 'input' as uploaded; later stages add their own
+  idx INTEGER NOT NULL,
+  stamp_s REAL NOT NULL,
+  x REAL NOT NULL, y REAL NOT NULL, z REAL NOT NULL,
+  qx REAL NOT NULL, qy REAL NOT NULL, qz REAL NOT NULL, qw REAL NOT NULL,
+  PRIMARY KEY (session_id, source, idx)
+);
+CREATE TABLE jobs (
+  id TEXT PRIMARY KEY,
+  session_id TEXT NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+  kind TEXT NOT NULL,
+  state TEXT NOT NULL CHECK (state IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')),
+  stage TEXT NOT NULL DEFAULT '',
+  fraction REAL NOT NULL DEFAULT 0,
+  message TEXT NOT NULL DEFAULT '',
+  error TEXT NOT NULL DEFAULT '',
+  attempts INTEGER NOT NULL DEFAULT 0,
+  options_json TEXT NOT NULL DEFAULT '{}',
+  created_at TEXT NOT NULL,
+  updated_at TEXT NOT NULL
+);
+CREATE INDEX jobs_state ON jobs (state, created_at);
+CREATE INDEX jobs_session ON jobs (session_id, created_at);
+CREATE TABLE maps (
+  session_id TEXT PRIMARY KEY REFERENCES sessions (id) ON DELETE CASCADE,
+  point_count INTEGER NOT NULL,
+  voxel_size_m REAL NOT NULL,
+  min_x REAL NOT NULL, min_y REAL NOT NULL, min_z REAL NOT NULL,
+  max_x REAL NOT NULL, max_y REAL NOT NULL, max_z REAL NOT NULL,
+  attributes TEXT NOT NULL,  -- comma separated
+  file TEXT NOT NULL,
+  created_at TEXT NOT NULL
+);
+)sql",
+};
+static_assert(std::size(kMigrations) == Catalog::kSchemaVersion);
+
+#define HAZMAP_ASSIGN_STMT(var, expr)         \
+  auto var##_result = (expr);                 \
+  if (!var##_result.ok()) return var##_result.status(); \
+  Statement& var = *var##_result
+
+JobRecord ReadJob(const Statement& s) {
+  JobRecord j;
+  j.id = s.Text(0);
+  j.session_id = s.Text(1);
+  j.kind = s.Text(2);
+  j.state = s.Text(3);
+  j.stage = s.Text(4);
+  j.fraction = s.Double(5);
+  j.message = s.Text(6);
+  j.error = s.Text(7);
+  j.attempts = static_cast<uint32_t>(s.Int(8));
+  j.options_json = s.Text(9);
+  j.created_at = s.Text(10);
+  j.updated_at = s.Text(11);
+  return j;
+}
+constexpr const char* kJobColumns =
+    "id, session_id, kind, state, stage, fraction, message, error, attempts, options_json, "
+    "created_at, updated_at";
+
+SessionRecord ReadSession(const Statement& s) {
+  SessionRecord r;
+  r.id = s.Text(0);
+  r.ship = s.Text(1);
+  r.name = s.Text(2);
+  r.rig = s.Text(3);
+  r.started = s.Text(4);
+  r.state = s.Text(5);
+  r.frame_count = static_cast<uint32_t>(s.Int(6));
+  r.raw_bytes = static_cast<uint64_t>(s.Int(7));
+  r.created_at = s.Text(8);
+  r.upload_id = s.Text(9);
+  return r;
+}
+constexpr const char* kSessionSelect =
+    "SELECT s.id, sh.name, s.name, s.rig, s.started, s.state, s.frame_count, s.raw_bytes, "
+    "s.created_at, COALESCE(s.upload_id, '') FROM sessions s JOIN ships sh ON sh.id = s.ship_id ";
+
+}  // namespace
+
+bool IsTerminalJobState(const std::string& state) {
+  return state == "succeeded" || state == "failed" || state == "cancelled";
+}
+
+std::string NowIso8601() {
+  const auto now = std::chrono::system_clock::now();
+  const std::time_t t = std::chrono::system_clock::to_time_t(now);
+  const auto ms =
+      std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000;
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900,
+                tm.tm_mon + 1, tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(ms));
+  return buf;
+}
+
+Catalog::Catalog(std::unique_ptr<sqlite::Database> db) : db_(std::move(db)) {}
+Catalog::~Catalog() = default;
+
+Result<std::unique_ptr<Catalog>> Catalog::Open(const std::string& path) {
+  Result<sqlite::Database> db = sqlite::Database::Open(path);
+  if (!db.ok()) return db.status();
+  std::unique_ptr<Catalog> catalog(
+      new Catalog(std::make_unique<sqlite::Database>(std::move(db).value())));
+  HAZMAP_RETURN_IF_ERROR(catalog->Migrate());
+  return catalog;
+}
+
+Status Catalog::Migrate() {
+  std::lock_guard lock(mu_);
+  HAZMAP_RETURN_IF_ERROR(db_->Exec("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)"));
+  Result<std::string> v = db_->QueryText("SELECT version FROM schema_version");
+  int version = 0;
+  if (v.ok()) {
+    version = std::stoi(*v);
+  } else if (v.status().code() == StatusCode::kNotFound) {
+    HAZMAP_RETURN_IF_ERROR(db_->Exec("INSERT INTO schema_version (version) VALUES (0)"));
+  } else {
+    return v.status();
+  }
+  if (version > kSchemaVersion) {
+    return FailedPrecondition("catalog schema version " + std::to_string(version) +
+                              " is newer than this hazmapd supports (" +
+                              std::to_string(kSchemaVersion) + "); upgrade hazmapd");
+  }
+  for (int k = version; k < kSchemaVersion; ++k) {
+    sqlite::Transaction tx(*db_);
+    HAZMAP_RETURN_IF_ERROR(tx.begin_status());
+    HAZMAP_RETURN_IF_ERROR(db_->Exec(kMigrations[k]));
+    HAZMAP_RETURN_IF_ERROR(
+        db_->Exec("UPDATE schema_version SET version = " + std::to_string(k + 1)));
+    HAZMAP_RETURN_IF_ERROR(tx.Commit());
+  }
+  return Status::Ok();
+}
+
+Result<int> Catalog::SchemaVersion() {
+  std::lock_guard lock(mu_);
+  Result<std::string> v = db_->QueryText("SELECT version FROM schema_version");
+  if (!v.ok()) return v.status();
+  return std::stoi(*v);
+}
+
+Result<std::string> Catalog::IntegrityCheck() {
+  std::lock_guard lock(mu_);
+  return db_->QueryText("PRAGMA integrity_check");
+}
+
+Status Catalog::CreateUpload(const UploadRecord& upload) {
+  std::lock_guard lock(mu_);
+  sqlite::Transaction tx(*db_);
+  HAZMAP_RETURN_IF_ERROR(tx.begin_status());
+  const std::string now = NowIso8601();
+  {
+    HAZMAP_ASSIGN_STMT(s, db_->Prepare("INSERT INTO uploads (id, manifest_sha256, state, "
+                                       "created_at, updated_at) VALUES (?, ?, 'open', ?, ?)"));
+    HAZMAP_RETURN_IF_ERROR(
+        s.Bind(1, upload.id).Bind(2, upload.manifest_sha256).Bind(3, now).Bind(4, now).Run());
+  }
+  HAZMAP_ASSIGN_STMT(f, db_->Prepare("INSERT INTO upload_files (upload_id, path, size_bytes, "
+                                     "sha256, complete) VALUES (?, ?, ?, ?, 0)"));
+  for (const UploadFileRecord& file : upload.files) {
+    f.Reset();
+    HAZMAP_RETURN_IF_ERROR(f.Bind(1, upload.id)
+                               .Bind(2, file.path)
+                               .Bind(3, static_cast<int64_t>(file.size_bytes))
+                               .Bind(4, file.sha256)
+                               .Run());
+  }
+  return tx.Commit();
+}
+
+Result<UploadRecord> Catalog::GetUpload(const std::string& id) {
+  std::lock_guard lock(mu_);
+  UploadRecord u;
+  {
+    HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT id, manifest_sha256, state, error, created_at FROM "
+                                       "uploads WHERE id = ?"));
+    s.Bind(1, id);
+    Result<bool> row = s.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) return NotFound("no upload with id '" + id + "'");
+    u.id = s.Text(0);
+    u.manifest_sha256 = s.Text(1);
+    u.state = s.Text(2);
+    u.error = s.Text(3);
+    u.created_at = s.Text(4);
+  }
+  HAZMAP_ASSIGN_STMT(f, db_->Prepare("SELECT path, size_bytes, sha256, complete FROM upload_files "
+                                     "WHERE upload_id = ? ORDER BY path"));
+  f.Bind(1, id);
+  while (true) {
+    Result<bool> row = f.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) break;
+    u.files.push_back({f.Text(0), static_cast<uint64_t>(f.Int(1)), f.Text(2), f.Int(3) != 0});
+  }
+  return u;
+}
+
+Result<std::optional<UploadRecord>> Catalog::FindOpenUpload(const std::string& manifest_sha256) {
+  std::string id;
+  {
+    std::lock_guard lock(mu_);
+    HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT id FROM uploads WHERE manifest_sha256 = ? AND "
+                                       "state = 'open'"));
+    s.Bind(1, manifest_sha256);
+    Result<bool> row = s.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) return std::optional<UploadRecord>();
+    id = s.Text(0);
+  }
+  Result<UploadRecord> u = GetUpload(id);
+  if (!u.ok()) return u.status();
+  return std::optional<UploadRecord>(std::move(u).value());
+}
+
+Status Catalog::SetUploadFileComplete(const std::string& id, const std::string& path,
+                                      bool complete) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("UPDATE upload_files SET complete = ? WHERE upload_id = ? AND "
+                                     "path = ?"));
+  return s.Bind(1, int64_t{complete}).Bind(2, id).Bind(3, path).Run();
+}
+
+Status Catalog::FailUpload(const std::string& id, const std::string& error) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("UPDATE uploads SET state = 'failed', error = ?, updated_at = "
+                                     "? WHERE id = ?"));
+  return s.Bind(1, error).Bind(2, NowIso8601()).Bind(3, id).Run();
+}
+
+Result<std::vector<UploadRecord>> Catalog::ListUploads(const std::string& state) {
+  std::vector<std::string> ids;
+  {
+    std::lock_guard lock(mu_);
+    HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT id FROM uploads WHERE state = ? ORDER BY created_at"));
+    s.Bind(1, state);
+    while (true) {
+      Result<bool> row = s.Step();
+      if (!row.ok()) return row.status();
+      if (!*row) break;
+      ids.push_back(s.Text(0));
+    }
+  }
+  std::vector<UploadRecord> out;
+  for (const std::string& id : ids) {
+    Result<UploadRecord> u = GetUpload(id);
+    if (!u.ok()) return u.status();
+    out.push_back(std::move(u).value());
+  }
+  return out;
+}
+
+Status Catalog::CommitSession(const SessionRecord& session, const std::vector<FrameRecord>& frames,
+                              const JobRecord& job) {
+  std::lock_guard lock(mu_);
+  sqlite::Transaction tx(*db_);
+  HAZMAP_RETURN_IF_ERROR(tx.begin_status());
+  const std::string now = NowIso8601();
+  {
+    HAZMAP_ASSIGN_STMT(s, db_->Prepare("INSERT OR IGNORE INTO ships (name) VALUES (?)"));
+    HAZMAP_RETURN_IF_ERROR(s.Bind(1, session.ship).Run());
+  }
+  {
+    HAZMAP_ASSIGN_STMT(
+        s, db_->Prepare("INSERT INTO sessions (id, ship_id, name, rig, started, state, frame_count, "
+                        "raw_bytes, created_at, upload_id) VALUES (?, (SELECT id FROM ships WHERE "
+                        "name = ?), ?, ?, ?, ?, ?, ?, ?, ?)"));
+    HAZMAP_RETURN_IF_ERROR(s.Bind(1, session.id)
+                               .Bind(2, session.ship)
+                               .Bind(3, session.name)
+                               .Bind(4, session.rig)
+                               .Bind(5, session.started)
+                               .Bind(6, session.state)
+                               .Bind(7, int64_t{session.frame_count})
+                               .Bind(8, static_cast<int64_t>(session.raw_bytes))
+                               .Bind(9, now)
+                               .BindOptional(10, session.upload_id.empty()
+                                                     ? std::optional<std::string>()
+                                                     : std::optional<std::string>(session.upload_id))
+                               .Run());
+  }
+  {
+    HAZMAP_ASSIGN_STMT(f, db_->Prepare("INSERT INTO frames (session_id, idx, path, stamp_s) "
+                                       "VALUES (?, ?, ?, ?)"));
+    HAZMAP_ASSIGN_STMT(p, db_->Prepare("INSERT INTO poses (session_id, source, idx, stamp_s, x, y, "
+                                       "z, qx, qy, qz, qw) VALUES (?, 'input', ?, ?, ?, ?, ?, ?, "
+                                       "?, ?, ?)"));
+    for (const FrameRecord& fr : frames) {
+      f.Reset();
+      HAZMAP_RETURN_IF_ERROR(f.Bind(1, session.id)
+                                 .Bind(2, int64_t{fr.index})
+                                 .Bind(3, fr.path)
+                                 .Bind(4, fr.pose.stamp_s)
+                                 .Run());
+      const Eigen::Vector3d t = fr.pose.T_world_lidar.translation();
+      const Eigen::Quaterniond q(fr.pose.T_world_lidar.rotation());
+      p.Reset();
+      HAZMAP_RETURN_IF_ERROR(p.Bind(1, session.id)
+                                 .Bind(2, int64_t{fr.index})
+                                 .Bind(3, fr.pose.stamp_s)
+                                 .Bind(4, t.x())
+                                 .Bind(5, t.y())
+                                 .Bind(6, t.z())
+                                 .Bind(7, q.x())
+                                 .Bind(8, q.y())
+                                 .Bind(9, q.z())
+                                 .Bind(10, q.w())
+                                 .Run());
+    }
+  }
+  {
+    HAZMAP_ASSIGN_STMT(
+        s, db_->Prepare("INSERT INTO jobs (id, session_id, kind, state, stage, message, "
+                        "options_json, created_at, updated_at) VALUES (?, ?, ?, 'queued', '', "
+                        "'queued', ?, ?, ?)"));
+    HAZMAP_RETURN_IF_ERROR(s.Bind(1, job.id)
+                               .Bind(2, session.id)
+                               .Bind(3, job.kind)
+                               .Bind(4, job.options_json)
+                               .Bind(5, now)
+                               .Bind(6, now)
+                               .Run());
+  }
+  if (!session.upload_id.empty()) {
+    HAZMAP_ASSIGN_STMT(s, db_->Prepare("UPDATE uploads SET state = 'committed', updated_at = ? "
+                                       "WHERE id = ?"));
+    HAZMAP_RETURN_IF_ERROR(s.Bind(1, now).Bind(2, session.upload_id).Run());
+  }
+  return tx.Commit();
+}
+
+Result<std::vector<SessionRecord>> Catalog::ListSessions(const std::string& ship_filter) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare(std::string(kSessionSelect) +
+                                     "WHERE (? = '' OR sh.name = ?) ORDER BY s.created_at, s.id"));
+  s.Bind(1, ship_filter).Bind(2, ship_filter);
+  std::vector<SessionRecord> out;
+  while (true) {
+    Result<bool> row = s.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) break;
+    out.push_back(ReadSession(s));
+  }
+  return out;
+}
+
+Result<SessionRecord> Catalog::GetSession(const std::string& id) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare(std::string(kSessionSelect) + "WHERE s.id = ?"));
+  s.Bind(1, id);
+  Result<bool> row = s.Step();
+  if (!row.ok()) return row.status();
+  if (!*row) return NotFound("no session with id '" + id + "'");
+  return ReadSession(s);
+}
+
+Status Catalog::SetSessionState(const std::string& id, const std::string& state) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("UPDATE sessions SET state = ? WHERE id = ?"));
+  return s.Bind(1, state).Bind(2, id).Run();
+}
+
+Status Catalog::DeleteSession(const std::string& id) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("DELETE FROM sessions WHERE id = ?"));
+  HAZMAP_RETURN_IF_ERROR(s.Bind(1, id).Run());
+  if (db_->Changes() == 0) return NotFound("no session with id '" + id + "'");
+  return Status::Ok();
+}
+
+Result<std::vector<FrameRecord>> Catalog::ListFrames(const std::string& session_id) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(
+      s, db_->Prepare("SELECT f.idx, f.path, p.stamp_s, p.x, p.y, p.z, p.qx, p.qy, p.qz, p.qw "
+                      "FROM frames f JOIN poses p ON p.session_id = f.session_id AND p.idx = f.idx "
+                      "AND p.source = 'input' WHERE f.session_id = ? ORDER BY f.idx"));
+  s.Bind(1, session_id);
+  std::vector<FrameRecord> out;
+  while (true) {
+    Result<bool> row = s.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) break;
+    FrameRecord f;
+    f.index = static_cast<uint32_t>(s.Int(0));
+    f.path = s.Text(1);
+    f.pose.stamp_s = s.Double(2);
+    f.pose.T_world_lidar = Eigen::Translation3d(s.Double(3), s.Double(4), s.Double(5)) *
+                           Eigen::Quaterniond(s.Double(9), s.Double(6), s.Double(7), s.Double(8));
+    out.push_back(std::move(f));
+  }
+  return out;
+}
+
+Result<JobRecord> Catalog::GetJob(const std::string& id) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(
+      s, db_->Prepare(std::string("SELECT ") + kJobColumns + " FROM jobs WHERE id = ?"));
+  s.Bind(1, id);
+  Result<bool> row = s.Step();
+  if (!row.ok()) return row.status();
+  if (!*row) return NotFound("no job with id '" + id + "'");
+  return ReadJob(s);
+}
+
+Result<std::optional<JobRecord>> Catalog::LatestJob(const std::string& session_id) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare(std::string("SELECT ") + kJobColumns +
+                                     " FROM jobs WHERE session_id = ? ORDER BY created_at DESC, "
+                                     "rowid DESC LIMIT 1"));
+  s.Bind(1, session_id);
+  Result<bool> row = s.Step();
+  if (!row.ok()) return row.status();
+  if (!*row) return std::optional<JobRecord>();
+  return std::optional<JobRecord>(ReadJob(s));
+}
+
+Result<std::vector<JobRecord>> Catalog::ListJobs(const std::string& state) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare(std::string("SELECT ") + kJobColumns +
+                                     " FROM jobs WHERE state = ? ORDER BY created_at, rowid"));
+  s.Bind(1, state);
+  std::vector<JobRecord> out;
+  while (true) {
+    Result<bool> row = s.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) break;
+    out.push_back(ReadJob(s));
+  }
+  return out;
+}
+
+Result<int64_t> Catalog::CountJobs(const std::string& state) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT COUNT(*) FROM jobs WHERE state = ?"));
+  s.Bind(1, state);
+  Result<bool> row = s.Step();
+  if (!row.ok()) return row.status();
+  return s.Int(0);
+}
+
+Status Catalog::UpdateJob(const JobRecord& job) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("UPDATE jobs SET state = ?, stage = ?, fraction = ?, message "
+                                     "= ?, error = ?, attempts = ?, updated_at = ? WHERE id = ?"));
+  HAZMAP_RETURN_IF_ERROR(s.Bind(1, job.state)
+                             .Bind(2, job.stage)
+                             .Bind(3, job.fraction)
+                             .Bind(4, job.message)
+                             .Bind(5, job.error)
+                             .Bind(6, int64_t{job.attempts})
+                             .Bind(7, NowIso8601())
+                             .Bind(8, job.id)
+                             .Run());
+  if (db_->Changes() == 0) return NotFound("no job with id '" + job.id + "'");
+  return Status::Ok();
+}
+
+Status Catalog::PutMap(const MapRecord& m) {
+  std::lock_guard lock(mu_);
+  std::string attributes;
+  for (const std::string& a : m.attributes) attributes += (attributes.empty() ? "" : ",") + a;
+  HAZMAP_ASSIGN_STMT(
+      s, db_->Prepare("INSERT OR REPLACE INTO maps (session_id, point_count, voxel_size_m, min_x, "
+                      "min_y, min_z, max_x, max_y, max_z, attributes, file, created_at) VALUES "
+                      "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"));
+  return s.Bind(1, m.session_id)
+      .Bind(2, static_cast<int64_t>(m.point_count))
+      .Bind(3, m.voxel_size_m)
+      .Bind(4, m.bounds_min_m.x())
+      .Bind(5, m.bounds_min_m.y())
+      .Bind(6, m.bounds_min_m.z())
+      .Bind(7, m.bounds_max_m.x())
+      .Bind(8, m.bounds_max_m.y())
+      .Bind(9, m.bounds_max_m.z())
+      .Bind(10, attributes)
+      .Bind(11, m.file)
+      .Bind(12, NowIso8601())
+      .Run();
+}
+
+Result<std::optional<MapRecord>> Catalog::GetMap(const std::string& session_id) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT point_count, voxel_size_m, min_x, min_y, min_z, "
+                                     "max_x, max_y, max_z, attributes, file, created_at FROM maps "
+                                     "WHERE session_id = ?"));
+  s.Bind(1, session_id);
+  Result<bool> row = s.Step();
+  if (!row.ok()) return row.status();
+  if (!*row) return std::optional<MapRecord>();
+  MapRecord m;
+  m.session_id = session_id;
+  m.point_count = static_cast<uint64_t>(s.Int(0));
+  m.voxel_size_m = s.Double(1);
+  m.bounds_min_m = {s.Double(2), s.Double(3), s.Double(4)};
+  m.bounds_max_m = {s.Double(5), s.Double(6), s.Double(7)};
+  std::stringstream attrs(s.Text(8));
+  for (std::string a; std::getline(attrs, a, ',');) {
+    if (!a.empty()) m.attributes.push_back(a);
+  }
+  m.file = s.Text(9);
+  m.created_at = s.Text(10);
+  return std::optional<MapRecord>(std::move(m));
+}
+
+}  // namespace hazmap::storage

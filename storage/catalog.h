@@ -1,0 +1,139 @@
+// The SQLite catalog: ships, sessions, uploads and their files, jobs, frames,
+// poses and maps. One connection, serialised by a mutex; every multi-row change
+// is one transaction. The schema is versioned and migrated on Open.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "processing/status.h"
+#include "processing/types.h"
+
+namespace hazmap::sqlite {
+class Database;
+}
+
+namespace hazmap::storage {
+
+struct UploadFileRecord {
+  std::string path;
+  uint64_t size_bytes = 0;
+  std::string sha256;
+  bool complete = false;
+};
+
+struct UploadRecord {
+  std::string id;
+  std::string manifest_sha256;
+  std::string state;  // open | committed | failed
+  std::string error;
+  std::string created_at;
+  std::vector<UploadFileRecord> files;
+};
+
+struct SessionRecord {
+  std::string id;
+  std::string ship;
+  std::string name;
+  std::string rig;
+  std::string started;
+  std::string state;  // processing | ready | failed
+  uint32_t frame_count = 0;
+  uint64_t raw_bytes = 0;
+  std::string created_at;
+  std::string upload_id;
+};
+
+struct FrameRecord {
+  uint32_t index = 0;
+  std::string path;  // relative to the session's raw directory
+  StampedPose pose;  // the pose as uploaded
+};
+
+struct JobRecord {
+  std::string id;
+  std::string session_id;
+  std::string kind;   // process
+  std::string state;  // queued | running | succeeded | failed | cancelled
+  std::string stage;
+  double fraction = 0;
+  std::string message;
+  std::string error;
+  uint32_t attempts = 0;
+  std::string options_json;
+  std::string created_at;
+  std::string updated_at;
+};
+
+struct MapRecord {
+  std::string session_id;
+  uint64_t point_count = 0;
+  double voxel_size_m = 0;
+  Eigen::Vector3d bounds_min_m = Eigen::Vector3d::Zero();
+  Eigen::Vector3d bounds_max_m = Eigen::Vector3d::Zero();
+  std::vector<std::string> attributes;
+  std::string file;  // relative to the session directory
+  std::string created_at;
+};
+
+bool IsTerminalJobState(const std::string& state);
+
+class Catalog {
+ public:
+  // Opens or creates the catalog (":memory:" for tests) and migrates it to
+  // kSchemaVersion. Fails on a catalog newer than this build.
+  static Result<std::unique_ptr<Catalog>> Open(const std::string& path);
+  static constexpr int kSchemaVersion = 1;
+  ~Catalog();
+
+  Result<int> SchemaVersion();
+  // PRAGMA integrity_check's answer ("ok" when healthy).
+  Result<std::string> IntegrityCheck();
+
+  // Uploads.
+  Status CreateUpload(const UploadRecord& upload);
+  Result<std::optional<UploadRecord>> FindOpenUpload(const std::string& manifest_sha256);
+  Result<UploadRecord> GetUpload(const std::string& id);
+  Status SetUploadFileComplete(const std::string& id, const std::string& path, bool complete);
+  Status FailUpload(const std::string& id, const std::string& error);
+  Result<std::vector<UploadRecord>> ListUploads(const std::string& state);
+
+  // Registers a committed session with its frames and first job, and marks its
+  // upload committed, in one transaction.
+  Status CommitSession(const SessionRecord& session, const std::vector<FrameRecord>& frames,
+                       const JobRecord& job);
+  Result<std::vector<SessionRecord>> ListSessions(const std::string& ship_filter);
+  Result<SessionRecord> GetSession(const std::string& id);
+  Status SetSessionState(const std::string& id, const std::string& state);
+  // Deletes the session and everything that references it.
+  Status DeleteSession(const std::string& id);
+  Result<std::vector<FrameRecord>> ListFrames(const std::string& session_id);
+
+  // Jobs.
+  Result<JobRecord> GetJob(const std::string& id);
+  Result<std::optional<JobRecord>> LatestJob(const std::string& session_id);
+  Result<std::vector<JobRecord>> ListJobs(const std::string& state);
+  Result<int64_t> CountJobs(const std::string& state);
+  // Writes state, stage, fraction, message, error and attempts of `job`.
+  Status UpdateJob(const JobRecord& job);
+
+  // Maps.
+  Status PutMap(const MapRecord& map);
+  Result<std::optional<MapRecord>> GetMap(const std::string& session_id);
+
+ private:
+  explicit Catalog(std::unique_ptr<sqlite::Database> db);
+  Status Migrate();
+
+  std::mutex mu_;
+  std::unique_ptr<sqlite::Database> db_;
+};
+
+// Current UTC time, ISO-8601 with milliseconds.
+std::string NowIso8601();
+
+}  // namespace hazmap::storage
