@@ -1,1 +1,11 @@
+# The client library (gRPC) and the `hazmap` CLI.
+add_library(hazmap_client STATIC lib/client.cpp lib/ply.cpp)
+add_library(hazmap::client ALIAS hazmap_client)
+target_link_libraries(hazmap_client PUBLIC hazmap::proto hazmap::processing hazmap::storage
+                                     PRIVATE hazmap::ingest)
+hazmap_target_warnings(hazmap_client)
 
+add_executable(hazmap cli/main.cpp)
+target_link_libraries(hazmap PRIVATE hazmap::client hazmap::ingest CLI11::CLI11
+                                     nlohmann_json::nlohmann_json)
+hazmap_target_warnings(hazmap)

@@ -3,7 +3,8 @@ set(HAZMAP_PROTOS
     ${CMAKE_CURRENT_SOURCE_DIR}/hazmap/v1/common.proto
     ${CMAKE_CURRENT_SOURCE_DIR}/hazmap/v1/session.proto
     ${CMAKE_CURRENT_SOURCE_DIR}/hazmap/v1/job.proto
-    ${CMAKE_CURRENT_SOURCE_DIR}/hazmap/v1/map.proto)
+    ${CMAKE_CURRENT_SOURCE_DIR}/hazmap/v1/map.proto
+    ${CMAKE_CURRENT_SOURCE_DIR}/grpc/health/v1/health.proto)
 set(HAZMAP_PROTOS ${HAZMAP_PROTOS} PARENT_SCOPE)
 
 set(gen_dir ${CMAKE_CURRENT_BINARY_DIR}/gen)
@@ -12,7 +13,9 @@ get_target_property(grpc_cpp_plugin gRPC::grpc_cpp_plugin LOCATION)
 set(gen_srcs)
 foreach(proto ${HAZMAP_PROTOS})
   get_filename_component(stem ${proto} NAME_WE)
-  set(out ${gen_dir}/hazmap/v1/${stem})
+  get_filename_component(dir ${proto} DIRECTORY)
+  file(RELATIVE_PATH rel_dir ${CMAKE_CURRENT_SOURCE_DIR} ${dir})
+  set(out ${gen_dir}/${rel_dir}/${stem})
   add_custom_command(
     OUTPUT ${out}.pb.cc ${out}.pb.h ${out}.grpc.pb.cc ${out}.grpc.pb.h
     COMMAND protobuf::protoc
@@ -40,7 +43,9 @@ if(GRPC_PYTHON_PLUGIN)
   set(py_outs)
   foreach(proto ${HAZMAP_PROTOS})
     get_filename_component(stem ${proto} NAME_WE)
-    list(APPEND py_outs ${py_dir}/hazmap/v1/${stem}_pb2.py ${py_dir}/hazmap/v1/${stem}_pb2_grpc.py)
+    get_filename_component(dir ${proto} DIRECTORY)
+    file(RELATIVE_PATH rel_dir ${CMAKE_CURRENT_SOURCE_DIR} ${dir})
+    list(APPEND py_outs ${py_dir}/${rel_dir}/${stem}_pb2.py ${py_dir}/${rel_dir}/${stem}_pb2_grpc.py)
   endforeach()
   add_custom_command(
     OUTPUT ${py_outs}

@@ -15,6 +15,10 @@ Status Errno(std::string what, const fs::path& path) {
   return Internal(what + " " + path.string() + ": " + std::strerror(errno));
 }
 
+fs::path ParentOf(const fs::path& path) {
+  return path.has_parent_path() ? path.parent_path() : fs::path(".");
+}
+
 fs::path TempSibling(const fs::path& path) {
   thread_local std::mt19937_64 rng{std::random_device{}()};
   return path.parent_path() / ("." + path.filename().string() + ".tmp-" + std::to_string(rng()));
@@ -33,8 +37,8 @@ Status FsyncPath(const fs::path& path) {
 
 Status RenameDurable(const fs::path& from, const fs::path& to) {
   if (::rename(from.c_str(), to.c_str()) != 0) return Errno("rename to " + to.string(), from);
-  HAZMAP_RETURN_IF_ERROR(FsyncPath(to.parent_path()));
-  if (from.parent_path() != to.parent_path()) HAZMAP_RETURN_IF_ERROR(FsyncPath(from.parent_path()));
+  HAZMAP_RETURN_IF_ERROR(FsyncPath(ParentOf(to)));
+  if (ParentOf(from) != ParentOf(to)) HAZMAP_RETURN_IF_ERROR(FsyncPath(ParentOf(from)));
   return Status::Ok();
 }
 

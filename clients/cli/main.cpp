@@ -1,0 +1,323 @@
+// hazmap: the command-line client. Server commands speak gRPC through the
+// client library; offline commands (import, sample, validate) call the libraries.
+#include <google/protobuf/util/json_util.h>
+
+#include <CLI/CLI.hpp>
+#include <cstdlib>
+#include <iostream>
+#include <nlohmann/json.hpp>
+
+#include "clients/lib/client.h"
+#include "clients/lib/ply.h"
+#include "clients/lib/progress.h"
+#include "ingest/importers.h"
+#include "ingest/session.h"
+
+namespace {
+
+using namespace hazmap;
+namespace pb = hazmap::v1;
+
+bool g_json = false;
+
+std::string Json(const google::protobuf::Message& m) {
+  std::string out;
+  google::protobuf::util::JsonPrintOptions o;
+  o.always_print_primitive_fields = true;
+  o.preserve_proto_field_names = true;
+  (void)google::protobuf::util::MessageToJsonString(m, &out, o);
+  return out;
+}
+
+int Fail(const Status& s) {
+  if (g_json) {
+    std::cout << nlohmann::json{{"error", {{"code", StatusCodeName(s.code())}, {"message", s.message()}}}}
+                     .dump()
+              << "\n";
+  } else {
+    std::cerr << "hazmap: " << StatusCodeName(s.code()) << ": " << s.message() << "\n";
+    if (s.code() == StatusCode::kUnavailable) {
+      std::cerr << "  is hazmapd running? set --server or HAZMAP_SERVER (HOST:PORT)\n";
+    } else if (s.code() == StatusCode::kUnauthenticated) {
+      std::cerr << "  pass --token or set HAZMAP_TOKEN\n";
+    }
+  }
+  return 1;
+}
+
+std::string Env(const char* name, const std::string& fallback) {
+  const char* v = std::getenv(name);
+  return v && *v ? v : fallback;
+}
+
+std::string Bytes(uint64_t n) {
+  char buf[32];
+  if (n >= (1u << 30)) std::snprintf(buf, sizeof buf, "%.2f GiB", n / double(1u << 30));
+  else if (n >= (1u << 20)) std::snprintf(buf, sizeof buf, "%.1f MiB", n / double(1u << 20));
+  else std::snprintf(buf, sizeof buf, "%.1f KiB", n / 1024.0);
+  return buf;
+}
+
+void PrintJob(const pb::Job& j) {
+  std::cout << "job " << j.job_id() << "  session " << j.session_id() << "  " << j.state() << "  "
+            << j.stage() << " " << static_cast<int>(j.fraction() * 100) << "%  " << j.message()
+            << (j.error().empty() ? "" : "  error: " + j.error()) << "\n";
+}
+
+void PrintSession(const pb::Session& s) {
+  std::cout << s.session_id() << "  ship=" << s.ship() << "  name=" << s.name()
+            << "  state=" << s.state() << "  frames=" << s.frame_count()
+            << "  raw=" << Bytes(s.raw_bytes());
+  if (s.map().available()) {
+    const auto& m = s.map();
+    std::cout << "\n    map: " << m.point_count() << " points at " << m.voxel_size_m()
+              << " m, bounds [" << m.bounds_min_m().x() << ", " << m.bounds_min_m().y() << ", "
+              << m.bounds_min_m().z() << "] .. [" << m.bounds_max_m().x() << ", "
+              << m.bounds_max_m().y() << ", " << m.bounds_max_m().z() << "] m";
+    if (m.attributes_size() > 0) {
+      std::cout << ", attributes:";
+      for (const auto& a : m.attributes()) std::cout << " " << a;
+    }
+  }
+  std::cout << "\n";
+}
+
+Result<pb::Job> Watch(client::Client& c, const std::string& job_id) {
+  client::ProgressBar bar("process");
+  auto job = c.WatchJob(job_id, [&](const pb::Job& j) {
+    if (!g_json) bar.Update(j.fraction(), j.stage() + ": " + j.message());
+  });
+  bar.Done();
+  return job;
+}
+
+int Finished(const Result<pb::Job>& job) {
+  if (!job.ok()) return Fail(job.status());
+  if (g_json) {
+    std::cout << Json(*job) << "\n";
+  } else {
+    PrintJob(*job);
+  }
+  return job->state() == "succeeded" ? 0 : 1;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"hazmap - client of the hazmap spatial hazard database"};
+  app.require_subcommand(1);
+  app.fallthrough();  // global flags (--json, --server) may follow the subcommand
+  client::ClientOptions copt;
+  copt.server = Env("HAZMAP_SERVER", copt.server);
+  copt.token = Env("HAZMAP_TOKEN", "");
+  app.add_option("--server", copt.server, "HOST:PORT of hazmapd (env HAZMAP_SERVER)")
+      ->capture_default_str();
+  app.add_option("--token", copt.token, "bearer token (env HAZMAP_TOKEN)");
+  app.add_option("--tls-ca", copt.tls_ca, "PEM CA certificate: use TLS");
+  app.add_flag("--json", g_json, "machine-readable output");
+
+  auto* health = app.add_subcommand("health", "is the server serving?");
+
+  std::string upload_dir;
+  bool wait = false;
+  auto* upload = app.add_subcommand("upload", "upload a session directory (resumes)");
+  upload->add_option("DIR", upload_dir, "session directory")->required();
+  upload->add_flag("--wait", wait, "follow the processing job to its end");
+
+  std::string job_id;
+  auto* jobs = app.add_subcommand("jobs", "processing jobs");
+  jobs->require_subcommand(1);
+  jobs->fallthrough();
+  auto* jobs_watch = jobs->add_subcommand("watch", "follow a job with a progress bar");
+  jobs_watch->add_option("JOB", job_id)->required();
+  auto* jobs_show = jobs->add_subcommand("show", "one job");
+  jobs_show->add_option("JOB", job_id)->required();
+  auto* jobs_cancel = jobs->add_subcommand("cancel", "cancel a job");
+  jobs_cancel->add_option("JOB", job_id)->required();
+
+  std::string session_id, ship;
+  auto* sessions = app.add_subcommand("sessions", "stored sessions");
+  sessions->require_subcommand(1);
+  sessions->fallthrough();
+  auto* s_list = sessions->add_subcommand("list", "all sessions");
+  s_list->add_option("--ship", ship, "only this ship");
+  auto* s_show = sessions->add_subcommand("show", "one session and its map");
+  s_show->add_option("SESSION", session_id)->required();
+  auto* s_delete = sessions->add_subcommand("delete", "delete a session and its map (admin)");
+  s_delete->add_option("SESSION", session_id)->required();
+
+  std::vector<double> box;
+  std::string out_path;
+  uint64_t max_points = 0;
+  auto* query = app.add_subcommand("query", "spatial queries");
+  query->require_subcommand(1);
+  query->fallthrough();
+  auto* q_points = query->add_subcommand("points", "map points in a box, to a binary PLY");
+  q_points->add_option("--session", session_id)->required();
+  q_points->add_option("--box", box, "x0 y0 z0 x1 y1 z1 (world frame, m)")->expected(6)->required();
+  q_points->add_option("--out", out_path, "output .ply")->required();
+  q_points->add_option("--max-points", max_points, "cut the reply after N points (0 = server limit)");
+
+  std::string src, out_dir;
+  auto* import = app.add_subcommand("import", "convert a recording into a session directory");
+  import->require_subcommand(1);
+  import->fallthrough();
+  auto* i_balm = import->add_subcommand("balm", "BALM benchmark_realworld (fullN.pcd + alidarPose.csv)");
+  i_balm->add_option("SRC", src)->required();
+  i_balm->add_option("--out", out_dir)->required();
+
+  ingest::SampleSessionOptions sample_opt;
+  auto* sample = app.add_subcommand("sample", "write the hand-made sample session");
+  sample->add_option("--out", out_dir)->required();
+  sample->add_option("--seed", sample_opt.seed)->capture_default_str();
+  sample->add_option("--frames", sample_opt.frames)->capture_default_str();
+
+  auto* validate = app.add_subcommand("validate", "check a session directory offline");
+  validate->add_option("DIR", src)->required();
+
+  CLI11_PARSE(app, argc, argv);
+
+  if (*import || *sample) {
+    client::ProgressBar bar("import");
+    Interrupter intr;
+    intr.on_progress = [&](double f, std::string_view m) { bar.Update(f, std::string(m)); };
+    Status s = *sample ? ingest::WriteSampleSession(out_dir, sample_opt)
+                       : ingest::ImportBalm(src, out_dir, intr);
+    bar.Done();
+    if (!s.ok()) return Fail(s);
+    if (g_json) std::cout << nlohmann::json{{"session_dir", out_dir}}.dump() << "\n";
+    else std::cout << "wrote session " << out_dir << "\n";
+    return 0;
+  }
+  if (*validate) {
+    Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(src);
+    if (!info.ok()) return Fail(info.status());
+    if (g_json) {
+      std::cout << nlohmann::json{{"ship", info->manifest.ship},
+                                  {"session", info->manifest.session},
+                                  {"frames", info->frame_paths.size()},
+                                  {"points", info->total_points},
+                                  {"bytes", info->raw_bytes}}
+                       .dump()
+                << "\n";
+    } else {
+      std::cout << src << ": valid " << ingest::kSessionFormat << ", " << info->frame_paths.size()
+                << " frames, " << info->total_points << " points, " << Bytes(info->raw_bytes)
+                << "\n";
+    }
+    return 0;
+  }
+
+  client::Client c(copt);
+  if (*health) {
+    Result<bool> ok = c.Health();
+    if (!ok.ok()) return Fail(ok.status());
+    if (g_json) std::cout << nlohmann::json{{"serving", *ok}}.dump() << "\n";
+    else std::cout << (*ok ? "SERVING" : "NOT_SERVING") << " " << copt.server << "\n";
+    return *ok ? 0 : 1;
+  }
+  if (*upload) {
+    client::ProgressBar bar("upload");
+    client::UploadOptions uopt;
+    uopt.on_progress = [&](uint64_t done, uint64_t total, const std::string& file) {
+      if (!g_json) bar.Update(total ? double(done) / double(total) : 1.0,
+                              Bytes(done) + "/" + Bytes(total) + " " + file);
+    };
+    Result<client::UploadResult> r = c.Upload(upload_dir, uopt);
+    bar.Done();
+    if (!r.ok()) return Fail(r.status());
+    if (!g_json) {
+      std::cout << "uploaded " << Bytes(r->total_bytes)
+                << (r->resumed_from_bytes ? " (resumed at " + Bytes(r->resumed_from_bytes) + ")" : "")
+                << ": session " << r->commit.session_id() << ", job " << r->commit.job_id() << "\n";
+    }
+    if (!wait) {
+      if (g_json) std::cout << Json(r->commit) << "\n";
+      return 0;
+    }
+    const int rc = Finished(Watch(c, r->commit.job_id()));
+    if (rc == 0 && !g_json) {
+      Result<pb::Session> s = c.GetSession(r->commit.session_id());
+      if (!s.ok()) return Fail(s.status());
+      PrintSession(*s);
+    }
+    return rc;
+  }
+  if (*jobs_watch) return Finished(Watch(c, job_id));
+  if (*jobs_show || *jobs_cancel) {
+    Result<pb::Job> j = *jobs_show ? c.GetJob(job_id) : c.CancelJob(job_id);
+    if (!j.ok()) return Fail(j.status());
+    if (g_json) std::cout << Json(*j) << "\n";
+    else PrintJob(*j);
+    return 0;
+  }
+  if (*s_list) {
+    Result<pb::ListSessionsResponse> list = c.ListSessions(ship);
+    if (!list.ok()) return Fail(list.status());
+    if (g_json) {
+      std::cout << Json(*list) << "\n";
+    } else {
+      if (list->sessions_size() == 0) std::cout << "no sessions\n";
+      for (const auto& s : list->sessions()) PrintSession(s);
+    }
+    return 0;
+  }
+  if (*s_show) {
+    Result<pb::Session> s = c.GetSession(session_id);
+    if (!s.ok()) return Fail(s.status());
+    if (g_json) std::cout << Json(*s) << "\n";
+    else PrintSession(*s);
+    return 0;
+  }
+  if (*s_delete) {
+    Status s = c.DeleteSession(session_id);
+    if (!s.ok()) return Fail(s);
+    if (g_json) std::cout << nlohmann::json{{"deleted", session_id}}.dump() << "\n";
+    else std::cout << "deleted session " << session_id << "\n";
+    return 0;
+  }
+  if (*q_points) {
+    pb::PointsInRegionRequest req;
+    req.set_session_id(session_id);
+    req.set_max_points(max_points);
+    auto* aabb = req.mutable_region()->mutable_aabb();
+    aabb->mutable_min_m()->set_x(box[0]);
+    aabb->mutable_min_m()->set_y(box[1]);
+    aabb->mutable_min_m()->set_z(box[2]);
+    aabb->mutable_max_m()->set_x(box[3]);
+    aabb->mutable_max_m()->set_y(box[4]);
+    aabb->mutable_max_m()->set_z(box[5]);
+    client::PlyPoints points;
+    uint64_t total = 0;
+    bool truncated = false;
+    std::vector<std::string> attributes;
+    Status s = c.PointsInRegion(req, [&](const pb::PointChunk& chunk) {
+      if (chunk.attributes_size() || chunk.total_points()) {
+        total = chunk.total_points();
+        attributes.assign(chunk.attributes().begin(), chunk.attributes().end());
+      }
+      points.xyz.insert(points.xyz.end(), chunk.xyz_m().begin(), chunk.xyz_m().end());
+      points.intensity.insert(points.intensity.end(), chunk.intensity().begin(),
+                              chunk.intensity().end());
+      truncated = truncated || chunk.truncated();
+    });
+    if (!s.ok()) return Fail(s);
+    if (Status w = client::WritePly(out_path, points); !w.ok()) return Fail(w);
+    if (g_json) {
+      std::cout << nlohmann::json{{"points", points.size()},
+                                  {"total_points", total},
+                                  {"truncated", truncated},
+                                  {"attributes", attributes},
+                                  {"out", out_path}}
+                       .dump()
+                << "\n";
+    } else {
+      std::cout << "wrote " << points.size() << " points to " << out_path
+                << (truncated ? " (cut at --max-points; the box holds " + std::to_string(total) + ")"
+                              : "")
+                << "\n";
+    }
+    return 0;
+  }
+  return 0;
+}

@@ -1,0 +1,245 @@
+#include "clients/lib/client.h"
+
+#include <algorithm>
+#include <fstream>
+#include <map>
+
+#include "grpc/health/v1/health.grpc.pb.h"
+#include "ingest/sha256.h"
+
+namespace hazmap::client {
+namespace {
+
+namespace fs = std::filesystem;
+namespace pb = hazmap::v1;
+
+std::string ReadFile(const std::string& path) {
+  std::ifstream in(path);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+}  // namespace
+
+Status FromGrpc(const grpc::Status& status) {
+  if (status.ok()) return Status::Ok();
+  // Indexed by grpc::StatusCode; UNKNOWN and UNIMPLEMENTED become INTERNAL.
+  static const StatusCode kCodes[] = {
+      StatusCode::kOk,          StatusCode::kCancelled,        StatusCode::kInternal,
+      StatusCode::kInvalidArgument, StatusCode::kDeadlineExceeded, StatusCode::kNotFound,
+      StatusCode::kAlreadyExists, StatusCode::kPermissionDenied, StatusCode::kResourceExhausted,
+      StatusCode::kFailedPrecondition, StatusCode::kAborted,   StatusCode::kOutOfRange,
+      StatusCode::kInternal,    StatusCode::kInternal,         StatusCode::kUnavailable,
+      StatusCode::kDataLoss,    StatusCode::kUnauthenticated};
+  const int c = static_cast<int>(status.error_code());
+  const StatusCode code = c >= 0 && c < 17 ? kCodes[c] : StatusCode::kInternal;
+  return Status(code, status.error_message());
+}
+
+Client::Client(const ClientOptions& options) : options_(options) {
+  std::shared_ptr<grpc::ChannelCredentials> creds;
+  if (options.tls_ca.empty()) {
+    creds = grpc::InsecureChannelCredentials();
+  } else {
+    grpc::SslCredentialsOptions ssl;
+    ssl.pem_root_certs = ReadFile(options.tls_ca);
+    creds = grpc::SslCredentials(ssl);
+  }
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(static_cast<int>(options.max_message_bytes));
+  args.SetMaxSendMessageSize(static_cast<int>(options.max_message_bytes));
+  channel_ = grpc::CreateCustomChannel(options.server, creds, args);
+  sessions_ = pb::SessionService::NewStub(channel_);
+  jobs_ = pb::JobService::NewStub(channel_);
+  maps_ = pb::MapService::NewStub(channel_);
+}
+
+void Client::Prepare(grpc::ClientContext& ctx) const {
+  if (!options_.token.empty()) ctx.AddMetadata("authorization", "Bearer " + options_.token);
+}
+
+Result<bool> Client::Health() {
+  auto stub = grpc::health::v1::Health::NewStub(channel_);
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
+  grpc::health::v1::HealthCheckRequest req;
+  grpc::health::v1::HealthCheckResponse resp;
+  grpc::Status s = stub->Check(&ctx, req, &resp);
+  if (!s.ok()) return FromGrpc(s);
+  return resp.status() == grpc::health::v1::HealthCheckResponse::SERVING;
+}
+
+Result<UploadResult> Client::Upload(const fs::path& dir, const UploadOptions& options) {
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return NotFound(dir.string() + " is not a directory");
+  pb::StartUploadRequest start;
+  std::map<std::string, uint64_t> sizes;
+  for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator();
+       it.increment(ec)) {
+    const std::string rel = fs::relative(it->path(), dir).generic_string();
+    if (it->is_symlink()) return InvalidArgument(rel + ": symbolic links cannot be uploaded");
+    if (!it->is_regular_file()) continue;
+    Result<std::string> sha = ingest::Sha256File(it->path());
+    if (!sha.ok()) return sha.status();
+    auto* f = start.add_files();
+    f->set_path(rel);
+    f->set_size_bytes(it->file_size());
+    f->set_sha256(*sha);
+    sizes[rel] = it->file_size();
+  }
+  if (ec) return Internal("listing " + dir.string() + ": " + ec.message());
+
+  pb::StartUploadResponse started;
+  {
+    grpc::ClientContext ctx;
+    Prepare(ctx);
+    grpc::Status s = sessions_->StartUpload(&ctx, start, &started);
+    if (!s.ok()) return FromGrpc(s);
+  }
+  UploadResult result;
+  result.upload_id = started.upload_id();
+  result.total_bytes = started.status().total_bytes();
+  result.resumed_from_bytes = started.status().received_bytes();
+  uint64_t done = started.status().received_bytes();
+  if (options.on_progress) options.on_progress(done, result.total_bytes, "");
+
+  std::vector<pb::FileStatus> todo;
+  for (const auto& f : started.status().files()) {
+    if (!f.complete()) todo.push_back(f);
+  }
+  if (!todo.empty()) {
+    grpc::ClientContext ctx;
+    Prepare(ctx);
+    pb::UploadStatus reply;
+    auto writer = sessions_->UploadFiles(&ctx, &reply);
+    bool first = true;
+    uint64_t sent_this_call = 0;
+    bool dropped = false;
+    std::string buf(options.chunk_bytes, '\0');
+    for (const auto& f : todo) {
+      std::ifstream in(dir / f.path(), std::ios::binary);
+      if (!in) return NotFound((dir / f.path()).string() + ": cannot open");
+      uint64_t offset = f.received_bytes();
+      in.seekg(static_cast<std::streamoff>(offset));
+      while (offset < f.size_bytes() && !dropped) {
+        const size_t n = static_cast<size_t>(std::min<uint64_t>(buf.size(), f.size_bytes() - offset));
+        in.read(buf.data(), static_cast<std::streamsize>(n));
+        if (static_cast<size_t>(in.gcount()) != n) {
+          return DataLoss(f.path() + " changed while uploading; upload again");
+        }
+        pb::UploadChunk chunk;
+        if (first) chunk.set_upload_id(result.upload_id);
+        first = false;
+        chunk.set_path(f.path());
+        chunk.set_offset(offset);
+        chunk.set_data(buf.data(), n);
+        if (!writer->Write(chunk)) break;  // the server ended the stream: Finish says why
+        offset += n;
+        done += n;
+        sent_this_call += n;
+        if (options.on_progress) options.on_progress(done, result.total_bytes, f.path());
+        if (options.drop_after_bytes && sent_this_call >= options.drop_after_bytes) {
+          dropped = true;
+        }
+      }
+      if (dropped) break;
+    }
+    if (dropped) {
+      ctx.TryCancel();
+      (void)writer->Finish();
+      return Status(StatusCode::kAborted, "upload dropped after " + std::to_string(sent_this_call) +
+                                              " bytes (drop_after_bytes)");
+    }
+    writer->WritesDone();
+    grpc::Status s = writer->Finish();
+    if (!s.ok()) return FromGrpc(s);
+  }
+  grpc::ClientContext ctx;
+  Prepare(ctx);
+  pb::CommitUploadRequest commit;
+  commit.set_upload_id(result.upload_id);
+  grpc::Status s = sessions_->CommitUpload(&ctx, commit, &result.commit);
+  if (!s.ok()) return FromGrpc(s);
+  return result;
+}
+
+Result<pb::Job> Client::GetJob(const std::string& job_id) {
+  grpc::ClientContext ctx;
+  Prepare(ctx);
+  pb::GetJobRequest req;
+  req.set_job_id(job_id);
+  pb::Job job;
+  grpc::Status s = jobs_->GetJob(&ctx, req, &job);
+  if (!s.ok()) return FromGrpc(s);
+  return job;
+}
+
+Result<pb::Job> Client::CancelJob(const std::string& job_id) {
+  grpc::ClientContext ctx;
+  Prepare(ctx);
+  pb::CancelJobRequest req;
+  req.set_job_id(job_id);
+  pb::Job job;
+  grpc::Status s = jobs_->CancelJob(&ctx, req, &job);
+  if (!s.ok()) return FromGrpc(s);
+  return job;
+}
+
+Result<pb::Job> Client::WatchJob(const std::string& job_id,
+                                 const std::function<void(const pb::Job&)>& on_update) {
+  grpc::ClientContext ctx;
+  Prepare(ctx);
+  pb::WatchJobRequest req;
+  req.set_job_id(job_id);
+  auto reader = jobs_->WatchJob(&ctx, req);
+  pb::Job job, last;
+  while (reader->Read(&job)) {
+    last = job;
+    if (on_update) on_update(job);
+  }
+  grpc::Status s = reader->Finish();
+  if (!s.ok()) return FromGrpc(s);
+  return last;
+}
+
+Result<pb::ListSessionsResponse> Client::ListSessions(const std::string& ship) {
+  grpc::ClientContext ctx;
+  Prepare(ctx);
+  pb::ListSessionsRequest req;
+  req.set_ship(ship);
+  pb::ListSessionsResponse resp;
+  grpc::Status s = sessions_->ListSessions(&ctx, req, &resp);
+  if (!s.ok()) return FromGrpc(s);
+  return resp;
+}
+
+Result<pb::Session> Client::GetSession(const std::string& session_id) {
+  grpc::ClientContext ctx;
+  Prepare(ctx);
+  pb::GetSessionRequest req;
+  req.set_session_id(session_id);
+  pb::Session resp;
+  grpc::Status s = sessions_->GetSession(&ctx, req, &resp);
+  if (!s.ok()) return FromGrpc(s);
+  return resp;
+}
+
+Status Client::DeleteSession(const std::string& session_id) {
+  grpc::ClientContext ctx;
+  Prepare(ctx);
+  pb::DeleteSessionRequest req;
+  req.set_session_id(session_id);
+  pb::DeleteSessionResponse resp;
+  return FromGrpc(sessions_->DeleteSession(&ctx, req, &resp));
+}
+
+Status Client::PointsInRegion(const pb::PointsInRegionRequest& request,
+                              const std::function<void(const pb::PointChunk&)>& on_chunk) {
+  grpc::ClientContext ctx;
+  Prepare(ctx);
+  auto reader = maps_->PointsInRegion(&ctx, request);
+  pb::PointChunk chunk;
+  while (reader->Read(&chunk)) on_chunk(chunk);
+  return FromGrpc(reader->Finish());
+}
+
+}  // namespace hazmap::client

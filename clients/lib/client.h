@@ -1,0 +1,82 @@
+// The C++ client library of hazmap: connection, auth metadata, resumable
+// session upload, job watching and region queries.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+
+#include <grpcpp/grpcpp.h>
+
+#include "hazmap/v1/job.grpc.pb.h"
+#include "hazmap/v1/map.grpc.pb.h"
+#include "hazmap/v1/session.grpc.pb.h"
+#include "processing/status.h"
+
+namespace hazmap::client {
+
+struct ClientOptions {
+  std::string server = "127.0.0.1:50051";  // HOST:PORT
+  std::string token;                       // bearer token; empty = none
+  std::string tls_ca;                      // PEM of the CA; empty = plaintext
+  uint64_t max_message_bytes = 16u << 20;
+};
+
+struct UploadOptions {
+  size_t chunk_bytes = 1u << 20;
+  // Tests: cancel the stream after this many bytes, as a dropped connection would.
+  uint64_t drop_after_bytes = 0;
+  // Called as bytes are acknowledged: (bytes the server holds, total bytes, current file).
+  std::function<void(uint64_t done, uint64_t total, const std::string& file)> on_progress;
+};
+
+struct UploadResult {
+  std::string upload_id;
+  uint64_t total_bytes = 0;
+  uint64_t resumed_from_bytes = 0;  // bytes the server already held
+  hazmap::v1::CommitUploadResponse commit;
+};
+
+// Converts a failed grpc::Status to a Status with the same code.
+Status FromGrpc(const grpc::Status& status);
+
+class Client {
+ public:
+  explicit Client(const ClientOptions& options);
+
+  // grpc.health.v1 Check of the whole server: true when SERVING.
+  Result<bool> Health();
+
+  // Hashes every file of `dir`, starts or resumes the upload, sends what the
+  // server lacks and commits.
+  Result<UploadResult> Upload(const std::filesystem::path& dir, const UploadOptions& options);
+
+  Result<hazmap::v1::Job> GetJob(const std::string& job_id);
+  Result<hazmap::v1::Job> CancelJob(const std::string& job_id);
+  // Calls `on_update` for each progress message; returns the terminal job.
+  Result<hazmap::v1::Job> WatchJob(const std::string& job_id,
+                                   const std::function<void(const hazmap::v1::Job&)>& on_update);
+
+  Result<hazmap::v1::ListSessionsResponse> ListSessions(const std::string& ship);
+  Result<hazmap::v1::Session> GetSession(const std::string& session_id);
+  Status DeleteSession(const std::string& session_id);
+
+  // Streams the points; `on_chunk` sees every chunk in order.
+  Status PointsInRegion(const hazmap::v1::PointsInRegionRequest& request,
+                        const std::function<void(const hazmap::v1::PointChunk&)>& on_chunk);
+
+  std::shared_ptr<grpc::Channel> channel() const { return channel_; }
+
+ private:
+  void Prepare(grpc::ClientContext& ctx) const;
+
+  ClientOptions options_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<hazmap::v1::SessionService::Stub> sessions_;
+  std::unique_ptr<hazmap::v1::JobService::Stub> jobs_;
+  std::unique_ptr<hazmap::v1::MapService::Stub> maps_;
+};
+
+}  // namespace hazmap::client

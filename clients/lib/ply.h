@@ -1,0 +1,22 @@
+// Binary little-endian PLY output of points (x y z float, optional intensity),
+// written atomically. Opens in CloudCompare, MeshLab, Open3D.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "processing/status.h"
+
+namespace hazmap::client {
+
+struct PlyPoints {
+  std::vector<float> xyz;        // x0 y0 z0 x1 ...
+  std::vector<float> intensity;  // empty or one per point
+  size_t size() const { return xyz.size() / 3; }
+};
+
+Status WritePly(const std::filesystem::path& path, const PlyPoints& points);
+
+}  // namespace hazmap::client
