@@ -65,18 +65,21 @@ Status ImportBalm(const fs::path& balm_dir, const fs::path& out_dir,
     }
     if (block.size() == 16) {
       Eigen::Matrix3d r;
-      r << block[0], block[1], block[2], block[4], block[5], block[6], block[8], block[9], block[10];
+      r << block[0], block[1], block[2], block[4], block[5], block[6], block[8], block[9],
+          block[10];
       // The file rounds to 6 decimals; project back onto SO(3).
       Eigen::JacobiSVD<Eigen::Matrix3d> svd(r, Eigen::ComputeFullU | Eigen::ComputeFullV);
       Eigen::Matrix3d rot = svd.matrixU() * svd.matrixV().transpose();
       StampedPose p;
       p.stamp_s = block[15];
-      p.T_world_lidar = Eigen::Translation3d(block[3], block[7], block[11]) * Eigen::Quaterniond(rot);
+      p.T_world_lidar =
+          Eigen::Translation3d(block[3], block[7], block[11]) * Eigen::Quaterniond(rot);
       poses.push_back(p);
       block.clear();
     }
   }
-  if (!block.empty()) return InvalidArgument(csv.filename().string() + ": last pose block is incomplete");
+  if (!block.empty())
+    return InvalidArgument(csv.filename().string() + ": last pose block is incomplete");
 
   std::vector<std::pair<size_t, fs::path>> frames;
   const std::regex name_re("full([0-9]+)\\.pcd");
@@ -108,7 +111,8 @@ Status ImportBalm(const fs::path& balm_dir, const fs::path& out_dir,
       {"lidar",
        {{"model", "Ouster OS0-64 class (BALM benchmark_realworld)"},
         {"fov_deg", {{"horizontal", 360}, {"vertical_min", -45}, {"vertical_max", 45}}}}}};
-  HAZMAP_RETURN_IF_ERROR(storage::WriteFileAtomic(out_dir / "calibration.json", calib.dump(2) + "\n"));
+  HAZMAP_RETURN_IF_ERROR(
+      storage::WriteFileAtomic(out_dir / "calibration.json", calib.dump(2) + "\n"));
   SessionManifest manifest;
   manifest.ship = "balm-realworld";
   manifest.session = "benchmark_realworld-" + std::to_string(frames.front().first) + "-" +
@@ -166,8 +170,8 @@ Status WriteSampleSession(const fs::path& out_dir, const SampleSessionOptions& o
       const double elev = (-7.0 + 59.0 * r / (o.rings - 1)) * kPi / 180.0;
       for (uint32_t k = 0; k < o.azimuth_steps; ++k) {
         const double az = 2 * kPi * (k + 0.5 * (r % 2)) / o.azimuth_steps;
-        const Eigen::Vector3d dir_lidar(std::cos(elev) * std::cos(az), std::cos(elev) * std::sin(az),
-                                        std::sin(elev));
+        const Eigen::Vector3d dir_lidar(std::cos(elev) * std::cos(az),
+                                        std::cos(elev) * std::sin(az), std::sin(elev));
         const Eigen::Vector3d dir_world = pose.T_world_lidar.rotation() * dir_lidar;
         float intensity = 0;
         const double range = cast(origin, dir_world, intensity) + noise(rng);
@@ -185,7 +189,8 @@ Status WriteSampleSession(const fs::path& out_dir, const SampleSessionOptions& o
       {"lidar",
        {{"model", "hand-made sample (MID-360 field of view)"},
         {"fov_deg", {{"horizontal", 360}, {"vertical_min", -7}, {"vertical_max", 52}}}}}};
-  HAZMAP_RETURN_IF_ERROR(storage::WriteFileAtomic(out_dir / "calibration.json", calib.dump(2) + "\n"));
+  HAZMAP_RETURN_IF_ERROR(
+      storage::WriteFileAtomic(out_dir / "calibration.json", calib.dump(2) + "\n"));
   SessionManifest manifest;
   manifest.ship = "sample-ship";
   manifest.session = "sample-room-seed" + std::to_string(o.seed);

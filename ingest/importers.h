@@ -26,6 +26,7 @@ struct SampleSessionOptions {
 
 // A hand-made scene: an 8 x 5 x 3 m room with a 1 m pillar, scanned from a
 // short straight walk. Deterministic for a seed.
-Status WriteSampleSession(const std::filesystem::path& out_dir, const SampleSessionOptions& options);
+Status WriteSampleSession(const std::filesystem::path& out_dir,
+                          const SampleSessionOptions& options);
 
 }  // namespace hazmap::ingest

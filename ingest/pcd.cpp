@@ -102,8 +102,8 @@ Result<PcdHeader> ReadPcdHeader(const std::filesystem::path& path, const std::st
   if (!have_points) h.points = h.width * h.height;
   if (h.width * h.height != h.points) {
     return Bad(name, 0,
-               "WIDTH*HEIGHT = " + std::to_string(h.width * h.height) + " but POINTS = " +
-                   std::to_string(h.points));
+               "WIDTH*HEIGHT = " + std::to_string(h.width * h.height) +
+                   " but POINTS = " + std::to_string(h.points));
   }
   for (const char* axis : {"x", "y", "z"}) {
     bool found = false;
@@ -165,15 +165,42 @@ Result<PointCloud> ReadPcd(const std::filesystem::path& path, const std::string&
     return [f, &blob](size_t i) -> double {
       const uint8_t* p = blob.data.data() + i * blob.point_step + f->offset;
       switch (f->datatype) {
-        case pcl::PCLPointField::FLOAT32: { float v; std::memcpy(&v, p, 4); return v; }
-        case pcl::PCLPointField::FLOAT64: { double v; std::memcpy(&v, p, 8); return v; }
-        case pcl::PCLPointField::UINT8: return *p;
-        case pcl::PCLPointField::UINT16: { uint16_t v; std::memcpy(&v, p, 2); return v; }
-        case pcl::PCLPointField::UINT32: { uint32_t v; std::memcpy(&v, p, 4); return v; }
-        case pcl::PCLPointField::INT8: return static_cast<int8_t>(*p);
-        case pcl::PCLPointField::INT16: { int16_t v; std::memcpy(&v, p, 2); return v; }
-        case pcl::PCLPointField::INT32: { int32_t v; std::memcpy(&v, p, 4); return v; }
-        default: return 0.0;
+        case pcl::PCLPointField::FLOAT32: {
+          float v;
+          std::memcpy(&v, p, 4);
+          return v;
+        }
+        case pcl::PCLPointField::FLOAT64: {
+          double v;
+          std::memcpy(&v, p, 8);
+          return v;
+        }
+        case pcl::PCLPointField::UINT8:
+          return *p;
+        case pcl::PCLPointField::UINT16: {
+          uint16_t v;
+          std::memcpy(&v, p, 2);
+          return v;
+        }
+        case pcl::PCLPointField::UINT32: {
+          uint32_t v;
+          std::memcpy(&v, p, 4);
+          return v;
+        }
+        case pcl::PCLPointField::INT8:
+          return static_cast<int8_t>(*p);
+        case pcl::PCLPointField::INT16: {
+          int16_t v;
+          std::memcpy(&v, p, 2);
+          return v;
+        }
+        case pcl::PCLPointField::INT32: {
+          int32_t v;
+          std::memcpy(&v, p, 4);
+          return v;
+        }
+        default:
+          return 0.0;
       }
     };
   };

@@ -52,7 +52,8 @@ Status ValidateRelativePath(const std::string& path) {
   std::stringstream ss(path);
   for (std::string part; std::getline(ss, part, '/');) {
     if (part.empty() || part == "." || part == "..") {
-      return InvalidArgument("path '" + path + "' escapes the session or has an empty, '.' or '..' component");
+      return InvalidArgument("path '" + path +
+                             "' escapes the session or has an empty, '.' or '..' component");
     }
     if (part.front() == '.') {
       return InvalidArgument("path '" + path + "' has a hidden component '" + part + "'");
@@ -182,11 +183,12 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
 
   // Every regular file, relative path -> size; links refused.
   std::map<std::string, uint64_t> present;
-  for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator();
-       it.increment(ec)) {
+  for (auto it = fs::recursive_directory_iterator(dir, ec);
+       it != fs::recursive_directory_iterator(); it.increment(ec)) {
     if (ec) return Internal("listing " + dir.string() + ": " + ec.message());
     const std::string rel = fs::relative(it->path(), dir).generic_string();
-    if (it->is_symlink()) return InvalidArgument(rel + ": symbolic links are not allowed in a session");
+    if (it->is_symlink())
+      return InvalidArgument(rel + ": symbolic links are not allowed in a session");
     if (it->is_regular_file()) {
       present[rel] = it->file_size();
       info.raw_bytes += it->file_size();
@@ -262,8 +264,8 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
 Status WriteSessionJson(const fs::path& dir, const SessionManifest& manifest) {
   json files = json::object();
   std::error_code ec;
-  for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator();
-       it.increment(ec)) {
+  for (auto it = fs::recursive_directory_iterator(dir, ec);
+       it != fs::recursive_directory_iterator(); it.increment(ec)) {
     if (!it->is_regular_file()) continue;
     const std::string rel = fs::relative(it->path(), dir).generic_string();
     if (rel == "session.json") continue;
@@ -272,8 +274,9 @@ Status WriteSessionJson(const fs::path& dir, const SessionManifest& manifest) {
     files[rel] = *h;
   }
   if (ec) return Internal("listing " + dir.string() + ": " + ec.message());
-  json j = {{"format", kSessionFormat}, {"ship", manifest.ship},   {"session", manifest.session},
-            {"rig", manifest.rig},      {"started", manifest.started}, {"files", files}};
+  json j = {{"format", kSessionFormat},    {"ship", manifest.ship},
+            {"session", manifest.session}, {"rig", manifest.rig},
+            {"started", manifest.started}, {"files", files}};
   return storage::WriteFileAtomic(dir / "session.json", j.dump(2) + "\n");
 }
 
@@ -283,8 +286,8 @@ Status WriteTumTrajectory(const fs::path& path, const std::vector<StampedPose>& 
   for (const StampedPose& p : trajectory) {
     const Eigen::Vector3d t = p.T_world_lidar.translation();
     const Eigen::Quaterniond q(p.T_world_lidar.rotation());
-    out << p.stamp_s << ' ' << t.x() << ' ' << t.y() << ' ' << t.z() << ' ' << q.x() << ' '
-        << q.y() << ' ' << q.z() << ' ' << q.w() << '\n';
+    out << p.stamp_s << ' ' << t.x() << ' ' << t.y() << ' ' << t.z() << ' ' << q.x() << ' ' << q.y()
+        << ' ' << q.z() << ' ' << q.w() << '\n';
   }
   return storage::WriteFileAtomic(path, out.str());
 }

@@ -19,7 +19,7 @@ struct SessionManifest {
   std::string ship;
   std::string session;
   std::string rig;
-  std::string started;  // ISO-8601
+  std::string started;                       // ISO-8601
   std::map<std::string, std::string> files;  // relative path -> sha256
 };
 

@@ -42,7 +42,8 @@ Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text) {
                      : key == "grid_voxel_size_m" ? &o.grid.grid_voxel_size_m
                                                   : nullptr;
     if (!target) return InvalidArgument("processing options: unknown key '" + key + "'");
-    if (!value.is_number()) return InvalidArgument("processing options: '" + key + "' must be a number");
+    if (!value.is_number())
+      return InvalidArgument("processing options: '" + key + "' must be a number");
     *target = value.get<double>();
   }
   HAZMAP_RETURN_IF_ERROR(VoxelAccumulator::Validate(o.accumulate));
@@ -102,9 +103,9 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   map.bounds_max_m = hi;
   if (world.has_intensity()) map.attributes.push_back("intensity");
   map.file = kPointsGridFile;
-  report("done", 1.0, std::to_string(world.size()) + " points from " +
-                          std::to_string(acc.points_added()) + " in " +
-                          std::to_string(frames.size()) + " frames");
+  report("done", 1.0,
+         std::to_string(world.size()) + " points from " + std::to_string(acc.points_added()) +
+             " in " + std::to_string(frames.size()) + " frames");
   return map;
 }
 

@@ -9,8 +9,8 @@ namespace {
 bool Finite(const Eigen::Vector3d& v) { return v.allFinite(); }
 
 std::string Str(const Eigen::Vector3d& v) {
-  return "(" + std::to_string(v.x()) + ", " + std::to_string(v.y()) + ", " +
-         std::to_string(v.z()) + ")";
+  return "(" + std::to_string(v.x()) + ", " + std::to_string(v.y()) + ", " + std::to_string(v.z()) +
+         ")";
 }
 
 }  // namespace
@@ -30,8 +30,7 @@ Result<Region> Region::FromAxisAligned(const AxisAlignedBox& box) {
 }
 
 Result<Region> Region::FromOriented(const OrientedBox& box) {
-  if (!Finite(box.center_m) || !Finite(box.half_extents_m) ||
-      !box.rotation.coeffs().allFinite()) {
+  if (!Finite(box.center_m) || !Finite(box.half_extents_m) || !box.rotation.coeffs().allFinite()) {
     return InvalidArgument("oriented box has a NaN or infinite value");
   }
   if ((box.half_extents_m.array() < 0).any()) {

@@ -46,7 +46,9 @@ class [[nodiscard]] Status {
   std::string message_;
 };
 
-inline Status InvalidArgument(std::string m) { return {StatusCode::kInvalidArgument, std::move(m)}; }
+inline Status InvalidArgument(std::string m) {
+  return {StatusCode::kInvalidArgument, std::move(m)};
+}
 inline Status NotFound(std::string m) { return {StatusCode::kNotFound, std::move(m)}; }
 inline Status FailedPrecondition(std::string m) {
   return {StatusCode::kFailedPrecondition, std::move(m)};
@@ -66,7 +68,8 @@ class [[nodiscard]] Result {
  public:
   Result(T value) : v_(std::move(value)) {}  // NOLINT: implicit by design
   Result(Status status) : v_(std::move(status)) {
-    if (std::get<Status>(v_).ok()) v_ = Status(StatusCode::kInternal, "Result built from OK status");
+    if (std::get<Status>(v_).ok())
+      v_ = Status(StatusCode::kInternal, "Result built from OK status");
   }
 
   bool ok() const { return std::holds_alternative<T>(v_); }
@@ -89,8 +92,8 @@ class [[nodiscard]] Result {
 }  // namespace hazmap
 
 // Returns early from the enclosing function when `expr` (a Status) is not OK.
-#define HAZMAP_RETURN_IF_ERROR(expr)            \
-  do {                                          \
-    ::hazmap::Status hazmap_status_ = (expr);   \
+#define HAZMAP_RETURN_IF_ERROR(expr)                 \
+  do {                                               \
+    ::hazmap::Status hazmap_status_ = (expr);        \
     if (!hazmap_status_.ok()) return hazmap_status_; \
   } while (false)

@@ -9,9 +9,12 @@ namespace hazmap::server {
 
 const char* RoleName(Role role) {
   switch (role) {
-    case Role::kReader: return "reader";
-    case Role::kUploader: return "uploader";
-    case Role::kAdmin: return "admin";
+    case Role::kReader:
+      return "reader";
+    case Role::kUploader:
+      return "uploader";
+    case Role::kAdmin:
+      return "admin";
   }
   return "unknown";
 }
@@ -41,8 +44,9 @@ Result<TokenStore> TokenStore::Parse(const std::string& text, const std::string&
     if (!(ls >> role_name) || role_name[0] == '#') continue;
     const std::string at = name + " line " + std::to_string(line_no) + ": ";
     if (!(ls >> hash) || !ingest::IsSha256Hex(hash)) {
-      return InvalidArgument(at + "expected 'ROLE SHA256HEX [NAME]' with a lower-case sha256 of "
-                                  "the token (hazmapd --hash-token)");
+      return InvalidArgument(at +
+                             "expected 'ROLE SHA256HEX [NAME]' with a lower-case sha256 of "
+                             "the token (hazmapd --hash-token)");
     }
     Result<Role> role = ParseRole(role_name);
     if (!role.ok()) return InvalidArgument(at + role.status().message());
@@ -71,9 +75,9 @@ Result<Principal> TokenStore::Authorize(std::string_view authorization, Role nee
   const auto it = by_hash_.find(ingest::Sha256Hex(authorization.substr(kBearer.size())));
   if (it == by_hash_.end()) return Status(StatusCode::kUnauthenticated, "unknown token");
   if (it->second.role < needed) {
-    return Status(StatusCode::kPermissionDenied,
-                  "token '" + it->second.name + "' has role " + RoleName(it->second.role) +
-                      "; this call needs " + RoleName(needed));
+    return Status(StatusCode::kPermissionDenied, "token '" + it->second.name + "' has role " +
+                                                     RoleName(it->second.role) +
+                                                     "; this call needs " + RoleName(needed));
   }
   return it->second;
 }

@@ -18,24 +18,42 @@ Status ApplyConfigFile(const std::string& path, ServerConfig& c) {
   if (!j.is_object()) return InvalidArgument(path + ": must hold a JSON object");
   try {
     for (const auto& [key, v] : j.items()) {
-      if (key == "data_dir") c.core.data_dir = v.get<std::string>();
-      else if (key == "listen") c.listen = v.get<std::string>();
-      else if (key == "tokens_file") c.tokens_file = v.get<std::string>();
-      else if (key == "insecure_no_auth") c.insecure_no_auth = v.get<bool>();
-      else if (key == "tls_cert") c.tls_cert = v.get<std::string>();
-      else if (key == "tls_key") c.tls_key = v.get<std::string>();
-      else if (key == "log_format") c.log_format = v.get<std::string>();
-      else if (key == "rpc_threads") c.rpc_threads = v.get<int>();
-      else if (key == "max_message_bytes") c.max_message_bytes = v.get<uint64_t>();
-      else if (key == "shutdown_grace_s") c.shutdown_grace_s = v.get<double>();
-      else if (key == "workers") c.core.workers = v.get<int>();
-      else if (key == "queue_capacity") c.core.queue_capacity = v.get<size_t>();
-      else if (key == "max_upload_bytes") c.core.max_upload_bytes = v.get<uint64_t>();
-      else if (key == "max_result_points") c.core.max_result_points = v.get<uint64_t>();
-      else if (key == "map_cache_size") c.core.map_cache_size = v.get<size_t>();
-      else if (key == "voxel_size_m") c.core.process.accumulate.voxel_size_m = v.get<double>();
-      else if (key == "grid_voxel_size_m") c.core.process.grid.grid_voxel_size_m = v.get<double>();
-      else return InvalidArgument(path + ": unknown key \"" + key + "\"");
+      if (key == "data_dir")
+        c.core.data_dir = v.get<std::string>();
+      else if (key == "listen")
+        c.listen = v.get<std::string>();
+      else if (key == "tokens_file")
+        c.tokens_file = v.get<std::string>();
+      else if (key == "insecure_no_auth")
+        c.insecure_no_auth = v.get<bool>();
+      else if (key == "tls_cert")
+        c.tls_cert = v.get<std::string>();
+      else if (key == "tls_key")
+        c.tls_key = v.get<std::string>();
+      else if (key == "log_format")
+        c.log_format = v.get<std::string>();
+      else if (key == "rpc_threads")
+        c.rpc_threads = v.get<int>();
+      else if (key == "max_message_bytes")
+        c.max_message_bytes = v.get<uint64_t>();
+      else if (key == "shutdown_grace_s")
+        c.shutdown_grace_s = v.get<double>();
+      else if (key == "workers")
+        c.core.workers = v.get<int>();
+      else if (key == "queue_capacity")
+        c.core.queue_capacity = v.get<size_t>();
+      else if (key == "max_upload_bytes")
+        c.core.max_upload_bytes = v.get<uint64_t>();
+      else if (key == "max_result_points")
+        c.core.max_result_points = v.get<uint64_t>();
+      else if (key == "map_cache_size")
+        c.core.map_cache_size = v.get<size_t>();
+      else if (key == "voxel_size_m")
+        c.core.process.accumulate.voxel_size_m = v.get<double>();
+      else if (key == "grid_voxel_size_m")
+        c.core.process.grid.grid_voxel_size_m = v.get<double>();
+      else
+        return InvalidArgument(path + ": unknown key \"" + key + "\"");
     }
   } catch (const nlohmann::json::type_error& e) {
     return InvalidArgument(path + ": wrong type: " + e.what());
@@ -52,8 +70,10 @@ bool IsLoopbackListen(const std::string& listen) {
 Status ValidateConfig(const ServerConfig& c) {
   if (c.core.data_dir.empty()) return InvalidArgument("--data-dir is required");
   if (c.insecure_no_auth && !IsLoopbackListen(c.listen)) {
-    return InvalidArgument("--insecure-no-auth is allowed only on a loopback address (127.x, "
-                           "localhost, [::1]), not on " + c.listen);
+    return InvalidArgument(
+        "--insecure-no-auth is allowed only on a loopback address (127.x, "
+        "localhost, [::1]), not on " +
+        c.listen);
   }
   if (!c.insecure_no_auth && c.tokens_file.empty()) {
     return InvalidArgument("--tokens-file is required (or --insecure-no-auth on loopback)");

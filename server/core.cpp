@@ -45,7 +45,8 @@ Status AppendToFile(const fs::path& path, std::string_view data) {
 }
 
 std::string ManifestDigest(std::vector<storage::UploadFileRecord> files) {
-  std::sort(files.begin(), files.end(), [](const auto& a, const auto& b) { return a.path < b.path; });
+  std::sort(files.begin(), files.end(),
+            [](const auto& a, const auto& b) { return a.path < b.path; });
   ingest::Sha256 h;
   for (const auto& f : files) {
     h.Update(f.path + '\t' + std::to_string(f.size_bytes) + '\t' + f.sha256 + '\n');
@@ -222,16 +223,14 @@ Status Core::WriteChunk(const std::string& upload_id, const std::string& path, u
   HAZMAP_RETURN_IF_ERROR(ingest::ValidateRelativePath(path));
   auto mu = UploadLock(upload_id);
   std::lock_guard lock(*mu);
-  Result<storage::UploadRecord> upload = catalog_->GetUpload(upload_id);
-  if (!upload.ok()) return upload.status();
-  if (upload->state != "open") {
-    return FailedPrecondition("upload " + upload_id + " is " + upload->state + ", not open");
+  Result<std::pair<std::string, storage::UploadFileRecord>> found =
+      catalog_->GetUploadFile(upload_id, path);
+  if (!found.ok()) return found.status();
+  const auto& [state, record] = *found;
+  if (state != "open") {
+    return FailedPrecondition("upload " + upload_id + " is " + state + ", not open");
   }
-  const auto file = std::find_if(upload->files.begin(), upload->files.end(),
-                                 [&](const auto& f) { return f.path == path; });
-  if (file == upload->files.end()) {
-    return InvalidArgument(path + ": not in the manifest of upload " + upload_id);
-  }
+  const storage::UploadFileRecord* file = &record;
   if (file->complete) return FailedPrecondition(path + ": already received and verified");
   const fs::path target = dir_.upload(upload_id) / path;
   const uint64_t received = FileSizeOr0(target);
@@ -321,7 +320,8 @@ Result<CommitResult> Core::CommitUpload(const std::string& upload_id) {
   std::error_code ec;
   fs::create_directories(dir_.session(session.id), ec);
   if (ec) return Internal("create session directory: " + ec.message());
-  HAZMAP_RETURN_IF_ERROR(storage::RenameDurable(dir_.upload(upload_id), dir_.session_raw(session.id)));
+  HAZMAP_RETURN_IF_ERROR(
+      storage::RenameDurable(dir_.upload(upload_id), dir_.session_raw(session.id)));
   if (Status s = catalog_->CommitSession(session, frames, job); !s.ok()) {
     (void)storage::RenameDurable(dir_.session_raw(session.id), dir_.upload(upload_id));
     (void)storage::RemoveAll(dir_.session(session.id));
@@ -336,9 +336,8 @@ Status Core::RunJob(const storage::JobRecord& job, const pipeline::JobProgress& 
   if (!options.ok()) return options.status();
   Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(job.session_id);
   if (!frames.ok()) return frames.status();
-  Result<storage::MapRecord> map =
-      pipeline::ProcessSession(dir_.session_raw(job.session_id), *frames,
-                               dir_.session(job.session_id), *options, progress);
+  Result<storage::MapRecord> map = pipeline::ProcessSession(
+      dir_.session_raw(job.session_id), *frames, dir_.session(job.session_id), *options, progress);
   if (!map.ok()) return map.status();
   map->session_id = job.session_id;
   EvictMap(job.session_id);

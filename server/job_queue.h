@@ -22,8 +22,8 @@ namespace hazmap::server {
 class JobQueue {
  public:
   // Runs one job; reports through `progress`; returns OK, Cancelled or an error.
-  using Runner = std::function<Status(const storage::JobRecord& job,
-                                      const pipeline::JobProgress& progress)>;
+  using Runner =
+      std::function<Status(const storage::JobRecord& job, const pipeline::JobProgress& progress)>;
   using Watcher = std::function<void(const storage::JobRecord& job)>;
 
   JobQueue(storage::Catalog& catalog, size_t capacity, int workers, Runner runner);

@@ -99,8 +99,8 @@ int main(int argc, char** argv) {
   if (Status s = ValidateConfig(cfg); !s.ok()) return Fail(s);
   SetLogFormat(cfg.log_format == "json" ? LogFormat::kJson : LogFormat::kText);
 
-  Result<TokenStore> tokens =
-      cfg.insecure_no_auth ? Result<TokenStore>(TokenStore::AllowAll()) : TokenStore::Load(cfg.tokens_file);
+  Result<TokenStore> tokens = cfg.insecure_no_auth ? Result<TokenStore>(TokenStore::AllowAll())
+                                                   : TokenStore::Load(cfg.tokens_file);
   if (!tokens.ok()) return Fail(tokens.status());
 
   // SIGTERM/SIGINT are taken by sigwait below, in no other thread.

@@ -192,7 +192,8 @@ class SessionServiceImpl final : public pb::SessionService::CallbackService {
       return reactor;
     }
     std::vector<storage::UploadFileRecord> manifest;
-    for (const auto& f : req->files()) manifest.push_back({f.path(), f.size_bytes(), f.sha256(), false});
+    for (const auto& f : req->files())
+      manifest.push_back({f.path(), f.size_bytes(), f.sha256(), false});
     pool_.Submit([=, this, manifest = std::move(manifest)] {
       Result<UploadState> state = core_.StartUpload(manifest);
       if (state.ok()) {
@@ -454,7 +455,8 @@ class PointsReactor : public grpc::ServerWriteReactor<pb::PointChunk> {
   void Produce() {
     Result<Region> region = RegionFromProto(req_->region());
     if (!region.ok()) return End(region.status());
-    Result<PointsQuery> q = core_.PreparePointsQuery(req_->session_id(), *region, req_->max_points());
+    Result<PointsQuery> q =
+        core_.PreparePointsQuery(req_->session_id(), *region, req_->max_points());
     if (!q.ok()) return End(q.status());
     uint32_t chunk = req_->chunk_points() ? req_->chunk_points() : options_.default_chunk_points;
     chunk = std::min(chunk, options_.max_chunk_points);

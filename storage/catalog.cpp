@@ -94,8 +94,8 @@ CREATE TABLE maps (
 };
 static_assert(std::size(kMigrations) == Catalog::kSchemaVersion);
 
-#define HAZMAP_ASSIGN_STMT(var, expr)         \
-  auto var##_result = (expr);                 \
+#define HAZMAP_ASSIGN_STMT(var, expr)                   \
+  auto var##_result = (expr);                           \
   if (!var##_result.ok()) return var##_result.status(); \
   Statement& var = *var##_result
 
@@ -170,7 +170,8 @@ Result<std::unique_ptr<Catalog>> Catalog::Open(const std::string& path) {
 
 Status Catalog::Migrate() {
   std::lock_guard lock(mu_);
-  HAZMAP_RETURN_IF_ERROR(db_->Exec("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)"));
+  HAZMAP_RETURN_IF_ERROR(
+      db_->Exec("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)"));
   Result<std::string> v = db_->QueryText("SELECT version FROM schema_version");
   int version = 0;
   if (v.ok()) {
@@ -277,6 +278,21 @@ Result<std::optional<UploadRecord>> Catalog::FindOpenUpload(const std::string& m
   return std::optional<UploadRecord>(std::move(u).value());
 }
 
+Result<std::pair<std::string, UploadFileRecord>> Catalog::GetUploadFile(const std::string& id,
+                                                                        const std::string& path) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT u.state, f.size_bytes, f.sha256, f.complete FROM "
+                                     "uploads u LEFT JOIN upload_files f ON f.upload_id = u.id "
+                                     "AND f.path = ? WHERE u.id = ?"));
+  s.Bind(1, path).Bind(2, id);
+  Result<bool> row = s.Step();
+  if (!row.ok()) return row.status();
+  if (!*row) return NotFound("no upload with id '" + id + "'");
+  if (s.IsNull(1)) return InvalidArgument(path + ": not in the manifest of upload " + id);
+  return std::pair{
+      s.Text(0), UploadFileRecord{path, static_cast<uint64_t>(s.Int(1)), s.Text(2), s.Int(3) != 0}};
+}
+
 Status Catalog::SetUploadFileComplete(const std::string& id, const std::string& path,
                                       bool complete) {
   std::lock_guard lock(mu_);
@@ -296,7 +312,8 @@ Result<std::vector<UploadRecord>> Catalog::ListUploads(const std::string& state)
   std::vector<std::string> ids;
   {
     std::lock_guard lock(mu_);
-    HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT id FROM uploads WHERE state = ? ORDER BY created_at"));
+    HAZMAP_ASSIGN_STMT(s,
+                       db_->Prepare("SELECT id FROM uploads WHERE state = ? ORDER BY created_at"));
     s.Bind(1, state);
     while (true) {
       Result<bool> row = s.Step();
@@ -326,22 +343,24 @@ Status Catalog::CommitSession(const SessionRecord& session, const std::vector<Fr
   }
   {
     HAZMAP_ASSIGN_STMT(
-        s, db_->Prepare("INSERT INTO sessions (id, ship_id, name, rig, started, state, frame_count, "
-                        "raw_bytes, created_at, upload_id) VALUES (?, (SELECT id FROM ships WHERE "
-                        "name = ?), ?, ?, ?, ?, ?, ?, ?, ?)"));
-    HAZMAP_RETURN_IF_ERROR(s.Bind(1, session.id)
-                               .Bind(2, session.ship)
-                               .Bind(3, session.name)
-                               .Bind(4, session.rig)
-                               .Bind(5, session.started)
-                               .Bind(6, session.state)
-                               .Bind(7, int64_t{session.frame_count})
-                               .Bind(8, static_cast<int64_t>(session.raw_bytes))
-                               .Bind(9, now)
-                               .BindOptional(10, session.upload_id.empty()
-                                                     ? std::optional<std::string>()
-                                                     : std::optional<std::string>(session.upload_id))
-                               .Run());
+        s,
+        db_->Prepare("INSERT INTO sessions (id, ship_id, name, rig, started, state, frame_count, "
+                     "raw_bytes, created_at, upload_id) VALUES (?, (SELECT id FROM ships WHERE "
+                     "name = ?), ?, ?, ?, ?, ?, ?, ?, ?)"));
+    HAZMAP_RETURN_IF_ERROR(
+        s.Bind(1, session.id)
+            .Bind(2, session.ship)
+            .Bind(3, session.name)
+            .Bind(4, session.rig)
+            .Bind(5, session.started)
+            .Bind(6, session.state)
+            .Bind(7, int64_t{session.frame_count})
+            .Bind(8, static_cast<int64_t>(session.raw_bytes))
+            .Bind(9, now)
+            .BindOptional(10, session.upload_id.empty()
+                                  ? std::optional<std::string>()
+                                  : std::optional<std::string>(session.upload_id))
+            .Run());
   }
   {
     HAZMAP_ASSIGN_STMT(f, db_->Prepare("INSERT INTO frames (session_id, idx, path, stamp_s) "

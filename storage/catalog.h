@@ -98,6 +98,10 @@ class Catalog {
   Status CreateUpload(const UploadRecord& upload);
   Result<std::optional<UploadRecord>> FindOpenUpload(const std::string& manifest_sha256);
   Result<UploadRecord> GetUpload(const std::string& id);
+  // One file of an upload, with the upload's state; NOT_FOUND for an unknown
+  // upload or a path outside its manifest.
+  Result<std::pair<std::string, UploadFileRecord>> GetUploadFile(const std::string& id,
+                                                                 const std::string& path);
   Status SetUploadFileComplete(const std::string& id, const std::string& path, bool complete);
   Status FailUpload(const std::string& id, const std::string& error);
   Result<std::vector<UploadRecord>> ListUploads(const std::string& state);

@@ -13,7 +13,7 @@ namespace hazmap::storage {
 
 namespace fs = std::filesystem;
 
-Status FsyncPath(const fs::path& path);        // a file or a directory
+Status FsyncPath(const fs::path& path);                          // a file or a directory
 Status RenameDurable(const fs::path& from, const fs::path& to);  // rename + fsync parents
 Status WriteFileAtomic(const fs::path& path, std::string_view bytes);
 // Lets `write` produce the file at a temporary path, then fsyncs and renames it

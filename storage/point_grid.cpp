@@ -59,7 +59,7 @@ Status WritePointGrid(const std::filesystem::path& path, const PointCloud& cloud
     auto index_grid =
         openvdb::tools::createPointIndexGrid<openvdb::tools::PointIndexGrid>(positions, *transform);
     auto grid = vp::createPointDataGrid<vp::NullCodec, vp::PointDataGrid>(*index_grid, positions,
-                                                                           *transform);
+                                                                          *transform);
     if (cloud.has_intensity()) {
       vp::appendAttribute<float>(grid->tree(), kIntensity);
       vp::PointAttributeVector<float> values(cloud.intensity);
@@ -95,7 +95,8 @@ struct PointGrid::Impl {
       const openvdb::Vec3d lo = xf.indexToWorld(ib.min().asVec3d() - openvdb::Vec3d(0.5));
       const openvdb::Vec3d hi = xf.indexToWorld(ib.max().asVec3d() + openvdb::Vec3d(0.5));
       bool overlaps = true;
-      for (int a = 0; a < 3; ++a) overlaps = overlaps && lo[a] <= rb.max_m[a] && hi[a] >= rb.min_m[a];
+      for (int a = 0; a < 3; ++a)
+        overlaps = overlaps && lo[a] <= rb.max_m[a] && hi[a] >= rb.min_m[a];
       if (!overlaps) continue;
       bool inside = true;
       for (int cx = 0; cx < 2 && inside; ++cx)
@@ -178,9 +179,8 @@ uint64_t PointGrid::CountInRegion(const Region& region) const {
 void PointGrid::VisitRegion(const Region& region, size_t chunk_points, uint64_t limit,
                             const std::function<bool(const PointCloud& chunk)>& visit) const {
   chunk_points = std::max<size_t>(chunk_points, 1);
-  const bool with_intensity =
-      std::find(impl_->attributes.begin(), impl_->attributes.end(), kIntensity) !=
-      impl_->attributes.end();
+  const bool with_intensity = std::find(impl_->attributes.begin(), impl_->attributes.end(),
+                                        kIntensity) != impl_->attributes.end();
   const openvdb::math::Transform& xf = impl_->grid->transform();
   PointCloud chunk;
   uint64_t sent = 0;

@@ -31,7 +31,8 @@ std::string Json(const google::protobuf::Message& m) {
 
 int Fail(const Status& s) {
   if (g_json) {
-    std::cout << nlohmann::json{{"error", {{"code", StatusCodeName(s.code())}, {"message", s.message()}}}}
+    std::cout << nlohmann::json{{"error",
+                                 {{"code", StatusCodeName(s.code())}, {"message", s.message()}}}}
                      .dump()
               << "\n";
   } else {
@@ -52,9 +53,12 @@ std::string Env(const char* name, const std::string& fallback) {
 
 std::string Bytes(uint64_t n) {
   char buf[32];
-  if (n >= (1u << 30)) std::snprintf(buf, sizeof buf, "%.2f GiB", n / double(1u << 30));
-  else if (n >= (1u << 20)) std::snprintf(buf, sizeof buf, "%.1f MiB", n / double(1u << 20));
-  else std::snprintf(buf, sizeof buf, "%.1f KiB", n / 1024.0);
+  if (n >= (1u << 30))
+    std::snprintf(buf, sizeof buf, "%.2f GiB", n / double(1u << 30));
+  else if (n >= (1u << 20))
+    std::snprintf(buf, sizeof buf, "%.1f MiB", n / double(1u << 20));
+  else
+    std::snprintf(buf, sizeof buf, "%.1f KiB", n / 1024.0);
   return buf;
 }
 
@@ -156,13 +160,15 @@ int main(int argc, char** argv) {
   q_points->add_option("--session", session_id)->required();
   q_points->add_option("--box", box, "x0 y0 z0 x1 y1 z1 (world frame, m)")->expected(6)->required();
   q_points->add_option("--out", out_path, "output .ply")->required();
-  q_points->add_option("--max-points", max_points, "cut the reply after N points (0 = server limit)");
+  q_points->add_option("--max-points", max_points,
+                       "cut the reply after N points (0 = server limit)");
 
   std::string src, out_dir;
   auto* import = app.add_subcommand("import", "convert a recording into a session directory");
   import->require_subcommand(1);
   import->fallthrough();
-  auto* i_balm = import->add_subcommand("balm", "BALM benchmark_realworld (fullN.pcd + alidarPose.csv)");
+  auto* i_balm =
+      import->add_subcommand("balm", "BALM benchmark_realworld (fullN.pcd + alidarPose.csv)");
   i_balm->add_option("SRC", src)->required();
   i_balm->add_option("--out", out_dir)->required();
 
@@ -185,8 +191,10 @@ int main(int argc, char** argv) {
                        : ingest::ImportBalm(src, out_dir, intr);
     bar.Done();
     if (!s.ok()) return Fail(s);
-    if (g_json) std::cout << nlohmann::json{{"session_dir", out_dir}}.dump() << "\n";
-    else std::cout << "wrote session " << out_dir << "\n";
+    if (g_json)
+      std::cout << nlohmann::json{{"session_dir", out_dir}}.dump() << "\n";
+    else
+      std::cout << "wrote session " << out_dir << "\n";
     return 0;
   }
   if (*validate) {
@@ -212,23 +220,27 @@ int main(int argc, char** argv) {
   if (*health) {
     Result<bool> ok = c.Health();
     if (!ok.ok()) return Fail(ok.status());
-    if (g_json) std::cout << nlohmann::json{{"serving", *ok}}.dump() << "\n";
-    else std::cout << (*ok ? "SERVING" : "NOT_SERVING") << " " << copt.server << "\n";
+    if (g_json)
+      std::cout << nlohmann::json{{"serving", *ok}}.dump() << "\n";
+    else
+      std::cout << (*ok ? "SERVING" : "NOT_SERVING") << " " << copt.server << "\n";
     return *ok ? 0 : 1;
   }
   if (*upload) {
     client::ProgressBar bar("upload");
     client::UploadOptions uopt;
     uopt.on_progress = [&](uint64_t done, uint64_t total, const std::string& file) {
-      if (!g_json) bar.Update(total ? double(done) / double(total) : 1.0,
-                              Bytes(done) + "/" + Bytes(total) + " " + file);
+      if (!g_json)
+        bar.Update(total ? double(done) / double(total) : 1.0,
+                   Bytes(done) + "/" + Bytes(total) + " " + file);
     };
     Result<client::UploadResult> r = c.Upload(upload_dir, uopt);
     bar.Done();
     if (!r.ok()) return Fail(r.status());
     if (!g_json) {
       std::cout << "uploaded " << Bytes(r->total_bytes)
-                << (r->resumed_from_bytes ? " (resumed at " + Bytes(r->resumed_from_bytes) + ")" : "")
+                << (r->resumed_from_bytes ? " (resumed at " + Bytes(r->resumed_from_bytes) + ")"
+                                          : "")
                 << ": session " << r->commit.session_id() << ", job " << r->commit.job_id() << "\n";
     }
     if (!wait) {
@@ -247,8 +259,10 @@ int main(int argc, char** argv) {
   if (*jobs_show || *jobs_cancel) {
     Result<pb::Job> j = *jobs_show ? c.GetJob(job_id) : c.CancelJob(job_id);
     if (!j.ok()) return Fail(j.status());
-    if (g_json) std::cout << Json(*j) << "\n";
-    else PrintJob(*j);
+    if (g_json)
+      std::cout << Json(*j) << "\n";
+    else
+      PrintJob(*j);
     return 0;
   }
   if (*s_list) {
@@ -265,15 +279,19 @@ int main(int argc, char** argv) {
   if (*s_show) {
     Result<pb::Session> s = c.GetSession(session_id);
     if (!s.ok()) return Fail(s.status());
-    if (g_json) std::cout << Json(*s) << "\n";
-    else PrintSession(*s);
+    if (g_json)
+      std::cout << Json(*s) << "\n";
+    else
+      PrintSession(*s);
     return 0;
   }
   if (*s_delete) {
     Status s = c.DeleteSession(session_id);
     if (!s.ok()) return Fail(s);
-    if (g_json) std::cout << nlohmann::json{{"deleted", session_id}}.dump() << "\n";
-    else std::cout << "deleted session " << session_id << "\n";
+    if (g_json)
+      std::cout << nlohmann::json{{"deleted", session_id}}.dump() << "\n";
+    else
+      std::cout << "deleted session " << session_id << "\n";
     return 0;
   }
   if (*q_points) {
@@ -313,8 +331,9 @@ int main(int argc, char** argv) {
                 << "\n";
     } else {
       std::cout << "wrote " << points.size() << " points to " << out_path
-                << (truncated ? " (cut at --max-points; the box holds " + std::to_string(total) + ")"
-                              : "")
+                << (truncated
+                        ? " (cut at --max-points; the box holds " + std::to_string(total) + ")"
+                        : "")
                 << "\n";
     }
     return 0;

@@ -23,13 +23,23 @@ std::string ReadFile(const std::string& path) {
 Status FromGrpc(const grpc::Status& status) {
   if (status.ok()) return Status::Ok();
   // Indexed by grpc::StatusCode; UNKNOWN and UNIMPLEMENTED become INTERNAL.
-  static const StatusCode kCodes[] = {
-      StatusCode::kOk,          StatusCode::kCancelled,        StatusCode::kInternal,
-      StatusCode::kInvalidArgument, StatusCode::kDeadlineExceeded, StatusCode::kNotFound,
-      StatusCode::kAlreadyExists, StatusCode::kPermissionDenied, StatusCode::kResourceExhausted,
-      StatusCode::kFailedPrecondition, StatusCode::kAborted,   StatusCode::kOutOfRange,
-      StatusCode::kInternal,    StatusCode::kInternal,         StatusCode::kUnavailable,
-      StatusCode::kDataLoss,    StatusCode::kUnauthenticated};
+  static const StatusCode kCodes[] = {StatusCode::kOk,
+                                      StatusCode::kCancelled,
+                                      StatusCode::kInternal,
+                                      StatusCode::kInvalidArgument,
+                                      StatusCode::kDeadlineExceeded,
+                                      StatusCode::kNotFound,
+                                      StatusCode::kAlreadyExists,
+                                      StatusCode::kPermissionDenied,
+                                      StatusCode::kResourceExhausted,
+                                      StatusCode::kFailedPrecondition,
+                                      StatusCode::kAborted,
+                                      StatusCode::kOutOfRange,
+                                      StatusCode::kInternal,
+                                      StatusCode::kInternal,
+                                      StatusCode::kUnavailable,
+                                      StatusCode::kDataLoss,
+                                      StatusCode::kUnauthenticated};
   const int c = static_cast<int>(status.error_code());
   const StatusCode code = c >= 0 && c < 17 ? kCodes[c] : StatusCode::kInternal;
   return Status(code, status.error_message());
@@ -73,8 +83,8 @@ Result<UploadResult> Client::Upload(const fs::path& dir, const UploadOptions& op
   if (!fs::is_directory(dir, ec)) return NotFound(dir.string() + " is not a directory");
   pb::StartUploadRequest start;
   std::map<std::string, uint64_t> sizes;
-  for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator();
-       it.increment(ec)) {
+  for (auto it = fs::recursive_directory_iterator(dir, ec);
+       it != fs::recursive_directory_iterator(); it.increment(ec)) {
     const std::string rel = fs::relative(it->path(), dir).generic_string();
     if (it->is_symlink()) return InvalidArgument(rel + ": symbolic links cannot be uploaded");
     if (!it->is_regular_file()) continue;
@@ -121,7 +131,8 @@ Result<UploadResult> Client::Upload(const fs::path& dir, const UploadOptions& op
       uint64_t offset = f.received_bytes();
       in.seekg(static_cast<std::streamoff>(offset));
       while (offset < f.size_bytes() && !dropped) {
-        const size_t n = static_cast<size_t>(std::min<uint64_t>(buf.size(), f.size_bytes() - offset));
+        const size_t n =
+            static_cast<size_t>(std::min<uint64_t>(buf.size(), f.size_bytes() - offset));
         in.read(buf.data(), static_cast<std::streamsize>(n));
         if (static_cast<size_t>(in.gcount()) != n) {
           return DataLoss(f.path() + " changed while uploading; upload again");

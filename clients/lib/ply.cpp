@@ -11,9 +11,9 @@ Status WritePly(const std::filesystem::path& path, const PlyPoints& p) {
   if (p.xyz.size() % 3 != 0 || (with_i && p.intensity.size() != p.size())) {
     return InvalidArgument("PLY attribute arrays do not match the point count");
   }
-  std::string out = "ply\nformat binary_little_endian 1.0\ncomment written by hazmap\nelement vertex " +
-                    std::to_string(p.size()) +
-                    "\nproperty float x\nproperty float y\nproperty float z\n";
+  std::string out =
+      "ply\nformat binary_little_endian 1.0\ncomment written by hazmap\nelement vertex " +
+      std::to_string(p.size()) + "\nproperty float x\nproperty float y\nproperty float z\n";
   if (with_i) out += "property float intensity\n";
   out += "end_header\n";
   const size_t header = out.size();

@@ -1,0 +1,35 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+add_library(hazmap_test_support STATIC support/test_support.cpp)
+target_link_libraries(hazmap_test_support PUBLIC hazmap::ingest)
+target_compile_definitions(hazmap_test_support PUBLIC
+  HAZMAP_DATA_DIR="${HAZMAP_DATA_DIR}"
+  HAZMAPD_PATH="$<TARGET_FILE:hazmapd>"
+  HAZMAP_CLI_PATH="$<TARGET_FILE:hazmap>")
+hazmap_target_warnings(hazmap_test_support)
+
+function(hazmap_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE hazmap_test_support GTest::gtest_main)
+  hazmap_target_warnings(${name})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endfunction()
+
+hazmap_test(processing_test unit/processing_test.cpp)
+target_link_libraries(processing_test PRIVATE hazmap::processing)
+hazmap_test(storage_test unit/storage_test.cpp)
+target_link_libraries(storage_test PRIVATE hazmap::storage hazmap::storage_vdb SQLite::SQLite3)
+hazmap_test(ingest_test unit/ingest_test.cpp)
+hazmap_test(auth_test unit/auth_test.cpp)
+target_link_libraries(auth_test PRIVATE hazmap::server)
+
+hazmap_test(server_test integration/server_test.cpp)
+target_link_libraries(server_test PRIVATE hazmap::client SQLite::SQLite3 nlohmann_json::nlohmann_json)
+add_dependencies(server_test hazmapd hazmap)
+
+# The API from a client that is not C++: Debian's python3-grpcio.
+add_test(NAME python_client
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/integration/python_client_test.py
+    --hazmapd $<TARGET_FILE:hazmapd> --hazmap $<TARGET_FILE:hazmap> --stubs ${CMAKE_BINARY_DIR}/python)
+set_tests_properties(python_client PROPERTIES TIMEOUT 300)

@@ -1,0 +1,468 @@
+// Integration tests against a real hazmapd on 127.0.0.1 (port 0) with a
+// temporary data directory, through the real client library and CLI.
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+
+#include <atomic>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "clients/lib/client.h"
+#include "ingest/importers.h"
+#include "ingest/pcd.h"
+#include "ingest/sha256.h"
+#include "tests/support/test_support.h"
+
+namespace hazmap {
+namespace {
+
+namespace fs = std::filesystem;
+namespace pb = hazmap::v1;
+using test::ServerProcess;
+using test::TempDir;
+
+std::string IntegrityCheck(const fs::path& catalog) {
+  sqlite3* db = nullptr;
+  if (sqlite3_open_v2(catalog.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK)
+    return "open failed";
+  sqlite3_stmt* st = nullptr;
+  sqlite3_prepare_v2(db, "PRAGMA integrity_check", -1, &st, nullptr);
+  std::string out = sqlite3_step(st) == SQLITE_ROW
+                        ? reinterpret_cast<const char*>(sqlite3_column_text(st, 0))
+                        : "no row";
+  sqlite3_finalize(st);
+  sqlite3_close(db);
+  return out;
+}
+
+pb::PointsInRegionRequest BoxRequest(const std::string& session, Eigen::Vector3d lo,
+                                     Eigen::Vector3d hi, uint64_t max_points = 0) {
+  pb::PointsInRegionRequest req;
+  req.set_session_id(session);
+  req.set_max_points(max_points);
+  auto* b = req.mutable_region()->mutable_aabb();
+  b->mutable_min_m()->set_x(lo.x());
+  b->mutable_min_m()->set_y(lo.y());
+  b->mutable_min_m()->set_z(lo.z());
+  b->mutable_max_m()->set_x(hi.x());
+  b->mutable_max_m()->set_y(hi.y());
+  b->mutable_max_m()->set_z(hi.z());
+  return req;
+}
+
+uint64_t CountPoints(client::Client& c, const pb::PointsInRegionRequest& req,
+                     Status* status = nullptr, bool* truncated = nullptr) {
+  uint64_t n = 0;
+  Status s = c.PointsInRegion(req, [&](const pb::PointChunk& chunk) {
+    n += static_cast<uint64_t>(chunk.xyz_m_size()) / 3;
+    if (truncated && chunk.last()) *truncated = chunk.truncated();
+  });
+  if (status) *status = s;
+  return n;
+}
+
+class ServerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    data_ = tmp_.path() / "data";
+    server_ = std::make_unique<ServerProcess>(data_, ExtraArgs());
+    ASSERT_TRUE(server_->Start()) << test::ReadFile(server_->log_path());
+  }
+  virtual std::vector<std::string> ExtraArgs() {
+    return {"--insecure-no-auth", "--max-message-bytes", "2097152", "--max-result-points",
+            "200000"};
+  }
+  client::Client MakeClient(const std::string& token = "") {
+    client::ClientOptions o;
+    o.server = server_->address();
+    o.token = token;
+    return client::Client(o);
+  }
+  // Uploads `dir`, waits for the job, returns the session id.
+  std::string UploadAndProcess(client::Client& c, const fs::path& dir) {
+    auto r = c.Upload(dir, {});
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    if (!r.ok()) return "";
+    auto job = c.WatchJob(r->commit.job_id(), nullptr);
+    EXPECT_TRUE(job.ok()) << job.status().ToString();
+    EXPECT_EQ(job->state(), "succeeded") << job->error();
+    return r->commit.session_id();
+  }
+  size_t SessionCount(client::Client& c) {
+    auto list = c.ListSessions("");
+    return list.ok() ? static_cast<size_t>(list->sessions_size()) : 9999;
+  }
+
+  TempDir tmp_;
+  fs::path data_;
+  std::unique_ptr<ServerProcess> server_;
+};
+
+TEST_F(ServerTest, UploadProcessQueryAndCliPly) {
+  const fs::path session = tmp_.path() / "sample";
+  test::MakeSampleSession(session, 4);
+  auto c = MakeClient();
+  ASSERT_TRUE(*c.Health());
+  const std::string id = UploadAndProcess(c, session);
+  auto s = c.GetSession(id);
+  ASSERT_TRUE(s.ok());
+  EXPECT_EQ(s->state(), "ready");
+  EXPECT_EQ(s->frame_count(), 4u);
+  ASSERT_TRUE(s->map().available());
+  const uint64_t all = s->map().point_count();
+  EXPECT_GT(all, 20000u);
+  // The room is 8 x 5 x 3 m: every point lies within 10 cm of it (noise sigma 1 cm).
+  EXPECT_GT(s->map().bounds_min_m().x(), -0.1);
+  EXPECT_LT(s->map().bounds_max_m().x(), 8.1);
+  EXPECT_EQ(CountPoints(c, BoxRequest(id, {-1, -1, -1}, {9, 6, 4})), all);
+  const uint64_t half = CountPoints(c, BoxRequest(id, {-1, -1, -1}, {4, 6, 4}));
+  EXPECT_GT(half, 0u);
+  EXPECT_LT(half, all);
+
+  // The CLI writes a PLY whose header agrees with the reply.
+  const fs::path ply = tmp_.path() / "half.ply";
+  std::string out;
+  ASSERT_EQ(test::RunCommand(std::string(HAZMAP_CLI_PATH) + " --server " + server_->address() +
+                                 " query points --session " + id + " --box -1 -1 -1 4 6 4 --out " +
+                                 ply.string() + " --json",
+                             &out),
+            0)
+      << out;
+  const auto reply = nlohmann::json::parse(out);
+  EXPECT_EQ(reply["points"].get<uint64_t>(), half);
+  EXPECT_EQ(reply["total_points"].get<uint64_t>(), half);
+  const std::string bytes = test::ReadFile(ply);
+  EXPECT_NE(bytes.find("element vertex " + std::to_string(half) + "\n"), std::string::npos);
+  EXPECT_NE(bytes.find("property float intensity"), std::string::npos);
+  const size_t header = bytes.find("end_header\n") + 11;
+  EXPECT_EQ(bytes.size() - header, half * 16);
+}
+
+TEST_F(ServerTest, RealBalmRecordingEndToEnd) {
+  const fs::path balm = fs::path(HAZMAP_DATA_DIR) / "balm_realworld";
+  if (!fs::exists(balm / "alidarPose.csv")) GTEST_SKIP() << "no " << balm;
+  const fs::path session = tmp_.path() / "balm";
+  ASSERT_TRUE(ingest::ImportBalm(balm, session).ok());
+  auto c = MakeClient();
+  const std::string id = UploadAndProcess(c, session);
+  auto s = c.GetSession(id);
+  ASSERT_TRUE(s.ok());
+  EXPECT_EQ(s->frame_count(), 12u);
+  // 12 frames of 73k-105k points overlap: de-duplication at 2 cm must merge many.
+  EXPECT_GT(s->map().point_count(), 300000u);
+  EXPECT_LT(s->map().point_count(), 1029996u);
+  // A 10 m box around the walk (the poses stay within ~9 m of the origin).
+  const uint64_t n = CountPoints(c, BoxRequest(id, {-5, -5, -2}, {5, 5, 3}));
+  EXPECT_GT(n, 10000u);
+  EXPECT_LT(n, 200000u);
+  // More than the server's --max-result-points 200000 in the whole map.
+  Status st;
+  CountPoints(c, BoxRequest(id, {-1e3, -1e3, -1e3}, {1e3, 1e3, 1e3}), &st);
+  EXPECT_EQ(st.code(), StatusCode::kResourceExhausted) << st.ToString();
+  bool truncated = false;
+  EXPECT_EQ(
+      CountPoints(c, BoxRequest(id, {-1e3, -1e3, -1e3}, {1e3, 1e3, 1e3}, 5000), &st, &truncated),
+      5000u);
+  EXPECT_TRUE(st.ok());
+  EXPECT_TRUE(truncated);
+}
+
+// Sends one raw chunk stream and returns the status.
+Status SendChunks(client::Client& c, const std::vector<pb::UploadChunk>& chunks) {
+  auto stub = pb::SessionService::NewStub(c.channel());
+  grpc::ClientContext ctx;
+  pb::UploadStatus reply;
+  auto w = stub->UploadFiles(&ctx, &reply);
+  for (const auto& ch : chunks) {
+    if (!w->Write(ch)) break;
+  }
+  w->WritesDone();
+  return client::FromGrpc(w->Finish());
+}
+
+TEST_F(ServerTest, BadUploadsGetTheirCodesAndChangeNothing) {
+  auto c = MakeClient();
+  const fs::path good = tmp_.path() / "good";
+  test::MakeSampleSession(good, 2);
+  const std::string kept = UploadAndProcess(c, good);
+  auto stub = pb::SessionService::NewStub(c.channel());
+
+  // A path with '..' is refused at StartUpload.
+  {
+    grpc::ClientContext ctx;
+    pb::StartUploadRequest req;
+    auto* f = req.add_files();
+    f->set_path("../../etc/passwd");
+    f->set_size_bytes(3);
+    f->set_sha256(ingest::Sha256Hex("abc"));
+    req.add_files()->CopyFrom(*f);
+    req.mutable_files(1)->set_path("session.json");
+    pb::StartUploadResponse resp;
+    auto s = client::FromGrpc(stub->StartUpload(&ctx, req, &resp));
+    EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(s.message().find("escapes"), std::string::npos) << s.message();
+  }
+  // Wrong sha256, a chunk past the declared size, a commit of an incomplete upload.
+  {
+    grpc::ClientContext ctx;
+    pb::StartUploadRequest req;
+    auto* f = req.add_files();
+    f->set_path("session.json");
+    f->set_size_bytes(5);
+    f->set_sha256(ingest::Sha256Hex("12345"));
+    pb::StartUploadResponse resp;
+    ASSERT_TRUE(stub->StartUpload(&ctx, req, &resp).ok());
+    const std::string uid = resp.upload_id();
+    pb::UploadChunk ch;
+    ch.set_upload_id(uid);
+    ch.set_path("session.json");
+    ch.set_offset(0);
+    ch.set_data("abcde");
+    Status s = SendChunks(c, {ch});
+    EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(s.message().find("sha256"), std::string::npos) << s.message();
+    ch.set_data("1234567");
+    s = SendChunks(c, {ch});
+    EXPECT_EQ(s.code(), StatusCode::kOutOfRange) << s.ToString();
+    ch.set_data("12");
+    EXPECT_TRUE(SendChunks(c, {ch}).ok());
+    ch.set_offset(0);  // not where the server's copy ends
+    EXPECT_EQ(SendChunks(c, {ch}).code(), StatusCode::kFailedPrecondition);
+    grpc::ClientContext cctx;
+    pb::CommitUploadRequest creq;
+    creq.set_upload_id(uid);
+    pb::CommitUploadResponse cresp;
+    s = client::FromGrpc(stub->CommitUpload(&cctx, creq, &cresp));
+    EXPECT_EQ(s.code(), StatusCode::kFailedPrecondition);
+    EXPECT_NE(s.message().find("incomplete"), std::string::npos) << s.message();
+    // The good bytes are still held: the status says 2 of 5.
+    grpc::ClientContext gctx;
+    pb::GetUploadStatusRequest greq;
+    greq.set_upload_id(uid);
+    pb::UploadStatus st;
+    ASSERT_TRUE(stub->GetUploadStatus(&gctx, greq, &st).ok());
+    EXPECT_EQ(st.received_bytes(), 2u);
+  }
+  // A request over the message size limit (2 MiB here).
+  {
+    pb::UploadChunk big;
+    big.set_upload_id("whatever");
+    big.set_path("session.json");
+    big.set_data(std::string(3u << 20, 'x'));
+    EXPECT_EQ(SendChunks(c, {big}).code(), StatusCode::kResourceExhausted);
+  }
+  // Sessions whose content is bad: the commit names the file; nothing is kept.
+  struct Case {
+    const char* what;
+    std::function<void(const fs::path&)> spoil;
+    const char* needle;
+  };
+  const std::vector<Case> cases = {
+      {"truncated pcd",
+       [](const fs::path& d) {
+         const std::string b = test::ReadFile(d / "lidar/000001.pcd");
+         test::WriteFile(d / "lidar/000001.pcd", b.substr(0, b.size() / 2));
+       },
+       "lidar/000001.pcd: truncated body"},
+      {"wrong field count",
+       [](const fs::path& d) {
+         std::string b = test::ReadFile(d / "lidar/000000.pcd");
+         b.replace(b.find("COUNT 1 1 1 1 1"), 15, "COUNT 1 1 1 1");
+         test::WriteFile(d / "lidar/000000.pcd", b);
+       },
+       "lidar/000000.pcd: field count mismatch"},
+      {"NaN pose",
+       [](const fs::path& d) {
+         std::string t = test::ReadFile(d / "trajectory.txt");
+         const size_t line2 = t.find('\n', t.find('\n') + 1) + 1;
+         t.replace(t.find(' ', line2) + 1, 1, "nan ");
+         test::WriteFile(d / "trajectory.txt", t);
+       },
+       "trajectory.txt line 3: NaN"},
+      {"non-monotonic stamps",
+       [](const fs::path& d) {
+         test::WriteFile(d / "trajectory.txt", "5 0 0 1 0 0 0 1\n4 1 0 1 0 0 0 1\n");
+       },
+       "trajectory.txt line 2: stamp"},
+      {"frames without poses",
+       [](const fs::path& d) { test::WriteFile(d / "trajectory.txt", "5 0 0 1 0 0 0 1\n"); },
+       "lidar/000001.pcd: frame has no pose"},
+  };
+  for (const Case& k : cases) {
+    const fs::path dir = tmp_.path() / (std::string("bad-") + std::to_string(&k - cases.data()));
+    test::MakeSampleSession(dir, 2);
+    k.spoil(dir);
+    test::ResealSession(dir);
+    auto r = c.Upload(dir, {});
+    ASSERT_FALSE(r.ok()) << k.what;
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument) << k.what;
+    EXPECT_NE(r.status().message().find(k.needle), std::string::npos)
+        << k.what << ": " << r.status().message();
+  }
+  // Nothing was left behind: one session, no upload directories but none open.
+  EXPECT_EQ(SessionCount(c), 1u);
+  size_t upload_dirs = 0;
+  for (auto& e : fs::directory_iterator(data_ / "uploads")) upload_dirs += e.is_directory();
+  EXPECT_EQ(upload_dirs, 1u);  // the incomplete sha256 test upload above, still open
+
+  // Query errors.
+  Status st;
+  CountPoints(c, BoxRequest(kept, {1, 0, 0}, {0, 1, 1}), &st);
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+  CountPoints(c, BoxRequest(kept, {0, 0, 0}, {1, NAN, 1}), &st);
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+  CountPoints(c, BoxRequest("no-such-session", {0, 0, 0}, {1, 1, 1}), &st);
+  EXPECT_EQ(st.code(), StatusCode::kNotFound);
+  EXPECT_EQ(c.GetSession("no-such-session").status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(c.GetJob("no-such-job").status().code(), StatusCode::kNotFound);
+
+  // The server is still up and the good session intact.
+  EXPECT_TRUE(*c.Health());
+  EXPECT_EQ(c.GetSession(kept)->state(), "ready");
+  EXPECT_GT(CountPoints(c, BoxRequest(kept, {-1, -1, -1}, {9, 6, 4})), 0u);
+}
+
+TEST_F(ServerTest, DroppedUploadResumesAndDeleteRemovesEverything) {
+  const fs::path session = tmp_.path() / "sample";
+  test::MakeSampleSession(session, 6);
+  auto c = MakeClient();
+  client::UploadOptions drop;
+  drop.chunk_bytes = 64 << 10;
+  drop.drop_after_bytes = 1 << 20;
+  // A slow link: the server keeps up, so little is in flight when the stream drops.
+  drop.on_progress = [](uint64_t, uint64_t, const std::string&) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(3));
+  };
+  auto dropped = c.Upload(session, drop);
+  ASSERT_EQ(dropped.status().code(), StatusCode::kAborted) << dropped.status().ToString();
+  auto resumed = c.Upload(session, {});
+  ASSERT_TRUE(resumed.ok()) << resumed.status().ToString();
+  EXPECT_GE(resumed->resumed_from_bytes, 256u << 10);
+  EXPECT_LE(resumed->resumed_from_bytes, (1u << 20) + (64u << 10));  // + one chunk in flight
+  EXPECT_LT(resumed->resumed_from_bytes, resumed->total_bytes);
+  auto job = c.WatchJob(resumed->commit.job_id(), nullptr);
+  ASSERT_EQ(job->state(), "succeeded");
+  const std::string id = resumed->commit.session_id();
+  EXPECT_TRUE(fs::exists(data_ / "sessions" / id / "map" / "points.vdb"));
+
+  // Uploading the same session again after commit starts a new upload.
+  ASSERT_TRUE(c.DeleteSession(id).ok());
+  EXPECT_EQ(c.GetSession(id).status().code(), StatusCode::kNotFound);
+  EXPECT_FALSE(fs::exists(data_ / "sessions" / id));
+  EXPECT_EQ(c.DeleteSession(id).code(), StatusCode::kNotFound);
+}
+
+TEST_F(ServerTest, RestartKeepsDataAndSigkillRecovers) {
+  auto c = MakeClient();
+  const fs::path sample = tmp_.path() / "sample";
+  test::MakeSampleSession(sample, 3);
+  const std::string id = UploadAndProcess(c, sample);
+  const uint64_t before = CountPoints(c, BoxRequest(id, {-1, -1, -1}, {9, 6, 4}));
+
+  // Graceful restart.
+  EXPECT_EQ(server_->Stop(), 0);
+  ASSERT_TRUE(server_->Start());
+  auto c2 = MakeClient();
+  EXPECT_EQ(CountPoints(c2, BoxRequest(id, {-1, -1, -1}, {9, 6, 4})), before);
+
+  // SIGKILL in the middle of an upload, once the server holds 1 MiB of it: the
+  // upload resumes after restart.
+  const fs::path big = tmp_.path() / "big";
+  test::MakeSampleSession(big, 12);
+  std::atomic<bool> killed{false};
+  std::atomic<bool> started{false};
+  std::string upload_id;
+  client::UploadOptions o;
+  o.chunk_bytes = 32 << 10;
+  o.on_progress = [&](uint64_t, uint64_t, const std::string&) {
+    started = true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(3));
+  };
+  std::thread killer([&] {
+    auto stub = pb::SessionService::NewStub(c2.channel());
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (!killed && std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+      if (!started) continue;
+      // The newest upload is the only open one.
+      for (auto& e : fs::directory_iterator(data_ / "uploads")) upload_id = e.path().filename();
+      grpc::ClientContext ctx;
+      pb::GetUploadStatusRequest req;
+      req.set_upload_id(upload_id);
+      pb::UploadStatus st;
+      if (stub->GetUploadStatus(&ctx, req, &st).ok() && st.received_bytes() >= (1u << 20)) {
+        server_->Kill();
+        killed = true;
+      }
+    }
+  });
+  auto r = c2.Upload(big, o);
+  killer.join();
+  ASSERT_FALSE(r.ok());
+  ASSERT_TRUE(killed);
+  EXPECT_EQ(IntegrityCheck(data_ / "catalog.sqlite"), "ok");
+  ASSERT_TRUE(server_->Start());
+  auto c3 = MakeClient();
+  auto again = c3.Upload(big, {});
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_GE(again->resumed_from_bytes, 1u << 20);
+  EXPECT_EQ(again->upload_id, upload_id);
+
+  // SIGKILL while the job runs: after restart the job is resumed and succeeds.
+  bool saw_running = false;
+  auto watched = c3.WatchJob(again->commit.job_id(), [&](const pb::Job& j) {
+    if (!saw_running && j.state() == "running") {
+      saw_running = true;
+      server_->Kill();
+    }
+  });
+  ASSERT_TRUE(saw_running);
+  EXPECT_EQ(IntegrityCheck(data_ / "catalog.sqlite"), "ok");
+  ASSERT_TRUE(server_->Start());
+  auto c4 = MakeClient();
+  auto done = c4.WatchJob(again->commit.job_id(), nullptr);
+  ASSERT_TRUE(done.ok()) << done.status().ToString();
+  EXPECT_EQ(done->state(), "succeeded") << done->error();
+  EXPECT_EQ(done->attempts(), 2u);
+  EXPECT_EQ(c4.GetSession(again->commit.session_id())->state(), "ready");
+  // The first session is still intact.
+  EXPECT_EQ(CountPoints(c4, BoxRequest(id, {-1, -1, -1}, {9, 6, 4})), before);
+  EXPECT_EQ(IntegrityCheck(data_ / "catalog.sqlite"), "ok");
+}
+
+class AuthServerTest : public ServerTest {
+ protected:
+  std::vector<std::string> ExtraArgs() override {
+    const fs::path tokens = tmp_.path() / "tokens.txt";
+    test::WriteFile(tokens, "reader " + ingest::Sha256Hex("r-secret") + " planner\nuploader " +
+                                ingest::Sha256Hex("u-secret") + " rig\nadmin " +
+                                ingest::Sha256Hex("a-secret") + " ops\n");
+    return {"--tokens-file", tokens.string()};
+  }
+};
+
+TEST_F(AuthServerTest, TokensAndRoles) {
+  const fs::path sample = tmp_.path() / "sample";
+  test::MakeSampleSession(sample, 2);
+  auto anonymous = MakeClient();
+  auto wrong = MakeClient("guess");
+  auto reader = MakeClient("r-secret");
+  auto uploader = MakeClient("u-secret");
+  auto admin = MakeClient("a-secret");
+  EXPECT_TRUE(*anonymous.Health());  // the health service needs no token
+  EXPECT_EQ(anonymous.ListSessions("").status().code(), StatusCode::kUnauthenticated);
+  EXPECT_EQ(wrong.ListSessions("").status().code(), StatusCode::kUnauthenticated);
+  EXPECT_TRUE(reader.ListSessions("").ok());
+  const Status denied = reader.Upload(sample, {}).status();
+  EXPECT_EQ(denied.code(), StatusCode::kPermissionDenied);
+  EXPECT_NE(denied.message().find("needs uploader"), std::string::npos) << denied.message();
+  EXPECT_EQ(anonymous.Upload(sample, {}).status().code(), StatusCode::kUnauthenticated);
+  auto r = uploader.Upload(sample, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(reader.WatchJob(r->commit.job_id(), nullptr)->state(), "succeeded");
+  EXPECT_EQ(uploader.DeleteSession(r->commit.session_id()).code(), StatusCode::kPermissionDenied);
+  EXPECT_TRUE(admin.DeleteSession(r->commit.session_id()).ok());
+}
+
+}  // namespace
+}  // namespace hazmap

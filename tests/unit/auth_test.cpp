@@ -1,0 +1,54 @@
+#include <gtest/gtest.h>
+
+#include "ingest/sha256.h"
+#include "server/auth.h"
+#include "server/config.h"
+
+namespace hazmap::server {
+namespace {
+
+TEST(TokenStore, RolesAndCodes) {
+  const std::string text = "# role hash name\nreader " + ingest::Sha256Hex("r-token") +
+                           " ro\nuploader " + ingest::Sha256Hex("u-token") + " rig\nadmin " +
+                           ingest::Sha256Hex("a-token") + "\n";
+  auto store = TokenStore::Parse(text, "tokens");
+  ASSERT_TRUE(store.ok()) << store.status().ToString();
+  EXPECT_EQ(store->Authorize("", Role::kReader).status().code(), StatusCode::kUnauthenticated);
+  EXPECT_EQ(store->Authorize("Bearer nope", Role::kReader).status().code(),
+            StatusCode::kUnauthenticated);
+  EXPECT_EQ(store->Authorize("Basic r-token", Role::kReader).status().code(),
+            StatusCode::kUnauthenticated);
+  EXPECT_TRUE(store->Authorize("Bearer r-token", Role::kReader).ok());
+  EXPECT_EQ(store->Authorize("Bearer r-token", Role::kUploader).status().code(),
+            StatusCode::kPermissionDenied);
+  EXPECT_EQ(store->Authorize("Bearer u-token", Role::kUploader)->name, "rig");
+  EXPECT_EQ(store->Authorize("Bearer u-token", Role::kAdmin).status().code(),
+            StatusCode::kPermissionDenied);
+  EXPECT_TRUE(store->Authorize("Bearer a-token", Role::kAdmin).ok());
+}
+
+TEST(TokenStore, BadLinesAreNamed) {
+  auto bad = TokenStore::Parse("reader notahash\n", "tokens.txt");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("tokens.txt line 1"), std::string::npos);
+  auto role = TokenStore::Parse("root " + ingest::Sha256Hex("x") + "\n", "tokens.txt");
+  EXPECT_NE(role.status().message().find("unknown role 'root'"), std::string::npos);
+}
+
+TEST(Config, InsecureOnlyOnLoopback) {
+  ServerConfig c;
+  c.core.data_dir = "/tmp/x";
+  c.insecure_no_auth = true;
+  c.listen = "0.0.0.0:50051";
+  EXPECT_EQ(ValidateConfig(c).code(), StatusCode::kInvalidArgument);
+  c.listen = "127.0.0.1:0";
+  EXPECT_TRUE(ValidateConfig(c).ok());
+  c.insecure_no_auth = false;
+  EXPECT_EQ(ValidateConfig(c).code(), StatusCode::kInvalidArgument);  // no tokens file
+  c.tokens_file = "t";
+  c.tls_cert = "cert.pem";
+  EXPECT_EQ(ValidateConfig(c).code(), StatusCode::kInvalidArgument);  // cert without key
+}
+
+}  // namespace
+}  // namespace hazmap::server

@@ -1,0 +1,154 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "ingest/importers.h"
+#include "ingest/pcd.h"
+#include "ingest/session.h"
+#include "ingest/sha256.h"
+#include "tests/support/test_support.h"
+
+namespace hazmap::ingest {
+namespace {
+
+namespace fs = std::filesystem;
+using test::TempDir;
+
+void ExpectError(const Status& s, StatusCode code, const std::string& needle) {
+  EXPECT_EQ(s.code(), code) << s.ToString();
+  EXPECT_NE(s.message().find(needle), std::string::npos) << s.message();
+}
+
+TEST(Sha256, KnownVector) {
+  EXPECT_EQ(Sha256Hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+  EXPECT_TRUE(IsSha256Hex(Sha256Hex("")));
+  EXPECT_FALSE(IsSha256Hex("ABC"));
+}
+
+TEST(Paths, RefusesEscapesAndOddNames) {
+  EXPECT_TRUE(ValidateRelativePath("lidar/000001.pcd").ok());
+  for (const char* bad : {"../x", "lidar/../../etc/passwd", "/etc/passwd", "a//b", "./a", "a/",
+                          ".hidden", "a\\b", ""}) {
+    EXPECT_EQ(ValidateRelativePath(bad).code(), StatusCode::kInvalidArgument) << bad;
+  }
+}
+
+TEST(Trajectory, ParsesAndNamesBadLines) {
+  auto ok = ParseTumTrajectory("# header\n1.0 0 0 0 0 0 0 1\n1.1 1 2 3 0 0 0.7071068 0.7071068\n",
+                               "trajectory.txt");
+  ASSERT_TRUE(ok.ok());
+  ASSERT_EQ(ok->size(), 2u);
+  EXPECT_NEAR((*ok)[1].T_world_lidar.translation().z(), 3.0, 1e-12);
+  ExpectError(ParseTumTrajectory("1 0 0 0 0 0 0 1\n2 nan 0 0 0 0 0 1\n", "trajectory.txt").status(),
+              StatusCode::kInvalidArgument, "trajectory.txt line 2: NaN");
+  ExpectError(ParseTumTrajectory("2 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", "trajectory.txt").status(),
+              StatusCode::kInvalidArgument, "line 2: stamp");
+  ExpectError(ParseTumTrajectory("1 0 0 0 0 0 0 2\n", "trajectory.txt").status(),
+              StatusCode::kInvalidArgument, "quaternion norm");
+  ExpectError(ParseTumTrajectory("1 0 0 0 0 0 1\n", "trajectory.txt").status(),
+              StatusCode::kInvalidArgument, "expected 8 values");
+  ExpectError(ParseTumTrajectory("1 0 0 x 0 0 0 1\n", "trajectory.txt").status(),
+              StatusCode::kInvalidArgument, "'x' is not a number");
+}
+
+TEST(Pcd, RoundTripThroughPcl) {
+  TempDir dir;
+  PointCloud c;
+  c.xyz_m = {{1, 2, 3}, {-4, 5.5f, 6}};
+  c.intensity = {7, 8};
+  c.t_s = {0.01f, 0.02f};
+  ASSERT_TRUE(WritePcdBinary(dir.path() / "a.pcd", c).ok());
+  auto back = ReadPcd(dir.path() / "a.pcd", "a.pcd");
+  ASSERT_TRUE(back.ok()) << back.status().ToString();
+  ASSERT_EQ(back->size(), 2u);
+  EXPECT_EQ(back->xyz_m[1], c.xyz_m[1]);
+  EXPECT_EQ(back->intensity, c.intensity);
+  EXPECT_EQ(back->t_s, c.t_s);
+}
+
+TEST(Pcd, TruncatedBodyAndFieldCountAreNamed) {
+  TempDir dir;
+  PointCloud c;
+  for (int i = 0; i < 100; ++i) c.xyz_m.emplace_back(float(i), 0.f, 0.f);
+  const fs::path p = dir.path() / "000001.pcd";
+  ASSERT_TRUE(WritePcdBinary(p, c).ok());
+  const std::string bytes = test::ReadFile(p);
+  test::WriteFile(p, bytes.substr(0, bytes.size() - 100));
+  ExpectError(ReadPcdHeader(p, "lidar/000001.pcd").status(), StatusCode::kInvalidArgument,
+              "lidar/000001.pcd: truncated body");
+  ExpectError(ReadPcd(p, "lidar/000001.pcd").status(), StatusCode::kInvalidArgument, "truncated");
+
+  std::string header = bytes.substr(0, bytes.find("DATA"));
+  header.replace(header.find("SIZE 4 4 4"), 10, "SIZE 4 4");
+  test::WriteFile(p, header + "DATA binary\n");
+  ExpectError(ReadPcdHeader(p, "lidar/000001.pcd").status(), StatusCode::kInvalidArgument,
+              "field count mismatch");
+  test::WriteFile(p, "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F X\n");
+  ExpectError(ReadPcdHeader(p, "f.pcd").status(), StatusCode::kInvalidArgument, "f.pcd line 4");
+}
+
+class SessionDir : public ::testing::Test {
+ protected:
+  void SetUp() override { test::MakeSampleSession(session_, 3); }
+  TempDir tmp_;
+  fs::path session_ = tmp_.path() / "s";
+};
+
+TEST_F(SessionDir, SampleIsValid) {
+  auto info = ValidateSessionDir(session_);
+  ASSERT_TRUE(info.ok()) << info.status().ToString();
+  EXPECT_EQ(info->frame_paths.size(), 3u);
+  EXPECT_EQ(info->trajectory.size(), 3u);
+  EXPECT_GT(info->total_points, 10000u);
+  EXPECT_EQ(info->manifest.ship, "sample-ship");
+}
+
+TEST_F(SessionDir, FrameWithoutPose) {
+  const std::string traj = test::ReadFile(session_ / "trajectory.txt");
+  test::WriteFile(session_ / "trajectory.txt",
+                  traj.substr(0, traj.rfind('\n', traj.size() - 2) + 1));
+  test::ResealSession(session_);
+  ExpectError(ValidateSessionDir(session_).status(), StatusCode::kInvalidArgument,
+              "lidar/000002.pcd: frame has no pose");
+}
+
+TEST_F(SessionDir, ChecksumMismatchAndUnlistedFile) {
+  test::WriteFile(session_ / "calibration.json", "{\"lidar\": {\"model\": \"x\"}}");
+  ExpectError(ValidateSessionDir(session_).status(), StatusCode::kInvalidArgument,
+              "calibration.json: sha256");
+  test::ResealSession(session_);
+  test::WriteFile(session_ / "extra.txt", "x");
+  ExpectError(ValidateSessionDir(session_).status(), StatusCode::kInvalidArgument,
+              "extra.txt: not listed");
+}
+
+TEST_F(SessionDir, SymlinkIsRefused) {
+  fs::create_symlink("/etc/hostname", session_ / "link");
+  ExpectError(ValidateSessionDir(session_).status(), StatusCode::kInvalidArgument,
+              "symbolic links");
+}
+
+TEST_F(SessionDir, MissingRequiredFile) {
+  fs::remove(session_ / "trajectory.txt");
+  test::ResealSession(session_);
+  ExpectError(ValidateSessionDir(session_).status(), StatusCode::kNotFound, "trajectory.txt");
+}
+
+TEST(Balm, ImportedRealRecordingValidates) {
+  const fs::path balm = fs::path(HAZMAP_DATA_DIR) / "balm_realworld";
+  if (!fs::exists(balm / "alidarPose.csv")) GTEST_SKIP() << "no " << balm;
+  TempDir dir;
+  ASSERT_TRUE(ImportBalm(balm, dir.path() / "s").ok());
+  auto info = ValidateSessionDir(dir.path() / "s");
+  ASSERT_TRUE(info.ok()) << info.status().ToString();
+  EXPECT_EQ(info->frame_paths.size(), 12u);
+  // SOURCE.md: 73k-105k points per frame.
+  EXPECT_GT(info->total_points, 12u * 73000u);
+  EXPECT_LT(info->total_points, 12u * 106000u);
+  // Frames 26..48 are 0.5 s apart in the source sequence, every 2nd frame copied.
+  EXPECT_NEAR(info->trajectory[1].stamp_s - info->trajectory[0].stamp_s, 1.0, 0.1);
+  EXPECT_EQ(ImportBalm(balm, dir.path() / "s").code(), StatusCode::kFailedPrecondition);
+}
+
+}  // namespace
+}  // namespace hazmap::ingest

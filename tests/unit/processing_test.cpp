@@ -1,0 +1,114 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <map>
+#include <random>
+#include <tuple>
+
+#include "processing/accumulate.h"
+#include "processing/region.h"
+
+namespace hazmap {
+namespace {
+
+TEST(Region, RejectsMinAboveMaxAndNaN) {
+  auto bad = Region::FromAxisAligned({{1, 0, 0}, {0, 1, 1}});
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.status().message().find("axis x"), std::string::npos);
+  auto nan = Region::FromAxisAligned({{0, 0, 0}, {1, std::nan(""), 1}});
+  EXPECT_EQ(nan.status().code(), StatusCode::kInvalidArgument);
+  auto zero_q = Region::FromOriented({{0, 0, 0}, {1, 1, 1}, Eigen::Quaterniond(0, 0, 0, 0)});
+  EXPECT_EQ(zero_q.status().code(), StatusCode::kInvalidArgument);
+}
+
+TEST(Region, OrientedBoxMatchesBruteForceInItsFrame) {
+  const Eigen::Quaterniond q(Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()));
+  auto r = Region::FromOriented({{1, 2, 3}, {0.5, 1.0, 2.0}, q});
+  ASSERT_TRUE(r.ok());
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-3, 6);
+  const AxisAlignedBox bounds = r->Bounds();
+  for (int i = 0; i < 20000; ++i) {
+    const Eigen::Vector3d p(u(rng), u(rng), u(rng));
+    const Eigen::Vector3d local = q.conjugate() * (p - Eigen::Vector3d(1, 2, 3));
+    const bool inside =
+        std::abs(local.x()) <= 0.5 && std::abs(local.y()) <= 1.0 && std::abs(local.z()) <= 2.0;
+    ASSERT_EQ(r->Contains(p), inside);
+    if (inside) {  // the bounds must enclose every inside point
+      ASSERT_TRUE((p.array() >= bounds.min_m.array() - 1e-12).all());
+      ASSERT_TRUE((p.array() <= bounds.max_m.array() + 1e-12).all());
+    }
+  }
+}
+
+TEST(VoxelAccumulator, CentroidsMatchBruteForce) {
+  AccumulateOptions o;
+  o.voxel_size_m = 0.1;
+  o.min_range_m = 0.0;
+  VoxelAccumulator acc(o);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> u(-2, 2);
+  const Eigen::Isometry3d T =
+      Eigen::Translation3d(10, -5, 1) * Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitZ());
+  // Brute force: world point -> voxel key -> (sum, count).
+  std::map<std::tuple<long, long, long>, std::pair<Eigen::Vector3d, int>> expected;
+  for (int f = 0; f < 3; ++f) {
+    PointCloud frame;
+    for (int i = 0; i < 5000; ++i) {
+      frame.xyz_m.emplace_back(u(rng), u(rng), u(rng));
+      frame.intensity.push_back(float(i % 7));
+      const Eigen::Vector3d w = T * frame.xyz_m.back().cast<double>();
+      auto [it, fresh] =
+          expected.try_emplace({long(std::floor(w.x() / 0.1)), long(std::floor(w.y() / 0.1)),
+                                long(std::floor(w.z() / 0.1))},
+                               Eigen::Vector3d::Zero(), 0);
+      auto& e = it->second;
+      e.first += w;
+      e.second += 1;
+    }
+    frame.xyz_m.emplace_back(NAN, 0.f, 0.f);  // skipped, not an error
+    frame.intensity.push_back(0.f);
+    ASSERT_TRUE(acc.Add(frame, T).ok());
+  }
+  const PointCloud out = acc.Extract();
+  ASSERT_EQ(out.size(), expected.size());
+  ASSERT_EQ(out.intensity.size(), out.size());
+  EXPECT_EQ(acc.points_added(), 15000u);
+  for (const Eigen::Vector3f& p : out.xyz_m) {
+    const Eigen::Vector3d d = p.cast<double>();
+    const auto it = expected.find({long(std::floor(d.x() / 0.1)), long(std::floor(d.y() / 0.1)),
+                                   long(std::floor(d.z() / 0.1))});
+    ASSERT_NE(it, expected.end());
+    const Eigen::Vector3d centroid = it->second.first / it->second.second;
+    EXPECT_LT((centroid - d).norm(), 1e-4);
+  }
+}
+
+TEST(VoxelAccumulator, RangeFilterAndValidation) {
+  EXPECT_FALSE(VoxelAccumulator::Validate({.voxel_size_m = 0}).ok());
+  EXPECT_FALSE(
+      VoxelAccumulator::Validate({.voxel_size_m = 0.1, .min_range_m = 5, .max_range_m = 1}).ok());
+  AccumulateOptions o;
+  o.min_range_m = 1.0;
+  o.max_range_m = 10.0;
+  VoxelAccumulator acc(o);
+  PointCloud f;
+  f.xyz_m = {{0.5f, 0, 0}, {5, 0, 0}, {20, 0, 0}};
+  ASSERT_TRUE(acc.Add(f, Eigen::Isometry3d::Identity()).ok());
+  const PointCloud out = acc.Extract();
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_FLOAT_EQ(out.xyz_m[0].x(), 5.f);
+  EXPECT_TRUE(out.intensity.empty());
+}
+
+TEST(VoxelAccumulator, PointOutsideKeyRangeIsAnError) {
+  VoxelAccumulator acc({.voxel_size_m = 0.001, .min_range_m = 0, .max_range_m = 1e9});
+  PointCloud f;
+  f.xyz_m = {{5000.f, 0, 0}};  // 5e6 voxels > 2^20
+  const Status s = acc.Add(f, Eigen::Isometry3d::Identity());
+  EXPECT_EQ(s.code(), StatusCode::kOutOfRange);
+}
+
+}  // namespace
+}  // namespace hazmap

@@ -1,0 +1,232 @@
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+
+#include <random>
+
+#include "storage/catalog.h"
+#include "storage/files.h"
+#include "storage/point_grid.h"
+#include "storage/sqlite.h"
+#include "tests/support/test_support.h"
+
+namespace hazmap::storage {
+namespace {
+
+using hazmap::test::TempDir;
+
+SessionRecord Session(const std::string& id) {
+  SessionRecord s;
+  s.id = id;
+  s.ship = "MS Test";
+  s.name = "walk-" + id;
+  s.state = "processing";
+  s.frame_count = 2;
+  s.raw_bytes = 100;
+  s.upload_id = id;
+  return s;
+}
+
+std::vector<FrameRecord> Frames() {
+  std::vector<FrameRecord> f(2);
+  for (uint32_t i = 0; i < 2; ++i) {
+    f[i].index = i;
+    f[i].path = "lidar/00000" + std::to_string(i) + ".pcd";
+    f[i].pose.stamp_s = 10.0 + i;
+    f[i].pose.T_world_lidar =
+        Eigen::Translation3d(i, 2, 3) * Eigen::AngleAxisd(0.3 * i, Eigen::Vector3d::UnitZ());
+  }
+  return f;
+}
+
+void CatalogLifecycle(Catalog& c) {
+  ASSERT_EQ(*c.SchemaVersion(), Catalog::kSchemaVersion);
+  UploadRecord u{"u1", "digest", "open",
+                 "",   "",       {{"session.json", 10, std::string(64, 'a'), false}}};
+  ASSERT_TRUE(c.CreateUpload(u).ok());
+  auto found = c.FindOpenUpload("digest");
+  ASSERT_TRUE(found.ok() && found->has_value());
+  EXPECT_EQ((*found)->files.size(), 1u);
+  ASSERT_TRUE(c.SetUploadFileComplete("u1", "session.json", true).ok());
+  EXPECT_TRUE(c.GetUpload("u1")->files[0].complete);
+
+  JobRecord job;
+  job.id = "j1";
+  job.kind = "process";
+  job.options_json = "{}";
+  ASSERT_TRUE(c.CommitSession(Session("u1"), Frames(), job).ok());
+  EXPECT_EQ(c.GetUpload("u1")->state, "committed");
+  EXPECT_FALSE(c.FindOpenUpload("digest")->has_value());
+  // The same session twice is refused and changes nothing.
+  JobRecord job2 = job;
+  job2.id = "j2";
+  EXPECT_FALSE(c.CommitSession(Session("u1"), Frames(), job2).ok());
+  EXPECT_EQ(c.GetJob("j2").status().code(), StatusCode::kNotFound);
+
+  auto frames = c.ListFrames("u1");
+  ASSERT_TRUE(frames.ok());
+  ASSERT_EQ(frames->size(), 2u);
+  EXPECT_NEAR((*frames)[1].pose.T_world_lidar.translation().x(), 1.0, 1e-12);
+  EXPECT_TRUE((*frames)[1].pose.T_world_lidar.isApprox(Frames()[1].pose.T_world_lidar, 1e-12));
+
+  EXPECT_EQ(*c.CountJobs("queued"), 1);
+  JobRecord j = *c.GetJob("j1");
+  j.state = "running";
+  j.fraction = 0.5;
+  j.stage = "accumulate";
+  ASSERT_TRUE(c.UpdateJob(j).ok());
+  EXPECT_EQ(c.ListJobs("running")->size(), 1u);
+  EXPECT_DOUBLE_EQ(c.GetJob("j1")->fraction, 0.5);
+
+  MapRecord m;
+  m.session_id = "u1";
+  m.point_count = 42;
+  m.voxel_size_m = 0.02;
+  m.attributes = {"intensity"};
+  m.file = "map/points.vdb";
+  ASSERT_TRUE(c.PutMap(m).ok());
+  EXPECT_EQ((*c.GetMap("u1"))->attributes, std::vector<std::string>{"intensity"});
+
+  // Delete cascades to frames, poses, jobs and maps.
+  ASSERT_TRUE(c.DeleteSession("u1").ok());
+  EXPECT_EQ(c.GetJob("j1").status().code(), StatusCode::kNotFound);
+  EXPECT_FALSE(c.GetMap("u1")->has_value());
+  EXPECT_TRUE(c.ListFrames("u1")->empty());
+  EXPECT_EQ(c.DeleteSession("u1").code(), StatusCode::kNotFound);
+  EXPECT_EQ(*c.IntegrityCheck(), "ok");
+}
+
+TEST(Catalog, LifecycleInMemory) {
+  auto c = Catalog::Open(":memory:");
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  CatalogLifecycle(**c);
+}
+
+TEST(Catalog, LifecycleOnFileUsesWalAndSurvivesReopen) {
+  TempDir dir;
+  const std::string path = (dir.path() / "catalog.sqlite").string();
+  {
+    auto c = Catalog::Open(path);
+    ASSERT_TRUE(c.ok());
+    CatalogLifecycle(**c);
+    UploadRecord u{"u9", "d9", "open", "", "", {}};
+    ASSERT_TRUE((*c)->CreateUpload(u).ok());
+  }
+  auto db = sqlite::Database::Open(path);
+  ASSERT_TRUE(db.ok());
+  EXPECT_EQ(*db->QueryText("PRAGMA journal_mode"), "wal");
+  EXPECT_EQ(*db->QueryText("PRAGMA foreign_keys"), "1");
+  auto c = Catalog::Open(path);  // migration is idempotent
+  ASSERT_TRUE(c.ok());
+  EXPECT_EQ((*c)->GetUpload("u9")->state, "open");
+}
+
+TEST(Catalog, RefusesNewerSchema) {
+  TempDir dir;
+  const std::string path = (dir.path() / "catalog.sqlite").string();
+  ASSERT_TRUE(Catalog::Open(path).ok());
+  {
+    auto db = sqlite::Database::Open(path);
+    ASSERT_TRUE(db->Exec("UPDATE schema_version SET version = 99").ok());
+  }
+  auto c = Catalog::Open(path);
+  ASSERT_FALSE(c.ok());
+  EXPECT_EQ(c.status().code(), StatusCode::kFailedPrecondition);
+}
+
+TEST(Sqlite, TransactionRollsBackUnlessCommitted) {
+  auto db = sqlite::Database::Open(":memory:");
+  ASSERT_TRUE(db->Exec("CREATE TABLE t (x INTEGER)").ok());
+  {
+    sqlite::Transaction tx(*db);
+    ASSERT_TRUE(db->Exec("INSERT INTO t VALUES (1)").ok());
+  }
+  EXPECT_EQ(*db->QueryText("SELECT COUNT(*) FROM t"), "0");
+  {
+    sqlite::Transaction tx(*db);
+    ASSERT_TRUE(db->Exec("INSERT INTO t VALUES (1)").ok());
+    ASSERT_TRUE(tx.Commit().ok());
+  }
+  EXPECT_EQ(*db->QueryText("SELECT COUNT(*) FROM t"), "1");
+  EXPECT_FALSE(db->Exec("INSERT INTO nope VALUES (1)").ok());
+}
+
+TEST(Files, AtomicWriteLeavesNoTemporaries) {
+  TempDir dir;
+  const auto p = dir.path() / "a.txt";
+  ASSERT_TRUE(WriteFileAtomic(p, "one").ok());
+  ASSERT_TRUE(WriteFileAtomic(p, "two").ok());
+  EXPECT_EQ(test::ReadFile(p), "two");
+  size_t n = 0;
+  for (auto& e : std::filesystem::directory_iterator(dir.path())) n += e.is_regular_file();
+  EXPECT_EQ(n, 1u);
+  const Status failed =
+      WriteFileAtomicWith(dir.path() / "b.txt", [](const std::filesystem::path& tmp) {
+        test::WriteFile(tmp, "partial");
+        return Internal("writer failed");
+      });
+  EXPECT_FALSE(failed.ok());
+  EXPECT_FALSE(std::filesystem::exists(dir.path() / "b.txt"));
+  n = 0;
+  for (auto& e : std::filesystem::directory_iterator(dir.path())) n += e.is_regular_file();
+  EXPECT_EQ(n, 1u);
+}
+
+TEST(PointGrid, RoundTripAndRegionQueriesMatchBruteForce) {
+  TempDir dir;
+  PointCloud cloud;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> u(-20, 20);
+  for (int i = 0; i < 60000; ++i) {
+    cloud.xyz_m.emplace_back(u(rng), u(rng), 0.25f * u(rng));
+    cloud.intensity.push_back(static_cast<float>(i));
+  }
+  const auto path = dir.path() / "points.vdb";
+  ASSERT_TRUE(
+      WritePointGrid(path, cloud, {.grid_voxel_size_m = 0.5, .source_voxel_size_m = 0.02}).ok());
+  auto grid = PointGrid::Open(path);
+  ASSERT_TRUE(grid.ok()) << grid.status().ToString();
+  EXPECT_EQ((*grid)->point_count(), cloud.size());
+  EXPECT_EQ((*grid)->attributes(), std::vector<std::string>{"intensity"});
+  EXPECT_DOUBLE_EQ((*grid)->source_voxel_size_m(), 0.02);
+
+  const Eigen::Quaterniond q(Eigen::AngleAxisd(0.5, Eigen::Vector3d::UnitZ()));
+  std::vector<Region> regions = {*Region::FromAxisAligned({{-3, -4, -1}, {7.5, 2, 3}}),
+                                 *Region::FromAxisAligned({{-100, -100, -100}, {100, 100, 100}}),
+                                 *Region::FromAxisAligned({{50, 50, 50}, {60, 60, 60}}),
+                                 *Region::FromOriented({{2, 1, 0}, {6, 3, 2}, q})};
+  for (const Region& r : regions) {
+    uint64_t expected = 0;
+    for (const auto& p : cloud.xyz_m) expected += r.Contains(p.cast<double>());
+    EXPECT_EQ((*grid)->CountInRegion(r), expected);
+    uint64_t visited = 0;
+    (*grid)->VisitRegion(r, 1000, UINT64_MAX, [&](const PointCloud& chunk) {
+      EXPECT_LE(chunk.size(), 1000u);
+      EXPECT_EQ(chunk.intensity.size(), chunk.size());
+      for (size_t i = 0; i < chunk.size(); ++i) {
+        // intensity i identifies the source point: positions survive to float precision
+        const auto& src = cloud.xyz_m[static_cast<size_t>(chunk.intensity[i])];
+        EXPECT_LT((src - chunk.xyz_m[i]).norm(), 1e-5f);
+      }
+      visited += chunk.size();
+      return true;
+    });
+    EXPECT_EQ(visited, expected);
+  }
+  uint64_t limited = 0;
+  (*grid)->VisitRegion(regions[1], 700, 1500, [&](const PointCloud& c) {
+    limited += c.size();
+    return true;
+  });
+  EXPECT_EQ(limited, 1500u);
+}
+
+TEST(PointGrid, CorruptFileIsDataLoss) {
+  TempDir dir;
+  test::WriteFile(dir.path() / "bad.vdb", "not a vdb file at all");
+  auto grid = PointGrid::Open(dir.path() / "bad.vdb");
+  ASSERT_FALSE(grid.ok());
+  EXPECT_EQ(grid.status().code(), StatusCode::kDataLoss);
+}
+
+}  // namespace
+}  // namespace hazmap::storage
