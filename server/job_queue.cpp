@@ -68,7 +68,8 @@ Result<storage::JobRecord> JobQueue::Cancel(const std::string& job_id) {
     std::lock_guard lock(mu_);
     if (auto it = cancel_flags_.find(job_id); it != cancel_flags_.end()) {
       it->second->store(true);  // the worker records the cancellation
-      return running_.at(job_id);
+      const auto live = running_.find(job_id);
+      return live != running_.end() ? live->second : *job;
     }
     if (job->state != "queued") return *job;  // terminal already: nothing to do
     queue_.erase(std::remove(queue_.begin(), queue_.end(), job_id), queue_.end());
