@@ -6,7 +6,8 @@ target_link_libraries(hazmap_test_support PUBLIC hazmap::ingest)
 target_compile_definitions(hazmap_test_support PUBLIC
   HAZMAP_DATA_DIR="${HAZMAP_DATA_DIR}"
   HAZMAPD_PATH="$<TARGET_FILE:hazmapd>"
-  HAZMAP_CLI_PATH="$<TARGET_FILE:hazmap>")
+  HAZMAP_CLI_PATH="$<TARGET_FILE:hazmap>"
+  HAZMAP_EXAMPLE_CONFIG="${PROJECT_SOURCE_DIR}/deploy/hazmapd.example.json")
 hazmap_target_warnings(hazmap_test_support)
 
 function(hazmap_test name)

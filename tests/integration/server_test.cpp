@@ -155,6 +155,19 @@ TEST_F(ServerTest, RealBalmRecordingEndToEnd) {
   const uint64_t n = CountPoints(c, BoxRequest(id, {-5, -5, -2}, {5, 5, 3}));
   EXPECT_GT(n, 10000u);
   EXPECT_LT(n, 200000u);
+  // The CLI's PLY agrees with the reply.
+  const fs::path ply = tmp_.path() / "balm.ply";
+  std::string out;
+  ASSERT_EQ(test::RunCommand(std::string(HAZMAP_CLI_PATH) + " --server " + server_->address() +
+                                 " --json query points --session " + id +
+                                 " --box -5 -5 -2 5 5 3 --out " + ply.string(),
+                             &out),
+            0)
+      << out;
+  EXPECT_EQ(nlohmann::json::parse(out)["points"].get<uint64_t>(), n);
+  const std::string bytes = test::ReadFile(ply);
+  EXPECT_NE(bytes.find("element vertex " + std::to_string(n) + "\n"), std::string::npos);
+  EXPECT_EQ(bytes.size() - (bytes.find("end_header\n") + 11), n * 16);
   // More than the server's --max-result-points 200000 in the whole map.
   Status st;
   CountPoints(c, BoxRequest(id, {-1e3, -1e3, -1e3}, {1e3, 1e3, 1e3}), &st);
@@ -428,6 +441,56 @@ TEST_F(ServerTest, RestartKeepsDataAndSigkillRecovers) {
   // The first session is still intact.
   EXPECT_EQ(CountPoints(c4, BoxRequest(id, {-1, -1, -1}, {9, 6, 4})), before);
   EXPECT_EQ(IntegrityCheck(data_ / "catalog.sqlite"), "ok");
+}
+
+TEST_F(ServerTest, CancelRunningJob) {
+  const fs::path session = tmp_.path() / "cancel";
+  test::MakeSampleSession(session, 24);
+  auto c = MakeClient();
+  auto r = c.Upload(session, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  bool cancelled = false;
+  auto job = c.WatchJob(r->commit.job_id(), [&](const pb::Job& j) {
+    if (!cancelled && j.state() == "running") {
+      cancelled = c.CancelJob(j.job_id()).ok();
+    }
+  });
+  ASSERT_TRUE(job.ok()) << job.status().ToString();
+  ASSERT_TRUE(cancelled);
+  EXPECT_EQ(job->state(), "cancelled") << job->message();
+  EXPECT_EQ(c.GetSession(r->commit.session_id())->state(), "failed");
+  EXPECT_FALSE(c.GetSession(r->commit.session_id())->map().available());
+  EXPECT_EQ(c.CancelJob(r->commit.job_id())->state(), "cancelled");  // terminal: unchanged
+  EXPECT_EQ(c.CancelJob("no-such-job").status().code(), StatusCode::kNotFound);
+}
+
+class TlsServerTest : public ServerTest {
+ protected:
+  std::vector<std::string> ExtraArgs() override {
+    cert_ = tmp_.path() / "cert.pem";
+    key_ = tmp_.path() / "key.pem";
+    const std::string cmd =
+        "openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost"
+        " -addext subjectAltName=IP:127.0.0.1,DNS:localhost -keyout " +
+        key_.string() + " -out " + cert_.string() + " 2>&1";
+    std::string out;
+    EXPECT_EQ(test::RunCommand(cmd, &out), 0) << out;
+    return {"--insecure-no-auth", "--tls-cert", cert_.string(), "--tls-key", key_.string()};
+  }
+  fs::path cert_, key_;
+};
+
+TEST_F(TlsServerTest, ServesOnlyOverTls) {
+  client::ClientOptions o;
+  o.server = server_->address();
+  o.tls_ca = cert_.string();
+  client::Client tls(o);
+  auto ok = tls.Health();
+  ASSERT_TRUE(ok.ok()) << ok.status().ToString();
+  EXPECT_TRUE(*ok);
+  EXPECT_TRUE(tls.ListSessions("").ok());
+  auto plain = MakeClient();
+  EXPECT_EQ(plain.ListSessions("").status().code(), StatusCode::kUnavailable);
 }
 
 class AuthServerTest : public ServerTest {

@@ -26,7 +26,8 @@ class TempDir {
 // hazmapd started as a child process; stopped (SIGTERM) on destruction.
 class ServerProcess {
  public:
-  // `args` are extra flags; --data-dir, --listen 127.0.0.1:0 and --port-file are added.
+  // Starts with deploy/hazmapd.example.json; --data-dir, --listen 127.0.0.1:0 and
+  // --port-file are added, then `args`.
   ServerProcess(const fs::path& data_dir, std::vector<std::string> args);
   ~ServerProcess();
 
