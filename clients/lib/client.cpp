@@ -174,25 +174,15 @@ Result<UploadResult> Client::Upload(const fs::path& dir, const UploadOptions& op
 }
 
 Result<pb::Job> Client::GetJob(const std::string& job_id) {
-  grpc::ClientContext ctx;
-  Prepare(ctx);
   pb::GetJobRequest req;
   req.set_job_id(job_id);
-  pb::Job job;
-  grpc::Status s = jobs_->GetJob(&ctx, req, &job);
-  if (!s.ok()) return FromGrpc(s);
-  return job;
+  return Unary<pb::Job>([&](auto* ctx, auto* resp) { return jobs_->GetJob(ctx, req, resp); });
 }
 
 Result<pb::Job> Client::CancelJob(const std::string& job_id) {
-  grpc::ClientContext ctx;
-  Prepare(ctx);
   pb::CancelJobRequest req;
   req.set_job_id(job_id);
-  pb::Job job;
-  grpc::Status s = jobs_->CancelJob(&ctx, req, &job);
-  if (!s.ok()) return FromGrpc(s);
-  return job;
+  return Unary<pb::Job>([&](auto* ctx, auto* resp) { return jobs_->CancelJob(ctx, req, resp); });
 }
 
 Result<pb::Job> Client::WatchJob(const std::string& job_id,
@@ -213,34 +203,25 @@ Result<pb::Job> Client::WatchJob(const std::string& job_id,
 }
 
 Result<pb::ListSessionsResponse> Client::ListSessions(const std::string& ship) {
-  grpc::ClientContext ctx;
-  Prepare(ctx);
   pb::ListSessionsRequest req;
   req.set_ship(ship);
-  pb::ListSessionsResponse resp;
-  grpc::Status s = sessions_->ListSessions(&ctx, req, &resp);
-  if (!s.ok()) return FromGrpc(s);
-  return resp;
+  return Unary<pb::ListSessionsResponse>(
+      [&](auto* ctx, auto* resp) { return sessions_->ListSessions(ctx, req, resp); });
 }
 
 Result<pb::Session> Client::GetSession(const std::string& session_id) {
-  grpc::ClientContext ctx;
-  Prepare(ctx);
   pb::GetSessionRequest req;
   req.set_session_id(session_id);
-  pb::Session resp;
-  grpc::Status s = sessions_->GetSession(&ctx, req, &resp);
-  if (!s.ok()) return FromGrpc(s);
-  return resp;
+  return Unary<pb::Session>(
+      [&](auto* ctx, auto* resp) { return sessions_->GetSession(ctx, req, resp); });
 }
 
 Status Client::DeleteSession(const std::string& session_id) {
-  grpc::ClientContext ctx;
-  Prepare(ctx);
   pb::DeleteSessionRequest req;
   req.set_session_id(session_id);
-  pb::DeleteSessionResponse resp;
-  return FromGrpc(sessions_->DeleteSession(&ctx, req, &resp));
+  return Unary<pb::DeleteSessionResponse>(
+             [&](auto* ctx, auto* resp) { return sessions_->DeleteSession(ctx, req, resp); })
+      .status();
 }
 
 Status Client::PointsInRegion(const pb::PointsInRegionRequest& request,

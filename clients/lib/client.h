@@ -71,6 +71,16 @@ class Client {
 
  private:
   void Prepare(grpc::ClientContext& ctx) const;
+  // One unary call with auth metadata: `call(ctx, response)` returns the grpc::Status.
+  template <typename Response, typename Call>
+  Result<Response> Unary(Call&& call) const {
+    grpc::ClientContext ctx;
+    Prepare(ctx);
+    Response response;
+    const grpc::Status s = call(&ctx, &response);
+    if (!s.ok()) return FromGrpc(s);
+    return response;
+  }
 
   ClientOptions options_;
   std::shared_ptr<grpc::Channel> channel_;
