@@ -80,9 +80,6 @@ class Core {
   Result<PointsQuery> PreparePointsQuery(const std::string& session_id, const Region& region,
                                          uint64_t client_max_points);
 
-  const CoreOptions& options() const { return options_; }
-  storage::Catalog& catalog() { return *catalog_; }
-
  private:
   explicit Core(const CoreOptions& options);
   Status RecoverAfterCrash();

@@ -308,29 +308,6 @@ Status Catalog::FailUpload(const std::string& id, const std::string& error) {
   return s.Bind(1, error).Bind(2, NowIso8601()).Bind(3, id).Run();
 }
 
-Result<std::vector<UploadRecord>> Catalog::ListUploads(const std::string& state) {
-  std::vector<std::string> ids;
-  {
-    std::lock_guard lock(mu_);
-    HAZMAP_ASSIGN_STMT(s,
-                       db_->Prepare("SELECT id FROM uploads WHERE state = ? ORDER BY created_at"));
-    s.Bind(1, state);
-    while (true) {
-      Result<bool> row = s.Step();
-      if (!row.ok()) return row.status();
-      if (!*row) break;
-      ids.push_back(s.Text(0));
-    }
-  }
-  std::vector<UploadRecord> out;
-  for (const std::string& id : ids) {
-    Result<UploadRecord> u = GetUpload(id);
-    if (!u.ok()) return u.status();
-    out.push_back(std::move(u).value());
-  }
-  return out;
-}
-
 Status Catalog::CommitSession(const SessionRecord& session, const std::vector<FrameRecord>& frames,
                               const JobRecord& job) {
   std::lock_guard lock(mu_);

@@ -104,7 +104,6 @@ class Catalog {
                                                                  const std::string& path);
   Status SetUploadFileComplete(const std::string& id, const std::string& path, bool complete);
   Status FailUpload(const std::string& id, const std::string& error);
-  Result<std::vector<UploadRecord>> ListUploads(const std::string& state);
 
   // Registers a committed session with its frames and first job, and marks its
   // upload committed, in one transaction.

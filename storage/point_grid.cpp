@@ -8,7 +8,6 @@
 #include <openvdb/tools/PointIndexGrid.h>
 
 #include <algorithm>
-#include <limits>
 #include <mutex>
 
 #include "storage/files.h"
@@ -82,7 +81,6 @@ struct PointGrid::Impl {
   vp::PointDataGrid::Ptr grid;
   std::vector<std::string> attributes;
   uint64_t count = 0;
-  AxisAlignedBox bounds{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
   double source_voxel_size_m = 0;
 
   // Calls fn(leaf, fully_inside) for leaves whose world box meets the region's bounds.
@@ -136,27 +134,11 @@ Result<std::shared_ptr<const PointGrid>> PointGrid::Open(const std::filesystem::
     }
     std::sort(s.attributes.begin(), s.attributes.end());
   }
-  // Exact bounds from the positions (one pass at load).
-  Eigen::Vector3d lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
-  Eigen::Vector3d hi = -lo;
-  const openvdb::math::Transform& xf = s.grid->transform();
-  for (auto leaf = s.grid->tree().cbeginLeaf(); leaf; ++leaf) {
-    vp::AttributeHandle<openvdb::Vec3f> pos(leaf->constAttributeArray("P"));
-    for (auto idx = leaf->beginIndexOn(); idx; ++idx) {
-      const openvdb::Vec3d w = xf.indexToWorld(pos.get(*idx) + idx.getCoord().asVec3d());
-      for (int a = 0; a < 3; ++a) {
-        lo[a] = std::min(lo[a], w[a]);
-        hi[a] = std::max(hi[a], w[a]);
-      }
-    }
-  }
-  if (s.count > 0) s.bounds = {lo, hi};
   return std::shared_ptr<const PointGrid>(new PointGrid(std::move(impl)));
 }
 
 uint64_t PointGrid::point_count() const { return impl_->count; }
 std::vector<std::string> PointGrid::attributes() const { return impl_->attributes; }
-AxisAlignedBox PointGrid::bounds() const { return impl_->bounds; }
 double PointGrid::source_voxel_size_m() const { return impl_->source_voxel_size_m; }
 
 uint64_t PointGrid::CountInRegion(const Region& region) const {

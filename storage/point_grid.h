@@ -37,7 +37,6 @@ class PointGrid {
   uint64_t point_count() const;
   // Attribute names besides position, e.g. {"intensity"}.
   std::vector<std::string> attributes() const;
-  AxisAlignedBox bounds() const;
   double source_voxel_size_m() const;
 
   // Number of points inside `region`.

@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <fstream>
-#include <map>
 
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "ingest/sha256.h"
@@ -82,7 +81,6 @@ Result<UploadResult> Client::Upload(const fs::path& dir, const UploadOptions& op
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) return NotFound(dir.string() + " is not a directory");
   pb::StartUploadRequest start;
-  std::map<std::string, uint64_t> sizes;
   for (auto it = fs::recursive_directory_iterator(dir, ec);
        it != fs::recursive_directory_iterator(); it.increment(ec)) {
     const std::string rel = fs::relative(it->path(), dir).generic_string();
@@ -94,7 +92,6 @@ Result<UploadResult> Client::Upload(const fs::path& dir, const UploadOptions& op
     f->set_path(rel);
     f->set_size_bytes(it->file_size());
     f->set_sha256(*sha);
-    sizes[rel] = it->file_size();
   }
   if (ec) return Internal("listing " + dir.string() + ": " + ec.message());
 
