@@ -149,7 +149,7 @@ std::shared_ptr<std::mutex> Core::UploadLock(const std::string& upload_id) {
   return m;
 }
 
-Result<UploadState> Core::StateOf(storage::UploadRecord record, bool resumed) {
+UploadState Core::StateOf(storage::UploadRecord record, bool resumed) const {
   UploadState state;
   for (const auto& f : record.files) {
     state.received_bytes.push_back(f.complete ? f.size_bytes
@@ -184,7 +184,7 @@ Result<UploadState> Core::StartUpload(const std::vector<storage::UploadFileRecor
                              std::to_string(options_.max_upload_bytes) + " per upload");
   }
   const std::string digest = ManifestDigest(manifest);
-  std::lock_guard lock(upload_locks_mu_);  // one StartUpload at a time: no duplicate uploads
+  std::lock_guard lock(start_upload_mu_);
   Result<std::optional<storage::UploadRecord>> existing = catalog_->FindOpenUpload(digest);
   if (!existing.ok()) return existing.status();
   if (*existing) return StateOf(std::move(**existing), /*resumed=*/true);
@@ -384,7 +384,9 @@ Status Core::DeleteSession(const std::string& session_id) {
   return storage::RemoveAll(trash);
 }
 
-Result<std::shared_ptr<const storage::PointGrid>> Core::OpenMap(const std::string& session_id) {
+Result<std::shared_ptr<const storage::PointGrid>> Core::OpenMap(
+    const storage::SessionRecord& session) {
+  const std::string& session_id = session.id;
   {
     std::lock_guard lock(maps_mu_);
     for (auto it = maps_.begin(); it != maps_.end(); ++it) {
@@ -396,7 +398,10 @@ Result<std::shared_ptr<const storage::PointGrid>> Core::OpenMap(const std::strin
   }
   Result<std::optional<storage::MapRecord>> record = catalog_->GetMap(session_id);
   if (!record.ok()) return record.status();
-  if (!*record) return FailedPrecondition("session " + session_id + " has no map yet");
+  if (!*record) {
+    return FailedPrecondition("session " + session_id + " has no map yet (state " + session.state +
+                              "); wait for its job with 'hazmap jobs watch'");
+  }
   Result<std::shared_ptr<const storage::PointGrid>> grid =
       storage::PointGrid::Open(dir_.session(session_id) / (*record)->file);
   if (!grid.ok()) return grid.status();
@@ -413,14 +418,9 @@ void Core::EvictMap(const std::string& session_id) {
 
 Result<PointsQuery> Core::PreparePointsQuery(const std::string& session_id, const Region& region,
                                              uint64_t client_max_points) {
-  Result<SessionView> view = GetSession(session_id);
-  if (!view.ok()) return view.status();
-  if (!view->map) {
-    return FailedPrecondition("session " + session_id + " has no map yet (processing job " +
-                              (view->job ? view->job->state : std::string("missing")) +
-                              "); wait for it with 'hazmap jobs watch'");
-  }
-  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMap(session_id);
+  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
+  if (!session.ok()) return session.status();
+  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMap(*session);
   if (!grid.ok()) return grid.status();
   PointsQuery q;
   q.grid = *grid;

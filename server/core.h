@@ -84,16 +84,17 @@ class Core {
   explicit Core(const CoreOptions& options);
   Status RecoverAfterCrash();
   Status RunJob(const storage::JobRecord& job, const pipeline::JobProgress& progress);
-  Result<std::shared_ptr<const storage::PointGrid>> OpenMap(const std::string& session_id);
+  Result<std::shared_ptr<const storage::PointGrid>> OpenMap(const storage::SessionRecord& session);
   void EvictMap(const std::string& session_id);
   std::shared_ptr<std::mutex> UploadLock(const std::string& upload_id);
-  Result<UploadState> StateOf(storage::UploadRecord record, bool resumed);
+  UploadState StateOf(storage::UploadRecord record, bool resumed) const;
 
   CoreOptions options_;
   storage::DataDir dir_;
   std::unique_ptr<storage::Catalog> catalog_;
   std::unique_ptr<JobQueue> jobs_;
 
+  std::mutex start_upload_mu_;  // one StartUpload at a time: no duplicate open uploads
   std::mutex upload_locks_mu_;
   std::map<std::string, std::shared_ptr<std::mutex>> upload_locks_;
 

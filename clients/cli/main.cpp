@@ -46,6 +46,11 @@ int Fail(const Status& s) {
   return 1;
 }
 
+// One result: JSON with --json, a line of text otherwise.
+void Say(const nlohmann::json& json, const std::string& text) {
+  std::cout << (g_json ? json.dump() : text) << "\n";
+}
+
 std::string Env(const char* name, const std::string& fallback) {
   const char* v = std::getenv(name);
   return v && *v ? v : fallback;
@@ -191,10 +196,7 @@ int main(int argc, char** argv) {
                        : ingest::ImportBalm(src, out_dir, intr);
     bar.Done();
     if (!s.ok()) return Fail(s);
-    if (g_json)
-      std::cout << nlohmann::json{{"session_dir", out_dir}}.dump() << "\n";
-    else
-      std::cout << "wrote session " << out_dir << "\n";
+    Say({{"session_dir", out_dir}}, "wrote session " + out_dir);
     return 0;
   }
   if (*validate) {
@@ -220,10 +222,7 @@ int main(int argc, char** argv) {
   if (*health) {
     Result<bool> ok = c.Health();
     if (!ok.ok()) return Fail(ok.status());
-    if (g_json)
-      std::cout << nlohmann::json{{"serving", *ok}}.dump() << "\n";
-    else
-      std::cout << (*ok ? "SERVING" : "NOT_SERVING") << " " << copt.server << "\n";
+    Say({{"serving", *ok}}, (*ok ? "SERVING " : "NOT_SERVING ") + copt.server);
     return *ok ? 0 : 1;
   }
   if (*upload) {
@@ -288,10 +287,7 @@ int main(int argc, char** argv) {
   if (*s_delete) {
     Status s = c.DeleteSession(session_id);
     if (!s.ok()) return Fail(s);
-    if (g_json)
-      std::cout << nlohmann::json{{"deleted", session_id}}.dump() << "\n";
-    else
-      std::cout << "deleted session " << session_id << "\n";
+    Say({{"deleted", session_id}}, "deleted session " + session_id);
     return 0;
   }
   if (*q_points) {
