@@ -5,6 +5,7 @@
 
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <sstream>
 
 #include "storage/files.h"
@@ -14,6 +15,14 @@ namespace {
 
 Status Bad(const std::string& name, int line, const std::string& what) {
   return InvalidArgument(name + (line > 0 ? " line " + std::to_string(line) : "") + ": " + what);
+}
+
+// One field value from an unaligned PCL buffer.
+template <typename T>
+double Load(const uint8_t* p) {
+  T v;
+  std::memcpy(&v, p, sizeof v);
+  return static_cast<double>(v);
 }
 
 bool ParseUint(const std::string& s, uint64_t& out) {
@@ -105,6 +114,16 @@ Result<PcdHeader> ReadPcdHeader(const std::filesystem::path& path, const std::st
                "WIDTH*HEIGHT = " + std::to_string(h.width * h.height) +
                    " but POINTS = " + std::to_string(h.points));
   }
+  for (size_t i = 0; i < h.fields.size(); ++i) {
+    const int size = h.sizes[i];
+    const bool known = h.types[i] == 'F' ? (size == 4 || size == 8)
+                                         : (size == 1 || size == 2 || size == 4 || size == 8);
+    if (!known) {
+      return Bad(name, 0,
+                 "field '" + h.fields[i] + "' has TYPE " + h.types[i] + " with SIZE " +
+                     std::to_string(size) + ", which is not a PCD scalar type");
+    }
+  }
   for (const char* axis : {"x", "y", "z"}) {
     bool found = false;
     for (size_t i = 0; i < h.fields.size(); ++i) {
@@ -165,42 +184,28 @@ Result<PointCloud> ReadPcd(const std::filesystem::path& path, const std::string&
     return [f, &blob](size_t i) -> double {
       const uint8_t* p = blob.data.data() + i * blob.point_step + f->offset;
       switch (f->datatype) {
-        case pcl::PCLPointField::FLOAT32: {
-          float v;
-          std::memcpy(&v, p, 4);
-          return v;
-        }
-        case pcl::PCLPointField::FLOAT64: {
-          double v;
-          std::memcpy(&v, p, 8);
-          return v;
-        }
+        case pcl::PCLPointField::FLOAT32:
+          return Load<float>(p);
+        case pcl::PCLPointField::FLOAT64:
+          return Load<double>(p);
         case pcl::PCLPointField::UINT8:
-          return *p;
-        case pcl::PCLPointField::UINT16: {
-          uint16_t v;
-          std::memcpy(&v, p, 2);
-          return v;
-        }
-        case pcl::PCLPointField::UINT32: {
-          uint32_t v;
-          std::memcpy(&v, p, 4);
-          return v;
-        }
+          return Load<uint8_t>(p);
+        case pcl::PCLPointField::UINT16:
+          return Load<uint16_t>(p);
+        case pcl::PCLPointField::UINT32:
+          return Load<uint32_t>(p);
         case pcl::PCLPointField::INT8:
-          return static_cast<int8_t>(*p);
-        case pcl::PCLPointField::INT16: {
-          int16_t v;
-          std::memcpy(&v, p, 2);
-          return v;
-        }
-        case pcl::PCLPointField::INT32: {
-          int32_t v;
-          std::memcpy(&v, p, 4);
-          return v;
-        }
-        default:
-          return 0.0;
+          return Load<int8_t>(p);
+        case pcl::PCLPointField::INT16:
+          return Load<int16_t>(p);
+        case pcl::PCLPointField::INT32:
+          return Load<int32_t>(p);
+        case pcl::PCLPointField::INT64:
+          return Load<int64_t>(p);
+        case pcl::PCLPointField::UINT64:
+          return Load<uint64_t>(p);
+        default:  // ReadPcdHeader admits no other TYPE/SIZE pair
+          return std::numeric_limits<double>::quiet_NaN();
       }
     };
   };
@@ -217,16 +222,14 @@ Result<PointCloud> ReadPcd(const std::filesystem::path& path, const std::string&
     cloud.xyz_m[i] = Eigen::Vector3f(static_cast<float>(rx(i)), static_cast<float>(ry(i)),
                                      static_cast<float>(rz(i)));
   }
-  if (fi) {
-    auto ri = reader_for(fi);
-    cloud.intensity.resize(n);
-    for (size_t i = 0; i < n; ++i) cloud.intensity[i] = static_cast<float>(ri(i));
-  }
-  if (ft) {
-    auto rt = reader_for(ft);
-    cloud.t_s.resize(n);
-    for (size_t i = 0; i < n; ++i) cloud.t_s[i] = static_cast<float>(rt(i));
-  }
+  auto scalar = [&](const pcl::PCLPointField* f, std::vector<float>& out) {
+    if (!f) return;
+    auto read = reader_for(f);
+    out.resize(n);
+    for (size_t i = 0; i < n; ++i) out[i] = static_cast<float>(read(i));
+  };
+  scalar(fi, cloud.intensity);
+  scalar(ft, cloud.t_s);
   return cloud;
 }
 
