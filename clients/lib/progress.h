@@ -27,11 +27,9 @@ class ProgressBar {
                    std::string(fill, '#').c_str(), std::string(kWidth - fill, '.').c_str(), pct,
                    detail.c_str());
       drawn_ = true;
-    } else if (pct / 10 != last_decile_ || fraction >= 1) {
-      if (pct / 10 == last_decile_ && done_printed_) return;
+    } else if (pct / 10 != last_decile_) {  // 100 % is a decile of its own
       std::fprintf(stderr, "%s %3d%% %s\n", label_.c_str(), pct, detail.c_str());
       last_decile_ = pct / 10;
-      done_printed_ = fraction >= 1;
     }
     last_ = now;
     std::fflush(stderr);
@@ -46,7 +44,6 @@ class ProgressBar {
   std::string label_;
   bool tty_;
   bool drawn_ = false;
-  bool done_printed_ = false;
   int last_decile_ = -1;
   std::chrono::steady_clock::time_point last_{};
 };

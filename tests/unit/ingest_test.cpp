@@ -83,6 +83,11 @@ TEST(Pcd, TruncatedBodyAndFieldCountAreNamed) {
   test::WriteFile(p, header + "DATA binary\n");
   ExpectError(ReadPcdHeader(p, "lidar/000001.pcd").status(), StatusCode::kInvalidArgument,
               "field count mismatch");
+  test::WriteFile(p,
+                  "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 2\nTYPE F F F\nWIDTH 0\nHEIGHT 1\n"
+                  "POINTS 0\nDATA binary\n");
+  ExpectError(ReadPcdHeader(p, "f.pcd").status(), StatusCode::kInvalidArgument,
+              "field 'z' has TYPE F with SIZE 2");
   test::WriteFile(p, "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F X\n");
   ExpectError(ReadPcdHeader(p, "f.pcd").status(), StatusCode::kInvalidArgument, "f.pcd line 4");
 }
