@@ -49,6 +49,7 @@ add_subdirectory(processing)
 add_subdirectory(storage)
 add_subdirectory(ingest)
 add_subdirectory(pipeline)
+add_subdirectory(sim)
 add_subdirectory(server)
 add_subdirectory(clients)
 

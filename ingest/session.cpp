@@ -96,6 +96,15 @@ Result<SessionManifest> ParseSessionJson(const std::string& text, const std::str
     }
     m.files[path] = sha.get<std::string>();
   }
+  if (j.contains("gas_columns")) {
+    if (!j["gas_columns"].is_object())
+      return InvalidArgument(name + ": \"gas_columns\" must be an object of column -> unit");
+    for (const auto& [column, unit] : j["gas_columns"].items()) {
+      if (!unit.is_string())
+        return InvalidArgument(name + ": gas_columns[\"" + column + "\"] must be a unit string");
+      m.gas_columns[column] = unit.get<std::string>();
+    }
+  }
   return m;
 }
 
@@ -187,6 +196,10 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
        it != fs::recursive_directory_iterator(); it.increment(ec)) {
     if (ec) return Internal("listing " + dir.string() + ": " + ec.message());
     const std::string rel = fs::relative(it->path(), dir).generic_string();
+    if (it.depth() == 0 && rel == kTruthDirName && it->is_directory()) {
+      it.disable_recursion_pending();  // ground truth beside a simulated session
+      continue;
+    }
     if (it->is_symlink())
       return InvalidArgument(rel + ": symbolic links are not allowed in a session");
     if (it->is_regular_file()) {
@@ -266,8 +279,12 @@ Status WriteSessionJson(const fs::path& dir, const SessionManifest& manifest) {
   std::error_code ec;
   for (auto it = fs::recursive_directory_iterator(dir, ec);
        it != fs::recursive_directory_iterator(); it.increment(ec)) {
-    if (!it->is_regular_file()) continue;
     const std::string rel = fs::relative(it->path(), dir).generic_string();
+    if (it.depth() == 0 && rel == kTruthDirName) {
+      it.disable_recursion_pending();
+      continue;
+    }
+    if (!it->is_regular_file()) continue;
     if (rel == "session.json") continue;
     Result<std::string> h = Sha256File(it->path());
     if (!h.ok()) return h.status();
@@ -277,6 +294,7 @@ Status WriteSessionJson(const fs::path& dir, const SessionManifest& manifest) {
   json j = {{"format", kSessionFormat},    {"ship", manifest.ship},
             {"session", manifest.session}, {"rig", manifest.rig},
             {"started", manifest.started}, {"files", files}};
+  if (!manifest.gas_columns.empty()) j["gas_columns"] = manifest.gas_columns;
   return storage::WriteFileAtomic(dir / "session.json", j.dump(2) + "\n");
 }
 
@@ -286,8 +304,9 @@ Status WriteTumTrajectory(const fs::path& path, const std::vector<StampedPose>& 
   for (const StampedPose& p : trajectory) {
     const Eigen::Vector3d t = p.T_world_lidar.translation();
     const Eigen::Quaterniond q(p.T_world_lidar.rotation());
-    out << p.stamp_s << ' ' << t.x() << ' ' << t.y() << ' ' << t.z() << ' ' << q.x() << ' ' << q.y()
-        << ' ' << q.z() << ' ' << q.w() << '\n';
+    out << std::fixed << std::setprecision(6) << p.stamp_s << std::defaultfloat
+        << std::setprecision(17) << ' ' << t.x() << ' ' << t.y() << ' ' << t.z() << ' ' << q.x()
+        << ' ' << q.y() << ' ' << q.z() << ' ' << q.w() << '\n';
   }
   return storage::WriteFileAtomic(path, out.str());
 }

@@ -21,7 +21,13 @@ struct SessionManifest {
   std::string rig;
   std::string started;                       // ISO-8601
   std::map<std::string, std::string> files;  // relative path -> sha256
+  // gas.csv's columns besides "stamp" -> unit, e.g. {"CH4_ppm": "ppm"}.
+  std::map<std::string, std::string> gas_columns;
 };
+
+// A top-level directory a session may carry that is never part of it: the
+// simulator's ground truth. Not listed in session.json, never uploaded.
+inline constexpr const char* kTruthDirName = "truth";
 
 struct SessionInfo {
   SessionManifest manifest;
@@ -54,7 +60,7 @@ struct ValidateOptions {
 Result<SessionInfo> ValidateSessionDir(const std::filesystem::path& dir,
                                        const ValidateOptions& options = {});
 
-// Writes session.json for the files already in `dir`, hashing them all.
+// Writes session.json for the files already in `dir` (except truth/), hashing them.
 Status WriteSessionJson(const std::filesystem::path& dir, const SessionManifest& manifest);
 
 // Writes trajectory.txt in TUM format.

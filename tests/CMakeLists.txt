@@ -34,3 +34,6 @@ add_test(NAME python_client
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/integration/python_client_test.py
     --hazmapd $<TARGET_FILE:hazmapd> --hazmap $<TARGET_FILE:hazmap> --stubs ${CMAKE_BINARY_DIR}/python)
 set_tests_properties(python_client PROPERTIES TIMEOUT 300)
+
+hazmap_test(sim_test unit/sim_test.cpp)
+target_link_libraries(sim_test PRIVATE hazmap::sim)

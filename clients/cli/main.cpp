@@ -1,5 +1,5 @@
 // hazmap: the command-line client. Server commands speak gRPC through the
-// client library; offline commands (import, sample, validate) call the libraries.
+// client library; offline commands (clients/cli/offline.cpp) call the libraries.
 #include <google/protobuf/util/json_util.h>
 
 #include <CLI/CLI.hpp>
@@ -7,18 +7,17 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
+#include "clients/cli/offline.h"
+#include "clients/cli/output.h"
 #include "clients/lib/client.h"
 #include "clients/lib/ply.h"
 #include "clients/lib/progress.h"
-#include "ingest/importers.h"
-#include "ingest/session.h"
 
 namespace {
 
 using namespace hazmap;
+using namespace hazmap::cli;
 namespace pb = hazmap::v1;
-
-bool g_json = false;
 
 std::string Json(const google::protobuf::Message& m) {
   std::string out;
@@ -29,42 +28,9 @@ std::string Json(const google::protobuf::Message& m) {
   return out;
 }
 
-int Fail(const Status& s) {
-  if (g_json) {
-    std::cout << nlohmann::json{{"error",
-                                 {{"code", StatusCodeName(s.code())}, {"message", s.message()}}}}
-                     .dump()
-              << "\n";
-  } else {
-    std::cerr << "hazmap: " << StatusCodeName(s.code()) << ": " << s.message() << "\n";
-    if (s.code() == StatusCode::kUnavailable) {
-      std::cerr << "  is hazmapd running? set --server or HAZMAP_SERVER (HOST:PORT)\n";
-    } else if (s.code() == StatusCode::kUnauthenticated) {
-      std::cerr << "  pass --token or set HAZMAP_TOKEN\n";
-    }
-  }
-  return 1;
-}
-
-// One result: JSON with --json, a line of text otherwise.
-void Say(const nlohmann::json& json, const std::string& text) {
-  std::cout << (g_json ? json.dump() : text) << "\n";
-}
-
 std::string Env(const char* name, const std::string& fallback) {
   const char* v = std::getenv(name);
   return v && *v ? v : fallback;
-}
-
-std::string Bytes(uint64_t n) {
-  char buf[32];
-  if (n >= (1u << 30))
-    std::snprintf(buf, sizeof buf, "%.2f GiB", n / double(1u << 30));
-  else if (n >= (1u << 20))
-    std::snprintf(buf, sizeof buf, "%.1f MiB", n / double(1u << 20));
-  else
-    std::snprintf(buf, sizeof buf, "%.1f KiB", n / 1024.0);
-  return buf;
 }
 
 void PrintJob(const pb::Job& j) {
@@ -168,55 +134,11 @@ int main(int argc, char** argv) {
   q_points->add_option("--max-points", max_points,
                        "cut the reply after N points (0 = server limit)");
 
-  std::string src, out_dir;
-  auto* import = app.add_subcommand("import", "convert a recording into a session directory");
-  import->require_subcommand(1);
-  import->fallthrough();
-  auto* i_balm =
-      import->add_subcommand("balm", "BALM benchmark_realworld (fullN.pcd + alidarPose.csv)");
-  i_balm->add_option("SRC", src)->required();
-  i_balm->add_option("--out", out_dir)->required();
-
-  ingest::SampleSessionOptions sample_opt;
-  auto* sample = app.add_subcommand("sample", "write the hand-made sample session");
-  sample->add_option("--out", out_dir)->required();
-  sample->add_option("--seed", sample_opt.seed)->capture_default_str();
-  sample->add_option("--frames", sample_opt.frames)->capture_default_str();
-
-  auto* validate = app.add_subcommand("validate", "check a session directory offline");
-  validate->add_option("DIR", src)->required();
+  const std::shared_ptr<OfflineCommands> offline = AddOfflineCommands(app);
 
   CLI11_PARSE(app, argc, argv);
 
-  if (*import || *sample) {
-    client::ProgressBar bar("import");
-    Interrupter intr;
-    intr.on_progress = [&](double f, std::string_view m) { bar.Update(f, std::string(m)); };
-    Status s = *sample ? ingest::WriteSampleSession(out_dir, sample_opt)
-                       : ingest::ImportBalm(src, out_dir, intr);
-    bar.Done();
-    if (!s.ok()) return Fail(s);
-    Say({{"session_dir", out_dir}}, "wrote session " + out_dir);
-    return 0;
-  }
-  if (*validate) {
-    Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(src);
-    if (!info.ok()) return Fail(info.status());
-    if (g_json) {
-      std::cout << nlohmann::json{{"ship", info->manifest.ship},
-                                  {"session", info->manifest.session},
-                                  {"frames", info->frame_paths.size()},
-                                  {"points", info->total_points},
-                                  {"bytes", info->raw_bytes}}
-                       .dump()
-                << "\n";
-    } else {
-      std::cout << src << ": valid " << ingest::kSessionFormat << ", " << info->frame_paths.size()
-                << " frames, " << info->total_points << " points, " << Bytes(info->raw_bytes)
-                << "\n";
-    }
-    return 0;
-  }
+  if (std::optional<int> rc = RunOfflineCommand(*offline)) return *rc;
 
   client::Client c(copt);
   if (*health) {

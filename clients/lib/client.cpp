@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "ingest/session.h"
 #include "ingest/sha256.h"
 
 namespace hazmap::client {
@@ -84,6 +85,10 @@ Result<UploadResult> Client::Upload(const fs::path& dir, const UploadOptions& op
   for (auto it = fs::recursive_directory_iterator(dir, ec);
        it != fs::recursive_directory_iterator(); it.increment(ec)) {
     const std::string rel = fs::relative(it->path(), dir).generic_string();
+    if (it.depth() == 0 && rel == ingest::kTruthDirName) {  // simulator truth stays local
+      it.disable_recursion_pending();
+      continue;
+    }
     if (it->is_symlink()) return InvalidArgument(rel + ": symbolic links cannot be uploaded");
     if (!it->is_regular_file()) continue;
     Result<std::string> sha = ingest::Sha256File(it->path());

@@ -1,0 +1,19 @@
+// The CLI's offline commands: simulate, import, sample, validate (and, with
+// the evaluation and pipeline libraries, eval and process). They call the
+// libraries directly; no server is involved except for `eval --server`.
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <memory>
+#include <optional>
+
+namespace hazmap::cli {
+
+struct OfflineCommands;
+
+// Registers the offline subcommands and their options on `app`.
+std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app);
+// Runs the parsed offline command; nullopt when none was given.
+std::optional<int> RunOfflineCommand(const OfflineCommands& commands);
+
+}  // namespace hazmap::cli

@@ -1,0 +1,9 @@
+# The rig simulator and its ground truth (`hazmap simulate`, `hazmap eval`).
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
+add_library(hazmap_sim STATIC scene.cpp ship.cpp walk.cpp sensors.cpp gas.cpp truth.cpp simulate.cpp)
+add_library(hazmap::sim ALIAS hazmap_sim)
+target_link_libraries(hazmap_sim
+  PUBLIC hazmap::processing hazmap::ingest
+  PRIVATE hazmap::storage nlohmann_json::nlohmann_json TBB::tbb opencv_core opencv_imgcodecs)
+target_include_directories(hazmap_sim SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+hazmap_target_warnings(hazmap_sim)
