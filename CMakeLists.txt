@@ -29,6 +29,7 @@ find_package(TBB REQUIRED)
 find_package(nlohmann_json REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 # PCL: only pcl_common and pcl_io (PCD). Debian's PCLConfig.cmake drags in VTK, whose
 # exported targets need MPI and clash with TBB's; the two libraries need neither.
 find_path(PCL_INCLUDE_DIR pcl/io/pcd_io.h PATH_SUFFIXES pcl-1.13 REQUIRED)
@@ -50,6 +51,7 @@ add_subdirectory(storage)
 add_subdirectory(ingest)
 add_subdirectory(pipeline)
 add_subdirectory(sim)
+add_subdirectory(eval)
 add_subdirectory(server)
 add_subdirectory(clients)
 

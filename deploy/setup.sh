@@ -11,7 +11,7 @@ packages=(
   # storage
   libsqlite3-dev sqlite3 libopenvdb-dev libtbb-dev libblosc-dev libboost-iostreams-dev
   # processing and ingest
-  libeigen3-dev libpcl-dev
+  libeigen3-dev libpcl-dev libopencv-dev
   # utilities
   nlohmann-json3-dev libspdlog-dev libcli11-dev libssl-dev
   # tests: GoogleTest, the Python gRPC client, openssl for test TLS certificates

@@ -53,7 +53,7 @@ Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text) {
 
 Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
                                           const std::vector<storage::FrameRecord>& frames,
-                                          const std::filesystem::path& session_dir,
+                                          const std::filesystem::path& map_dir,
                                           const ProcessOptions& options,
                                           const JobProgress& progress) {
   HAZMAP_RETURN_IF_ERROR(VoxelAccumulator::Validate(options.accumulate));
@@ -83,13 +83,12 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   if (world.size() == 0) return InvalidArgument("no valid points in any frame (all out of range?)");
 
   report("write", kAccumulateEnd, "writing " + std::to_string(world.size()) + " points");
-  const std::filesystem::path map_dir = session_dir / "map";
   std::error_code ec;
   std::filesystem::create_directories(map_dir, ec);
   if (ec) return Internal("create " + map_dir.string() + ": " + ec.message());
   storage::PointGridOptions grid = options.grid;
   grid.source_voxel_size_m = options.accumulate.voxel_size_m;
-  HAZMAP_RETURN_IF_ERROR(storage::WritePointGrid(session_dir / kPointsGridFile, world, grid));
+  HAZMAP_RETURN_IF_ERROR(storage::WritePointGrid(map_dir / kPointsGrid, world, grid));
 
   storage::MapRecord map;
   map.point_count = world.size();
@@ -103,6 +102,14 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   map.bounds_max_m = hi;
   if (world.has_intensity()) map.attributes.push_back("intensity");
   map.file = kPointsGridFile;
+  const json manifest = {{"format", "hazmap-map/1"},
+                         {"stages", {"accumulate"}},
+                         {"options", json::parse(ProcessOptionsToJson(options))},
+                         {"frames", frames.size()},
+                         {"points_in", acc.points_added()},
+                         {"points", world.size()},
+                         {"files", {{"points", kPointsGrid}}}};
+  HAZMAP_RETURN_IF_ERROR(storage::WriteFileAtomic(map_dir / kMapManifest, manifest.dump(2) + "\n"));
   report("done", 1.0,
          std::to_string(world.size()) + " points from " + std::to_string(acc.points_added()) +
              " in " + std::to_string(frames.size()) + " frames");

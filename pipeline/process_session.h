@@ -31,14 +31,19 @@ struct JobProgress {
   std::function<void(std::string_view stage, double fraction, std::string_view message)> report;
 };
 
+// A map directory holds the grids and a manifest (map.json: stages, options,
+// counts). In a data dir it is DATA_DIR/sessions/<id>/map/.
+inline constexpr const char* kPointsGrid = "points.vdb";
+inline constexpr const char* kMapManifest = "map.json";
+// The points grid as the catalog records it, relative to the session directory.
 inline constexpr const char* kPointsGridFile = "map/points.vdb";
 
 // Reads every frame under `raw_dir`, accumulates the posed frames, and writes
-// `session_dir/map/points.vdb`. Returns the map's catalog record (session id
-// left empty for the caller).
+// `map_dir/points.vdb` and `map_dir/map.json` (map_dir is created). Returns the
+// map's catalog record (session id left empty for the caller).
 Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
                                           const std::vector<storage::FrameRecord>& frames,
-                                          const std::filesystem::path& session_dir,
+                                          const std::filesystem::path& map_dir,
                                           const ProcessOptions& options,
                                           const JobProgress& progress);
 

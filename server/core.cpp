@@ -336,8 +336,9 @@ Status Core::RunJob(const storage::JobRecord& job, const pipeline::JobProgress& 
   if (!options.ok()) return options.status();
   Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(job.session_id);
   if (!frames.ok()) return frames.status();
-  Result<storage::MapRecord> map = pipeline::ProcessSession(
-      dir_.session_raw(job.session_id), *frames, dir_.session(job.session_id), *options, progress);
+  Result<storage::MapRecord> map =
+      pipeline::ProcessSession(dir_.session_raw(job.session_id), *frames,
+                               dir_.session_map(job.session_id), *options, progress);
   if (!map.ok()) return map.status();
   map->session_id = job.session_id;
   EvictMap(job.session_id);

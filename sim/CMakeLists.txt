@@ -1,5 +1,4 @@
 # The rig simulator and its ground truth (`hazmap simulate`, `hazmap eval`).
-find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 add_library(hazmap_sim STATIC scene.cpp ship.cpp walk.cpp sensors.cpp gas.cpp truth.cpp simulate.cpp)
 add_library(hazmap::sim ALIAS hazmap_sim)
 target_link_libraries(hazmap_sim

@@ -37,3 +37,5 @@ set_tests_properties(python_client PROPERTIES TIMEOUT 300)
 
 hazmap_test(sim_test unit/sim_test.cpp)
 target_link_libraries(sim_test PRIVATE hazmap::sim)
+hazmap_test(eval_test unit/eval_test.cpp)
+target_link_libraries(eval_test PRIVATE hazmap::eval hazmap::pipeline)

@@ -134,7 +134,7 @@ int main(int argc, char** argv) {
   q_points->add_option("--max-points", max_points,
                        "cut the reply after N points (0 = server limit)");
 
-  const std::shared_ptr<OfflineCommands> offline = AddOfflineCommands(app);
+  const std::shared_ptr<OfflineCommands> offline = AddOfflineCommands(app, &copt);
 
   CLI11_PARSE(app, argc, argv);
 

@@ -1,17 +1,25 @@
 #include "clients/cli/offline.h"
 
+#include <array>
 #include <chrono>
+#include <cmath>
+#include <regex>
 
 #include "clients/cli/output.h"
 #include "clients/lib/progress.h"
+#include "eval/evaluate.h"
 #include "ingest/importers.h"
 #include "ingest/session.h"
+#include "pipeline/process_session.h"
 #include "sim/simulate.h"
 
 namespace hazmap::cli {
 
 struct OfflineCommands {
+  const client::ClientOptions* connection = nullptr;
   CLI::App* simulate = nullptr;
+  CLI::App* process = nullptr;
+  CLI::App* eval = nullptr;
   CLI::App* import = nullptr;
   CLI::App* import_balm = nullptr;
   CLI::App* sample = nullptr;
@@ -24,6 +32,9 @@ struct OfflineCommands {
   int threads = 0;
   bool no_camera = false, no_gas = false, no_imu = false;
   ingest::SampleSessionOptions sample_opt;
+  std::string truth_dir, map_dir, session_id;
+  pipeline::ProcessOptions process_opt;
+  eval::EvalOptions eval_opt;
 };
 
 namespace {
@@ -78,10 +89,125 @@ int RunSimulate(const OfflineCommands& c) {
   return 0;
 }
 
+int RunProcess(const OfflineCommands& c) {
+  Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(c.src);
+  if (!info.ok()) return Fail(info.status());
+  std::error_code ec;
+  if (std::filesystem::exists(std::filesystem::path(c.out_dir) / pipeline::kPointsGrid, ec))
+    return Fail(FailedPrecondition(c.out_dir + " already holds a map; choose a new --out"));
+  std::vector<storage::FrameRecord> frames;
+  for (size_t i = 0; i < info->frame_paths.size(); ++i)
+    frames.push_back({uint32_t(i), info->frame_paths[i], info->trajectory[i]});
+  client::ProgressBar bar("process");
+  pipeline::JobProgress progress;
+  progress.report = [&](std::string_view stage, double f, std::string_view msg) {
+    if (!g_json) bar.Update(f, std::string(stage) + ": " + std::string(msg));
+  };
+  const auto t0 = std::chrono::steady_clock::now();
+  Result<storage::MapRecord> map =
+      pipeline::ProcessSession(c.src, frames, c.out_dir, c.process_opt, progress);
+  bar.Done();
+  if (!map.ok()) return Fail(map.status());
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  Say({{"map_dir", c.out_dir},
+       {"frames", frames.size()},
+       {"points_in", info->total_points},
+       {"points", map->point_count},
+       {"seconds", secs}},
+      "wrote " + c.out_dir + ": " + std::to_string(map->point_count) + " points from " +
+          std::to_string(info->total_points) + " in " + std::to_string(frames.size()) +
+          " frames (" + std::to_string(secs) + " s)");
+  return 0;
+}
+
+// The whole map of a stored session, fetched box by box within the server's
+// per-query limit.
+Result<eval::MapProducts> FetchMap(const OfflineCommands& c) {
+  client::Client cl(*c.connection);
+  Result<v1::Session> s = cl.GetSession(c.session_id);
+  if (!s.ok()) return s.status();
+  if (!s->map().available())
+    return FailedPrecondition("session " + c.session_id + " has no map yet (state " + s->state() +
+                              "); wait for its processing job");
+  eval::MapProducts m;
+  m.stages = {"accumulate"};  // what hazmapd's processing job does today
+  const auto& lo = s->map().bounds_min_m();
+  const auto& hi = s->map().bounds_max_m();
+  std::vector<std::array<double, 6>> boxes = {{lo.x() - 0.0137, lo.y() - 0.0137, lo.z() - 0.0137,
+                                               hi.x() + 0.0137, hi.y() + 0.0137, hi.z() + 0.0137}};
+  while (!boxes.empty()) {
+    const std::array<double, 6> b = boxes.back();
+    boxes.pop_back();
+    v1::PointsInRegionRequest req;
+    req.set_session_id(c.session_id);
+    auto* aabb = req.mutable_region()->mutable_aabb();
+    aabb->mutable_min_m()->set_x(b[0]);
+    aabb->mutable_min_m()->set_y(b[1]);
+    aabb->mutable_min_m()->set_z(b[2]);
+    // Half-open boxes: a point on a shared face belongs to one box only.
+    aabb->mutable_max_m()->set_x(std::nextafter(b[3], -1e300));
+    aabb->mutable_max_m()->set_y(std::nextafter(b[4], -1e300));
+    aabb->mutable_max_m()->set_z(std::nextafter(b[5], -1e300));
+    std::vector<Eigen::Vector3f> got;
+    Status st = cl.PointsInRegion(req, [&](const v1::PointChunk& chunk) {
+      for (int i = 0; i + 2 < chunk.xyz_m_size(); i += 3)
+        got.emplace_back(chunk.xyz_m(i), chunk.xyz_m(i + 1), chunk.xyz_m(i + 2));
+    });
+    if (st.code() == StatusCode::kResourceExhausted) {  // too many points: split in eight
+      const double mx = 0.5 * (b[0] + b[3]), my = 0.5 * (b[1] + b[4]), mz = 0.5 * (b[2] + b[5]);
+      for (int k = 0; k < 8; ++k)
+        boxes.push_back({k & 1 ? mx : b[0], k & 2 ? my : b[1], k & 4 ? mz : b[2], k & 1 ? b[3] : mx,
+                         k & 2 ? b[4] : my, k & 4 ? b[5] : mz});
+      continue;
+    }
+    HAZMAP_RETURN_IF_ERROR(st);
+    m.points_m.insert(m.points_m.end(), got.begin(), got.end());
+  }
+  return m;
+}
+
+void PrintEval(const nlohmann::json& j, const std::string& prefix = "") {
+  for (const auto& [key, value] : j.items()) {
+    const std::string name = prefix.empty() ? key : prefix + "." + key;
+    if (value.is_object() && name != "labels.iou_masks_per_class")
+      PrintEval(value, name);
+    else
+      std::cout << "  " << name << ": "
+                << (value.is_string() ? value.get<std::string>() : value.dump()) << "\n";
+  }
+}
+
+int RunEval(const OfflineCommands& c) {
+  if (c.map_dir.empty() == c.session_id.empty())
+    return Fail(InvalidArgument("give either --map MAPDIR or --session ID (with --server)"));
+  Result<eval::MapProducts> map = c.map_dir.empty() ? FetchMap(c) : eval::LoadMapDir(c.map_dir);
+  if (!map.ok()) return Fail(map.status());
+  Result<nlohmann::json> report = eval::Evaluate(c.truth_dir, *map, c.eval_opt);
+  if (!report.ok()) return Fail(report.status());
+  if (g_json) {
+    std::cout << report->dump() << "\n";
+    return 0;
+  }
+  std::cout << "eval of " << (c.map_dir.empty() ? "session " + c.session_id : c.map_dir)
+            << " against " << c.truth_dir << "/truth\n";
+  nlohmann::json shown = *report;
+  const nlohmann::json why = shown.value("unavailable", nlohmann::json::object());
+  for (const auto& [name, reason] : why.items()) {
+    // Replace each null by its reason for the text listing.
+    nlohmann::json::json_pointer ptr("/" + std::regex_replace(name, std::regex("\\."), "/"));
+    shown[ptr] = "not available (" + reason.get<std::string>() + ")";
+  }
+  shown.erase("unavailable");
+  PrintEval(shown);
+  return 0;
+}
+
 }  // namespace
 
-std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app) {
+std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
+                                                    const client::ClientOptions* connection) {
   auto c = std::make_shared<OfflineCommands>();
+  c->connection = connection;
   c->simulate = app.add_subcommand("simulate", "write a simulated ship-interior session + truth");
   c->simulate->add_option("--preset", c->preset, "tiny | small | ship")->capture_default_str();
   c->simulate->add_option("--seed", c->seed)->capture_default_str();
@@ -91,6 +217,20 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app) {
   c->simulate->add_flag("--no-camera", c->no_camera, "no images or label masks");
   c->simulate->add_flag("--no-gas", c->no_gas, "no gas sensor");
   c->simulate->add_flag("--no-imu", c->no_imu, "no IMU");
+
+  c->process = app.add_subcommand("process", "run the processing pipeline on a session, offline");
+  c->process->add_option("SESSION_DIR", c->src)->required();
+  c->process->add_option("--out", c->out_dir, "map directory to write")->required();
+  c->process->add_option("--voxel-size-m", c->process_opt.accumulate.voxel_size_m)
+      ->capture_default_str();
+
+  c->eval = app.add_subcommand("eval", "score a map against the simulator's ground truth");
+  c->eval->fallthrough();  // --server, --token from the top level
+  c->eval->add_option("--truth", c->truth_dir, "the `hazmap simulate` directory")->required();
+  c->eval->add_option("--map", c->map_dir, "map directory from `hazmap process`");
+  c->eval->add_option("--session", c->session_id, "a session stored on --server");
+  c->eval->add_option("--completeness-radius-m", c->eval_opt.completeness_radius_m)
+      ->capture_default_str();
 
   c->import = app.add_subcommand("import", "convert a recording into a session directory");
   c->import->require_subcommand(1);
@@ -112,6 +252,8 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app) {
 
 std::optional<int> RunOfflineCommand(const OfflineCommands& c) {
   if (*c.simulate) return RunSimulate(c);
+  if (*c.process) return RunProcess(c);
+  if (*c.eval) return RunEval(c);
   if (*c.import || *c.sample) {
     client::ProgressBar bar("import");
     Status s = *c.sample ? ingest::WriteSampleSession(c.out_dir, c.sample_opt)

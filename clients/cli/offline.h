@@ -7,12 +7,16 @@
 #include <memory>
 #include <optional>
 
+#include "clients/lib/client.h"
+
 namespace hazmap::cli {
 
 struct OfflineCommands;
 
-// Registers the offline subcommands and their options on `app`.
-std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app);
+// Registers the offline subcommands and their options on `app`. `connection`
+// (the global --server/--token/--tls-ca) serves `eval --session`.
+std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
+                                                    const client::ClientOptions* connection);
 // Runs the parsed offline command; nullopt when none was given.
 std::optional<int> RunOfflineCommand(const OfflineCommands& commands);
 

@@ -1,0 +1,180 @@
+#include "eval/evaluate.h"
+
+#include <cmath>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <sstream>
+
+#include "eval/metrics.h"
+#include "ingest/session.h"
+#include "sim/truth.h"
+#include "storage/point_grid.h"
+
+namespace hazmap::eval {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+Result<std::string> ReadText(const fs::path& p) {
+  std::ifstream in(p);
+  if (!in) return NotFound(p.string() + ": missing");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// Collects metrics and the reasons for the ones that cannot be computed.
+class Report {
+ public:
+  void Set(const std::string& group, const std::string& key, json value) {
+    (group.empty() ? j_[key] : j_[group][key]) = std::move(value);
+  }
+  void Unavailable(const std::string& group, const std::string& key, const std::string& why) {
+    Set(group, key, nullptr);
+    j_["unavailable"][group.empty() ? key : group + "." + key] = why;
+  }
+  json Take() { return std::move(j_); }
+
+ private:
+  json j_ = json::object();
+};
+
+void SurfaceMetrics(Report& r, const std::string& group, const sim::Scene& scene,
+                    const std::vector<Eigen::Vector3f>& points, const EvalOptions& o) {
+  const SurfaceError e = SurfaceErrorOf(scene, points, o.surface_cap_m, o.max_scored_points);
+  r.Set(group, "surface_rms_m", e.rms_m);
+  r.Set(group, "surface_p95_m", e.p95_m);
+  r.Set(group, "surface_mean_m", e.mean_m);
+  r.Set(group, "points", points.size());
+  r.Set(group, "points_scored", e.points);
+}
+
+}  // namespace
+
+Result<MapProducts> LoadMapDir(const fs::path& map_dir) {
+  MapProducts m;
+  Result<std::shared_ptr<const storage::PointGrid>> grid =
+      storage::PointGrid::Open(map_dir / "points.vdb");
+  if (!grid.ok()) return grid.status();
+  const Region everything =
+      *Region::FromAxisAligned({Eigen::Vector3d::Constant(-1e7), Eigen::Vector3d::Constant(1e7)});
+  m.points_m.reserve((*grid)->point_count());
+  (*grid)->VisitRegion(everything, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
+    m.points_m.insert(m.points_m.end(), chunk.xyz_m.begin(), chunk.xyz_m.end());
+    return true;
+  });
+  if (Result<std::string> manifest = ReadText(map_dir / "map.json"); manifest.ok()) {
+    try {
+      const json j = json::parse(*manifest);
+      for (const json& s : j.at("stages")) m.stages.push_back(s.get<std::string>());
+    } catch (const json::exception& e) {
+      return InvalidArgument((map_dir / "map.json").string() + ": " + e.what());
+    }
+  }
+  m.denoised = std::find(m.stages.begin(), m.stages.end(), "denoise") != m.stages.end();
+  if (fs::exists(map_dir / "points_raw.vdb")) {
+    Result<std::shared_ptr<const storage::PointGrid>> raw =
+        storage::PointGrid::Open(map_dir / "points_raw.vdb");
+    if (!raw.ok()) return raw.status();
+    (*raw)->VisitRegion(everything, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
+      m.raw_points_m.insert(m.raw_points_m.end(), chunk.xyz_m.begin(), chunk.xyz_m.end());
+      return true;
+    });
+  }
+  if (Result<std::string> t = ReadText(map_dir / "trajectory_refined.txt"); t.ok()) {
+    Result<std::vector<StampedPose>> traj =
+        ingest::ParseTumTrajectory(*t, "trajectory_refined.txt");
+    if (!traj.ok()) return traj.status();
+    m.refined_trajectory = std::move(traj).value();
+  }
+  return m;
+}
+
+Result<json> Evaluate(const fs::path& session_dir, const MapProducts& map, const EvalOptions& o) {
+  Result<sim::Truth> truth = sim::LoadTruth(session_dir);
+  if (!truth.ok()) return truth.status();
+  const sim::Scene& scene = truth->scene;
+  Report r;
+  r.Set("truth", "preset", truth->preset);
+  r.Set("truth", "seed", truth->seed);
+  r.Set("truth", "frames", truth->trajectory.size());
+
+  // Geometry.
+  if (map.points_m.empty()) {
+    r.Unavailable("raw", "surface_rms_m", "the map has no points");
+  } else if (map.denoised) {
+    SurfaceMetrics(r, "denoised", scene, map.points_m, o);
+    if (!map.raw_points_m.empty())
+      SurfaceMetrics(r, "raw", scene, map.raw_points_m, o);
+    else
+      r.Unavailable("raw", "surface_rms_m", "the map does not keep its points before denoising");
+  } else {
+    SurfaceMetrics(r, "raw", scene, map.points_m, o);
+    r.Unavailable("denoised", "surface_rms_m",
+                  "the map was not denoised (stages: " +
+                      (map.stages.empty() ? std::string("unknown") : json(map.stages).dump()) +
+                      ")");
+  }
+  r.Set("", "completeness",
+        Completeness(truth->observed_surface_m, map.points_m, o.completeness_radius_m));
+  r.Set("", "completeness_radius_m", o.completeness_radius_m);
+
+  // Trajectories.
+  Result<std::string> traj_text = ReadText(session_dir / "trajectory.txt");
+  if (!traj_text.ok()) return traj_text.status();
+  Result<std::vector<StampedPose>> input = ingest::ParseTumTrajectory(*traj_text, "trajectory.txt");
+  if (!input.ok()) return input.status();
+  Result<TrajectoryError> ate_in = AbsoluteTrajectoryError(truth->trajectory, *input);
+  if (!ate_in.ok()) return ate_in.status();
+  r.Set("trajectory", "ate_input_m", ate_in->rmse_m);
+  r.Set("trajectory", "ate_input_max_m", ate_in->max_m);
+  if (map.refined_trajectory) {
+    Result<TrajectoryError> ate =
+        AbsoluteTrajectoryError(truth->trajectory, *map.refined_trajectory);
+    if (!ate.ok()) return ate.status();
+    r.Set("trajectory", "ate_refined_m", ate->rmse_m);
+    r.Set("trajectory", "ate_refined_max_m", ate->max_m);
+  } else {
+    r.Unavailable("trajectory", "ate_refined_m", "the map has no refined trajectory");
+  }
+
+  // Label masks of the session against the true class images.
+  if (truth->label_images.empty()) {
+    r.Unavailable("labels", "miou_masks", "the session has no camera or label masks");
+  } else {
+    LabelConfusion confusion;
+    for (const std::string& name : truth->label_images) {
+      const cv::Mat t =
+          cv::imread((session_dir / "truth/labels" / name).string(), cv::IMREAD_UNCHANGED);
+      const cv::Mat p = cv::imread((session_dir / "labels" / name).string(), cv::IMREAD_UNCHANGED);
+      if (t.empty() || p.empty() || t.size != p.size || t.type() != CV_16UC1 ||
+          p.type() != CV_16UC1)
+        return InvalidArgument("labels/" + name +
+                               ": missing, unreadable or not 16-bit like its truth");
+      for (int v = 0; v < t.rows; ++v)
+        for (int u = 0; u < t.cols; ++u) confusion.Add(t.at<uint16_t>(v, u), p.at<uint16_t>(v, u));
+    }
+    r.Set("labels", "miou_masks", *confusion.MeanIou());
+    json per_class = json::object();
+    for (const auto& [c, iou] : confusion.PerClassIou())
+      if (confusion.InTruth(c) && c < sim::kClassCount) per_class[sim::Classes()[c - 1].name] = iou;
+    r.Set("labels", "iou_masks_per_class", per_class);
+  }
+  // Layers later stages add to the map.
+  r.Unavailable("labels", "miou_fused", "the map has no fused label layer");
+  r.Unavailable("colour", "mean_abs_error_8bit", "the map has no colour layer");
+  r.Unavailable("visibility", "precision", "no visible-points result to score");
+  r.Unavailable("visibility", "recall", "no visible-points result to score");
+  if (truth->has_gas) {
+    r.Set("gas", "sources", truth->gas.sources.size());
+    r.Unavailable("gas", "source_error_m", "the map has no gas hotspots");
+    r.Unavailable("gas", "hotspot_precision", "the map has no gas hotspots");
+    r.Unavailable("gas", "hotspot_recall", "the map has no gas hotspots");
+  } else {
+    r.Unavailable("gas", "source_error_m", "the simulation has no gas sources");
+  }
+  return r.Take();
+}
+
+}  // namespace hazmap::eval

@@ -1,0 +1,40 @@
+// `hazmap eval`: scores a processed map (and the session it came from)
+// against the simulator's ground truth. Every metric is either a number or
+// "not available" with the reason, never a guess.
+#pragma once
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <vector>
+
+#include "processing/status.h"
+#include "processing/types.h"
+
+namespace hazmap::eval {
+
+struct EvalOptions {
+  double completeness_radius_m = 0.02;     // a true surface sample is covered within this
+  double surface_cap_m = 1.0;              // surface distances are capped here
+  uint64_t max_scored_points = 2'000'000;  // surface error on an even subsample beyond this
+};
+
+// The products of one processed session, however they were obtained.
+struct MapProducts {
+  std::vector<Eigen::Vector3f> points_m;      // the map's points, world frame
+  bool denoised = false;                      // points_m went through denoising
+  std::vector<Eigen::Vector3f> raw_points_m;  // the accumulated points before it, if kept
+  std::optional<std::vector<StampedPose>> refined_trajectory;
+  std::vector<std::string> stages;  // processing stages the map went through
+};
+
+// Reads a map directory written by `hazmap process` (points.vdb, map.json,
+// trajectory_refined.txt when present).
+Result<MapProducts> LoadMapDir(const std::filesystem::path& map_dir);
+
+// Scores `map` against DIR/truth of the simulated session DIR (which also
+// supplies the session's own trajectory and label masks).
+Result<nlohmann::json> Evaluate(const std::filesystem::path& session_dir, const MapProducts& map,
+                                const EvalOptions& options = {});
+
+}  // namespace hazmap::eval

@@ -1,0 +1,174 @@
+// `hazmap eval`'s metrics on small constructed cases with hand-computed values,
+// and the whole evaluation on a simulated session.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "eval/evaluate.h"
+#include "eval/metrics.h"
+#include "ingest/session.h"
+#include "pipeline/process_session.h"
+#include "sim/simulate.h"
+#include "sim/truth.h"
+#include "tests/support/test_support.h"
+
+namespace hazmap::eval {
+namespace {
+
+using Eigen::Vector3d;
+using Eigen::Vector3f;
+
+sim::Scene UnitBox() {
+  sim::Scene s;
+  sim::Primitive p;
+  p.lo_m = {0, 0, 0};
+  p.hi_m = {1, 1, 1};
+  s.primitives.push_back(p);
+  s.Build();
+  return s;
+}
+
+TEST(MetricsTest, SurfaceErrorRmsMeanAndP95) {
+  const sim::Scene s = UnitBox();
+  // 0.1, 0.2 and 0.3 m off the top face; one point inside, 0.25 m below the top.
+  const std::vector<Vector3f> pts = {{0.5f, 0.5f, 1.1f}, {0.5f, 0.5f, 1.2f}, {0.5f, 0.5f, 1.3f}};
+  const SurfaceError e = SurfaceErrorOf(s, pts);
+  EXPECT_NEAR(e.rms_m, std::sqrt((0.01 + 0.04 + 0.09) / 3), 1e-6);
+  EXPECT_NEAR(e.mean_m, 0.2, 1e-6);
+  EXPECT_NEAR(e.p95_m, 0.3, 1e-6);
+  EXPECT_EQ(e.points, 3u);
+  EXPECT_NEAR(SurfaceErrorOf(s, {{0.5f, 0.5f, 0.75f}}).rms_m, 0.25, 1e-6);
+  // Far points count at the cap.
+  EXPECT_NEAR(SurfaceErrorOf(s, {{0.5f, 0.5f, 9.0f}}, 1.0).rms_m, 1.0, 1e-9);
+  // Subsampling keeps every 2nd point.
+  EXPECT_EQ(SurfaceErrorOf(s, pts, 1.0, 2).points, 2u);
+}
+
+TEST(MetricsTest, CompletenessCountsSamplesWithAMapPointWithinTheRadius) {
+  const std::vector<Vector3f> truth = {{0, 0, 0}, {1, 0, 0}, {2, 0, 0}, {3, 0, 0}};
+  const std::vector<Vector3f> map = {{0.01f, 0, 0}, {1.03f, 0, 0}, {2, 0.019f, 0}};
+  EXPECT_DOUBLE_EQ(Completeness(truth, map, 0.02), 0.5);
+  EXPECT_DOUBLE_EQ(Completeness(truth, map, 0.04), 0.75);
+  EXPECT_DOUBLE_EQ(Completeness(truth, {}, 0.02), 0.0);
+}
+
+TEST(MetricsTest, AteAlignsRigidlyAndMeasuresTheResidual) {
+  const double d = 0.05;
+  std::vector<StampedPose> truth, est;
+  const double x[4] = {-1.5, -0.5, 0.5, 1.5},
+               y[4] = {d, -d, -d, d};  // symmetric: no rotation helps
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.rotate(Eigen::AngleAxisd(0.7, Vector3d::UnitZ()));
+  T.pretranslate(Vector3d(10, -4, 2));
+  for (int i = 0; i < 4; ++i) {
+    StampedPose p;
+    p.stamp_s = 100 + i;
+    p.T_world_lidar.translation() = Vector3d(x[i], 0, 0);
+    truth.push_back(p);
+    p.stamp_s += 0.001;  // within the matching window
+    p.T_world_lidar.translation() = T * Vector3d(x[i], y[i], 0);
+    est.push_back(p);
+  }
+  Result<TrajectoryError> e = AbsoluteTrajectoryError(truth, est);
+  ASSERT_TRUE(e.ok());
+  EXPECT_EQ(e->matched, 4u);
+  EXPECT_NEAR(e->rmse_m, d, 1e-9);
+  EXPECT_NEAR(e->max_m, d, 1e-9);
+  // Stamps too far apart match nothing.
+  for (StampedPose& p : est) p.stamp_s += 1.5;
+  EXPECT_FALSE(AbsoluteTrajectoryError(truth, est, 0.005).ok());
+}
+
+TEST(MetricsTest, LabelIouIgnoresUnlabelledTruth) {
+  LabelConfusion c;
+  const uint16_t truth[] = {1, 1, 1, 2, 2, 0}, pred[] = {1, 1, 2, 2, 0, 3};
+  for (int i = 0; i < 6; ++i) c.Add(truth[i], pred[i]);
+  const auto iou = c.PerClassIou();
+  EXPECT_NEAR(iou.at(1), 2.0 / 3.0, 1e-12);  // tp 2, fn 1
+  EXPECT_NEAR(iou.at(2), 1.0 / 3.0, 1e-12);  // tp 1, fp 1, fn 1
+  EXPECT_FALSE(iou.count(3)) << "a prediction where the truth has no label is not scored";
+  ASSERT_TRUE(c.MeanIou().has_value());
+  EXPECT_NEAR(*c.MeanIou(), 0.5, 1e-12);
+  EXPECT_FALSE(LabelConfusion().MeanIou().has_value());
+}
+
+TEST(MetricsTest, DetectionsColourAndFlags) {
+  const DetectionScore s = ScoreDetections({{0, 0, 0}, {10, 0, 0}}, {{0.5, 0, 0}, {20, 0, 0}}, 1.0);
+  EXPECT_DOUBLE_EQ(s.median_error_m, 5.0);  // errors 0.5 and 9.5
+  EXPECT_DOUBLE_EQ(s.precision, 0.5);
+  EXPECT_DOUBLE_EQ(s.recall, 0.5);
+  EXPECT_TRUE(std::isinf(ScoreDetections({{0, 0, 0}}, {}).median_error_m));
+  EXPECT_DOUBLE_EQ(MeanAbsColorError({{0, 0, 0}}, {{3, 6, 9}}), 6.0);
+  const PrecisionRecall pr = ScoreFlags({true, true, false, false}, {true, false, true, false});
+  EXPECT_DOUBLE_EQ(pr.precision, 0.5);
+  EXPECT_DOUBLE_EQ(pr.recall, 0.5);
+}
+
+class EvaluateTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new test::TempDir;
+    Result<sim::SimulateOptions> o = sim::PresetOptions("tiny");
+    o->frames = 30;
+    ASSERT_TRUE(sim::Simulate(*o, dir_->path() / "sim").ok());
+  }
+  static void TearDownTestSuite() { delete dir_; }
+  static std::filesystem::path Sim() { return dir_->path() / "sim"; }
+  static test::TempDir* dir_;
+};
+test::TempDir* EvaluateTest::dir_ = nullptr;
+
+TEST_F(EvaluateTest, ThePerfectMapScoresPerfectlyAndAShiftedOneDoesNot) {
+  Result<sim::Truth> truth = sim::LoadTruth(Sim());
+  ASSERT_TRUE(truth.ok());
+  MapProducts perfect;
+  perfect.points_m = truth->observed_surface_m;  // noise-free points on the true surfaces
+  perfect.refined_trajectory = truth->trajectory;
+  Result<nlohmann::json> r = Evaluate(Sim(), perfect);
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  EXPECT_LT((*r)["raw"]["surface_rms_m"].get<double>(), 1e-4);
+  EXPECT_DOUBLE_EQ((*r)["completeness"].get<double>(), 1.0);
+  EXPECT_LT((*r)["trajectory"]["ate_refined_m"].get<double>(), 1e-6);
+  const double ate_input = (*r)["trajectory"]["ate_input_m"];
+  EXPECT_GT(ate_input, 0.001) << "the session's trajectory carries drift and jitter";
+  EXPECT_LT(ate_input, 0.05);
+  const double miou = (*r)["labels"]["miou_masks"];
+  EXPECT_GT(miou, 0.4) << "faulty masks are mostly right";
+  EXPECT_LT(miou, 0.98) << "but not perfect";
+  EXPECT_TRUE((*r)["denoised"]["surface_rms_m"].is_null());
+  EXPECT_TRUE((*r)["unavailable"].contains("denoised.surface_rms_m"));
+  EXPECT_TRUE((*r)["gas"]["source_error_m"].is_null());
+
+  MapProducts shifted = perfect;
+  // 5 cm along every axis moves each (axis-aligned) surface's points 5 cm off it,
+  // or into and through its 5 cm plate onto the far face, so the RMS is below 5 cm.
+  for (Vector3f& p : shifted.points_m) p += Vector3f::Constant(0.05f);
+  r = Evaluate(Sim(), shifted);
+  ASSERT_TRUE(r.ok());
+  EXPECT_LT((*r)["completeness"].get<double>(), 0.2);
+  EXPECT_GT((*r)["raw"]["surface_rms_m"].get<double>(), 0.02);
+  EXPECT_LT((*r)["raw"]["surface_rms_m"].get<double>(), 0.05 + 1e-6);
+}
+
+TEST_F(EvaluateTest, ProcessedMapFromTheSessionIsScored) {
+  Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(Sim());
+  ASSERT_TRUE(info.ok());
+  std::vector<storage::FrameRecord> frames;
+  for (size_t i = 0; i < info->frame_paths.size(); ++i)
+    frames.push_back({uint32_t(i), info->frame_paths[i], info->trajectory[i]});
+  ASSERT_TRUE(pipeline::ProcessSession(Sim(), frames, dir_->path() / "map", {}, {}).ok());
+  Result<MapProducts> map = LoadMapDir(dir_->path() / "map");
+  ASSERT_TRUE(map.ok()) << map.status().message();
+  EXPECT_EQ(map->stages, std::vector<std::string>{"accumulate"});
+  EXPECT_FALSE(map->denoised);
+  Result<nlohmann::json> r = Evaluate(Sim(), *map);
+  ASSERT_TRUE(r.ok());
+  const double rms = (*r)["raw"]["surface_rms_m"];
+  EXPECT_GT(rms, 0.01) << "noise, drift, motion distortion and outliers are in the raw map";
+  EXPECT_LT(rms, 0.2);
+  EXPECT_GT((*r)["completeness"].get<double>(), 0.5);
+  EXPECT_TRUE((*r)["trajectory"]["ate_refined_m"].is_null());
+}
+
+}  // namespace
+}  // namespace hazmap::eval
