@@ -10,6 +10,7 @@
 #include <sstream>
 #include <vector>
 
+#include "ingest/import_util.h"
 #include "ingest/pcd.h"
 #include "ingest/session.h"
 #include "storage/files.h"
@@ -19,21 +20,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-Status PrepareOut(const fs::path& out_dir) {
-  std::error_code ec;
-  if (fs::exists(out_dir, ec)) {
-    return FailedPrecondition(out_dir.string() + " already exists; choose a new --out directory");
-  }
-  fs::create_directories(out_dir / "lidar", ec);
-  if (ec) return Internal("create " + out_dir.string() + ": " + ec.message());
-  return Status::Ok();
-}
+using detail::PrepareOut;
 
-std::string FrameName(size_t i) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "lidar/%06zu.pcd", i);
-  return buf;
-}
+std::string FrameName(size_t i) { return detail::Numbered("lidar", i, ".pcd"); }
 
 }  // namespace
 

@@ -233,6 +233,34 @@ Result<PointCloud> ReadPcd(const std::filesystem::path& path, const std::string&
   return cloud;
 }
 
+Result<PcdColors> ReadPcdColors(const std::filesystem::path& path, const std::string& name) {
+  Result<PcdHeader> header = ReadPcdHeader(path, name);
+  if (!header.ok()) return header.status();
+  pcl::PCLPointCloud2 blob;
+  pcl::PCDReader reader;
+  if (reader.read(path.string(), blob) < 0)
+    return InvalidArgument(name + ": PCL could not read the point data (corrupt body)");
+  const pcl::PCLPointField* f = nullptr;
+  for (const auto& pf : blob.fields)
+    if (pf.name == "rgb" || pf.name == "rgba") f = &pf;
+  if (!f ||
+      (f->datatype != pcl::PCLPointField::FLOAT32 && f->datatype != pcl::PCLPointField::UINT32))
+    return InvalidArgument(name + ": no packed rgb/rgba field (4 bytes) to read colours from");
+  PcdColors out;
+  out.width = blob.width;
+  out.height = blob.height;
+  const size_t n = size_t(blob.width) * blob.height;
+  out.rgb.resize(3 * n);
+  for (size_t i = 0; i < n; ++i) {
+    const auto packed =
+        static_cast<uint32_t>(Load<uint32_t>(blob.data.data() + i * blob.point_step + f->offset));
+    out.rgb[3 * i] = uint8_t(packed >> 16);
+    out.rgb[3 * i + 1] = uint8_t(packed >> 8);
+    out.rgb[3 * i + 2] = uint8_t(packed);
+  }
+  return out;
+}
+
 Status WritePcdBinary(const std::filesystem::path& path, const PointCloud& cloud) {
   const bool with_i = cloud.has_intensity();
   const bool with_t = cloud.has_time();

@@ -31,6 +31,14 @@ Result<PcdHeader> ReadPcdHeader(const std::filesystem::path& path, const std::st
 // Reads x y z and, when present, intensity and t into a PointCloud.
 Result<PointCloud> ReadPcd(const std::filesystem::path& path, const std::string& display_name);
 
+// The packed colour field ("rgb" float-packed or "rgba" uint32, 0x00RRGGBB) of a
+// PCD, one entry per point in file order, so an organized cloud keeps its grid.
+struct PcdColors {
+  uint64_t width = 0, height = 0;
+  std::vector<uint8_t> rgb;  // 3 bytes per point
+};
+Result<PcdColors> ReadPcdColors(const std::filesystem::path& path, const std::string& display_name);
+
 // Writes a binary PCD with fields x y z [intensity] [t] (all float32).
 Status WritePcdBinary(const std::filesystem::path& path, const PointCloud& cloud);
 

@@ -64,11 +64,13 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   if (frames.empty()) return InvalidArgument("session has no frames");
 
   VoxelAccumulator acc(options.accumulate);
+  uint64_t points_read = 0;
   auto last_report = std::chrono::steady_clock::now() - std::chrono::seconds(1);
   for (size_t i = 0; i < frames.size(); ++i) {
     if (cancelled()) return Cancelled("processing cancelled at frame " + std::to_string(i));
     Result<PointCloud> cloud = ingest::ReadPcd(raw_dir / frames[i].path, frames[i].path);
     if (!cloud.ok()) return cloud.status();
+    points_read += cloud->size();
     HAZMAP_RETURN_IF_ERROR(acc.Add(*cloud, frames[i].pose.T_world_lidar));
     const auto now = std::chrono::steady_clock::now();
     if (now - last_report > std::chrono::milliseconds(200) || i + 1 == frames.size()) {
@@ -80,7 +82,10 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   }
   if (cancelled()) return Cancelled("processing cancelled before writing the map");
   PointCloud world = acc.Extract();
-  if (world.size() == 0) return InvalidArgument("no valid points in any frame (all out of range?)");
+  // Frames with no points at all (a gas-only flight) give an empty map; frames
+  // whose points were all filtered out are an error the user must see.
+  if (world.size() == 0 && points_read > 0)
+    return InvalidArgument("no valid points in any frame (all out of range?)");
 
   report("write", kAccumulateEnd, "writing " + std::to_string(world.size()) + " points");
   std::error_code ec;

@@ -22,6 +22,16 @@ struct OfflineCommands {
   CLI::App* eval = nullptr;
   CLI::App* import = nullptr;
   CLI::App* import_balm = nullptr;
+  CLI::App* import_gicp = nullptr;
+  CLI::App* import_pcd = nullptr;
+  CLI::App* import_rgbd = nullptr;
+  CLI::App* import_gas = nullptr;
+  CLI::App* import_glim = nullptr;
+  CLI::App* import_kitti = nullptr;
+  std::vector<std::string> files;
+  std::string poses;
+  ingest::PcdFramesOptions pcd_opt;
+  ingest::RgbdOptions rgbd_opt;
   CLI::App* sample = nullptr;
   CLI::App* validate = nullptr;
 
@@ -239,6 +249,36 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
       c->import->add_subcommand("balm", "BALM benchmark_realworld (fullN.pcd + alidarPose.csv)");
   c->import_balm->add_option("SRC", c->src)->required();
   c->import_balm->add_option("--out", c->out_dir)->required();
+  c->import_gicp =
+      c->import->add_subcommand("gicp-pair", "fast_gicp scan pair (2 PCDs + relative.txt)");
+  c->import_gicp->add_option("SRC", c->src)->required();
+  c->import_gicp->add_option("--out", c->out_dir)->required();
+  c->import_pcd = c->import->add_subcommand(
+      "pcd", "PCD frames of one static sensor (e.g. PCL's Kinect captures); RGB-D gives images");
+  c->import_pcd->add_option("FILES", c->files, "in recording order")->required();
+  c->import_pcd->add_option("--out", c->out_dir)->required();
+  c->import_pcd->add_option("--fx", c->pcd_opt.fx)->capture_default_str();
+  c->import_pcd->add_option("--fy", c->pcd_opt.fy)->capture_default_str();
+  c->import_pcd->add_option("--cx", c->pcd_opt.cx)->capture_default_str();
+  c->import_pcd->add_option("--cy", c->pcd_opt.cy)->capture_default_str();
+  c->import_rgbd = c->import->add_subcommand(
+      "rgbd", "RGB-D sequence: image/, depth/ (16-bit PNG), scene/key.log (fountain_rgbd)");
+  c->import_rgbd->add_option("SRC", c->src)->required();
+  c->import_rgbd->add_option("--out", c->out_dir)->required();
+  c->import_rgbd->add_option("--stride", c->rgbd_opt.stride_px, "use every n-th depth pixel")
+      ->capture_default_str();
+  c->import_gas = c->import->add_subcommand("dronepilot", "DronePilot gas flight CSV");
+  c->import_gas->add_option("SRC", c->src, "the flight's .csv")->required();
+  c->import_gas->add_option("--out", c->out_dir)->required();
+  c->import_glim = c->import->add_subcommand(
+      "glim", "GLIM-style dump: traj_lidar.txt + one cloud per pose (frames/*.pcd|*.bin)");
+  c->import_glim->add_option("SRC", c->src)->required();
+  c->import_glim->add_option("--out", c->out_dir)->required();
+  c->import_kitti = c->import->add_subcommand(
+      "kitti", "KITTI odometry sequence (velodyne/*.bin, times.txt, calib.txt)");
+  c->import_kitti->add_option("SRC", c->src, "sequences/NN directory")->required();
+  c->import_kitti->add_option("--poses", c->poses, "poses/NN.txt")->required();
+  c->import_kitti->add_option("--out", c->out_dir)->required();
 
   c->sample = app.add_subcommand("sample", "write the hand-made sample session");
   c->sample->add_option("--out", c->out_dir)->required();
@@ -256,8 +296,25 @@ std::optional<int> RunOfflineCommand(const OfflineCommands& c) {
   if (*c.eval) return RunEval(c);
   if (*c.import || *c.sample) {
     client::ProgressBar bar("import");
-    Status s = *c.sample ? ingest::WriteSampleSession(c.out_dir, c.sample_opt)
-                         : ingest::ImportBalm(c.src, c.out_dir, WithBar(bar));
+    const Interrupter intr = WithBar(bar);
+    Status s;
+    if (*c.sample) {
+      s = ingest::WriteSampleSession(c.out_dir, c.sample_opt);
+    } else if (*c.import_balm) {
+      s = ingest::ImportBalm(c.src, c.out_dir, intr);
+    } else if (*c.import_gicp) {
+      s = ingest::ImportGicpPair(c.src, c.out_dir);
+    } else if (*c.import_pcd) {
+      s = ingest::ImportPcdFrames({c.files.begin(), c.files.end()}, c.out_dir, c.pcd_opt);
+    } else if (*c.import_rgbd) {
+      s = ingest::ImportRgbdSequence(c.src, c.out_dir, c.rgbd_opt, intr);
+    } else if (*c.import_gas) {
+      s = ingest::ImportDronePilotGas(c.src, c.out_dir);
+    } else if (*c.import_glim) {
+      s = ingest::ImportGlimDump(c.src, c.out_dir, intr);
+    } else {
+      s = ingest::ImportKitti(c.src, c.poses, c.out_dir, intr);
+    }
     bar.Done();
     if (!s.ok()) return Fail(s);
     Say({{"session_dir", c.out_dir}}, "wrote session " + c.out_dir);

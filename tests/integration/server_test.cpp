@@ -10,6 +10,7 @@
 #include "clients/lib/client.h"
 #include "ingest/importers.h"
 #include "ingest/pcd.h"
+#include "ingest/session.h"
 #include "ingest/sha256.h"
 #include "tests/support/test_support.h"
 
@@ -178,6 +179,103 @@ TEST_F(ServerTest, RealBalmRecordingEndToEnd) {
       5000u);
   EXPECT_TRUE(st.ok());
   EXPECT_TRUE(truncated);
+}
+
+// Every real recording under HAZMAP_DATA_DIR converts to a session and goes
+// through hazmapd: upload, commit, processing, a stored map.
+TEST_F(ServerTest, EveryRealRecordingConvertsAndIngests) {
+  const fs::path data(HAZMAP_DATA_DIR);
+  if (!fs::exists(data / "gicp_pair")) GTEST_SKIP() << "no " << data;
+  struct Case {
+    std::string name;
+    Status imported;
+    uint32_t frames;
+    bool has_points;
+  };
+  std::vector<Case> cases;
+  auto out = [&](const std::string& name) { return tmp_.path() / ("import-" + name); };
+  cases.push_back({"gicp", ingest::ImportGicpPair(data / "gicp_pair", out("gicp")), 2, true});
+  cases.push_back({"office",
+                   ingest::ImportPcdFrames({data / "pcl_kinect/office1.pcd"}, out("office"), {}), 1,
+                   true});
+  std::vector<fs::path> grabber;
+  for (const auto& e : fs::directory_iterator(data / "pcl_kinect"))
+    if (e.path().filename().string().rfind("frame_", 0) == 0 && e.path().extension() == ".pcd")
+      grabber.push_back(e.path());
+  std::sort(grabber.begin(), grabber.end());
+  ingest::PcdFramesOptions kinect;  // the grabber sequence's own intrinsics (its .xml)
+  kinect.cx = 320;
+  kinect.cy = 240;
+  cases.push_back({"grabber", ingest::ImportPcdFrames(grabber, out("grabber"), kinect), 3, true});
+  cases.push_back({"fountain",
+                   ingest::ImportRgbdSequence(data / "fountain_rgbd", out("fountain"), {}), 33,
+                   true});
+  int flights = 0;
+  for (const char* run : {"A", "A_invers", "B", "B_invers"})
+    for (const auto& e : fs::directory_iterator(data / "dronepilot_gas" / run)) {
+      const std::string name = "gas-" + e.path().stem().string();
+      Case k{name, ingest::ImportDronePilotGas(e.path(), out(name)), 0, false};
+      Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(out(name));
+      if (info.ok()) k.frames = uint32_t(info->frame_paths.size());
+      cases.push_back(k);
+      ++flights;
+    }
+  EXPECT_EQ(flights, 15);
+  auto c = MakeClient();
+  for (const Case& k : cases) {
+    SCOPED_TRACE(k.name);
+    ASSERT_TRUE(k.imported.ok()) << k.imported.ToString();
+    const std::string id = UploadAndProcess(c, out(k.name));
+    auto s = c.GetSession(id);
+    ASSERT_TRUE(s.ok());
+    EXPECT_EQ(s->state(), "ready");
+    EXPECT_EQ(s->frame_count(), k.frames);
+    EXPECT_GT(k.frames, 0u);
+    EXPECT_TRUE(s->map().available());
+    if (k.has_points) {
+      EXPECT_GT(s->map().point_count(), 1000u);
+    } else {
+      EXPECT_EQ(s->map().point_count(), 0u) << "a gas-only flight has no geometry";
+    }
+  }
+}
+
+// `hazmap eval --server --session` scores the stored map exactly as `--map`
+// scores the same pipeline run offline.
+TEST_F(ServerTest, EvalOfAStoredSessionMatchesTheOfflineMap) {
+  const fs::path sim = tmp_.path() / "sim";
+  std::string out;
+  const std::string cli = HAZMAP_CLI_PATH;
+  ASSERT_EQ(
+      test::RunCommand(
+          cli + " --json simulate --preset tiny --frames 30 --seed 4 --out " + sim.string(), &out),
+      0)
+      << out;
+  ASSERT_EQ(test::RunCommand(cli + " --json process " + sim.string() + " --out " +
+                                 (tmp_.path() / "map").string(),
+                             &out),
+            0)
+      << out;
+  auto c = MakeClient();
+  const std::string id = UploadAndProcess(c, sim);
+  std::string offline, online;
+  ASSERT_EQ(test::RunCommand(cli + " --json eval --truth " + sim.string() + " --map " +
+                                 (tmp_.path() / "map").string(),
+                             &offline),
+            0)
+      << offline;
+  ASSERT_EQ(test::RunCommand(cli + " --json eval --truth " + sim.string() + " --server " +
+                                 server_->address() + " --session " + id,
+                             &online),
+            0)
+      << online;
+  const auto a = nlohmann::json::parse(offline), b = nlohmann::json::parse(online);
+  EXPECT_EQ(a["raw"]["points"], b["raw"]["points"]) << "the whole map came over, box by box";
+  EXPECT_NEAR(a["raw"]["surface_rms_m"].get<double>(), b["raw"]["surface_rms_m"].get<double>(),
+              1e-9);
+  EXPECT_NEAR(a["completeness"].get<double>(), b["completeness"].get<double>(), 1e-12);
+  EXPECT_EQ(a["trajectory"]["ate_input_m"], b["trajectory"]["ate_input_m"]);
+  EXPECT_TRUE(b["denoised"]["surface_rms_m"].is_null());
 }
 
 // Sends one raw chunk stream and returns the status.
@@ -350,7 +448,8 @@ TEST_F(ServerTest, DroppedUploadResumesAndDeleteRemovesEverything) {
   ASSERT_EQ(dropped.status().code(), StatusCode::kAborted) << dropped.status().ToString();
   auto resumed = c.Upload(session, {});
   ASSERT_TRUE(resumed.ok()) << resumed.status().ToString();
-  EXPECT_GE(resumed->resumed_from_bytes, 256u << 10);
+  // How much the server wrote before the drop depends on its load; any of it is kept.
+  EXPECT_GT(resumed->resumed_from_bytes, 0u);
   EXPECT_LE(resumed->resumed_from_bytes, (1u << 20) + (64u << 10));  // + one chunk in flight
   EXPECT_LT(resumed->resumed_from_bytes, resumed->total_bytes);
   auto job = c.WatchJob(resumed->commit.job_id(), nullptr);

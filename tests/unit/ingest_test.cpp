@@ -1,6 +1,11 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <sstream>
 
 #include "ingest/importers.h"
 #include "ingest/pcd.h"
@@ -153,6 +158,125 @@ TEST(Balm, ImportedRealRecordingValidates) {
   // Frames 26..48 are 0.5 s apart in the source sequence, every 2nd frame copied.
   EXPECT_NEAR(info->trajectory[1].stamp_s - info->trajectory[0].stamp_s, 1.0, 0.1);
   EXPECT_EQ(ImportBalm(balm, dir.path() / "s").code(), StatusCode::kFailedPrecondition);
+}
+
+}  // namespace
+}  // namespace hazmap::ingest
+
+namespace hazmap::ingest {
+namespace {
+
+std::vector<Eigen::Vector3d> ReadAsciiPlyVertices(const fs::path& path) {
+  std::ifstream in(path);
+  std::string line;
+  size_t n = 0;
+  while (std::getline(in, line) && line != "end_header")
+    if (line.rfind("element vertex ", 0) == 0) n = std::stoul(line.substr(15));
+  std::vector<Eigen::Vector3d> v(n);
+  for (size_t i = 0; i < n && std::getline(in, line); ++i) {
+    std::istringstream ss(line);
+    ss >> v[i].x() >> v[i].y() >> v[i].z();
+  }
+  return v;
+}
+
+// The fountain's depth frames, placed by key.log through the importer, lie on
+// the mesh reconstructed from the same recording.
+TEST(RealImportTest, FountainDepthFramesLandOnTheReconstructedMesh) {
+  const fs::path src = fs::path(HAZMAP_DATA_DIR) / "fountain_rgbd";
+  if (!fs::exists(src / "scene/mesh.ply")) GTEST_SKIP() << "no " << src;
+  test::TempDir dir;
+  ASSERT_TRUE(ImportRgbdSequence(src, dir.path() / "s", {}).ok());
+  Result<SessionInfo> info = ValidateSessionDir(dir.path() / "s");
+  ASSERT_TRUE(info.ok()) << info.status().message();
+  EXPECT_EQ(info->frame_paths.size(), 33u);
+  EXPECT_TRUE(info->manifest.files.count("camera/000032.jpg"));
+  const std::vector<Eigen::Vector3d> mesh = ReadAsciiPlyVertices(src / "scene/mesh.ply");
+  ASSERT_GT(mesh.size(), 40000u);
+  std::vector<double> dist;
+  for (size_t f : {0u, 16u, 32u}) {
+    Result<PointCloud> c = ReadPcd(dir.path() / "s" / info->frame_paths[f], "frame");
+    ASSERT_TRUE(c.ok());
+    for (size_t i = 0; i < c->size(); i += 97) {
+      const Eigen::Vector3d p = info->trajectory[f].T_world_lidar * c->xyz_m[i].cast<double>();
+      double best = 1e9;
+      for (const Eigen::Vector3d& v : mesh) best = std::min(best, (v - p).squaredNorm());
+      dist.push_back(std::sqrt(best));
+    }
+  }
+  std::sort(dist.begin(), dist.end());
+  EXPECT_LT(dist[dist.size() / 2], 0.03) << "median distance to the mesh's vertices";
+}
+
+// A GLIM-style dump and a KITTI sequence built from the sample session import
+// back to the same poses and points.
+TEST(RealImportTest, GlimDumpAndKittiSequenceRoundTrip) {
+  test::TempDir dir;
+  SampleSessionOptions so;
+  so.frames = 4;
+  ASSERT_TRUE(WriteSampleSession(dir.path() / "sample", so).ok());
+  Result<SessionInfo> orig = ValidateSessionDir(dir.path() / "sample");
+  ASSERT_TRUE(orig.ok());
+
+  const fs::path glim = dir.path() / "glim";
+  fs::create_directories(glim / "frames");
+  fs::copy_file(dir.path() / "sample/trajectory.txt", glim / "traj_lidar.txt");
+  for (size_t i = 0; i < 4; ++i)
+    fs::copy_file(dir.path() / "sample" / orig->frame_paths[i],
+                  glim / "frames" / fs::path(orig->frame_paths[i]).filename());
+  ASSERT_TRUE(ImportGlimDump(glim, dir.path() / "from_glim").ok());
+  Result<SessionInfo> g = ValidateSessionDir(dir.path() / "from_glim");
+  ASSERT_TRUE(g.ok());
+  EXPECT_EQ(g->total_points, orig->total_points);
+
+  // KITTI: poses of camera 0 with Tr (velodyne -> camera) a rotation and offset.
+  const fs::path seq = dir.path() / "kitti/sequences/00";
+  fs::create_directories(seq / "velodyne");
+  Eigen::Isometry3d Tr = Eigen::Isometry3d::Identity();
+  Tr.linear() << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  Tr.translation() << 0.27, -0.08, -0.06;
+  std::ofstream times(seq / "times.txt"), poses(dir.path() / "kitti/00.txt"),
+      calib(seq / "calib.txt");
+  calib << "P0: 1 0 0 0 0 1 0 0 0 0 1 0\nTr:";
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) calib << ' ' << Tr.matrix()(r, c);
+  calib << "\n";
+  calib.close();
+  for (size_t i = 0; i < 4; ++i) {
+    Result<PointCloud> c = ReadPcd(dir.path() / "sample" / orig->frame_paths[i], "f");
+    ASSERT_TRUE(c.ok());
+    std::ofstream bin(seq / "velodyne" / (std::string("00000") + char('0' + i) + ".bin"),
+                      std::ios::binary);
+    for (size_t k = 0; k < c->size(); ++k) {
+      bin.write(reinterpret_cast<const char*>(c->xyz_m[k].data()), 12);
+      bin.write(reinterpret_cast<const char*>(&c->intensity[k]), 4);
+    }
+    times << std::setprecision(12) << (orig->trajectory[i].stamp_s - orig->trajectory[0].stamp_s)
+          << "\n";
+    const Eigen::Matrix4d P = (Tr * orig->trajectory[0].T_world_lidar.inverse() *
+                               orig->trajectory[i].T_world_lidar * Tr.inverse())
+                                  .matrix();
+    for (int r = 0; r < 3; ++r)
+      for (int col = 0; col < 4; ++col)
+        poses << std::setprecision(17) << P(r, col) << (r == 2 && col == 3 ? "\n" : " ");
+  }
+  times.close();
+  poses.close();
+  ASSERT_TRUE(ImportKitti(seq, dir.path() / "kitti/00.txt", dir.path() / "from_kitti").ok());
+  Result<SessionInfo> k = ValidateSessionDir(dir.path() / "from_kitti");
+  ASSERT_TRUE(k.ok()) << k.status().message();
+  EXPECT_EQ(k->total_points, orig->total_points);
+  for (size_t i = 0; i < 4; ++i) {
+    // World = the first velodyne frame.
+    const Eigen::Isometry3d want =
+        orig->trajectory[0].T_world_lidar.inverse() * orig->trajectory[i].T_world_lidar;
+    EXPECT_LT((k->trajectory[i].T_world_lidar.matrix() - want.matrix()).norm(), 1e-6) << i;
+  }
+  // A truncated scan is refused with its name.
+  std::ofstream(seq / "velodyne/000001.bin", std::ios::binary | std::ios::app) << "xy";
+  Status bad = ImportKitti(seq, dir.path() / "kitti/00.txt", dir.path() / "bad");
+  EXPECT_FALSE(bad.ok());
+  EXPECT_NE(bad.message().find("000001.bin"), std::string::npos) << bad.message();
 }
 
 }  // namespace
