@@ -87,22 +87,6 @@ Result<PointCloud> ReadBin(const fs::path& path, int floats_per_point, bool with
   return c;
 }
 
-json Matrix(const Eigen::Isometry3d& T) {
-  json m = json::array();
-  for (int r = 0; r < 4; ++r)
-    for (int c = 0; c < 4; ++c) m.push_back(T.matrix()(r, c));
-  return m;
-}
-
-std::string Iso8601(double stamp_s) {
-  const std::time_t t = std::time_t(stamp_s);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
-
 Status Finish(const fs::path& out_dir, const std::vector<StampedPose>& trajectory,
               const json& calibration, SessionManifest manifest) {
   HAZMAP_RETURN_IF_ERROR(WriteTumTrajectory(out_dir / "trajectory.txt", trajectory));
@@ -177,7 +161,7 @@ Status ImportGicpPair(const fs::path& dir, const fs::path& out_dir) {
   manifest.ship = "gicp-pair";
   manifest.session = pcds[0].stem().string() + "-" + pcds[1].stem().string();
   manifest.rig = "fast_gicp data (koide3)";
-  manifest.started = Iso8601(0);
+  manifest.started = Iso8601Utc(0);
   return Finish(out_dir, traj, calib, manifest);
 }
 
@@ -240,14 +224,15 @@ Status ImportPcdFrames(const std::vector<fs::path>& files, const fs::path& out_d
       return InvalidArgument("some PCD files have colours and some not; import them separately");
     HAZMAP_RETURN_IF_ERROR(WriteStamps(out_dir, image_stamps));
     calib["camera"] = CameraJson(width, height, o.fx, o.fy, o.cx, o.cy);
-    calib["T_lidar_camera"] = Matrix(Eigen::Isometry3d::Identity());  // the cloud is in its frame
+    calib["T_lidar_camera"] =
+        RowMajor16(Eigen::Isometry3d::Identity());  // the cloud is in its frame
     calib["lidar"] = DepthCameraLidar("RGB-D camera (PCD frames)", width, height, o.fx, o.fy);
   }
   SessionManifest manifest;
   manifest.ship = "pcd-frames";
   manifest.session = files.front().stem().string();
   manifest.rig = "static sensor, PCD frames";
-  manifest.started = Iso8601(traj.front().stamp_s);
+  manifest.started = Iso8601Utc(traj.front().stamp_s);
   return Finish(out_dir, traj, calib, manifest);
 }
 
@@ -328,13 +313,13 @@ Status ImportRgbdSequence(const fs::path& dir, const fs::path& out_dir, const Rg
   json calib = {{"lidar", DepthCameraLidar("PrimeSense-class depth camera (fountain_rgbd)", width,
                                            height, o.fx, o.fy)},
                 {"camera", CameraJson(width, height, o.fx, o.fy, o.cx, o.cy)},
-                {"T_lidar_camera", Matrix(Eigen::Isometry3d::Identity())}};
+                {"T_lidar_camera", RowMajor16(Eigen::Isometry3d::Identity())}};
   HAZMAP_RETURN_IF_ERROR(WriteStamps(out_dir, image_stamps));
   SessionManifest manifest;
   manifest.ship = "fountain-rgbd";
   manifest.session = dir.filename().string();
   manifest.rig = "RGB-D camera (Zhou & Koltun 2014 fountain sequence)";
-  manifest.started = Iso8601(traj.front().stamp_s);
+  manifest.started = Iso8601Utc(traj.front().stamp_s);
   return Finish(out_dir, traj, calib, manifest);
 }
 
@@ -386,7 +371,7 @@ Status ImportDronePilotGas(const fs::path& csv, const fs::path& out_dir) {
   manifest.ship = "dronepilot-gas";
   manifest.session = csv.stem().string();
   manifest.rig = "Crazyflie nano-drone, two SGP30 MOX sensors (DronePilot)";
-  manifest.started = Iso8601(0);
+  manifest.started = Iso8601Utc(0);
   manifest.gas_columns = {{"sgp30_left_raw", "raw (uncalibrated; lower means more gas)"},
                           {"sgp30_right_raw", "raw (uncalibrated; lower means more gas)"}};
   return Finish(out_dir, traj, calib, manifest);
@@ -420,7 +405,7 @@ Status ImportGlimDump(const fs::path& dir, const fs::path& out_dir, const Interr
   manifest.ship = "glim-dump";
   manifest.session = dir.filename().string();
   manifest.rig = "GLIM";
-  manifest.started = Iso8601(traj->front().stamp_s);
+  manifest.started = Iso8601Utc(traj->front().stamp_s);
   return Finish(out_dir, *traj, calib, manifest);
 }
 
@@ -496,7 +481,7 @@ Status ImportKitti(const fs::path& seq, const fs::path& poses_file, const fs::pa
   manifest.ship = "kitti";
   manifest.session = seq.filename().string();
   manifest.rig = "KITTI odometry";
-  manifest.started = Iso8601(0);
+  manifest.started = Iso8601Utc(0);
   return Finish(out_dir, traj, calib, manifest);
 }
 

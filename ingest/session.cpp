@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <ctime>
 #include <fstream>
 #include <iomanip>
 #include <sstream>
@@ -296,6 +297,22 @@ Status WriteSessionJson(const fs::path& dir, const SessionManifest& manifest) {
             {"started", manifest.started}, {"files", files}};
   if (!manifest.gas_columns.empty()) j["gas_columns"] = manifest.gas_columns;
   return storage::WriteFileAtomic(dir / "session.json", j.dump(2) + "\n");
+}
+
+std::string Iso8601Utc(double stamp_s) {
+  const std::time_t t = std::time_t(stamp_s);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+std::vector<double> RowMajor16(const Eigen::Isometry3d& T) {
+  std::vector<double> m;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) m.push_back(T.matrix()(r, c));
+  return m;
 }
 
 Status WriteTumTrajectory(const fs::path& path, const std::vector<StampedPose>& trajectory) {

@@ -63,6 +63,11 @@ Result<SessionInfo> ValidateSessionDir(const std::filesystem::path& dir,
 // Writes session.json for the files already in `dir` (except truth/), hashing them.
 Status WriteSessionJson(const std::filesystem::path& dir, const SessionManifest& manifest);
 
+// For writers of sessions: a UTC ISO-8601 time (session.json's "started") and
+// a transform as the 16 row-major numbers calibration.json holds.
+std::string Iso8601Utc(double stamp_s);
+std::vector<double> RowMajor16(const Eigen::Isometry3d& T);
+
 // Writes trajectory.txt in TUM format.
 Status WriteTumTrajectory(const std::filesystem::path& path,
                           const std::vector<StampedPose>& trajectory);

@@ -33,22 +33,6 @@ std::string Numbered(const char* dir, size_t i, const char* suffix) {
   return buf;
 }
 
-json Matrix(const Eigen::Isometry3d& T) {
-  json m = json::array();
-  for (int r = 0; r < 4; ++r)
-    for (int c = 0; c < 4; ++c) m.push_back(T.matrix()(r, c));
-  return m;
-}
-
-std::string Iso8601(double stamp_s) {
-  const std::time_t t = std::time_t(stamp_s);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
-
 Status WritePng(const fs::path& path, const cv::Mat& image) {
   std::vector<uint8_t> bytes;
   if (!cv::imencode(".png", image, bytes))
@@ -340,10 +324,10 @@ Result<SimulateSummary> Simulate(const SimulateOptions& o, const fs::path& out,
                     {"vertical_max", o.lidar.elevation_max_deg}}},
                   {"range_m", {{"min", o.lidar.min_range_m}, {"max", o.lidar.max_range_m}}},
                   {"frame_period_s", o.lidar.frame_period_s}}},
-                {"T_lidar_imu", Matrix(T_lidar_imu)}};
+                {"T_lidar_imu", ingest::RowMajor16(T_lidar_imu)}};
   if (o.camera) {
     calib["camera"] = calib_camera;
-    calib["T_lidar_camera"] = Matrix(o.camera_model.T_lidar_camera);
+    calib["T_lidar_camera"] = ingest::RowMajor16(o.camera_model.T_lidar_camera);
   }
   if (o.gas)
     calib["gas"] = {{"inlet_position_m",
@@ -378,7 +362,7 @@ Result<SimulateSummary> Simulate(const SimulateOptions& o, const fs::path& out,
   m.ship = "sim-" + o.preset + "-" + std::to_string(o.seed);
   m.session = "walk-" + std::to_string(o.seed);
   m.rig = "hazmap simulated rig (MID-360 lidar, RGB camera, IMU, gas sensor)";
-  m.started = Iso8601(t_first);
+  m.started = ingest::Iso8601Utc(t_first);
   if (o.gas) {
     for (const auto& [name, level] : gas.background_ppm) m.gas_columns[name + "_ppm"] = "ppm";
     m.gas_columns["temperature_C"] = "degC";
