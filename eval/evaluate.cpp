@@ -48,6 +48,7 @@ void SurfaceMetrics(Report& r, const std::string& group, const sim::Scene& scene
   r.Set(group, "surface_mean_m", e.mean_m);
   r.Set(group, "points", points.size());
   r.Set(group, "points_scored", e.points);
+  r.Set(group, "spacing_median_m", MedianNearestNeighbour(points));
 }
 
 }  // namespace
@@ -119,6 +120,9 @@ Result<json> Evaluate(const fs::path& session_dir, const MapProducts& map, const
   r.Set("", "completeness",
         Completeness(truth->observed_surface_m, map.points_m, o.completeness_radius_m));
   r.Set("", "completeness_radius_m", o.completeness_radius_m);
+  if (map.denoised && !map.raw_points_m.empty())
+    r.Set("raw", "completeness",
+          Completeness(truth->observed_surface_m, map.raw_points_m, o.completeness_radius_m));
 
   // Trajectories.
   Result<std::string> traj_text = ReadText(session_dir / "trajectory.txt");

@@ -40,6 +40,39 @@ SurfaceError SurfaceErrorOf(const sim::Scene& scene, const std::vector<Eigen::Ve
   return out;
 }
 
+double MedianNearestNeighbour(const std::vector<Eigen::Vector3f>& points, size_t stride,
+                              double max_m) {
+  if (points.size() < 2) return 0.0;
+  const double cell = 0.05;
+  std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
+  auto c = [&](float v) { return int64_t(std::floor(v / cell)); };
+  for (uint32_t i = 0; i < points.size(); ++i)
+    grid[CellKey(c(points[i].x()), c(points[i].y()), c(points[i].z()))].push_back(i);
+  const size_t n = (points.size() + stride - 1) / stride;
+  std::vector<double> nn(n);
+  const int rings = int(std::ceil(max_m / cell));
+  tbb::parallel_for(size_t(0), n, [&](size_t s) {
+    const size_t i = s * stride;
+    const Eigen::Vector3f& p = points[i];
+    double best = max_m * max_m;
+    for (int r = 0; r <= rings; ++r) {
+      for (int64_t dz = -r; dz <= r; ++dz)
+        for (int64_t dy = -r; dy <= r; ++dy)
+          for (int64_t dx = -r; dx <= r; ++dx) {
+            if (std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) != r) continue;
+            auto it = grid.find(CellKey(c(p.x()) + dx, c(p.y()) + dy, c(p.z()) + dz));
+            if (it == grid.end()) continue;
+            for (uint32_t j : it->second)
+              if (j != i) best = std::min(best, double((points[j] - p).squaredNorm()));
+          }
+      if (best <= (r * cell) * (r * cell)) break;  // nothing nearer can lie farther out
+    }
+    nn[s] = std::sqrt(best);
+  });
+  std::nth_element(nn.begin(), nn.begin() + n / 2, nn.end());
+  return nn[n / 2];
+}
+
 double Completeness(const std::vector<Eigen::Vector3f>& truth_samples,
                     const std::vector<Eigen::Vector3f>& map_points, double radius_m) {
   if (truth_samples.empty()) return 0.0;

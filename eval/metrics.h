@@ -24,6 +24,11 @@ struct SurfaceError {
 SurfaceError SurfaceErrorOf(const sim::Scene& scene, const std::vector<Eigen::Vector3f>& points,
                             double cap_m = 1.0, uint64_t max_points = 2'000'000);
 
+// Median distance from every stride-th point to its nearest other point (the
+// spacing of points along surfaces; clumping shrinks it).
+double MedianNearestNeighbour(const std::vector<Eigen::Vector3f>& points, size_t stride = 50,
+                              double max_m = 0.2);
+
 // Share of truth samples (true observed surface) with a map point within radius_m.
 double Completeness(const std::vector<Eigen::Vector3f>& truth_samples,
                     const std::vector<Eigen::Vector3f>& map_points, double radius_m = 0.02);

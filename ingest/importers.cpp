@@ -167,7 +167,6 @@ Status WriteSampleSession(const fs::path& out_dir, const SampleSessionOptions& o
         if (range < 0.1 || range > 40) continue;
         cloud.xyz_m.push_back((dir_lidar * range).cast<float>());
         cloud.intensity.push_back(intensity);
-        cloud.t_s.push_back(static_cast<float>(0.1 * k / o.azimuth_steps));
       }
     }
     HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(f), cloud));

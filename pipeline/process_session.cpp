@@ -14,16 +14,56 @@ namespace {
 using nlohmann::json;
 
 // Job fractions at which each stage ends.
-constexpr double kAccumulateEnd = 0.9;
+constexpr double kAccumulateEnd = 0.6, kRawWriteEnd = 0.65, kDenoiseEnd = 0.85, kOutliersEnd = 0.93;
+
+struct Keys {
+  std::vector<std::pair<const char*, double*>> numbers;
+  std::vector<std::pair<const char*, bool*>> flags;
+  std::vector<std::pair<const char*, int*>> integers;
+};
+
+Keys KeysOf(ProcessOptions& o) {
+  return {{{"voxel_size_m", &o.accumulate.voxel_size_m},
+           {"min_range_m", &o.accumulate.min_range_m},
+           {"max_range_m", &o.accumulate.max_range_m},
+           {"grid_voxel_size_m", &o.grid.grid_voxel_size_m},
+           {"denoise_outer_voxel_m", &o.denoise_options.outer_voxel_m},
+           {"denoise_inner_voxel_m", &o.denoise_options.inner_voxel_m},
+           {"denoise_sigma_cells", &o.denoise_options.gaussian_sigma_cells},
+           {"denoise_target_density_pts_cm3", &o.denoise_options.target_density_pts_cm3},
+           {"denoise_max_shift_m", &o.denoise_options.max_shift_m},
+           {"outlier_std_ratio", &o.outliers.std_ratio},
+           {"outlier_search_radius_m", &o.outliers.search_radius_m}},
+          {{"deskew", &o.deskew},
+           {"denoise", &o.denoise},
+           {"outliers", &o.remove_outliers},
+           {"keep_raw", &o.keep_raw}},
+          {{"denoise_window", &o.denoise_options.gaussian_window},
+           {"denoise_iterations", &o.denoise_options.max_iterations},
+           {"outlier_k", &o.outliers.k}}};
+}
+
+Eigen::Vector3d Lo(const PointCloud& c) {
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300);
+  for (const Eigen::Vector3f& p : c.xyz_m) lo = lo.cwiseMin(p.cast<double>());
+  return lo;
+}
+Eigen::Vector3d Hi(const PointCloud& c) {
+  Eigen::Vector3d hi = Eigen::Vector3d::Constant(-1e300);
+  for (const Eigen::Vector3f& p : c.xyz_m) hi = hi.cwiseMax(p.cast<double>());
+  return hi;
+}
 
 }  // namespace
 
-std::string ProcessOptionsToJson(const ProcessOptions& o) {
-  return json{{"voxel_size_m", o.accumulate.voxel_size_m},
-              {"min_range_m", o.accumulate.min_range_m},
-              {"max_range_m", o.accumulate.max_range_m},
-              {"grid_voxel_size_m", o.grid.grid_voxel_size_m}}
-      .dump();
+std::string ProcessOptionsToJson(const ProcessOptions& options) {
+  ProcessOptions o = options;
+  json j = json::object();
+  const Keys k = KeysOf(o);
+  for (const auto& [name, v] : k.numbers) j[name] = *v;
+  for (const auto& [name, v] : k.flags) j[name] = *v;
+  for (const auto& [name, v] : k.integers) j[name] = *v;
+  return j.dump();
 }
 
 Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text) {
@@ -35,16 +75,31 @@ Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text) {
     return InvalidArgument(std::string("processing options: ") + e.what());
   }
   if (!j.is_object()) return InvalidArgument("processing options must be a JSON object");
+  const Keys keys = KeysOf(o);
   for (const auto& [key, value] : j.items()) {
-    double* target = key == "voxel_size_m"        ? &o.accumulate.voxel_size_m
-                     : key == "min_range_m"       ? &o.accumulate.min_range_m
-                     : key == "max_range_m"       ? &o.accumulate.max_range_m
-                     : key == "grid_voxel_size_m" ? &o.grid.grid_voxel_size_m
-                                                  : nullptr;
-    if (!target) return InvalidArgument("processing options: unknown key '" + key + "'");
-    if (!value.is_number())
-      return InvalidArgument("processing options: '" + key + "' must be a number");
-    *target = value.get<double>();
+    bool known = false;
+    for (const auto& [name, v] : keys.numbers)
+      if (key == name) {
+        if (!value.is_number())
+          return InvalidArgument("processing options: '" + key + "' must be a number");
+        *v = value.get<double>();
+        known = true;
+      }
+    for (const auto& [name, v] : keys.flags)
+      if (key == name) {
+        if (!value.is_boolean())
+          return InvalidArgument("processing options: '" + key + "' must be true or false");
+        *v = value.get<bool>();
+        known = true;
+      }
+    for (const auto& [name, v] : keys.integers)
+      if (key == name) {
+        if (!value.is_number_integer())
+          return InvalidArgument("processing options: '" + key + "' must be an integer");
+        *v = value.get<int>();
+        known = true;
+      }
+    if (!known) return InvalidArgument("processing options: unknown key '" + key + "'");
   }
   HAZMAP_RETURN_IF_ERROR(VoxelAccumulator::Validate(o.accumulate));
   if (!(o.grid.grid_voxel_size_m > 0)) return InvalidArgument("grid_voxel_size_m must be > 0");
@@ -61,7 +116,23 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     if (progress.report) progress.report(stage, f, msg);
   };
   auto cancelled = [&] { return progress.is_cancelled && progress.is_cancelled(); };
+  // A stage's own progress mapped into the job's [from, to].
+  auto within = [&](const char* stage, double from, double to) {
+    Interrupter i;
+    i.is_cancelled = cancelled;
+    i.on_progress = [=, &report](double f, std::string_view msg) {
+      report(stage, from + (to - from) * f, msg);
+    };
+    return i;
+  };
   if (frames.empty()) return InvalidArgument("session has no frames");
+
+  std::vector<StampedPose> poses;
+  for (const storage::FrameRecord& f : frames) poses.push_back(f.pose);
+  const TrajectoryInterpolator trajectory(poses);
+  std::vector<std::string> stages;
+  if (options.deskew) stages.push_back("deskew");
+  stages.push_back("accumulate");
 
   VoxelAccumulator acc(options.accumulate);
   uint64_t points_read = 0;
@@ -71,6 +142,8 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     Result<PointCloud> cloud = ingest::ReadPcd(raw_dir / frames[i].path, frames[i].path);
     if (!cloud.ok()) return cloud.status();
     points_read += cloud->size();
+    if (options.deskew)
+      DeskewFrame(*cloud, frames[i].pose.stamp_s, trajectory, options.deskew_options);
     HAZMAP_RETURN_IF_ERROR(acc.Add(*cloud, frames[i].pose.T_world_lidar));
     const auto now = std::chrono::steady_clock::now();
     if (now - last_report > std::chrono::milliseconds(200) || i + 1 == frames.size()) {
@@ -87,33 +160,54 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   if (world.size() == 0 && points_read > 0)
     return InvalidArgument("no valid points in any frame (all out of range?)");
 
-  report("write", kAccumulateEnd, "writing " + std::to_string(world.size()) + " points");
   std::error_code ec;
   std::filesystem::create_directories(map_dir, ec);
   if (ec) return Internal("create " + map_dir.string() + ": " + ec.message());
   storage::PointGridOptions grid = options.grid;
   grid.source_voxel_size_m = options.accumulate.voxel_size_m;
+  json stats = json::object();
+  stats["accumulated_points"] = world.size();
+  if (options.keep_raw && options.denoise && world.size() > 0) {
+    report("write", kAccumulateEnd, "writing " + std::to_string(world.size()) + " raw points");
+    HAZMAP_RETURN_IF_ERROR(storage::WritePointGrid(map_dir / kRawPointsGrid, world, grid));
+  }
+  if (options.denoise && world.size() > 0) {
+    Result<DenoiseStats> d = DenoiseByDensityGradient(world, options.denoise_options,
+                                                      within("denoise", kRawWriteEnd, kDenoiseEnd));
+    if (!d.ok()) return d.status();
+    stages.push_back("denoise");
+    stats["denoise"] = {
+        {"outer_voxels", d->outer_voxels}, {"moved", d->moved}, {"mean_shift_m", d->mean_shift_m}};
+  }
+  if (options.remove_outliers && world.size() > 1) {
+    Result<OutlierStats> s = RemoveStatisticalOutliers(
+        world, options.outliers, within("outliers", kDenoiseEnd, kOutliersEnd));
+    if (!s.ok()) return s.status();
+    stages.push_back("outliers");
+    stats["outliers"] = {{"removed", s->removed}, {"threshold_m", s->threshold_m}};
+  }
+  if (cancelled()) return Cancelled("processing cancelled before writing the map");
+  report("write", kOutliersEnd, "writing " + std::to_string(world.size()) + " points");
   HAZMAP_RETURN_IF_ERROR(storage::WritePointGrid(map_dir / kPointsGrid, world, grid));
 
   storage::MapRecord map;
   map.point_count = world.size();
   map.voxel_size_m = options.accumulate.voxel_size_m;
-  Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = -lo;
-  for (const Eigen::Vector3f& p : world.xyz_m) {
-    lo = lo.cwiseMin(p.cast<double>());
-    hi = hi.cwiseMax(p.cast<double>());
-  }
-  map.bounds_min_m = lo;
-  map.bounds_max_m = hi;
+  map.bounds_min_m = Lo(world);
+  map.bounds_max_m = Hi(world);
   if (world.has_intensity()) map.attributes.push_back("intensity");
   map.file = kPointsGridFile;
-  const json manifest = {{"format", "hazmap-map/1"},
-                         {"stages", {"accumulate"}},
-                         {"options", json::parse(ProcessOptionsToJson(options))},
-                         {"frames", frames.size()},
-                         {"points_in", acc.points_added()},
-                         {"points", world.size()},
-                         {"files", {{"points", kPointsGrid}}}};
+  const json manifest = {
+      {"format", "hazmap-map/1"},
+      {"stages", stages},
+      {"stats", stats},
+      {"options", json::parse(ProcessOptionsToJson(options))},
+      {"frames", frames.size()},
+      {"points_in", acc.points_added()},
+      {"points", world.size()},
+      {"files",
+       {{"points", kPointsGrid},
+        {"points_raw", options.keep_raw && options.denoise ? kRawPointsGrid : ""}}}};
   HAZMAP_RETURN_IF_ERROR(storage::WriteFileAtomic(map_dir / kMapManifest, manifest.dump(2) + "\n"));
   report("done", 1.0,
          std::to_string(world.size()) + " points from " + std::to_string(acc.points_added()) +

@@ -9,15 +9,26 @@
 #include <vector>
 
 #include "processing/accumulate.h"
+#include "processing/denoise.h"
+#include "processing/deskew.h"
 #include "processing/status.h"
 #include "storage/catalog.h"
 #include "storage/point_grid.h"
 
 namespace hazmap::pipeline {
 
+// The stages in order; each can be switched off (JSON keys in brackets).
 struct ProcessOptions {
-  AccumulateOptions accumulate;
-  storage::PointGridOptions grid;
+  bool deskew = true;  // per-point motion compensation with the trajectory ["deskew"]
+  DeskewOptions deskew_options;
+  AccumulateOptions accumulate;  // ["voxel_size_m", "min_range_m", "max_range_m"]
+  bool denoise = true;           // density-gradient denoising ["denoise", "denoise_*"]
+  DenoiseOptions denoise_options;
+  bool remove_outliers = true;  // statistical outlier removal ["outliers", "outlier_*"]
+  OutlierOptions outliers;
+  // Also write the accumulated cloud before denoising, points_raw.vdb ["keep_raw"].
+  bool keep_raw = true;
+  storage::PointGridOptions grid;  // ["grid_voxel_size_m"]
 };
 
 // The options as the JSON recorded with each job, and back. Unknown keys are
@@ -34,13 +45,16 @@ struct JobProgress {
 // A map directory holds the grids and a manifest (map.json: stages, options,
 // counts). In a data dir it is DATA_DIR/sessions/<id>/map/.
 inline constexpr const char* kPointsGrid = "points.vdb";
+inline constexpr const char* kRawPointsGrid = "points_raw.vdb";
 inline constexpr const char* kMapManifest = "map.json";
 // The points grid as the catalog records it, relative to the session directory.
 inline constexpr const char* kPointsGridFile = "map/points.vdb";
 
-// Reads every frame under `raw_dir`, accumulates the posed frames, and writes
-// `map_dir/points.vdb` and `map_dir/map.json` (map_dir is created). Returns the
-// map's catalog record (session id left empty for the caller).
+// Reads every frame under `raw_dir`, deskews and accumulates the posed frames,
+// denoises and removes outliers, and writes `map_dir/points.vdb` (the final
+// points), `points_raw.vdb` (before denoising) and `map.json` (map_dir is
+// created). Thread counts come from the caller's TBB arena. Returns the map's
+// catalog record (session id left empty for the caller).
 Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
                                           const std::vector<storage::FrameRecord>& frames,
                                           const std::filesystem::path& map_dir,

@@ -95,7 +95,9 @@ PointCloud VoxelAccumulator::Extract() const {
   PointCloud out;
   out.xyz_m.reserve(ordered.size());
   if (intensity) out.intensity.reserve(ordered.size());
+  out.count.reserve(ordered.size());
   for (const auto& [key, v] : ordered) {
+    out.count.push_back(static_cast<uint32_t>(v->count));
     const double n = v->count;
     out.xyz_m.emplace_back(static_cast<float>(v->x / n), static_cast<float>(v->y / n),
                            static_cast<float>(v->z / n));

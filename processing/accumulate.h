@@ -38,8 +38,8 @@ class VoxelAccumulator {
   size_t voxel_count() const;
   // Points added so far, including the ones merged into a voxel.
   uint64_t points_added() const;
-  // One point per voxel, ordered by voxel key (deterministic). Intensity is
-  // present if every added frame had it.
+  // One point per voxel, ordered by voxel key (deterministic), with the count of
+  // returns it merges. Intensity is present if every added frame had it.
   PointCloud Extract() const;
 
  private:

@@ -3,6 +3,7 @@
 
 #include <Eigen/Geometry>
 #include <cstddef>
+#include <cstdint>
 #include <functional>
 #include <string_view>
 #include <vector>
@@ -15,6 +16,8 @@ struct PointCloud {
   std::vector<Eigen::Vector3f> xyz_m;
   std::vector<float> intensity;  // sensor units, as recorded
   std::vector<float> t_s;        // per-point time offset from the frame stamp, s
+  // Accumulated clouds: how many raw returns each point stands for (its voxel's count).
+  std::vector<uint32_t> count;
 
   size_t size() const { return xyz_m.size(); }
   bool has_intensity() const { return !intensity.empty(); }

@@ -9,5 +9,5 @@ target_link_libraries(hazmap_server
 hazmap_target_warnings(hazmap_server)
 
 add_executable(hazmapd main.cpp)
-target_link_libraries(hazmapd PRIVATE hazmap::server CLI11::CLI11 gRPC::grpc++_reflection)
+target_link_libraries(hazmapd PRIVATE hazmap::server CLI11::CLI11 gRPC::grpc++_reflection TBB::tbb)
 hazmap_target_warnings(hazmapd)

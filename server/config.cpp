@@ -34,6 +34,8 @@ Status ApplyConfigFile(const std::string& path, ServerConfig& c) {
         c.log_format = v.get<std::string>();
       else if (key == "rpc_threads")
         c.rpc_threads = v.get<int>();
+      else if (key == "processing_threads")
+        c.processing_threads = v.get<int>();
       else if (key == "max_message_bytes")
         c.max_message_bytes = v.get<uint64_t>();
       else if (key == "shutdown_grace_s")

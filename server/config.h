@@ -19,6 +19,7 @@ struct ServerConfig {
   std::string port_file;                   // written with the bound port once serving
   std::string log_format = "text";         // text | json
   int rpc_threads = 4;                     // pool for work outside gRPC reactions
+  int processing_threads = 0;              // TBB threads inside a job; 0 = all cores
   uint64_t max_message_bytes = 16u << 20;  // per gRPC message, both directions
   double shutdown_grace_s = 10;            // in-flight calls get this long on SIGTERM
   CoreOptions core;

@@ -1,5 +1,8 @@
 #include "server/core.h"
 
+#include <fstream>
+#include <nlohmann/json.hpp>
+
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -371,6 +374,13 @@ Result<SessionView> Core::GetSession(const std::string& session_id) {
   Result<std::optional<storage::MapRecord>> map = catalog_->GetMap(session_id);
   if (!map.ok()) return map.status();
   view.map = std::move(map).value();
+  if (view.map) {
+    std::ifstream manifest(dir_.session_map(session_id) / pipeline::kMapManifest);
+    const nlohmann::json j = nlohmann::json::parse(manifest, nullptr, false);
+    if (j.is_object() && j.contains("stages") && j["stages"].is_array())
+      for (const auto& s : j["stages"])
+        if (s.is_string()) view.map_stages.push_back(s.get<std::string>());
+  }
   return view;
 }
 

@@ -47,6 +47,7 @@ struct SessionView {
   storage::SessionRecord session;
   std::optional<storage::JobRecord> job;
   std::optional<storage::MapRecord> map;
+  std::vector<std::string> map_stages;  // from the map directory's map.json
 };
 
 struct PointsQuery {

@@ -3,10 +3,13 @@
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
 
+#include <tbb/global_control.h>
+
 #include <CLI/CLI.hpp>
 #include <csignal>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <sstream>
 
 #include "ingest/sha256.h"
@@ -69,6 +72,9 @@ int main(int argc, char** argv) {
   app.add_option("--port-file", cfg.port_file, "write the bound port here once serving");
   app.add_option("--log-format", cfg.log_format, "text | json")->capture_default_str();
   app.add_option("--workers", cfg.core.workers, "processing job threads")->capture_default_str();
+  app.add_option("--processing-threads", cfg.processing_threads,
+                 "threads the processing stages use (0 = all cores)")
+      ->capture_default_str();
   app.add_option("--rpc-threads", cfg.rpc_threads, "threads for blocking RPC work")
       ->capture_default_str();
   app.add_option("--queue-capacity", cfg.core.queue_capacity, "jobs waiting at most")
@@ -110,6 +116,11 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGINT);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
+  // The processing stages parallelise with TBB; this caps them process-wide.
+  std::optional<tbb::global_control> processing_threads;
+  if (cfg.processing_threads > 0)
+    processing_threads.emplace(tbb::global_control::max_allowed_parallelism,
+                               size_t(cfg.processing_threads));
   Result<std::unique_ptr<Core>> core = Core::Open(cfg.core);
   if (!core.ok()) return Fail(core.status());
   Log(LogLevel::kInfo, "catalog.opened", {{"data_dir", cfg.core.data_dir.string()}});

@@ -96,6 +96,7 @@ void ToProto(const SessionView& v, pb::Session* out) {
     ToProto(v.map->bounds_min_m, map->mutable_bounds_min_m());
     ToProto(v.map->bounds_max_m, map->mutable_bounds_max_m());
     for (const auto& a : v.map->attributes) map->add_attributes(a);
+    for (const auto& s : v.map_stages) map->add_stages(s);
   }
 }
 

@@ -1,5 +1,7 @@
 #include "clients/cli/offline.h"
 
+#include <tbb/task_arena.h>
+
 #include <array>
 #include <chrono>
 #include <cmath>
@@ -114,8 +116,10 @@ int RunProcess(const OfflineCommands& c) {
     if (!g_json) bar.Update(f, std::string(stage) + ": " + std::string(msg));
   };
   const auto t0 = std::chrono::steady_clock::now();
-  Result<storage::MapRecord> map =
-      pipeline::ProcessSession(c.src, frames, c.out_dir, c.process_opt, progress);
+  tbb::task_arena arena(c.threads > 0 ? c.threads : tbb::task_arena::automatic);
+  Result<storage::MapRecord> map = Internal("not run");
+  arena.execute(
+      [&] { map = pipeline::ProcessSession(c.src, frames, c.out_dir, c.process_opt, progress); });
   bar.Done();
   if (!map.ok()) return Fail(map.status());
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -140,7 +144,8 @@ Result<eval::MapProducts> FetchMap(const OfflineCommands& c) {
     return FailedPrecondition("session " + c.session_id + " has no map yet (state " + s->state() +
                               "); wait for its processing job");
   eval::MapProducts m;
-  m.stages = {"accumulate"};  // what hazmapd's processing job does today
+  m.stages.assign(s->map().stages().begin(), s->map().stages().end());
+  m.denoised = std::find(m.stages.begin(), m.stages.end(), "denoise") != m.stages.end();
   const auto& lo = s->map().bounds_min_m();
   const auto& hi = s->map().bounds_max_m();
   std::vector<std::array<double, 6>> boxes = {{lo.x() - 0.0137, lo.y() - 0.0137, lo.z() - 0.0137,
@@ -233,6 +238,11 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
   c->process->add_option("--out", c->out_dir, "map directory to write")->required();
   c->process->add_option("--voxel-size-m", c->process_opt.accumulate.voxel_size_m)
       ->capture_default_str();
+  c->process->add_option("--threads", c->threads, "worker threads (0 = all cores)");
+  c->process->add_flag("!--no-deskew", c->process_opt.deskew, "skip motion compensation");
+  c->process->add_flag("!--no-denoise", c->process_opt.denoise, "skip density-gradient denoising");
+  c->process->add_flag("!--no-outliers", c->process_opt.remove_outliers,
+                       "skip statistical outlier removal");
 
   c->eval = app.add_subcommand("eval", "score a map against the simulator's ground truth");
   c->eval->fallthrough();  // --server, --token from the top level

@@ -270,12 +270,13 @@ TEST_F(ServerTest, EvalOfAStoredSessionMatchesTheOfflineMap) {
             0)
       << online;
   const auto a = nlohmann::json::parse(offline), b = nlohmann::json::parse(online);
-  EXPECT_EQ(a["raw"]["points"], b["raw"]["points"]) << "the whole map came over, box by box";
-  EXPECT_NEAR(a["raw"]["surface_rms_m"].get<double>(), b["raw"]["surface_rms_m"].get<double>(),
-              1e-9);
+  // The server keeps the final (denoised) points only; their scores agree.
+  EXPECT_EQ(a["denoised"]["points"], b["denoised"]["points"]) << "the whole map came over";
+  EXPECT_NEAR(a["denoised"]["surface_rms_m"].get<double>(),
+              b["denoised"]["surface_rms_m"].get<double>(), 1e-9);
   EXPECT_NEAR(a["completeness"].get<double>(), b["completeness"].get<double>(), 1e-12);
   EXPECT_EQ(a["trajectory"]["ate_input_m"], b["trajectory"]["ate_input_m"]);
-  EXPECT_TRUE(b["denoised"]["surface_rms_m"].is_null());
+  EXPECT_TRUE(b["raw"]["surface_rms_m"].is_null()) << "not served: the points before denoising";
 }
 
 // Sends one raw chunk stream and returns the status.
@@ -378,7 +379,7 @@ TEST_F(ServerTest, BadUploadsGetTheirCodesAndChangeNothing) {
       {"wrong field count",
        [](const fs::path& d) {
          std::string b = test::ReadFile(d / "lidar/000000.pcd");
-         b.replace(b.find("COUNT 1 1 1 1 1"), 15, "COUNT 1 1 1 1");
+         b.replace(b.find("COUNT 1 1 1 1"), 13, "COUNT 1 1 1");
          test::WriteFile(d / "lidar/000000.pcd", b);
        },
        "lidar/000000.pcd: field count mismatch"},

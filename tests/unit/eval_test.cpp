@@ -159,13 +159,15 @@ TEST_F(EvaluateTest, ProcessedMapFromTheSessionIsScored) {
   ASSERT_TRUE(pipeline::ProcessSession(Sim(), frames, dir_->path() / "map", {}, {}).ok());
   Result<MapProducts> map = LoadMapDir(dir_->path() / "map");
   ASSERT_TRUE(map.ok()) << map.status().message();
-  EXPECT_EQ(map->stages, std::vector<std::string>{"accumulate"});
-  EXPECT_FALSE(map->denoised);
+  EXPECT_EQ(map->stages, (std::vector<std::string>{"deskew", "accumulate", "denoise", "outliers"}));
+  EXPECT_TRUE(map->denoised);
+  EXPECT_FALSE(map->raw_points_m.empty());
   Result<nlohmann::json> r = Evaluate(Sim(), *map);
   ASSERT_TRUE(r.ok());
   const double rms = (*r)["raw"]["surface_rms_m"];
-  EXPECT_GT(rms, 0.01) << "noise, drift, motion distortion and outliers are in the raw map";
+  EXPECT_GT(rms, 0.01) << "noise, drift and outliers are in the raw map";
   EXPECT_LT(rms, 0.2);
+  EXPECT_LT((*r)["denoised"]["surface_rms_m"].get<double>(), 0.5 * rms);
   EXPECT_GT((*r)["completeness"].get<double>(), 0.5);
   EXPECT_TRUE((*r)["trajectory"]["ate_refined_m"].is_null());
 }

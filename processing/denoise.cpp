@@ -1,0 +1,373 @@
+#include "processing/denoise.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <mutex>
+#include <unordered_map>
+
+namespace hazmap {
+namespace {
+
+using Eigen::Vector3d;
+using Eigen::Vector3f;
+
+constexpr int64_t kHalf = 1 << 20;
+
+uint64_t Pack(int64_t x, int64_t y, int64_t z) {
+  return uint64_t(x + kHalf) | (uint64_t(y + kHalf) << 21) | (uint64_t(z + kHalf) << 42);
+}
+void Unpack(uint64_t k, int64_t* x, int64_t* y, int64_t* z) {
+  *x = int64_t(k & 0x1FFFFF) - kHalf;
+  *y = int64_t((k >> 21) & 0x1FFFFF) - kHalf;
+  *z = int64_t((k >> 42) & 0x1FFFFF) - kHalf;
+}
+
+// Points bucketed by a cubic cell, keys sorted (deterministic order).
+struct Buckets {
+  std::unordered_map<uint64_t, std::vector<uint32_t>> cells;
+  std::vector<uint64_t> keys;
+  double cell_m;
+
+  Buckets(const PointCloud& cloud, double cell) : cell_m(cell) {
+    for (uint32_t i = 0; i < cloud.size(); ++i) {
+      const Vector3f& p = cloud.xyz_m[i];
+      cells[Key(p)].push_back(i);
+    }
+    keys.reserve(cells.size());
+    for (const auto& [k, v] : cells) keys.push_back(k);
+    std::sort(keys.begin(), keys.end());
+  }
+  uint64_t Key(const Vector3f& p) const {
+    return Pack(int64_t(std::floor(p.x() / cell_m)), int64_t(std::floor(p.y() / cell_m)),
+                int64_t(std::floor(p.z() / cell_m)));
+  }
+  const std::vector<uint32_t>* Find(int64_t x, int64_t y, int64_t z) const {
+    auto it = cells.find(Pack(x, y, z));
+    return it == cells.end() ? nullptr : &it->second;
+  }
+};
+
+Status CheckKeyRange(const PointCloud& cloud, double cell) {
+  for (const Vector3f& p : cloud.xyz_m) {
+    if (!p.allFinite()) return InvalidArgument("a point is not finite");
+    if ((p.cast<double>().cwiseAbs().array() / cell >= double(kHalf - 2)).any())
+      return OutOfRange("a point lies outside the denoiser's key range");
+  }
+  return Status::Ok();
+}
+
+// One outer voxel's density grid with its halo: D^3 cells of inner size.
+class DensityGrid {
+ public:
+  DensityGrid(int dim, double inner)
+      : d_(dim), inner_(inner), a_(size_t(dim) * dim * dim), b_(a_.size()) {}
+
+  void Reset(const Vector3d& origin) {
+    origin_ = origin;
+    std::fill(a_.begin(), a_.end(), 0.0f);
+  }
+  void Add(const Vector3f& p, float weight) {
+    const Vector3d c = (p.cast<double>() - origin_) / inner_;
+    const int x = int(std::floor(c.x())), y = int(std::floor(c.y())), z = int(std::floor(c.z()));
+    if (x < 0 || y < 0 || z < 0 || x >= d_ || y >= d_ || z >= d_) return;
+    a_[Index(x, y, z)] += weight;
+  }
+  // Separable Gaussian along x, y and z. Rows (fixed y, z) are contiguous, so
+  // every pass runs over whole rows (vectorisable) and skips rows that are zero.
+  void Smooth(const std::vector<float>& w) {
+    const int r = int(w.size() / 2), d = d_;
+    std::vector<uint8_t> live(size_t(d) * d), next(size_t(d) * d);  // per (z, y) row
+    for (int z = 0; z < d; ++z)
+      for (int y = 0; y < d; ++y) {
+        const float* row = &a_[Index(0, y, z)];
+        live[size_t(z) * d + y] = std::any_of(row, row + d, [](float v) { return v != 0.0f; });
+      }
+    // x: within each live row.
+    std::fill(b_.begin(), b_.end(), 0.0f);
+    for (int z = 0; z < d; ++z)
+      for (int y = 0; y < d; ++y) {
+        if (!live[size_t(z) * d + y]) continue;
+        const float* in = &a_[Index(0, y, z)];
+        float* out = &b_[Index(0, y, z)];
+        for (int k = -r; k <= r; ++k) {
+          const float wk = w[k + r];
+          const int x0 = std::max(0, -k), x1 = std::min(d, d - k);
+          for (int x = x0; x < x1; ++x) out[x] += wk * in[x + k];
+        }
+      }
+    // y: row y gathers rows y-r..y+r of the same z.
+    std::fill(a_.begin(), a_.end(), 0.0f);
+    for (int z = 0; z < d; ++z)
+      for (int y = 0; y < d; ++y) {
+        bool any = false;
+        float* out = &a_[Index(0, y, z)];
+        for (int k = -r; k <= r; ++k) {
+          const int q = y + k;
+          if (q < 0 || q >= d || !live[size_t(z) * d + q]) continue;
+          any = true;
+          const float wk = w[k + r];
+          const float* in = &b_[Index(0, q, z)];
+          for (int x = 0; x < d; ++x) out[x] += wk * in[x];
+        }
+        next[size_t(z) * d + y] = any;
+      }
+    live.swap(next);
+    // z: row (y, z) gathers rows of planes z-r..z+r.
+    std::fill(b_.begin(), b_.end(), 0.0f);
+    for (int z = 0; z < d; ++z)
+      for (int y = 0; y < d; ++y) {
+        float* out = &b_[Index(0, y, z)];
+        for (int k = -r; k <= r; ++k) {
+          const int q = z + k;
+          if (q < 0 || q >= d || !live[size_t(q) * d + y]) continue;
+          const float wk = w[k + r];
+          const float* in = &a_[Index(0, y, q)];
+          for (int x = 0; x < d; ++x) out[x] += wk * in[x];
+        }
+      }
+    a_.swap(b_);
+  }
+  float Max(int lo, int hi) const {
+    float m = 0;
+    for (int z = lo; z < hi; ++z)
+      for (int y = lo; y < hi; ++y)
+        for (int x = lo; x < hi; ++x) m = std::max(m, a_[Index(x, y, z)]);
+    return m;
+  }
+  // Trilinear sample at a world position (cell centres at +0.5).
+  float Sample(const Vector3d& p) const {
+    const Vector3d c = (p - origin_) / inner_ - Vector3d::Constant(0.5);
+    const int x = int(std::floor(c.x())), y = int(std::floor(c.y())), z = int(std::floor(c.z()));
+    if (x < 0 || y < 0 || z < 0 || x + 1 >= d_ || y + 1 >= d_ || z + 1 >= d_) return 0.0f;
+    const float fx = float(c.x() - x), fy = float(c.y() - y), fz = float(c.z() - z);
+    auto v = [&](int dx, int dy, int dz) { return a_[Index(x + dx, y + dy, z + dz)]; };
+    const float c00 = v(0, 0, 0) * (1 - fx) + v(1, 0, 0) * fx;
+    const float c10 = v(0, 1, 0) * (1 - fx) + v(1, 1, 0) * fx;
+    const float c01 = v(0, 0, 1) * (1 - fx) + v(1, 0, 1) * fx;
+    const float c11 = v(0, 1, 1) * (1 - fx) + v(1, 1, 1) * fx;
+    return (c00 * (1 - fy) + c10 * fy) * (1 - fz) + (c01 * (1 - fy) + c11 * fy) * fz;
+  }
+
+ private:
+  size_t Index(int x, int y, int z) const { return (size_t(z) * d_ + y) * d_ + x; }
+  int d_;
+  double inner_;
+  Vector3d origin_ = Vector3d::Zero();
+  std::vector<float> a_, b_;
+};
+
+}  // namespace
+
+Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& o,
+                                              const Interrupter& interrupter) {
+  const int cells = int(std::lround(o.outer_voxel_m / o.inner_voxel_m));
+  if (!(o.inner_voxel_m > 0) || cells < 4 ||
+      std::abs(cells * o.inner_voxel_m - o.outer_voxel_m) > 1e-9)
+    return InvalidArgument("denoise: outer_voxel_m must be a multiple (>= 4) of inner_voxel_m");
+  if (o.gaussian_window < 3 || o.gaussian_window % 2 == 0 || !(o.gaussian_sigma_cells > 0))
+    return InvalidArgument("denoise: gaussian_window must be odd and >= 3, sigma > 0");
+  if (!(o.target_density_pts_cm3 > 0) || o.max_iterations < 1 || !(o.step_scale_m > 0) ||
+      !(o.max_step_m > 0) || !(o.max_shift_m > 0))
+    return InvalidArgument("denoise: positive target density, steps and iterations");
+  HAZMAP_RETURN_IF_ERROR(CheckKeyRange(cloud, o.outer_voxel_m));
+  DenoiseStats stats;
+  stats.points = cloud.size();
+  if (cloud.size() == 0) return stats;
+
+  const Buckets outer(cloud, o.outer_voxel_m);
+  stats.outer_voxels = outer.keys.size();
+  const int halo = o.gaussian_window / 2;
+  const int dim = cells + 2 * halo;
+  std::vector<float> kernel(o.gaussian_window);
+  float sum = 0;
+  for (int k = 0; k < o.gaussian_window; ++k) {
+    const double x = k - halo;
+    kernel[k] = float(std::exp(-0.5 * x * x / (o.gaussian_sigma_cells * o.gaussian_sigma_cells)));
+    sum += kernel[k];
+  }
+  for (float& w : kernel) w /= sum;
+
+  auto weight = [&](uint32_t j) { return cloud.count.empty() ? 1.0f : float(cloud.count[j]); };
+  // Density cells hold returns per cell; per cm^3 at the inner voxel size.
+  const double per_cm3 = 1e-6 / std::pow(o.inner_voxel_m, 3);
+  std::vector<Vector3f> out = cloud.xyz_m;
+  std::vector<float> shift(cloud.size(), 0.0f);
+  std::atomic<bool> cancelled{false};
+  std::atomic<size_t> done{0};
+  std::mutex progress_mutex;
+  const double h = 0.5 * o.inner_voxel_m;  // gradient by central differences
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, outer.keys.size(), 8), [&](const auto& range) {
+    if (cancelled || interrupter.cancelled()) {
+      cancelled = true;
+      return;
+    }
+    DensityGrid grid(dim, o.inner_voxel_m);
+    for (size_t r = range.begin(); r != range.end(); ++r) {
+      int64_t kx, ky, kz;
+      Unpack(outer.keys[r], &kx, &ky, &kz);
+      const Vector3d origin = Vector3d(double(kx), double(ky), double(kz)) * o.outer_voxel_m -
+                              Vector3d::Constant(halo * o.inner_voxel_m);
+      grid.Reset(origin);
+      for (int dz = -1; dz <= 1; ++dz)
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx)
+            if (const auto* pts = outer.Find(kx + dx, ky + dy, kz + dz))
+              for (uint32_t j : *pts) grid.Add(cloud.xyz_m[j], weight(j));
+      grid.Smooth(kernel);
+      const float peak = grid.Max(halo, halo + cells);
+      if (!(peak > 0)) continue;
+      const float inv_peak = 1.0f / peak;
+      for (uint32_t i : outer.cells.at(outer.keys[r])) {
+        const Vector3d start = cloud.xyz_m[i].cast<double>();
+        Vector3d p = start;
+        // The gradient where the point starts gives its path: a line search
+        // along it, so points move across the surface, not along it (clumping).
+        double rho = grid.Sample(p);
+        const Vector3d g((grid.Sample(p + Vector3d(h, 0, 0)) - grid.Sample(p - Vector3d(h, 0, 0))),
+                         (grid.Sample(p + Vector3d(0, h, 0)) - grid.Sample(p - Vector3d(0, h, 0))),
+                         (grid.Sample(p + Vector3d(0, 0, h)) - grid.Sample(p - Vector3d(0, 0, h))));
+        const double gn = g.norm();
+        for (int it = 0; it < o.max_iterations && gn > 1e-12; ++it) {
+          if (rho * per_cm3 >= o.target_density_pts_cm3) break;
+          const double step =
+              std::min(o.max_step_m, o.step_scale_m / std::max(rho * inv_peak, 1e-3));
+          const Vector3d next = p + g / gn * step;
+          const double rho_next = grid.Sample(next);
+          if (rho_next <= rho) break;  // past the ridge
+          if ((next - start).norm() > o.max_shift_m) break;
+          p = next;
+          rho = rho_next;
+        }
+        out[i] = p.cast<float>();
+        shift[i] = float((p - start).norm());
+      }
+    }
+    const size_t n = done += range.size();
+    std::lock_guard<std::mutex> lock(progress_mutex);
+    interrupter.progress(double(n) / outer.keys.size(), std::to_string(n) + " voxels");
+  });
+  if (cancelled) return Cancelled("denoising cancelled");
+  double total = 0;
+  for (float s : shift) {
+    total += s;
+    stats.moved += s > 0;
+  }
+  stats.mean_shift_m = total / cloud.size();
+  cloud.xyz_m = std::move(out);
+  return stats;
+}
+
+Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierOptions& o,
+                                               const Interrupter& interrupter) {
+  if (o.k < 1 || o.k > 256 || !(o.std_ratio > 0) || !(o.search_radius_m > 0))
+    return InvalidArgument("outliers: k in [1, 256], std_ratio > 0, search_radius_m > 0");
+  const double cell = 0.05;
+  HAZMAP_RETURN_IF_ERROR(CheckKeyRange(cloud, cell));
+  OutlierStats stats;
+  stats.points = cloud.size();
+  if (cloud.size() < 2) return stats;
+  const Buckets grid(cloud, cell);
+  const int max_ring = std::max(1, int(std::ceil(o.search_radius_m / cell)));
+  const double r2_max = o.search_radius_m * o.search_radius_m;
+  std::vector<float> mean_dist(cloud.size());
+  std::atomic<bool> cancelled{false};
+  // k smallest of d2 (squared distances) -> mean distance, missing ones at the radius.
+  auto mean_of = [&](std::vector<float>& d2) {
+    const size_t have = std::min(d2.size(), size_t(o.k));
+    if (have > 0 && have < d2.size())
+      std::nth_element(d2.begin(), d2.begin() + (have - 1), d2.end());
+    double s = 0;
+    for (size_t k = 0; k < have; ++k) s += std::sqrt(d2[k]);
+    s += double(o.k - have) * o.search_radius_m;
+    return float(s / o.k);
+  };
+  // Cell by cell: the 27 neighbouring cells are gathered once for all points of
+  // a cell; a point whose k-th neighbour may lie beyond them is searched ring by ring.
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, grid.keys.size(), 256), [&](const auto& range) {
+    if (cancelled || interrupter.cancelled()) {
+      cancelled = true;
+      return;
+    }
+    std::vector<uint32_t> near;
+    std::vector<float> d2;
+    for (size_t r = range.begin(); r != range.end(); ++r) {
+      int64_t cx, cy, cz;
+      Unpack(grid.keys[r], &cx, &cy, &cz);
+      near.clear();
+      for (int64_t dz = -1; dz <= 1; ++dz)
+        for (int64_t dy = -1; dy <= 1; ++dy)
+          for (int64_t dx = -1; dx <= 1; ++dx)
+            if (const auto* pts = grid.Find(cx + dx, cy + dy, cz + dz))
+              near.insert(near.end(), pts->begin(), pts->end());
+      const Vector3f lo = Vector3f(float(cx), float(cy), float(cz)) * float(cell);
+      for (uint32_t i : grid.cells.at(grid.keys[r])) {
+        const Vector3f& p = cloud.xyz_m[i];
+        d2.clear();
+        for (uint32_t j : near)
+          if (j != i) {
+            const float v = (cloud.xyz_m[j] - p).squaredNorm();
+            if (v <= r2_max) d2.push_back(v);
+          }
+        // The gathered cube surely covers a ball of this radius around p.
+        const float to_face =
+            std::min((p - lo).minCoeff(), (lo + Vector3f::Constant(float(cell)) - p).minCoeff());
+        const float reach = float(cell) + std::max(0.0f, to_face);
+        if (int(d2.size()) >= o.k) {
+          std::nth_element(d2.begin(), d2.begin() + (o.k - 1), d2.end());
+          if (d2[o.k - 1] <= reach * reach) {
+            mean_dist[i] = mean_of(d2);
+            continue;
+          }
+        }
+        // Rare: sparse surroundings. Grow rings up to the search radius.
+        for (int ring = 2; ring <= max_ring; ++ring) {
+          for (int64_t dz = -ring; dz <= ring; ++dz)
+            for (int64_t dy = -ring; dy <= ring; ++dy)
+              for (int64_t dx = -ring; dx <= ring; ++dx) {
+                if (std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) != ring) continue;
+                const auto* pts = grid.Find(cx + dx, cy + dy, cz + dz);
+                if (!pts) continue;
+                for (uint32_t j : *pts) {
+                  const float v = (cloud.xyz_m[j] - p).squaredNorm();
+                  if (v <= r2_max) d2.push_back(v);
+                }
+              }
+          if (int(d2.size()) >= o.k) {
+            std::nth_element(d2.begin(), d2.begin() + (o.k - 1), d2.end());
+            const double covered = (ring - 1) * cell + reach;
+            if (d2[o.k - 1] <= covered * covered) break;
+          }
+        }
+        mean_dist[i] = mean_of(d2);
+      }
+    }
+  });
+  if (cancelled) return Cancelled("outlier removal cancelled");
+  double sum = 0, sum2 = 0;
+  for (float m : mean_dist) sum += m, sum2 += double(m) * m;
+  const double mean = sum / cloud.size();
+  const double sd = std::sqrt(std::max(0.0, sum2 / cloud.size() - mean * mean));
+  stats.threshold_m = mean + o.std_ratio * sd;
+  PointCloud kept;
+  const bool with_i = cloud.has_intensity(), with_t = cloud.has_time(),
+             with_n = !cloud.count.empty();
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    if (mean_dist[i] > stats.threshold_m) {
+      ++stats.removed;
+      continue;
+    }
+    kept.xyz_m.push_back(cloud.xyz_m[i]);
+    if (with_i) kept.intensity.push_back(cloud.intensity[i]);
+    if (with_t) kept.t_s.push_back(cloud.t_s[i]);
+    if (with_n) kept.count.push_back(cloud.count[i]);
+  }
+  cloud = std::move(kept);
+  interrupter.progress(1.0, std::to_string(stats.removed) + " outliers removed");
+  return stats;
+}
+
+}  // namespace hazmap

@@ -1,0 +1,63 @@
+// Denoising of an accumulated cloud by density gradients (seed 000, II.D) and
+// statistical outlier removal. Both multi-threaded with TBB (the caller's
+// task arena chooses the thread count) and deterministic.
+#pragma once
+
+#include <cstdint>
+
+#include "processing/status.h"
+#include "processing/types.h"
+
+namespace hazmap {
+
+struct DenoiseOptions {
+  double outer_voxel_m = 0.5;   // the unit of work and of density normalisation
+  double inner_voxel_m = 0.01;  // density cells
+  int gaussian_window = 13;     // smoothing kernel width, cells (odd)
+  double gaussian_sigma_cells = 2.0;
+  // A point stops once the smoothed density of raw returns where it is reaches
+  // this, pts/cm^3 (the seed's threshold), or where the density stops rising
+  // along its path (it sits on the surface's ridge). Densities count each point
+  // with its PointCloud::count (returns merged by accumulation), 1 without.
+  double target_density_pts_cm3 = 0.4;
+  // Step along the gradient: step_scale_m / (density normalised by the outer
+  // voxel's peak), at most max_step_m.
+  double step_scale_m = 0.001;
+  double max_step_m = 0.004;
+  int max_iterations = 25;
+  // A point never moves farther than this from where it was, m.
+  double max_shift_m = 0.06;
+};
+
+struct DenoiseStats {
+  uint64_t points = 0, moved = 0;
+  uint64_t outer_voxels = 0;
+  double mean_shift_m = 0;
+};
+
+// Nudges every point of `cloud` along the gradient of the smoothed density
+// until it reaches a dense region. The density of each outer voxel is built
+// with a halo of half the kernel from its neighbours, so outer-voxel borders
+// leave no seams.
+Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& options,
+                                              const Interrupter& interrupter = {});
+
+struct OutlierOptions {
+  int k = 16;                     // neighbours per point
+  double std_ratio = 2.0;         // a point is an outlier when its mean neighbour distance exceeds
+                                  // the cloud's mean by this many standard deviations
+  double search_radius_m = 0.25;  // neighbours are looked for within this; fewer than k
+                                  // found count the missing ones at this distance
+};
+
+struct OutlierStats {
+  uint64_t points = 0, removed = 0;
+  double threshold_m = 0;  // mean neighbour distance beyond which points were removed
+};
+
+// Statistical outlier removal (as PCL's StatisticalOutlierRemoval): removes
+// points whose mean distance to their k nearest neighbours is unusual.
+Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierOptions& options,
+                                               const Interrupter& interrupter = {});
+
+}  // namespace hazmap

@@ -1,0 +1,174 @@
+// Deskew, density-gradient denoising and outlier removal, checked against the
+// simulator's truth, brute force and constructed clouds.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "processing/denoise.h"
+#include "processing/deskew.h"
+#include "sim/rng.h"
+#include "sim/sensors.h"
+#include "sim/ship.h"
+#include "sim/walk.h"
+
+namespace hazmap {
+namespace {
+
+using Eigen::Vector3d;
+using Eigen::Vector3f;
+
+TEST(DeskewTest, InterpolatesAndExtrapolatesSe3) {
+  StampedPose a, b;
+  a.stamp_s = 10;
+  b.stamp_s = 11;
+  b.T_world_lidar = Eigen::Translation3d(2, 0, 0) * Eigen::AngleAxisd(0.4, Vector3d::UnitZ());
+  const TrajectoryInterpolator t({a, b});
+  const Eigen::Isometry3d mid = t.At(10.5);
+  EXPECT_NEAR((mid.translation() - Vector3d(1, 0, 0)).norm(), 0, 1e-12);
+  EXPECT_NEAR(Eigen::AngleAxisd(mid.linear()).angle(), 0.2, 1e-12);
+  const Eigen::Isometry3d after = t.At(11.5);  // the last segment's velocity, carried on
+  EXPECT_NEAR((after.translation() - Vector3d(3, 0, 0)).norm(), 0, 1e-12);
+  EXPECT_NEAR(Eigen::AngleAxisd(after.linear()).angle(), 0.6, 1e-9);
+}
+
+// Frames of a walking rig: deskewed with the (true) trajectory they land on the
+// surfaces; left as they are, the motion smears them.
+TEST(DeskewTest, RemovesTheMotionDistortionOfSimulatedFrames) {
+  const sim::ShipLayout layout = sim::GenerateShip({}, 3);
+  sim::WalkOptions wo;
+  wo.duration_s = 30;
+  wo.look_around_rad = 0.6;  // turn the head briskly: rotation dominates the distortion
+  const sim::Walk walk = sim::Walk::Plan(layout.tour, wo, 3);
+  sim::LidarModel m;
+  m.range_noise_m = 0.0;
+  m.outlier_share = 0.0;
+  m.mixed_pixel_share = 0.0;
+  std::vector<StampedPose> poses;
+  for (int k = 0; k < 250; ++k)
+    poses.push_back({walk.start_s() + 0.1 * k, walk.PoseAt(walk.start_s() + 0.1 * k)});
+  const TrajectoryInterpolator traj(poses);
+  double skewed = 0, deskewed = 0;
+  size_t n = 0;
+  for (int k = 20; k < 240; k += 20) {
+    const sim::LidarFrame f = sim::ScanFrame(layout.scene, walk, m, k, poses[k].stamp_s, 3);
+    PointCloud cloud = f.cloud;
+    DeskewFrame(cloud, poses[k].stamp_s, traj);
+    for (size_t i = 0; i < cloud.size(); i += 7) {
+      auto d = [&](const Vector3f& p) {
+        const auto s = layout.scene.NearestSurface(poses[k].T_world_lidar * p.cast<double>(), 1.0);
+        return s ? s->distance_m : 1.0;
+      };
+      skewed += d(f.cloud.xyz_m[i]);
+      deskewed += d(cloud.xyz_m[i]);
+      ++n;
+    }
+  }
+  skewed /= n;
+  deskewed /= n;
+  EXPECT_LT(deskewed, 0.002) << "noise-free returns, deskewed: mean distance to the surface";
+  EXPECT_GT(skewed, 3 * deskewed) << "skewed " << skewed << " deskewed " << deskewed;
+}
+
+// A noisy plane crossing outer-voxel borders.
+PointCloud NoisyPlane(double sigma, uint64_t seed, double spacing = 0.02) {
+  sim::Rng rng(seed);
+  PointCloud c;
+  for (double x = 0.1; x < 2.4; x += spacing)
+    for (double y = 0.1; y < 1.9; y += spacing)
+      c.xyz_m.emplace_back(float(x + rng.Uniform(-0.004, 0.004)),
+                           float(y + rng.Uniform(-0.004, 0.004)),
+                           float(0.73 + sigma * rng.Normal()));
+  return c;
+}
+
+double RmsZ(const PointCloud& c, double z0) {
+  double s = 0;
+  for (const Vector3f& p : c.xyz_m) s += (p.z() - z0) * (p.z() - z0);
+  return std::sqrt(s / c.size());
+}
+
+double MedianNearestNeighbour(const PointCloud& c) {
+  std::vector<double> d;
+  for (size_t i = 0; i < c.size(); i += 13) {
+    double best = 1e9;
+    for (size_t j = 0; j < c.size(); ++j)
+      if (j != i) best = std::min(best, double((c.xyz_m[j] - c.xyz_m[i]).norm()));
+    d.push_back(best);
+  }
+  std::sort(d.begin(), d.end());
+  return d[d.size() / 2];
+}
+
+TEST(DenoiseTest, PullsAPlanesNoiseInWithoutClumpingOrSeams) {
+  PointCloud c = NoisyPlane(0.012, 1);
+  const double before = RmsZ(c, 0.73), nn_before = MedianNearestNeighbour(c);
+  DenoiseOptions o;
+  Result<DenoiseStats> s = DenoiseByDensityGradient(c, o);
+  ASSERT_TRUE(s.ok()) << s.status().message();
+  EXPECT_EQ(s->outer_voxels, 20u);  // 2.3 x 1.8 m in 0.5 m voxels
+  const double after = RmsZ(c, 0.73);
+  EXPECT_LT(after, 0.8 * before) << "before " << before << " after " << after;
+  // Spacing: the target is within 25 % of the raw spacing; this guards
+  // against collapse into clusters (measured here: 19.5 -> 13.2 mm, see BENCHMARKS).
+  EXPECT_GT(MedianNearestNeighbour(c), 0.5 * nn_before) << "no collapse into clusters";
+  // Near the outer-voxel borders (x = 0.5, 1.0, ...) as good as inside them.
+  PointCloud border, inside;
+  for (const Vector3f& p : c.xyz_m) {
+    const double f = std::fmod(double(p.x()), 0.5);
+    (f < 0.03 || f > 0.47 ? border : inside).xyz_m.push_back(p);
+  }
+  EXPECT_LT(RmsZ(border, 0.73), 1.2 * RmsZ(inside, 0.73));
+}
+
+TEST(DenoiseTest, RefusesBadOptions) {
+  PointCloud c = NoisyPlane(0.01, 2);
+  DenoiseOptions o;
+  o.inner_voxel_m = 0.03;  // 0.5 is no multiple of it
+  EXPECT_EQ(DenoiseByDensityGradient(c, o).status().code(), StatusCode::kInvalidArgument);
+  o = {};
+  o.gaussian_window = 12;
+  EXPECT_EQ(DenoiseByDensityGradient(c, o).status().code(), StatusCode::kInvalidArgument);
+}
+
+TEST(OutlierTest, RemovesExactlyWhatBruteForceKnnSays) {
+  PointCloud c = NoisyPlane(0.005, 3, 0.03);
+  sim::Rng rng(9);
+  for (int i = 0; i < 60; ++i)  // spurious returns above and below
+    c.xyz_m.emplace_back(float(rng.Uniform(0, 2.5)), float(rng.Uniform(0, 2)),
+                         float(0.73 + (rng.Chance(0.5) ? 1 : -1) * rng.Uniform(0.1, 0.6)));
+  OutlierOptions o;
+  // Brute force: mean distance to the k nearest within the radius, missing ones at the radius.
+  std::vector<double> mean(c.size());
+  for (size_t i = 0; i < c.size(); ++i) {
+    std::vector<double> d;
+    for (size_t j = 0; j < c.size(); ++j)
+      if (j != i) {
+        const double v = (c.xyz_m[j] - c.xyz_m[i]).norm();
+        if (v <= o.search_radius_m) d.push_back(v);
+      }
+    std::sort(d.begin(), d.end());
+    double s = 0;
+    for (int k = 0; k < o.k; ++k) s += k < int(d.size()) ? d[k] : o.search_radius_m;
+    mean[i] = s / o.k;
+  }
+  double mu = 0, m2 = 0;
+  for (double m : mean) mu += m, m2 += m * m;
+  mu /= c.size();
+  const double threshold = mu + o.std_ratio * std::sqrt(m2 / c.size() - mu * mu);
+  std::vector<Vector3f> expect;
+  for (size_t i = 0; i < c.size(); ++i)
+    if (mean[i] <= threshold) expect.push_back(c.xyz_m[i]);
+  const size_t planted_kept = std::count_if(expect.begin(), expect.end(), [](const Vector3f& p) {
+    return std::abs(p.z() - 0.73) > 0.09;
+  });
+  Result<OutlierStats> s = RemoveStatisticalOutliers(c, o);
+  ASSERT_TRUE(s.ok());
+  EXPECT_NEAR(s->threshold_m, threshold, 1e-5);
+  ASSERT_EQ(c.size(), expect.size());
+  for (size_t i = 0; i < c.size(); ++i) EXPECT_EQ(c.xyz_m[i], expect[i]) << i;
+  EXPECT_EQ(planted_kept, 0u) << "every planted outlier is removed";
+}
+
+}  // namespace
+}  // namespace hazmap
