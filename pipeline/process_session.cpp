@@ -6,6 +6,7 @@
 #include <chrono>
 
 #include "ingest/pcd.h"
+#include "ingest/session.h"
 #include "storage/files.h"
 
 namespace hazmap::pipeline {
@@ -33,14 +34,21 @@ Keys KeysOf(ProcessOptions& o) {
            {"denoise_target_density_pts_cm3", &o.denoise_options.target_density_pts_cm3},
            {"denoise_max_shift_m", &o.denoise_options.max_shift_m},
            {"outlier_std_ratio", &o.outliers.std_ratio},
-           {"outlier_search_radius_m", &o.outliers.search_radius_m}},
+           {"outlier_search_radius_m", &o.outliers.search_radius_m},
+           {"refine_map_voxel_m", &o.refine_options.map_voxel_m},
+           {"refine_source_voxel_m", &o.refine_options.source_voxel_m},
+           {"refine_max_correction_m", &o.refine_options.max_correction_m},
+           {"refine_max_correction_deg", &o.refine_options.max_correction_deg},
+           {"refine_min_inlier_share", &o.refine_options.min_inlier_share}},
           {{"deskew", &o.deskew},
+           {"refine", &o.refine},
            {"denoise", &o.denoise},
            {"outliers", &o.remove_outliers},
            {"keep_raw", &o.keep_raw}},
           {{"denoise_window", &o.denoise_options.gaussian_window},
            {"denoise_iterations", &o.denoise_options.max_iterations},
-           {"outlier_k", &o.outliers.k}}};
+           {"outlier_k", &o.outliers.k},
+           {"refine_iterations", &o.refine_options.max_iterations}}};
 }
 
 Eigen::Vector3d Lo(const PointCloud& c) {
@@ -132,7 +140,13 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   const TrajectoryInterpolator trajectory(poses);
   std::vector<std::string> stages;
   if (options.deskew) stages.push_back("deskew");
+  if (options.refine) stages.push_back("refine");
   stages.push_back("accumulate");
+  LocalMapRefiner refiner(options.refine_options);
+  // The last accepted fit's correction carries over to the next frame's guess.
+  Eigen::Isometry3d correction = Eigen::Isometry3d::Identity();
+  std::vector<StampedPose> refined;
+  uint64_t rejected = 0;
 
   VoxelAccumulator acc(options.accumulate);
   uint64_t points_read = 0;
@@ -142,9 +156,44 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     Result<PointCloud> cloud = ingest::ReadPcd(raw_dir / frames[i].path, frames[i].path);
     if (!cloud.ok()) return cloud.status();
     points_read += cloud->size();
-    if (options.deskew)
+    Eigen::Isometry3d pose = frames[i].pose.T_world_lidar;
+    if (options.refine && cloud->size() > 0) {
+      // Deskew with the motion the refined poses imply (constant velocity from
+      // the previous refined pose to this frame's guess, then to its fit): the
+      // input trajectory's frame-to-frame jitter would bend the frame.
+      const PointCloud original = *cloud;
+      Eigen::Isometry3d guess = correction * pose;
+      RefineResult fit;
+      for (int pass = 0; pass < (options.deskew ? 2 : 1); ++pass) {
+        if (options.deskew) {
+          *cloud = original;
+          if (refined.empty())
+            DeskewFrame(*cloud, frames[i].pose.stamp_s, trajectory, options.deskew_options);
+          else
+            DeskewFrame(*cloud, frames[i].pose.stamp_s,
+                        TrajectoryInterpolator({refined.back(), {frames[i].pose.stamp_s, guess}}),
+                        options.deskew_options);
+        }
+        fit = refiner.Refine(*cloud, guess);
+        if (!fit.accepted) break;
+        guess = fit.T_world_lidar;
+      }
+      if (fit.accepted) {
+        pose = fit.T_world_lidar;
+        correction = pose * frames[i].pose.T_world_lidar.inverse();
+      } else {
+        ++rejected;  // keep the input pose
+        if (options.deskew) {
+          *cloud = original;
+          DeskewFrame(*cloud, frames[i].pose.stamp_s, trajectory, options.deskew_options);
+        }
+      }
+      refiner.Insert(*cloud, pose);
+    } else if (options.deskew) {
       DeskewFrame(*cloud, frames[i].pose.stamp_s, trajectory, options.deskew_options);
-    HAZMAP_RETURN_IF_ERROR(acc.Add(*cloud, frames[i].pose.T_world_lidar));
+    }
+    refined.push_back({frames[i].pose.stamp_s, pose});
+    HAZMAP_RETURN_IF_ERROR(acc.Add(*cloud, pose));
     const auto now = std::chrono::steady_clock::now();
     if (now - last_report > std::chrono::milliseconds(200) || i + 1 == frames.size()) {
       last_report = now;
@@ -167,6 +216,10 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   grid.source_voxel_size_m = options.accumulate.voxel_size_m;
   json stats = json::object();
   stats["accumulated_points"] = world.size();
+  if (options.refine) {
+    stats["refine"] = {{"frames", frames.size()}, {"rejected", rejected}};
+    HAZMAP_RETURN_IF_ERROR(ingest::WriteTumTrajectory(map_dir / kRefinedTrajectory, refined));
+  }
   if (options.keep_raw && options.denoise && world.size() > 0) {
     report("write", kAccumulateEnd, "writing " + std::to_string(world.size()) + " raw points");
     HAZMAP_RETURN_IF_ERROR(storage::WritePointGrid(map_dir / kRawPointsGrid, world, grid));

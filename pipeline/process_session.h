@@ -11,6 +11,7 @@
 #include "processing/accumulate.h"
 #include "processing/denoise.h"
 #include "processing/deskew.h"
+#include "processing/refine.h"
 #include "processing/status.h"
 #include "storage/catalog.h"
 #include "storage/point_grid.h"
@@ -21,6 +22,8 @@ namespace hazmap::pipeline {
 struct ProcessOptions {
   bool deskew = true;  // per-point motion compensation with the trajectory ["deskew"]
   DeskewOptions deskew_options;
+  bool refine = true;  // GICP of each frame against the map so far ["refine", "refine_*"]
+  RefineOptions refine_options;
   AccumulateOptions accumulate;  // ["voxel_size_m", "min_range_m", "max_range_m"]
   bool denoise = true;           // density-gradient denoising ["denoise", "denoise_*"]
   DenoiseOptions denoise_options;
@@ -47,6 +50,7 @@ struct JobProgress {
 inline constexpr const char* kPointsGrid = "points.vdb";
 inline constexpr const char* kRawPointsGrid = "points_raw.vdb";
 inline constexpr const char* kMapManifest = "map.json";
+inline constexpr const char* kRefinedTrajectory = "trajectory_refined.txt";
 // The points grid as the catalog records it, relative to the session directory.
 inline constexpr const char* kPointsGridFile = "map/points.vdb";
 

@@ -159,7 +159,9 @@ TEST_F(EvaluateTest, ProcessedMapFromTheSessionIsScored) {
   ASSERT_TRUE(pipeline::ProcessSession(Sim(), frames, dir_->path() / "map", {}, {}).ok());
   Result<MapProducts> map = LoadMapDir(dir_->path() / "map");
   ASSERT_TRUE(map.ok()) << map.status().message();
-  EXPECT_EQ(map->stages, (std::vector<std::string>{"deskew", "accumulate", "denoise", "outliers"}));
+  EXPECT_EQ(map->stages,
+            (std::vector<std::string>{"deskew", "refine", "accumulate", "denoise", "outliers"}));
+  ASSERT_TRUE(map->refined_trajectory.has_value());
   EXPECT_TRUE(map->denoised);
   EXPECT_FALSE(map->raw_points_m.empty());
   Result<nlohmann::json> r = Evaluate(Sim(), *map);
@@ -169,7 +171,9 @@ TEST_F(EvaluateTest, ProcessedMapFromTheSessionIsScored) {
   EXPECT_LT(rms, 0.2);
   EXPECT_LT((*r)["denoised"]["surface_rms_m"].get<double>(), 0.5 * rms);
   EXPECT_GT((*r)["completeness"].get<double>(), 0.5);
-  EXPECT_TRUE((*r)["trajectory"]["ate_refined_m"].is_null());
+  EXPECT_LT((*r)["trajectory"]["ate_refined_m"].get<double>(),
+            0.7 * (*r)["trajectory"]["ate_input_m"].get<double>())
+      << "refinement removes much of the injected drift and jitter";
 }
 
 }  // namespace

@@ -7,6 +7,7 @@
 
 #include "processing/denoise.h"
 #include "processing/deskew.h"
+#include "processing/refine.h"
 #include "sim/rng.h"
 #include "sim/sensors.h"
 #include "sim/ship.h"
@@ -68,6 +69,44 @@ TEST(DeskewTest, RemovesTheMotionDistortionOfSimulatedFrames) {
   deskewed /= n;
   EXPECT_LT(deskewed, 0.002) << "noise-free returns, deskewed: mean distance to the surface";
   EXPECT_GT(skewed, 3 * deskewed) << "skewed " << skewed << " deskewed " << deskewed;
+}
+
+// A simulated frame registered to the map made of its neighbours comes back to
+// its true pose from a perturbed guess; a wild guess is rejected.
+TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
+  const sim::ShipLayout layout = sim::GenerateShip({}, 5);
+  sim::WalkOptions wo;
+  wo.duration_s = 20;
+  const sim::Walk walk = sim::Walk::Plan(layout.tour, wo, 5);
+  sim::LidarModel m;
+  LocalMapRefiner refiner({});
+  auto frame = [&](int k) {  // deskewed with the true motion: GICP alone is scored
+    const double t = walk.start_s() + 0.1 * k;
+    std::vector<StampedPose> around;
+    for (int j = -2; j <= 12; ++j) around.push_back({t + 0.01 * j, walk.PoseAt(t + 0.01 * j)});
+    PointCloud cloud = sim::ScanFrame(layout.scene, walk, m, k, t, 5).cloud;
+    DeskewFrame(cloud, t, TrajectoryInterpolator(around));
+    return std::make_pair(cloud, walk.PoseAt(t));
+  };
+  for (int k : {10, 20, 30, 40}) {  // the map: frames around it at their true poses
+    auto [cloud, pose] = frame(k);
+    refiner.Insert(cloud, pose);
+  }
+  auto [cloud, truth] = frame(25);
+  Eigen::Isometry3d guess = truth;
+  guess.pretranslate(Vector3d(0.06, -0.04, 0.03));
+  guess.rotate(Eigen::AngleAxisd(0.02, Vector3d(0.3, 0.2, 1).normalized()));
+  const RefineResult fit = refiner.Refine(cloud, guess);
+  ASSERT_TRUE(fit.accepted);
+  EXPECT_LT((fit.T_world_lidar.translation() - truth.translation()).norm(), 0.01);
+  EXPECT_LT(Eigen::AngleAxisd(fit.T_world_lidar.linear().transpose() * truth.linear()).angle(),
+            0.002);
+  EXPECT_GT(fit.inlier_share, 0.5);
+  Eigen::Isometry3d wild = truth;
+  wild.pretranslate(Vector3d(3, 2, 0));
+  const RefineResult bad = refiner.Refine(cloud, wild);
+  EXPECT_FALSE(bad.accepted);
+  EXPECT_TRUE(bad.T_world_lidar.isApprox(wild)) << "a rejected fit returns the guess";
 }
 
 // A noisy plane crossing outer-voxel borders.

@@ -1,0 +1,159 @@
+#include "processing/refine.h"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+#include <unordered_map>
+#include <vector>
+
+namespace hazmap {
+namespace {
+
+using Eigen::Matrix3d;
+using Eigen::Vector3d;
+
+constexpr int64_t kHalf = 1 << 20;
+
+uint64_t Key(const Vector3d& p, double voxel) {
+  auto c = [&](double v) { return uint64_t(int64_t(std::floor(v / voxel)) + kHalf) & 0x1FFFFF; };
+  return c(p.x()) | (c(p.y()) << 21) | (c(p.z()) << 42);
+}
+
+Matrix3d Skew(const Vector3d& v) {
+  Matrix3d m;
+  m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
+  return m;
+}
+
+struct VoxelSum {
+  uint32_t count = 0;
+  Vector3d sum = Vector3d::Zero();
+  Matrix3d outer = Matrix3d::Zero();
+};
+
+struct Distribution {
+  Vector3d mean;
+  Matrix3d info;  // inverse covariance
+};
+
+}  // namespace
+
+struct LocalMapRefiner::Impl {
+  RefineOptions o;
+  std::unordered_map<uint64_t, VoxelSum> voxels;
+  // Mean and covariance per voxel with enough points, refreshed after inserts.
+  // Inverse covariances (information) are cached; inserts mark their voxels.
+  mutable std::unordered_map<uint64_t, Distribution> cache;
+  mutable std::vector<uint64_t> touched;
+
+  void Refresh() const {
+    std::sort(touched.begin(), touched.end());
+    touched.erase(std::unique(touched.begin(), touched.end()), touched.end());
+    const Matrix3d floor = Matrix3d::Identity() * o.covariance_floor_m * o.covariance_floor_m;
+    for (uint64_t k : touched) {
+      const VoxelSum& v = voxels.at(k);
+      if (v.count < uint32_t(o.min_points_per_voxel)) continue;
+      const Vector3d mean = v.sum / v.count;
+      const Matrix3d cov = v.outer / v.count - mean * mean.transpose() + floor;
+      cache[k] = Distribution{mean, cov.inverse()};
+    }
+    touched.clear();
+  }
+};
+
+LocalMapRefiner::LocalMapRefiner(const RefineOptions& options) : impl_(std::make_unique<Impl>()) {
+  impl_->o = options;
+}
+LocalMapRefiner::~LocalMapRefiner() = default;
+LocalMapRefiner::LocalMapRefiner(LocalMapRefiner&&) noexcept = default;
+LocalMapRefiner& LocalMapRefiner::operator=(LocalMapRefiner&&) noexcept = default;
+
+size_t LocalMapRefiner::voxel_count() const { return impl_->voxels.size(); }
+
+void LocalMapRefiner::Insert(const PointCloud& frame, const Eigen::Isometry3d& T) {
+  for (const Eigen::Vector3f& pf : frame.xyz_m) {
+    if (!pf.allFinite()) continue;
+    const Vector3d p = T * pf.cast<double>();
+    const uint64_t k = Key(p, impl_->o.map_voxel_m);
+    VoxelSum& v = impl_->voxels[k];
+    impl_->touched.push_back(k);
+    ++v.count;
+    v.sum += p;
+    v.outer += p * p.transpose();
+  }
+}
+
+RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
+                                     const Eigen::Isometry3d& guess) const {
+  const RefineOptions& o = impl_->o;
+  RefineResult result;
+  result.T_world_lidar = guess;
+  impl_->Refresh();
+  if (impl_->cache.empty()) {
+    result.accepted = true;
+    return result;
+  }
+  // Source: one point per source voxel (the first), with its voxel's covariance.
+  std::unordered_map<uint64_t, VoxelSum> src;
+  for (const Eigen::Vector3f& pf : frame.xyz_m) {
+    if (!pf.allFinite()) continue;
+    const Vector3d p = pf.cast<double>();
+    VoxelSum& v = src[Key(p, o.source_voxel_m)];
+    ++v.count;
+    v.sum += p;
+    v.outer += p * p.transpose();
+  }
+  std::vector<Vector3d> pts;
+  pts.reserve(src.size());
+  for (const auto& [k, v] : src) pts.push_back(v.sum / v.count);
+  if (pts.empty()) return result;
+
+  Eigen::Isometry3d T = guess;
+  const double max_r2 = o.max_residual_m * o.max_residual_m;
+  size_t inliers = 0;
+  double sq = 0;
+  for (int it = 0; it < o.max_iterations; ++it) {
+    Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
+    inliers = 0;
+    sq = 0;
+    for (const Vector3d& p : pts) {
+      const Vector3d q = T * p;
+      auto found = impl_->cache.find(Key(q, o.map_voxel_m));
+      if (found == impl_->cache.end()) continue;
+      const Vector3d r = q - found->second.mean;
+      if (r.squaredNorm() > max_r2) continue;
+      const Matrix3d& W = found->second.info;
+      Eigen::Matrix<double, 3, 6> J;
+      J.leftCols<3>() = -Skew(q - T.translation());  // rotation about the sensor
+      J.rightCols<3>() = Matrix3d::Identity();
+      H += J.transpose() * W * J;
+      b += J.transpose() * W * r;
+      ++inliers;
+      sq += r.squaredNorm();
+    }
+    if (inliers < 6) break;
+    const Eigen::Matrix<double, 6, 1> delta = H.ldlt().solve(-b);
+    if (!delta.allFinite()) break;
+    const Vector3d w = delta.head<3>();
+    Eigen::Isometry3d D = Eigen::Isometry3d::Identity();
+    if (w.norm() > 0) D.linear() = Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
+    D.translation() = delta.tail<3>();
+    // q' = R (q - c) + c + t for the sensor position c.
+    const Vector3d c = T.translation();
+    T = Eigen::Translation3d(c) * D * Eigen::Translation3d(-c) * T;
+    result.iterations = it + 1;
+    if (delta.norm() < o.convergence_m) break;
+  }
+  result.inlier_share = double(inliers) / pts.size();
+  result.rms_residual_m = inliers ? std::sqrt(sq / inliers) : 0.0;
+  const Eigen::Isometry3d correction = T * guess.inverse();
+  const double angle_deg = Eigen::AngleAxisd(correction.linear()).angle() * 180.0 / M_PI;
+  result.accepted = result.inlier_share >= o.min_inlier_share &&
+                    correction.translation().norm() <= o.max_correction_m &&
+                    angle_deg <= o.max_correction_deg && T.matrix().allFinite();
+  if (result.accepted) result.T_world_lidar = T;
+  return result;
+}
+
+}  // namespace hazmap

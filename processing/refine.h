@@ -1,0 +1,57 @@
+// Refinement of each frame's pose against the map built so far: a
+// distribution-to-distribution GICP (voxelised target as in VGICP) with a
+// rejection rule, run frame by frame as the map grows.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <memory>
+
+#include "processing/types.h"
+
+namespace hazmap {
+
+struct RefineOptions {
+  double map_voxel_m = 0.25;         // target voxels: mean and covariance of the points in each
+  double source_voxel_m = 0.08;      // the frame is downsampled to this before matching
+  int min_points_per_voxel = 6;      // target voxels with fewer points are not matched
+  int max_iterations = 20;           // Gauss-Newton iterations (bounded)
+  double max_residual_m = 0.3;       // correspondences farther than this are ignored
+  double covariance_floor_m = 0.01;  // added to every covariance's diagonal (sigma, m)
+  // Rejection: fewer matched source points than this share, or a correction
+  // larger than these from the initial guess, and the fit is rejected.
+  double min_inlier_share = 0.3;
+  double max_correction_m = 0.5;
+  double max_correction_deg = 5.0;
+  // Stop when an update moves less than this (m, and m-equivalent rad at 1 m).
+  double convergence_m = 1e-5;
+};
+
+struct RefineResult {
+  Eigen::Isometry3d T_world_lidar = Eigen::Isometry3d::Identity();
+  bool accepted = false;  // false: the guess is returned unchanged
+  int iterations = 0;
+  double inlier_share = 0;
+  double rms_residual_m = 0;
+};
+
+class LocalMapRefiner {
+ public:
+  explicit LocalMapRefiner(const RefineOptions& options);
+  ~LocalMapRefiner();
+  LocalMapRefiner(LocalMapRefiner&&) noexcept;
+  LocalMapRefiner& operator=(LocalMapRefiner&&) noexcept;
+
+  // Registers `frame` (sensor frame, deskewed) to the map, starting at `guess`.
+  // An empty map accepts the guess.
+  RefineResult Refine(const PointCloud& frame, const Eigen::Isometry3d& guess) const;
+  // Adds the frame at its (refined) pose to the map.
+  void Insert(const PointCloud& frame, const Eigen::Isometry3d& T_world_lidar);
+  size_t voxel_count() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace hazmap
