@@ -204,6 +204,10 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   }
   if (cancelled()) return Cancelled("processing cancelled before writing the map");
   PointCloud world = acc.Extract();
+  // Free the voxel hash and the registration map before the whole-cloud stages.
+  const uint64_t points_added = acc.points_added();
+  acc = VoxelAccumulator(options.accumulate);
+  refiner = LocalMapRefiner(options.refine_options);
   // Frames with no points at all (a gas-only flight) give an empty map; frames
   // whose points were all filtered out are an error the user must see.
   if (world.size() == 0 && points_read > 0)
@@ -256,15 +260,15 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
       {"stats", stats},
       {"options", json::parse(ProcessOptionsToJson(options))},
       {"frames", frames.size()},
-      {"points_in", acc.points_added()},
+      {"points_in", points_added},
       {"points", world.size()},
       {"files",
        {{"points", kPointsGrid},
         {"points_raw", options.keep_raw && options.denoise ? kRawPointsGrid : ""}}}};
   HAZMAP_RETURN_IF_ERROR(storage::WriteFileAtomic(map_dir / kMapManifest, manifest.dump(2) + "\n"));
   report("done", 1.0,
-         std::to_string(world.size()) + " points from " + std::to_string(acc.points_added()) +
-             " in " + std::to_string(frames.size()) + " frames");
+         std::to_string(world.size()) + " points from " + std::to_string(points_added) + " in " +
+             std::to_string(frames.size()) + " frames");
   return map;
 }
 
