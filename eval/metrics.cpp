@@ -1,5 +1,7 @@
 #include "eval/metrics.h"
 
+#include "processing/voxel_key.h"
+
 #include <tbb/parallel_for.h>
 
 #include <Eigen/Geometry>
@@ -9,15 +11,6 @@
 #include <unordered_map>
 
 namespace hazmap::eval {
-namespace {
-
-uint64_t CellKey(int64_t x, int64_t y, int64_t z) {
-  auto c = [](int64_t v) { return uint64_t(v + (1 << 20)) & 0x1FFFFF; };
-  return c(x) | (c(y) << 21) | (c(z) << 42);
-}
-
-}  // namespace
-
 SurfaceError SurfaceErrorOf(const sim::Scene& scene, const std::vector<Eigen::Vector3f>& points,
                             double cap_m, uint64_t max_points) {
   SurfaceError out;
@@ -47,7 +40,7 @@ double MedianNearestNeighbour(const std::vector<Eigen::Vector3f>& points, size_t
   std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
   auto c = [&](float v) { return int64_t(std::floor(v / cell)); };
   for (uint32_t i = 0; i < points.size(); ++i)
-    grid[CellKey(c(points[i].x()), c(points[i].y()), c(points[i].z()))].push_back(i);
+    grid[PackVoxelKey(c(points[i].x()), c(points[i].y()), c(points[i].z()))].push_back(i);
   const size_t n = (points.size() + stride - 1) / stride;
   std::vector<double> nn(n);
   const int rings = int(std::ceil(max_m / cell));
@@ -60,7 +53,7 @@ double MedianNearestNeighbour(const std::vector<Eigen::Vector3f>& points, size_t
         for (int64_t dy = -r; dy <= r; ++dy)
           for (int64_t dx = -r; dx <= r; ++dx) {
             if (std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) != r) continue;
-            auto it = grid.find(CellKey(c(p.x()) + dx, c(p.y()) + dy, c(p.z()) + dz));
+            auto it = grid.find(PackVoxelKey(c(p.x()) + dx, c(p.y()) + dy, c(p.z()) + dz));
             if (it == grid.end()) continue;
             for (uint32_t j : it->second)
               if (j != i) best = std::min(best, double((points[j] - p).squaredNorm()));
@@ -81,7 +74,7 @@ double Completeness(const std::vector<Eigen::Vector3f>& truth_samples,
   auto cell = [&](float v) { return int64_t(std::floor(v / radius_m)); };
   for (uint32_t i = 0; i < map_points.size(); ++i) {
     const Eigen::Vector3f& p = map_points[i];
-    grid[CellKey(cell(p.x()), cell(p.y()), cell(p.z()))].push_back(i);
+    grid[PackVoxelKey(cell(p.x()), cell(p.y()), cell(p.z()))].push_back(i);
   }
   const float r2 = float(radius_m * radius_m);
   std::vector<uint8_t> covered(truth_samples.size(), 0);
@@ -91,7 +84,7 @@ double Completeness(const std::vector<Eigen::Vector3f>& truth_samples,
     for (int64_t dx = -1; dx <= 1 && !covered[i]; ++dx)
       for (int64_t dy = -1; dy <= 1 && !covered[i]; ++dy)
         for (int64_t dz = -1; dz <= 1 && !covered[i]; ++dz) {
-          auto it = grid.find(CellKey(cx + dx, cy + dy, cz + dz));
+          auto it = grid.find(PackVoxelKey(cx + dx, cy + dy, cz + dz));
           if (it == grid.end()) continue;
           for (uint32_t j : it->second)
             if ((map_points[j] - q).squaredNorm() <= r2) {

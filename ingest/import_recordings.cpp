@@ -12,6 +12,7 @@
 #include "ingest/import_util.h"
 #include "ingest/importers.h"
 #include "ingest/pcd.h"
+#include "ingest/png.h"
 #include "ingest/session.h"
 #include "storage/files.h"
 
@@ -19,11 +20,10 @@ namespace hazmap::ingest {
 namespace {
 
 namespace fs = std::filesystem;
-using detail::Numbered;
 using detail::PrepareOut;
 using nlohmann::json;
 
-std::string FrameName(size_t i) { return Numbered("lidar", i, ".pcd"); }
+std::string FrameName(size_t i) { return NumberedPath("lidar", i, ".pcd"); }
 
 Result<std::vector<double>> ReadNumbers(const fs::path& path, size_t expected, int line_no,
                                         const std::string& line) {
@@ -207,14 +207,10 @@ Status ImportPcdFrames(const std::vector<fs::path>& files, const fs::path& out_d
       }
       width = int(colors->width);
       height = int(colors->height);
-      std::vector<uint8_t> png;
-      if (!cv::imencode(".png", cv::Mat(height, width, CV_8UC3, bgr.data()), png))
-        return Internal(name + ": PNG encoding of its colours failed");
       std::error_code ec;
       fs::create_directories(out_dir / "camera", ec);
-      HAZMAP_RETURN_IF_ERROR(storage::WriteFileAtomic(
-          out_dir / Numbered("camera", image_stamps.size(), ".png"),
-          std::string_view(reinterpret_cast<const char*>(png.data()), png.size())));
+      HAZMAP_RETURN_IF_ERROR(WritePng(out_dir / NumberedPath("camera", image_stamps.size(), ".png"),
+                                      width, height, PngPixels::kBgr8, bgr.data()));
       image_stamps.push_back(p.stamp_s);
     }
   }
@@ -306,7 +302,7 @@ Status ImportRgbdSequence(const fs::path& dir, const fs::path& out_dir, const Rg
     traj.push_back(p);
     image_stamps.push_back(*is);
     fs::copy_file(images[i],
-                  out_dir / Numbered("camera", i, images[i].extension().string().c_str()), ec);
+                  out_dir / NumberedPath("camera", i, images[i].extension().string().c_str()), ec);
     if (ec) return Internal("copy " + images[i].string() + ": " + ec.message());
     interrupter.progress(double(i + 1) / poses.size(), depths[i].filename().string());
   }

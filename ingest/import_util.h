@@ -1,9 +1,7 @@
 // Helpers shared by the importers (not a public header).
 #pragma once
 
-#include <cstdio>
 #include <filesystem>
-#include <string>
 
 #include "processing/status.h"
 
@@ -17,13 +15,6 @@ inline Status PrepareOut(const std::filesystem::path& out_dir) {
   std::filesystem::create_directories(out_dir / "lidar", ec);
   if (ec) return Internal("create " + out_dir.string() + ": " + ec.message());
   return Status::Ok();
-}
-
-// "dir/NNNNNN<suffix>"
-inline std::string Numbered(const char* dir, size_t i, const char* suffix) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%s/%06zu%s", dir, i, suffix);
-  return buf;
 }
 
 }  // namespace hazmap::ingest::detail

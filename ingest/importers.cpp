@@ -22,7 +22,7 @@ namespace fs = std::filesystem;
 
 using detail::PrepareOut;
 
-std::string FrameName(size_t i) { return detail::Numbered("lidar", i, ".pcd"); }
+std::string FrameName(size_t i) { return NumberedPath("lidar", i, ".pcd"); }
 
 }  // namespace
 

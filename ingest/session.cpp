@@ -308,6 +308,12 @@ std::string Iso8601Utc(double stamp_s) {
   return buf;
 }
 
+std::string NumberedPath(const char* dir, size_t index, const char* suffix) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%s/%06zu%s", dir, index, suffix);
+  return buf;
+}
+
 std::vector<double> RowMajor16(const Eigen::Isometry3d& T) {
   std::vector<double> m;
   for (int r = 0; r < 4; ++r)

@@ -67,6 +67,8 @@ Status WriteSessionJson(const std::filesystem::path& dir, const SessionManifest&
 // a transform as the 16 row-major numbers calibration.json holds.
 std::string Iso8601Utc(double stamp_s);
 std::vector<double> RowMajor16(const Eigen::Isometry3d& T);
+// "dir/NNNNNN<suffix>", the numbered file names of lidar/, camera/ and labels/.
+std::string NumberedPath(const char* dir, size_t index, const char* suffix);
 
 // Writes trajectory.txt in TUM format.
 Status WriteTumTrajectory(const std::filesystem::path& path,

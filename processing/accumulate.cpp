@@ -1,5 +1,7 @@
 #include "processing/accumulate.h"
 
+#include "processing/voxel_key.h"
+
 #include <algorithm>
 #include <cmath>
 #include <string>
@@ -7,9 +9,6 @@
 
 namespace hazmap {
 namespace {
-
-constexpr int64_t kKeyBits = 21;
-constexpr int64_t kKeyHalf = int64_t{1} << (kKeyBits - 1);
 
 struct VoxelSum {
   double x = 0, y = 0, z = 0;
@@ -61,16 +60,15 @@ Status VoxelAccumulator::Add(const PointCloud& frame, const Eigen::Isometry3d& T
     const double r2 = p_lidar.squaredNorm();
     if (r2 < min_r2 || r2 > max_r2) continue;
     const Eigen::Vector3d p = T_world_lidar * p_lidar;
-    uint64_t key = 0;
+    int64_t k[3];
     for (int a = 0; a < 3; ++a) {
-      const int64_t k = static_cast<int64_t>(std::floor(p[a] * inv));
-      if (k < -kKeyHalf || k >= kKeyHalf) {
+      k[a] = static_cast<int64_t>(std::floor(p[a] * inv));
+      if (!InVoxelKeyRange(k[a])) {
         return OutOfRange("point (" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ", " +
                           std::to_string(p.z()) + ") is outside the accumulator's key range");
       }
-      key |= static_cast<uint64_t>(k + kKeyHalf) << (kKeyBits * a);
     }
-    VoxelSum& v = s.voxels[key];
+    VoxelSum& v = s.voxels[PackVoxelKey(k[0], k[1], k[2])];
     v.x += p.x();
     v.y += p.y();
     v.z += p.z();

@@ -1,5 +1,7 @@
 #include "processing/denoise.h"
 
+#include "processing/voxel_key.h"
+
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
@@ -14,17 +16,6 @@ namespace {
 
 using Eigen::Vector3d;
 using Eigen::Vector3f;
-
-constexpr int64_t kHalf = 1 << 20;
-
-uint64_t Pack(int64_t x, int64_t y, int64_t z) {
-  return uint64_t(x + kHalf) | (uint64_t(y + kHalf) << 21) | (uint64_t(z + kHalf) << 42);
-}
-void Unpack(uint64_t k, int64_t* x, int64_t* y, int64_t* z) {
-  *x = int64_t(k & 0x1FFFFF) - kHalf;
-  *y = int64_t((k >> 21) & 0x1FFFFF) - kHalf;
-  *z = int64_t((k >> 42) & 0x1FFFFF) - kHalf;
-}
 
 // Points bucketed by a cubic cell, keys sorted (deterministic order).
 struct Buckets {
@@ -42,11 +33,11 @@ struct Buckets {
     std::sort(keys.begin(), keys.end());
   }
   uint64_t Key(const Vector3f& p) const {
-    return Pack(int64_t(std::floor(p.x() / cell_m)), int64_t(std::floor(p.y() / cell_m)),
-                int64_t(std::floor(p.z() / cell_m)));
+    return PackVoxelKey(int64_t(std::floor(p.x() / cell_m)), int64_t(std::floor(p.y() / cell_m)),
+                        int64_t(std::floor(p.z() / cell_m)));
   }
   const std::vector<uint32_t>* Find(int64_t x, int64_t y, int64_t z) const {
-    auto it = cells.find(Pack(x, y, z));
+    auto it = cells.find(PackVoxelKey(x, y, z));
     return it == cells.end() ? nullptr : &it->second;
   }
 };
@@ -54,7 +45,7 @@ struct Buckets {
 Status CheckKeyRange(const PointCloud& cloud, double cell) {
   for (const Vector3f& p : cloud.xyz_m) {
     if (!p.allFinite()) return InvalidArgument("a point is not finite");
-    if ((p.cast<double>().cwiseAbs().array() / cell >= double(kHalf - 2)).any())
+    if ((p.cast<double>().cwiseAbs().array() / cell >= double(kVoxelKeyHalf - 2)).any())
       return OutOfRange("a point lies outside the denoiser's key range");
   }
   return Status::Ok();
@@ -208,7 +199,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     DensityGrid grid(dim, o.inner_voxel_m);
     for (size_t r = range.begin(); r != range.end(); ++r) {
       int64_t kx, ky, kz;
-      Unpack(outer.keys[r], &kx, &ky, &kz);
+      UnpackVoxelKey(outer.keys[r], &kx, &ky, &kz);
       const Vector3d origin = Vector3d(double(kx), double(ky), double(kz)) * o.outer_voxel_m -
                               Vector3d::Constant(halo * o.inner_voxel_m);
       grid.Reset(origin);
@@ -296,7 +287,7 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
     std::vector<float> d2;
     for (size_t r = range.begin(); r != range.end(); ++r) {
       int64_t cx, cy, cz;
-      Unpack(grid.keys[r], &cx, &cy, &cz);
+      UnpackVoxelKey(grid.keys[r], &cx, &cy, &cz);
       near.clear();
       for (int64_t dz = -1; dz <= 1; ++dz)
         for (int64_t dy = -1; dy <= 1; ++dy)

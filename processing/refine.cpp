@@ -1,5 +1,7 @@
 #include "processing/refine.h"
 
+#include "processing/voxel_key.h"
+
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
@@ -11,13 +13,6 @@ namespace {
 
 using Eigen::Matrix3d;
 using Eigen::Vector3d;
-
-constexpr int64_t kHalf = 1 << 20;
-
-uint64_t Key(const Vector3d& p, double voxel) {
-  auto c = [&](double v) { return uint64_t(int64_t(std::floor(v / voxel)) + kHalf) & 0x1FFFFF; };
-  return c(p.x()) | (c(p.y()) << 21) | (c(p.z()) << 42);
-}
 
 Matrix3d Skew(const Vector3d& v) {
   Matrix3d m;
@@ -74,7 +69,7 @@ void LocalMapRefiner::Insert(const PointCloud& frame, const Eigen::Isometry3d& T
   for (const Eigen::Vector3f& pf : frame.xyz_m) {
     if (!pf.allFinite()) continue;
     const Vector3d p = T * pf.cast<double>();
-    const uint64_t k = Key(p, impl_->o.map_voxel_m);
+    const uint64_t k = VoxelKeyOf(p, impl_->o.map_voxel_m);
     VoxelSum& v = impl_->voxels[k];
     impl_->touched.push_back(k);
     ++v.count;
@@ -98,7 +93,7 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
   for (const Eigen::Vector3f& pf : frame.xyz_m) {
     if (!pf.allFinite()) continue;
     const Vector3d p = pf.cast<double>();
-    VoxelSum& v = src[Key(p, o.source_voxel_m)];
+    VoxelSum& v = src[VoxelKeyOf(p, o.source_voxel_m)];
     ++v.count;
     v.sum += p;
     v.outer += p * p.transpose();
@@ -119,7 +114,7 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
     sq = 0;
     for (const Vector3d& p : pts) {
       const Vector3d q = T * p;
-      auto found = impl_->cache.find(Key(q, o.map_voxel_m));
+      auto found = impl_->cache.find(VoxelKeyOf(q, o.map_voxel_m));
       if (found == impl_->cache.end()) continue;
       const Vector3d r = q - found->second.mean;
       if (r.squaredNorm() > max_r2) continue;

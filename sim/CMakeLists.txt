@@ -3,6 +3,5 @@ add_library(hazmap_sim STATIC scene.cpp ship.cpp walk.cpp sensors.cpp gas.cpp tr
 add_library(hazmap::sim ALIAS hazmap_sim)
 target_link_libraries(hazmap_sim
   PUBLIC hazmap::processing hazmap::ingest
-  PRIVATE hazmap::storage nlohmann_json::nlohmann_json TBB::tbb opencv_core opencv_imgcodecs)
-target_include_directories(hazmap_sim SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+  PRIVATE hazmap::storage nlohmann_json::nlohmann_json TBB::tbb)
 hazmap_target_warnings(hazmap_sim)

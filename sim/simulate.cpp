@@ -9,12 +9,13 @@
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <thread>
 #include <unordered_map>
 
 #include "ingest/pcd.h"
+#include "ingest/png.h"
 #include "ingest/session.h"
+#include "processing/voxel_key.h"
 #include "sim/gas.h"
 #include "sim/rng.h"
 #include "sim/truth.h"
@@ -26,20 +27,6 @@ namespace {
 namespace fs = std::filesystem;
 using Eigen::Vector3d;
 using nlohmann::json;
-
-std::string Numbered(const char* dir, size_t i, const char* suffix) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%s/%06zu%s", dir, i, suffix);
-  return buf;
-}
-
-Status WritePng(const fs::path& path, const cv::Mat& image) {
-  std::vector<uint8_t> bytes;
-  if (!cv::imencode(".png", image, bytes))
-    return Internal("PNG encoding failed for " + path.string());
-  return storage::WriteFileAtomic(
-      path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
-}
 
 // The SLAM estimate: the truth with a slowly growing drift and per-frame jitter.
 std::vector<StampedPose> DriftedTrajectory(const std::vector<StampedPose>& truth,
@@ -72,11 +59,6 @@ std::vector<StampedPose> DriftedTrajectory(const std::vector<StampedPose>& truth
     out.push_back({truth[k].stamp_s, D * truth[k].T_world_lidar * J});
   }
   return out;
-}
-
-uint64_t VoxelKey(const Eigen::Vector3f& p, double voxel) {
-  auto c = [&](float v) { return uint64_t(int64_t(std::floor(v / voxel)) + (1 << 20)) & 0x1FFFFF; };
-  return c(p.x()) | (c(p.y()) << 21) | (c(p.z()) << 42);
 }
 
 }  // namespace
@@ -163,8 +145,8 @@ Result<SimulateSummary> Simulate(const SimulateOptions& o, const fs::path& out,
     arena.execute([&] {
       tbb::parallel_for(b0, b1, [&](uint32_t k) {
         frames[k - b0] = ScanFrame(scene, walk, o.lidar, k, truth_traj[k].stamp_s, o.seed);
-        status[k - b0] =
-            ingest::WritePcdBinary(out / Numbered("lidar", k, ".pcd"), frames[k - b0].cloud);
+        status[k - b0] = ingest::WritePcdBinary(out / ingest::NumberedPath("lidar", k, ".pcd"),
+                                                frames[k - b0].cloud);
       });
     });
     for (uint32_t k = b0; k < b1; ++k) {
@@ -176,7 +158,7 @@ Result<SimulateSummary> Simulate(const SimulateOptions& o, const fs::path& out,
       for (uint32_t i : f.outlier) flags << k << ',' << i << ",outlier\n";
       for (uint32_t i : f.mixed) flags << k << ',' << i << ",mixed\n";
       for (const Eigen::Vector3f& p : f.surface_world_m)
-        observed.try_emplace(VoxelKey(p, o.observed_surface_voxel_m), p);
+        observed.try_emplace(VoxelKeyOf(p, o.observed_surface_voxel_m), p);
     }
     interrupter.progress((1.0 - image_share) * 0.95 * b1 / o.frames,
                          "frame " + std::to_string(b1) + "/" + std::to_string(o.frames));
@@ -220,17 +202,19 @@ Result<SimulateSummary> Simulate(const SimulateOptions& o, const fs::path& out,
           const Eigen::Isometry3d T = walk.PoseAt(stamps[j]) * cam.T_lidar_camera;
           CameraImage img = RenderImage(scene, cam, T, o.segmenter, j, o.seed);
           for (size_t px = 0; px < img.rgb.size(); px += 3) std::swap(img.rgb[px], img.rgb[px + 2]);
-          Status s = WritePng(out / Numbered("camera", j, ".png"),
-                              cv::Mat(cam.height, cam.width, CV_8UC3, img.rgb.data()));  // BGR
+          using ingest::PngPixels;
+          const int w = cam.width, h = cam.height;
+          Status s = ingest::WritePng(out / ingest::NumberedPath("camera", j, ".png"), w, h,
+                                      PngPixels::kBgr8, img.rgb.data());
           if (s.ok())
-            s = WritePng(out / Numbered("labels", j, ".png"),
-                         cv::Mat(cam.height, cam.width, CV_16UC1, img.mask.data()));
+            s = ingest::WritePng(out / ingest::NumberedPath("labels", j, ".png"), w, h,
+                                 PngPixels::kGray16, img.mask.data());
           if (s.ok())
-            s = WritePng(out / Numbered("labels", j, "_conf.png"),
-                         cv::Mat(cam.height, cam.width, CV_8UC1, img.confidence.data()));
+            s = ingest::WritePng(out / ingest::NumberedPath("labels", j, "_conf.png"), w, h,
+                                 PngPixels::kGray8, img.confidence.data());
           if (s.ok())
-            s = WritePng(out / Numbered("truth/labels", j, ".png"),
-                         cv::Mat(cam.height, cam.width, CV_16UC1, img.class_id.data()));
+            s = ingest::WritePng(out / ingest::NumberedPath("truth/labels", j, ".png"), w, h,
+                                 PngPixels::kGray16, img.class_id.data());
           status[j - j0] = s;
         });
       });

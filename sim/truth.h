@@ -27,7 +27,6 @@ struct Truth {
   uint64_t seed = 0;
   Scene scene;  // built
   LidarModel lidar;
-  CameraModel camera;
   std::vector<StampedPose> trajectory;  // true world <- lidar at every frame stamp
   std::vector<PointFlag> flags;
   // Noise-free points of the surfaces the lidar really saw, one per truth voxel.

@@ -4,9 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
-#include <fstream>
 #include <set>
-#include <sstream>
 
 #include "ingest/pcd.h"
 #include "ingest/session.h"
@@ -276,13 +274,6 @@ TEST(GasTest, PlumeStaysInsideItsCompartmentAndLeaksThroughOpenings) {
   }
 }
 
-std::string ReadAll(const std::filesystem::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
 TEST(SimulateTest, SameSeedGivesByteIdenticalSessionsWhateverTheThreadCount) {
   test::TempDir dir;
   Result<SimulateOptions> o = PresetOptions("tiny");
@@ -296,11 +287,15 @@ TEST(SimulateTest, SameSeedGivesByteIdenticalSessionsWhateverTheThreadCount) {
   o->seed = 22;
   ASSERT_TRUE(Simulate(*o, dir.path() / "c").ok());
   // session.json holds every session file's sha256.
-  EXPECT_EQ(ReadAll(dir.path() / "a/session.json"), ReadAll(dir.path() / "b/session.json"));
-  EXPECT_NE(ReadAll(dir.path() / "a/session.json"), ReadAll(dir.path() / "c/session.json"));
+  EXPECT_EQ(test::ReadFile(dir.path() / "a/session.json"),
+            test::ReadFile(dir.path() / "b/session.json"));
+  EXPECT_NE(test::ReadFile(dir.path() / "a/session.json"),
+            test::ReadFile(dir.path() / "c/session.json"));
   for (const char* f : {"scene.json", "trajectory.txt", "point_flags.csv", "observed_surface.pcd",
                         "gas.json", "labels/000001.png"})
-    EXPECT_EQ(ReadAll(dir.path() / "a/truth" / f), ReadAll(dir.path() / "b/truth" / f)) << f;
+    EXPECT_EQ(test::ReadFile(dir.path() / "a/truth" / f),
+              test::ReadFile(dir.path() / "b/truth" / f))
+        << f;
 
   // A valid format-v1 session; truth/ is beside it, not in it.
   Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(dir.path() / "a");

@@ -1,0 +1,33 @@
+// One 64-bit key per voxel: 21 bits per axis, cell indices in [-2^20, 2^20)
+// (+-21 km at 2 cm). Keys order by z, then y, then x.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+
+namespace hazmap {
+
+inline constexpr int64_t kVoxelKeyHalf = int64_t{1} << 20;
+
+inline bool InVoxelKeyRange(int64_t cell) { return cell >= -kVoxelKeyHalf && cell < kVoxelKeyHalf; }
+
+// Cells outside the range wrap; callers that may see them check InVoxelKeyRange.
+inline uint64_t PackVoxelKey(int64_t x, int64_t y, int64_t z) {
+  auto c = [](int64_t v) { return uint64_t(v + kVoxelKeyHalf) & 0x1FFFFF; };
+  return c(x) | (c(y) << 21) | (c(z) << 42);
+}
+
+inline void UnpackVoxelKey(uint64_t key, int64_t* x, int64_t* y, int64_t* z) {
+  *x = int64_t(key & 0x1FFFFF) - kVoxelKeyHalf;
+  *y = int64_t((key >> 21) & 0x1FFFFF) - kVoxelKeyHalf;
+  *z = int64_t((key >> 42) & 0x1FFFFF) - kVoxelKeyHalf;
+}
+
+// The key of the voxel of edge `voxel_m` that holds p (any 3-vector type).
+template <typename Vec>
+uint64_t VoxelKeyOf(const Vec& p, double voxel_m) {
+  auto c = [&](double v) { return int64_t(std::floor(v / voxel_m)); };
+  return PackVoxelKey(c(p.x()), c(p.y()), c(p.z()));
+}
+
+}  // namespace hazmap
