@@ -1,8 +1,9 @@
 # Algorithms on in-memory types. No RPC, no SQLite, no file formats.
-add_library(hazmap_processing STATIC status.cpp region.cpp accumulate.cpp deskew.cpp denoise.cpp refine.cpp)
+add_library(hazmap_processing STATIC status.cpp region.cpp accumulate.cpp deskew.cpp denoise.cpp refine.cpp
+  visibility.cpp)
 add_library(hazmap::processing ALIAS hazmap_processing)
 target_include_directories(hazmap_processing PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(hazmap_processing PUBLIC Eigen3::Eigen PRIVATE TBB::tbb)
+target_link_libraries(hazmap_processing PUBLIC Eigen3::Eigen PRIVATE TBB::tbb Qhull::qhull_r)
 hazmap_target_warnings(hazmap_processing)
 # The denoiser's separable convolutions are row loops the compiler vectorises at -O3.
 set_source_files_properties(denoise.cpp PROPERTIES COMPILE_OPTIONS "-O3")
