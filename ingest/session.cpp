@@ -135,6 +135,55 @@ Status ValidateCalibrationJson(const std::string& text, const std::string& name)
   return Status::Ok();
 }
 
+Result<LidarFov> ReadLidarFov(const fs::path& session_dir) {
+  const std::string name = "calibration.json";
+  Result<std::string> text = ReadText(session_dir / name, name);
+  if (!text.ok()) return text.status();
+  return ParseLidarFov(*text, name);
+}
+
+Result<std::vector<StampedPose>> ReadTumTrajectory(const fs::path& path) {
+  const std::string name = path.filename().string();
+  Result<std::string> text = ReadText(path, name);
+  if (!text.ok()) return text.status();
+  return ParseTumTrajectory(*text, name);
+}
+
+Result<LidarFov> ParseLidarFov(const std::string& text, const std::string& name) {
+  HAZMAP_RETURN_IF_ERROR(ValidateCalibrationJson(text, name));
+  const json j = json::parse(text);
+  const json& lidar = j["lidar"];
+  LidarFov fov;
+  auto number = [&](const json& obj, const char* key, double* out, const std::string& where) {
+    if (!obj.contains(key)) return Status::Ok();
+    if (!obj[key].is_number())
+      return InvalidArgument(name + ": " + where + key + " must be a number");
+    *out = obj[key].get<double>();
+    return Status::Ok();
+  };
+  if (lidar.contains("fov_deg")) {
+    const json& f = lidar["fov_deg"];
+    if (!f.is_object()) return InvalidArgument(name + ": lidar.fov_deg must be an object");
+    HAZMAP_RETURN_IF_ERROR(number(f, "vertical_min", &fov.elevation_min_deg, "lidar.fov_deg."));
+    HAZMAP_RETURN_IF_ERROR(number(f, "vertical_max", &fov.elevation_max_deg, "lidar.fov_deg."));
+    HAZMAP_RETURN_IF_ERROR(number(f, "horizontal", &fov.horizontal_deg, "lidar.fov_deg."));
+  }
+  if (lidar.contains("range_m")) {
+    const json& r = lidar["range_m"];
+    if (!r.is_object()) return InvalidArgument(name + ": lidar.range_m must be an object");
+    HAZMAP_RETURN_IF_ERROR(number(r, "min", &fov.min_range_m, "lidar.range_m."));
+    HAZMAP_RETURN_IF_ERROR(number(r, "max", &fov.max_range_m, "lidar.range_m."));
+  }
+  if (!(fov.elevation_min_deg < fov.elevation_max_deg) || fov.elevation_min_deg < -90 ||
+      fov.elevation_max_deg > 90 || !(fov.horizontal_deg > 0 && fov.horizontal_deg <= 360))
+    return InvalidArgument(name +
+                           ": lidar.fov_deg needs -90 <= vertical_min < vertical_max <= 90 "
+                           "and 0 < horizontal <= 360");
+  if (!(fov.min_range_m >= 0 && fov.max_range_m > fov.min_range_m))
+    return InvalidArgument(name + ": lidar.range_m needs 0 <= min < max");
+  return fov;
+}
+
 Result<std::vector<StampedPose>> ParseTumTrajectory(const std::string& text,
                                                     const std::string& name) {
   std::vector<StampedPose> out;
@@ -219,6 +268,7 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
     if (!present.count(path)) {
       return InvalidArgument("session.json lists '" + path + "' but the session has no such file");
     }
+    if (!options.verify_checksums) continue;
     std::string actual;
     if (auto known = options.known_sha256.find(path); known != options.known_sha256.end()) {
       actual = known->second;

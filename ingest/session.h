@@ -10,6 +10,7 @@
 
 #include "processing/status.h"
 #include "processing/types.h"
+#include "processing/visibility.h"
 
 namespace hazmap::ingest {
 
@@ -43,15 +44,24 @@ Status ValidateRelativePath(const std::string& path);
 
 Result<SessionManifest> ParseSessionJson(const std::string& text, const std::string& name);
 Status ValidateCalibrationJson(const std::string& text, const std::string& name);
+// The lidar's field of view and range limits from calibration.json ("lidar":
+// "fov_deg" {vertical_min, vertical_max, horizontal}, "range_m" {min, max});
+// missing entries keep LidarFov's defaults.
+Result<LidarFov> ParseLidarFov(const std::string& text, const std::string& name);
+Result<LidarFov> ReadLidarFov(const std::filesystem::path& session_dir);
 // TUM: "stamp x y z qx qy qz qw" per line; '#' comments. Stamps strictly
 // increasing, all values finite, quaternions of unit norm (1e-3).
 Result<std::vector<StampedPose>> ParseTumTrajectory(const std::string& text,
                                                     const std::string& name);
+Result<std::vector<StampedPose>> ReadTumTrajectory(const std::filesystem::path& path);
 
 struct ValidateOptions {
   // sha256 per relative path already verified by the caller (an upload); files
   // not in it are hashed here.
   std::map<std::string, std::string> known_sha256;
+  // Off for readers of a session already validated once (benchmarks, queries):
+  // everything but the checksums is still checked.
+  bool verify_checksums = true;
 };
 
 // Validates a whole session directory: required files, session.json's file

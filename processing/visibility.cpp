@@ -229,7 +229,7 @@ inline int VisibleVolume::BinOf(const Eigen::Vector3f& p) const {
 
 bool VisibleVolume::Contains(const Eigen::Vector3f& p) const {
   const float r2 = p.squaredNorm();
-  if (!(r2 >= min_range2_ && r2 <= max_range2_) || r2 == 0.f) return false;
+  if (!(r2 >= min_range2_ && r2 <= max_range2_) || r2 == 0.f || planes_.empty()) return false;
   const uint32_t tri = bin_triangle_[BinOf(p)];
   if (tri == kNoTriangle) return false;
   const Eigen::Vector4f& plane = planes_[tri];

@@ -44,6 +44,7 @@ struct VisibleVolumeOptions {
 // at any pose (the frame's own, or a camera time's) with T_world_sensor.
 class VisibleVolume {
  public:
+  VisibleVolume() = default;  // empty: contains nothing
   // `frame_sensor`: one deskewed frame in its sensor frame. Needs >= 4 points
   // in the field of view that are not all on one plane through the sensor.
   static Result<VisibleVolume> Build(const std::vector<Eigen::Vector3f>& frame_sensor,
@@ -61,7 +62,6 @@ class VisibleVolume {
   size_t frame_points_used() const { return points_used_; }
 
  private:
-  VisibleVolume() = default;
   int BinOf(const Eigen::Vector3f& p) const;
 
   // Per hull triangle: outward normal n and offset c; inside when n.p <= c.

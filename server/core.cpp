@@ -448,4 +448,19 @@ Result<PointsQuery> Core::PreparePointsQuery(const std::string& session_id, cons
   return q;
 }
 
+Result<VisibleQuery> Core::PrepareVisibleQuery(const std::string& session_id,
+                                               const pipeline::PoseSelector& pose,
+                                               double max_range_m) {
+  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
+  if (!session.ok()) return session.status();
+  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMap(*session);
+  if (!grid.ok()) return grid.status();
+  Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(session_id);
+  if (!frames.ok()) return frames.status();
+  Result<pipeline::PoseVolume> volume = pipeline::LoadPoseVolume(
+      dir_.session_raw(session_id), *frames, dir_.session_map(session_id), pose, max_range_m);
+  if (!volume.ok()) return volume.status();
+  return VisibleQuery{*grid, std::move(volume).value()};
+}
+
 }  // namespace hazmap::server

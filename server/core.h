@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "pipeline/process_session.h"
+#include "pipeline/visible_points.h"
 #include "processing/region.h"
 #include "server/job_queue.h"
 #include "storage/catalog.h"
@@ -57,6 +58,11 @@ struct PointsQuery {
   bool truncated = false;
 };
 
+struct VisibleQuery {
+  std::shared_ptr<const storage::PointGrid> grid;
+  pipeline::PoseVolume pose;
+};
+
 class Core {
  public:
   // Opens the catalog, recovers from an interrupted run (see RecoverAfterCrash)
@@ -80,6 +86,9 @@ class Core {
   // Validates and counts; RESOURCE_EXHAUSTED past the server's limit.
   Result<PointsQuery> PreparePointsQuery(const std::string& session_id, const Region& region,
                                          uint64_t client_max_points);
+  // Loads the pose's frame and builds its visible volume over the session's map.
+  Result<VisibleQuery> PrepareVisibleQuery(const std::string& session_id,
+                                           const pipeline::PoseSelector& pose, double max_range_m);
 
  private:
   explicit Core(const CoreOptions& options);

@@ -1,12 +1,15 @@
 #include "server/services.h"
 
+#include <algorithm>
 #include <chrono>
 #include <condition_variable>
+#include <functional>
 #include <mutex>
 
 #include "hazmap/v1/job.grpc.pb.h"
 #include "hazmap/v1/map.grpc.pb.h"
 #include "hazmap/v1/session.grpc.pb.h"
+#include "ingest/session.h"
 #include "server/grpc_status.h"
 #include "server/log.h"
 
@@ -426,19 +429,12 @@ class JobServiceImpl final : public pb::JobService::CallbackService {
 
 // --- MapService -------------------------------------------------------------
 
-// Streams chunks from a pool thread; one write in flight at a time.
-class PointsReactor : public grpc::ServerWriteReactor<pb::PointChunk> {
+// A server-streaming call whose messages are produced on a pool thread, one
+// write in flight at a time: the producer waits for the network, so memory
+// does not grow with the answer.
+template <typename Message>
+class StreamReactor : public grpc::ServerWriteReactor<Message> {
  public:
-  PointsReactor(Core& core, WorkPool& pool, const pb::PointsInRegionRequest* req,
-                const Status& auth, const ServiceOptions& options)
-      : core_(core), req_(req), options_(options) {
-    if (!auth.ok()) {
-      End(auth);
-      return;
-    }
-    pool.Submit([this] { Produce(); });
-  }
-
   void OnWriteDone(bool ok) override {
     std::lock_guard lock(mu_);
     writing_ = false;
@@ -452,72 +448,191 @@ class PointsReactor : public grpc::ServerWriteReactor<pb::PointChunk> {
   }
   void OnDone() override { delete this; }
 
+ protected:
+  // Waits for the previous write, then sends the message `fill` writes; false
+  // when the client cancelled or the deadline passed.
+  bool Send(const std::function<void(Message&)>& fill) {
+    std::unique_lock lock(mu_);
+    cv_.wait(lock, [&] { return !writing_ || cancelled_; });
+    if (cancelled_) return false;
+    message_.Clear();
+    fill(message_);
+    writing_ = true;
+    lock.unlock();
+    this->StartWrite(&message_);
+    return true;
+  }
+  bool cancelled() {
+    std::lock_guard lock(mu_);
+    return cancelled_;
+  }
+  // Waits for the last write and finishes with `s`, or CANCELLED when the
+  // client went away; logs the call.
+  void End(std::string_view method, Status s, const std::string& session, uint64_t points,
+           Clock::time_point start) {
+    {
+      std::unique_lock lock(mu_);
+      cv_.wait(lock, [&] { return !writing_ || cancelled_; });
+      if (s.ok() && cancelled_) s = Cancelled("client cancelled or deadline passed");
+    }
+    const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+    Log(s.ok() ? LogLevel::kInfo : LogLevel::kWarn, "rpc",
+        {{"method", std::string(method)},
+         {"session", session},
+         {"points", std::to_string(points)},
+         {"ms", std::to_string(ms)},
+         {"code", StatusCodeName(s.code())},
+         {"error", s.message()}});
+    this->Finish(ToGrpcStatus(s));
+  }
+
  private:
+  std::mutex mu_;
+  std::condition_variable cv_;
+  Message message_;
+  bool writing_ = false;
+  bool cancelled_ = false;
+};
+
+void AddPoints(const PointCloud& c, pb::PointChunk* out) {
+  auto* xyz = out->mutable_xyz_m();
+  xyz->Reserve(static_cast<int>(3 * c.size()));
+  for (const auto& p : c.xyz_m) xyz->Add(p.x()), xyz->Add(p.y()), xyz->Add(p.z());
+  out->mutable_intensity()->Add(c.intensity.begin(), c.intensity.end());
+}
+
+class PointsReactor : public StreamReactor<pb::PointChunk> {
+ public:
+  PointsReactor(Core& core, WorkPool& pool, const pb::PointsInRegionRequest* req,
+                const Status& auth, const ServiceOptions& options)
+      : core_(core), req_(req), options_(options) {
+    if (!auth.ok()) {
+      Finish(auth);
+      return;
+    }
+    pool.Submit([this] { Produce(); });
+  }
+
+ private:
+  void Finish(const Status& s, uint64_t points = 0) {
+    End("PointsInRegion", s, req_->session_id(), points, start_);
+  }
+
   void Produce() {
     Result<Region> region = RegionFromProto(req_->region());
-    if (!region.ok()) return End(region.status());
+    if (!region.ok()) return Finish(region.status());
     Result<PointsQuery> q =
         core_.PreparePointsQuery(req_->session_id(), *region, req_->max_points());
-    if (!q.ok()) return End(q.status());
+    if (!q.ok()) return Finish(q.status());
     uint32_t chunk = req_->chunk_points() ? req_->chunk_points() : options_.default_chunk_points;
     chunk = std::min(chunk, options_.max_chunk_points);
     const std::vector<std::string> attributes = q->grid->attributes();
     uint64_t sent = 0;
     bool first = true;
     auto send = [&](const PointCloud& c) -> bool {
-      std::unique_lock lock(mu_);
-      cv_.wait(lock, [&] { return !writing_ || cancelled_; });
-      if (cancelled_) return false;
-      message_.Clear();
-      if (first) {
-        for (const auto& a : attributes) message_.add_attributes(a);
-        message_.set_total_points(q->total_points);
-        first = false;
-      }
-      auto* xyz = message_.mutable_xyz_m();
-      xyz->Reserve(static_cast<int>(3 * c.size()));
-      for (const auto& p : c.xyz_m) xyz->Add(p.x()), xyz->Add(p.y()), xyz->Add(p.z());
-      for (float v : c.intensity) message_.add_intensity(v);
-      sent += c.size();
-      if (sent >= q->send_points) {
-        message_.set_last(true);
-        message_.set_truncated(q->truncated);
-      }
-      writing_ = true;
-      lock.unlock();
-      StartWrite(&message_);
-      return true;
+      return Send([&](pb::PointChunk& m) {
+        if (first) {
+          for (const auto& a : attributes) m.add_attributes(a);
+          m.set_total_points(q->total_points);
+          first = false;
+        }
+        AddPoints(c, &m);
+        sent += c.size();
+        if (sent >= q->send_points) {
+          m.set_last(true);
+          m.set_truncated(q->truncated);
+        }
+      });
     };
     if (q->send_points == 0) {
       send(PointCloud{});
     } else {
       q->grid->VisitRegion(*region, chunk, q->send_points, send);
     }
-    std::unique_lock lock(mu_);
-    cv_.wait(lock, [&] { return !writing_ || cancelled_; });
-    const bool cancelled = cancelled_;
-    lock.unlock();
-    End(cancelled ? Cancelled("client cancelled or deadline passed") : Status::Ok(), sent);
-  }
-
-  void End(const Status& s, uint64_t points = 0) {
-    Log(s.ok() ? LogLevel::kInfo : LogLevel::kWarn, "rpc",
-        {{"method", "PointsInRegion"},
-         {"session", req_->session_id()},
-         {"points", std::to_string(points)},
-         {"code", StatusCodeName(s.code())},
-         {"error", s.message()}});
-    Finish(ToGrpcStatus(s));
+    Finish(Status::Ok(), sent);
   }
 
   Core& core_;
   const pb::PointsInRegionRequest* req_;
   ServiceOptions options_;
-  std::mutex mu_;
-  std::condition_variable cv_;
-  pb::PointChunk message_;
-  bool writing_ = false;
-  bool cancelled_ = false;
+  Clock::time_point start_ = Clock::now();
+};
+
+class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
+ public:
+  VisibleReactor(Core& core, WorkPool& pool, const pb::VisiblePointsRequest* req,
+                 const Status& auth, const ServiceOptions& options)
+      : core_(core), req_(req), options_(options) {
+    if (!auth.ok()) {
+      Finish(auth);
+      return;
+    }
+    pool.Submit([this] { Produce(); });
+  }
+
+ private:
+  void Finish(const Status& s, uint64_t points = 0) {
+    End("VisiblePoints", s, req_->session_id(), points, start_);
+  }
+
+  void Produce() {
+    pipeline::PoseSelector selector;
+    if (req_->pose_case() == pb::VisiblePointsRequest::kFrameIndex) {
+      selector.frame_index = req_->frame_index();
+    } else if (req_->pose_case() == pb::VisiblePointsRequest::kStampS) {
+      selector.stamp_s = req_->stamp_s();
+    } else {
+      return Finish(InvalidArgument("VisiblePoints needs frame_index or stamp_s"));
+    }
+    Result<VisibleQuery> q =
+        core_.PrepareVisibleQuery(req_->session_id(), selector, req_->max_range_m());
+    if (!q.ok()) return Finish(q.status());
+    const std::vector<std::string> available = q->grid->attributes();
+    bool with_intensity = req_->attributes().empty();
+    for (const std::string& a : req_->attributes()) {
+      if (std::find(available.begin(), available.end(), a) == available.end()) {
+        std::string names;
+        for (const auto& n : available) names += (names.empty() ? "" : ", ") + n;
+        return Finish(InvalidArgument("attribute '" + a + "' is not in this map (it has: " +
+                                      (names.empty() ? "none" : names) + ")"));
+      }
+      if (a == "intensity") with_intensity = true;
+    }
+    const pipeline::PoseVolume& pose = q->pose;
+    const bool sent_header = Send([&](pb::VisiblePointsChunk& m) {
+      m.set_frame_index(pose.frame_index);
+      m.set_frame_stamp_s(pose.frame_stamp_s);
+      m.set_stamp_s(pose.stamp_s);
+      for (double v : ingest::RowMajor16(pose.T_world_lidar)) m.add_t_world_lidar(v);
+      m.set_refined_trajectory(pose.refined_trajectory);
+      if (with_intensity && !available.empty())
+        for (const auto& a : available) m.mutable_points()->add_attributes(a);
+    });
+    if (!sent_header) return Finish(Status::Ok());
+    uint32_t chunk = req_->chunk_points() ? req_->chunk_points() : options_.default_chunk_points;
+    chunk = std::min(chunk, options_.max_chunk_points);
+    Interrupter interrupter;
+    interrupter.is_cancelled = [this] { return cancelled(); };
+    Result<pipeline::VisibleCounts> counts =
+        pipeline::VisitVisiblePoints(*q->grid, pose, chunk, interrupter, [&](const PointCloud& c) {
+          return Send([&](pb::VisiblePointsChunk& m) {
+            AddPoints(c, m.mutable_points());
+            if (!with_intensity) m.mutable_points()->clear_intensity();
+          });
+        });
+    if (!counts.ok()) return Finish(counts.status());
+    Send([&](pb::VisiblePointsChunk& m) {
+      m.mutable_points()->set_last(true);
+      m.mutable_points()->set_total_points(counts->visible);
+      m.set_tested_points(counts->tested);
+    });
+    Finish(Status::Ok(), counts->visible);
+  }
+
+  Core& core_;
+  const pb::VisiblePointsRequest* req_;
+  ServiceOptions options_;
+  Clock::time_point start_ = Clock::now();
 };
 
 class MapServiceImpl final : public pb::MapService::CallbackService {
@@ -529,6 +644,12 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
       grpc::CallbackServerContext* ctx, const pb::PointsInRegionRequest* req) override {
     return new PointsReactor(core_, pool_, req, Authorize(ctx, tokens_, Role::kReader).status(),
                              options_);
+  }
+
+  grpc::ServerWriteReactor<pb::VisiblePointsChunk>* VisiblePoints(
+      grpc::CallbackServerContext* ctx, const pb::VisiblePointsRequest* req) override {
+    return new VisibleReactor(core_, pool_, req, Authorize(ctx, tokens_, Role::kReader).status(),
+                              options_);
   }
 
  private:

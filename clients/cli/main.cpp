@@ -3,6 +3,7 @@
 #include <google/protobuf/util/json_util.h>
 
 #include <CLI/CLI.hpp>
+#include <chrono>
 #include <cstdlib>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -134,6 +135,20 @@ int main(int argc, char** argv) {
   q_points->add_option("--max-points", max_points,
                        "cut the reply after N points (0 = server limit)");
 
+  int64_t pose_index = -1;
+  double pose_stamp = -1, max_range = 0, timeout_s = 60;
+  auto* q_visible = query->add_subcommand(
+      "visible", "the map points a pose saw (its lidar frame's visible volume)");
+  q_visible->add_option("--session", session_id)->required();
+  auto* pose_opt = q_visible->add_option("--pose", pose_index, "lidar frame index");
+  auto* stamp_opt =
+      q_visible->add_option("--stamp", pose_stamp, "any time, s (e.g. a camera image's)");
+  pose_opt->excludes(stamp_opt);
+  q_visible->add_option("--max-range", max_range, "m (0 = the lidar's range)");
+  q_visible->add_option("--timeout", timeout_s, "s: the server stops the work after this")
+      ->capture_default_str();
+  q_visible->add_option("--out", out_path, "output .ply")->required();
+
   const std::shared_ptr<OfflineCommands> offline = AddOfflineCommands(app, &copt);
 
   CLI11_PARSE(app, argc, argv);
@@ -254,6 +269,46 @@ int main(int argc, char** argv) {
                         : "")
                 << "\n";
     }
+    return 0;
+  }
+  if (*q_visible) {
+    if (pose_opt->count() == 0 && stamp_opt->count() == 0)
+      return Fail(InvalidArgument("query visible: give --pose FRAME or --stamp SECONDS"));
+    pb::VisiblePointsRequest req;
+    req.set_session_id(session_id);
+    if (pose_opt->count())
+      req.set_frame_index(static_cast<uint32_t>(pose_index));
+    else
+      req.set_stamp_s(pose_stamp);
+    req.set_max_range_m(max_range);
+    client::PlyPoints points;
+    pb::VisiblePointsChunk header;
+    uint64_t tested = 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    Status s = c.VisiblePoints(req, timeout_s, [&](const pb::VisiblePointsChunk& chunk) {
+      if (chunk.t_world_lidar_size() == 16) header = chunk;
+      if (chunk.points().last()) tested = chunk.tested_points();
+      points.xyz.insert(points.xyz.end(), chunk.points().xyz_m().begin(),
+                        chunk.points().xyz_m().end());
+      points.intensity.insert(points.intensity.end(), chunk.points().intensity().begin(),
+                              chunk.points().intensity().end());
+    });
+    if (!s.ok()) return Fail(s);
+    const double secs =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    if (Status w = client::WritePly(out_path, points); !w.ok()) return Fail(w);
+    std::vector<double> T(header.t_world_lidar().begin(), header.t_world_lidar().end());
+    Say({{"points", points.size()},
+         {"tested_points", tested},
+         {"frame_index", header.frame_index()},
+         {"frame_stamp_s", header.frame_stamp_s()},
+         {"stamp_s", header.stamp_s()},
+         {"T_world_lidar", T},
+         {"refined_trajectory", header.refined_trajectory()},
+         {"seconds", secs},
+         {"out", out_path}},
+        "wrote " + std::to_string(points.size()) + " visible points (of " + std::to_string(tested) +
+            " tested) from frame " + std::to_string(header.frame_index()) + " to " + out_path);
     return 0;
   }
   return 0;

@@ -1,6 +1,7 @@
 #include "clients/lib/client.h"
 
 #include <algorithm>
+#include <chrono>
 #include <fstream>
 
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -232,6 +233,19 @@ Status Client::PointsInRegion(const pb::PointsInRegionRequest& request,
   Prepare(ctx);
   auto reader = maps_->PointsInRegion(&ctx, request);
   pb::PointChunk chunk;
+  while (reader->Read(&chunk)) on_chunk(chunk);
+  return FromGrpc(reader->Finish());
+}
+
+Status Client::VisiblePoints(const pb::VisiblePointsRequest& request, double timeout_s,
+                             const std::function<void(const pb::VisiblePointsChunk&)>& on_chunk) {
+  grpc::ClientContext ctx;
+  Prepare(ctx);
+  if (timeout_s > 0)
+    ctx.set_deadline(std::chrono::system_clock::now() +
+                     std::chrono::microseconds(static_cast<int64_t>(timeout_s * 1e6)));
+  auto reader = maps_->VisiblePoints(&ctx, request);
+  pb::VisiblePointsChunk chunk;
   while (reader->Read(&chunk)) on_chunk(chunk);
   return FromGrpc(reader->Finish());
 }

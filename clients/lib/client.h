@@ -66,6 +66,9 @@ class Client {
   // Streams the points; `on_chunk` sees every chunk in order.
   Status PointsInRegion(const hazmap::v1::PointsInRegionRequest& request,
                         const std::function<void(const hazmap::v1::PointChunk&)>& on_chunk);
+  // Streams a pose's visible points; `timeout_s` > 0 sets the call's deadline.
+  Status VisiblePoints(const hazmap::v1::VisiblePointsRequest& request, double timeout_s,
+                       const std::function<void(const hazmap::v1::VisiblePointsChunk&)>& on_chunk);
 
   std::shared_ptr<grpc::Channel> channel() const { return channel_; }
 

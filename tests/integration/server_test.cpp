@@ -12,6 +12,8 @@
 #include "ingest/pcd.h"
 #include "ingest/session.h"
 #include "ingest/sha256.h"
+#include "pipeline/process_session.h"
+#include "pipeline/visible_points.h"
 #include "tests/support/test_support.h"
 
 namespace hazmap {
@@ -277,6 +279,141 @@ TEST_F(ServerTest, EvalOfAStoredSessionMatchesTheOfflineMap) {
   EXPECT_NEAR(a["completeness"].get<double>(), b["completeness"].get<double>(), 1e-12);
   EXPECT_EQ(a["trajectory"]["ate_input_m"], b["trajectory"]["ate_input_m"]);
   EXPECT_TRUE(b["raw"]["surface_rms_m"].is_null()) << "not served: the points before denoising";
+}
+
+// VisiblePoints through gRPC gives exactly what the pipeline computes offline
+// for the same session and map, streamed in bounded chunks, with clear errors.
+TEST_F(ServerTest, VisiblePointsStreamsWhatThePoseSaw) {
+  const fs::path sim = tmp_.path() / "sim", map = tmp_.path() / "map";
+  std::string out;
+  const std::string cli = HAZMAP_CLI_PATH;
+  ASSERT_EQ(
+      test::RunCommand(
+          cli + " --json simulate --preset tiny --frames 30 --seed 6 --out " + sim.string(), &out),
+      0)
+      << out;
+  ASSERT_EQ(
+      test::RunCommand(cli + " --json process " + sim.string() + " --out " + map.string(), &out), 0)
+      << out;
+  auto c = MakeClient();
+  const std::string id = UploadAndProcess(c, sim);
+
+  // Offline: the same frame, trajectory and map.
+  Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(sim);
+  ASSERT_TRUE(info.ok()) << info.status().ToString();
+  std::vector<storage::FrameRecord> frames;
+  for (size_t i = 0; i < info->frame_paths.size(); ++i)
+    frames.push_back({uint32_t(i), info->frame_paths[i], info->trajectory[i]});
+  Result<pipeline::PoseVolume> pose =
+      pipeline::LoadPoseVolume(sim, frames, map, pipeline::PoseSelector{12, std::nullopt}, 0.0);
+  ASSERT_TRUE(pose.ok()) << pose.status().ToString();
+  EXPECT_TRUE(pose->refined_trajectory);
+  auto grid = storage::PointGrid::Open(map / pipeline::kPointsGrid);
+  ASSERT_TRUE(grid.ok());
+  Result<pipeline::VisibleCounts> offline =
+      pipeline::VisitVisiblePoints(**grid, *pose, 4096, {}, [](const PointCloud&) { return true; });
+  ASSERT_TRUE(offline.ok());
+  ASSERT_GT(offline->visible, 1000u);
+  ASSERT_LT(offline->visible, (*grid)->point_count()) << "the pose cannot see everything";
+
+  struct Reply {
+    Status status;
+    pb::VisiblePointsChunk header;
+    std::vector<Eigen::Vector3f> points;
+    size_t largest_chunk = 0, intensities = 0;
+    uint64_t tested = 0, total = 0;
+  };
+  auto ask = [&](const pb::VisiblePointsRequest& req, double timeout_s = 60) {
+    Reply r;
+    r.status = c.VisiblePoints(req, timeout_s, [&](const pb::VisiblePointsChunk& m) {
+      if (m.t_world_lidar_size() == 16) r.header = m;
+      const auto& xyz = m.points().xyz_m();
+      for (int i = 0; i + 2 < xyz.size(); i += 3)
+        r.points.emplace_back(xyz[i], xyz[i + 1], xyz[i + 2]);
+      r.largest_chunk = std::max<size_t>(r.largest_chunk, xyz.size() / 3);
+      r.intensities += m.points().intensity_size();
+      if (m.points().last()) r.tested = m.tested_points(), r.total = m.points().total_points();
+    });
+    return r;
+  };
+  pb::VisiblePointsRequest req;
+  req.set_session_id(id);
+  req.set_frame_index(12);
+  req.set_chunk_points(5000);
+  const Reply r = ask(req);
+  ASSERT_TRUE(r.status.ok()) << r.status.ToString();
+  EXPECT_EQ(r.header.frame_index(), 12u);
+  EXPECT_TRUE(r.header.refined_trajectory());
+  EXPECT_EQ(r.points.size(), offline->visible);
+  EXPECT_EQ(r.total, offline->visible);
+  EXPECT_EQ(r.tested, offline->tested);
+  EXPECT_LE(r.largest_chunk, 5000u);
+  EXPECT_EQ(r.intensities, r.points.size()) << "all attributes by default";
+  std::vector<uint8_t> inside(r.points.size());
+  EXPECT_EQ(
+      pose->volume.Classify(r.points.data(), r.points.size(), pose->T_world_lidar, inside.data()),
+      r.points.size());
+
+  // A camera time between frames: the nearest frame's volume at that time's pose.
+  pb::VisiblePointsRequest at = req;
+  at.set_stamp_s(frames[12].pose.stamp_s + 0.04);
+  const Reply rs = ask(at);
+  ASSERT_TRUE(rs.status.ok()) << rs.status.ToString();
+  EXPECT_EQ(rs.header.frame_index(), 12u);
+  EXPECT_DOUBLE_EQ(rs.header.stamp_s(), frames[12].pose.stamp_s + 0.04);
+  const Eigen::Vector3d moved(rs.header.t_world_lidar(3) - r.header.t_world_lidar(3),
+                              rs.header.t_world_lidar(7) - r.header.t_world_lidar(7),
+                              rs.header.t_world_lidar(11) - r.header.t_world_lidar(11));
+  EXPECT_GT(moved.norm(), 1e-4);
+  EXPECT_LT(moved.norm(), 0.05) << "40 ms of walking";
+  EXPECT_GT(rs.points.size(), offline->visible / 2);
+
+  // A shorter reach keeps only points within it; intensity asked for by name comes along.
+  pb::VisiblePointsRequest near = req;
+  near.set_max_range_m(2.0);
+  near.add_attributes("intensity");
+  const Reply rn = ask(near);
+  ASSERT_TRUE(rn.status.ok());
+  EXPECT_LT(rn.points.size(), r.points.size());
+  EXPECT_GT(rn.points.size(), 0u);
+  const Eigen::Vector3f eye = pose->T_world_lidar.translation().cast<float>();
+  for (const auto& p : rn.points) ASSERT_LE((p - eye).norm(), 2.0f + 1e-3f);
+  EXPECT_EQ(rn.intensities, rn.points.size());
+
+  // Errors name what is wrong.
+  pb::VisiblePointsRequest bad = req;
+  bad.add_attributes("colour");
+  Reply e = ask(bad);
+  EXPECT_EQ(e.status.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(e.status.message().find("'colour'"), std::string::npos) << e.status.message();
+  bad = req;
+  bad.set_frame_index(30);
+  e = ask(bad);
+  EXPECT_EQ(e.status.code(), StatusCode::kOutOfRange);
+  EXPECT_NE(e.status.message().find("0..29"), std::string::npos) << e.status.message();
+  bad = req;
+  bad.clear_frame_index();
+  EXPECT_EQ(ask(bad).status.code(), StatusCode::kInvalidArgument);
+  bad = req;
+  bad.set_session_id("nope");
+  EXPECT_EQ(ask(bad).status.code(), StatusCode::kNotFound);
+  // A deadline that passes stops the call; the server serves the next one.
+  EXPECT_EQ(ask(req, 1e-6).status.code(), StatusCode::kDeadlineExceeded);
+  EXPECT_EQ(ask(req).points.size(), offline->visible);
+
+  // The CLI writes the answer as a PLY.
+  const fs::path ply = tmp_.path() / "visible.ply";
+  ASSERT_EQ(test::RunCommand(cli + " --server " + server_->address() +
+                                 " --json query visible --session " + id + " --pose 12 --out " +
+                                 ply.string(),
+                             &out),
+            0)
+      << out;
+  const auto reply = nlohmann::json::parse(out);
+  EXPECT_EQ(reply["points"].get<uint64_t>(), offline->visible);
+  EXPECT_EQ(reply["frame_index"].get<int>(), 12);
+  EXPECT_NE(test::ReadFile(ply).find("element vertex " + std::to_string(offline->visible) + "\n"),
+            std::string::npos);
 }
 
 // Sends one raw chunk stream and returns the status.

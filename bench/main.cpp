@@ -1,0 +1,98 @@
+// hazmap-bench: benchmark figures, ours and the reference libraries' side by
+// side in the same run. Prints a summary, or everything with --json.
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <iostream>
+#include <thread>
+
+#include "bench/visibility_bench.h"
+
+namespace {
+
+void PrintMachine(nlohmann::json& out) {
+  out["machine"] = {{"hardware_threads", std::thread::hardware_concurrency()}};
+}
+
+void PrintVisibility(const nlohmann::json& r) {
+  if (r.contains("accuracy")) {
+    const auto& a = r["accuracy"];
+    std::printf("accuracy on %zu poses (median, %g m cube around each pose)\n", a["poses"].size(),
+                a["box_m"].get<double>());
+    std::printf("  %-24s %10s %10s\n", "method", "precision", "recall");
+    for (const auto& [name, m] : a["median"].items())
+      std::printf("  %-24s %10.3f %10.3f\n", name.c_str(), m["precision"].get<double>(),
+                  m["recall"].get<double>());
+  }
+  if (r.contains("speed")) {
+    const auto& s = r["speed"];
+    const auto& o = s["ours"];
+    std::printf("speed on %llu points around frame %d\n",
+                static_cast<unsigned long long>(s["points_in"].get<uint64_t>()),
+                s["frame"].get<int>());
+    std::printf("  %-24s %10s %12s %14s\n", "method", "kept", "seconds", "points/s");
+    std::printf("  %-24s %10llu %12.4f %14.3e\n", "ours, test, one core",
+                static_cast<unsigned long long>(o["kept"].get<uint64_t>()),
+                o["test_one_core_s"].get<double>(), o["test_one_core_points_per_s"].get<double>());
+    std::printf("  %-24s %10s %12.4f %14.3e\n", "ours, build+test, 1 core", "",
+                o["build_s"].get<double>() + o["test_one_core_s"].get<double>(),
+                o["build_and_test_one_core_points_per_s"].get<double>());
+    std::printf("  %-24s %10s %12.4f %14.3e\n", "ours, test, all threads", "",
+                o["test_all_threads_s"].get<double>(),
+                o["test_all_threads_points_per_s"].get<double>());
+    for (const char* name : {"hpr_seed_radius", "hpr_recommended_radius"}) {
+      if (!s.contains(name)) continue;
+      const auto& h = s[name];
+      std::printf("  %-24s %10llu %12.4f %14.3e  (ours %.0fx)\n", name,
+                  static_cast<unsigned long long>(h["kept"].get<uint64_t>()),
+                  h["seconds"].get<double>(), h["points_per_s"].get<double>(),
+                  h["ours_one_core_build_and_test_ratio"].get<double>());
+    }
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"hazmap-bench - measured figures against reference libraries"};
+  app.require_subcommand(1);
+  bool json = false;
+  app.add_flag("--json", json, "print the whole result as JSON");
+
+  hazmap::bench::VisibilityBenchOptions vis;
+  auto* visibility = app.add_subcommand(
+      "visibility", "visible volume vs Open3D HiddenPointRemoval: accuracy and speed");
+  visibility->add_option("--session", vis.session_dir, "simulated session (small preset)");
+  visibility->add_option("--map", vis.map_dir, "its map (hazmap process)");
+  visibility->add_option("--poses", vis.poses)->capture_default_str();
+  visibility->add_option("--hpr-poses", vis.hpr_poses)->capture_default_str();
+  visibility->add_option("--box-m", vis.box_m)->capture_default_str();
+  visibility->add_option("--speed-session", vis.speed_session_dir, "large session (ship preset)");
+  visibility->add_option("--speed-map", vis.speed_map_dir, "its map");
+  visibility->add_option("--speed-frame", vis.speed_frame)->capture_default_str();
+  visibility->add_option("--speed-points", vis.speed_points)->capture_default_str();
+  visibility->add_flag("!--no-speed-hpr", vis.speed_hpr, "skip HPR in the speed run");
+  visibility->fallthrough();
+
+  CLI11_PARSE(app, argc, argv);
+  auto say = [&](const std::string& line) { std::cerr << line << "\n"; };
+  if (*visibility) {
+    if ((vis.session_dir.empty() != vis.map_dir.empty()) ||
+        (vis.speed_session_dir.empty() != vis.speed_map_dir.empty()) ||
+        (vis.session_dir.empty() && vis.speed_session_dir.empty())) {
+      std::cerr << "hazmap-bench visibility: give --session and --map (accuracy) and/or "
+                   "--speed-session and --speed-map (speed)\n";
+      return 2;
+    }
+    hazmap::Result<nlohmann::json> r = hazmap::bench::RunVisibilityBench(vis, say);
+    if (!r.ok()) {
+      std::cerr << "hazmap-bench: " << r.status().message() << "\n";
+      return 1;
+    }
+    PrintMachine(*r);
+    if (json)
+      std::cout << r->dump(2) << "\n";
+    else
+      PrintVisibility(*r);
+  }
+  return 0;
+}

@@ -1,0 +1,32 @@
+// hazmap-bench visibility: ours against Open3D's hidden point removal.
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "processing/status.h"
+
+namespace hazmap::bench {
+
+using Progress = std::function<void(const std::string&)>;
+
+struct VisibilityBenchOptions {
+  // Accuracy: a simulated session (with truth/) and its processed map.
+  std::filesystem::path session_dir, map_dir;
+  int poses = 20;      // frames spread over the session
+  int hpr_poses = 20;  // of those, how many also run hidden point removal
+  double box_m = 20;   // the cloud: map points in a cube this wide around the pose (the seed's)
+  // Speed: a large session and map (the ship preset); a cube around the frame
+  // grows until it holds speed_points.
+  std::filesystem::path speed_session_dir, speed_map_dir;
+  int speed_frame = -1;  // -1 = the middle frame
+  uint64_t speed_points = 20'000'000;
+  bool speed_hpr = true;
+};
+
+Result<nlohmann::json> RunVisibilityBench(const VisibilityBenchOptions& options,
+                                          const Progress& say);
+
+}  // namespace hazmap::bench
