@@ -14,14 +14,22 @@ void PrintMachine(nlohmann::json& out) {
 }
 
 void PrintVisibility(const nlohmann::json& r) {
-  if (r.contains("accuracy")) {
-    const auto& a = r["accuracy"];
-    std::printf("accuracy on %zu poses (median, %g m cube around each pose)\n", a["poses"].size(),
-                a["box_m"].get<double>());
+  for (const char* key : {"accuracy_truth_surface", "accuracy_map"}) {
+    if (!r.contains(key)) continue;
+    const auto& a = r[key];
+    std::printf("accuracy on %zu poses, %s (median, %g m cube around each pose)\n",
+                a["poses"].size(), a["cloud"].get<std::string>().c_str(), a["box_m"].get<double>());
     std::printf("  %-24s %10s %10s\n", "method", "precision", "recall");
     for (const auto& [name, m] : a["median"].items())
       std::printf("  %-24s %10.3f %10.3f\n", name.c_str(), m["precision"].get<double>(),
                   m["recall"].get<double>());
+  }
+  if (r.contains("latency")) {
+    const auto& l = r["latency"];
+    std::printf(
+        "VisiblePoints through gRPC: p50 %.1f ms, p90 %.1f ms over %d calls (median %.0f points)\n",
+        l["p50_ms"].get<double>(), l["p90_ms"].get<double>(), l["calls"].get<int>(),
+        l["median_points"].get<double>());
   }
   if (r.contains("speed")) {
     const auto& s = r["speed"];
@@ -66,11 +74,23 @@ int main(int argc, char** argv) {
   visibility->add_option("--poses", vis.poses)->capture_default_str();
   visibility->add_option("--hpr-poses", vis.hpr_poses)->capture_default_str();
   visibility->add_option("--box-m", vis.box_m)->capture_default_str();
+  visibility->add_option("--expansion-m", vis.volume.expansion_m)->capture_default_str();
+  visibility->add_option("--smoothing-step-m", vis.volume.smoothing_step_m)->capture_default_str();
+  visibility->add_option("--face-bins", vis.volume.face_bins)->capture_default_str();
+  visibility->add_flag("!--no-truth-surface", vis.on_truth_surface,
+                       "skip accuracy on the truth's surface points at the true poses");
+  visibility->add_flag("!--no-map", vis.on_map, "skip accuracy on the processed map");
   visibility->add_option("--speed-session", vis.speed_session_dir, "large session (ship preset)");
   visibility->add_option("--speed-map", vis.speed_map_dir, "its map");
   visibility->add_option("--speed-frame", vis.speed_frame)->capture_default_str();
   visibility->add_option("--speed-points", vis.speed_points)->capture_default_str();
   visibility->add_flag("!--no-speed-hpr", vis.speed_hpr, "skip HPR in the speed run");
+  visibility->add_option("--latency-server", vis.latency_server, "HOST:PORT of a hazmapd");
+  visibility->add_option("--latency-token", vis.latency_token);
+  visibility->add_option("--latency-session", vis.latency_session_id, "session id on it");
+  visibility->add_option("--latency-calls", vis.latency_calls)->capture_default_str();
+  visibility->add_option("--latency-server-pid", vis.latency_server_pid,
+                         "hazmapd's pid: report its resident memory");
   visibility->fallthrough();
 
   CLI11_PARSE(app, argc, argv);
@@ -78,7 +98,8 @@ int main(int argc, char** argv) {
   if (*visibility) {
     if ((vis.session_dir.empty() != vis.map_dir.empty()) ||
         (vis.speed_session_dir.empty() != vis.speed_map_dir.empty()) ||
-        (vis.session_dir.empty() && vis.speed_session_dir.empty())) {
+        (vis.latency_server.empty() != vis.latency_session_id.empty()) ||
+        (vis.session_dir.empty() && vis.speed_session_dir.empty() && vis.latency_server.empty())) {
       std::cerr << "hazmap-bench visibility: give --session and --map (accuracy) and/or "
                    "--speed-session and --speed-map (speed)\n";
       return 2;

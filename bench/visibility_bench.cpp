@@ -14,7 +14,10 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
+#include <fstream>
 
+#include "clients/lib/client.h"
 #include "ingest/pcd.h"
 #include "ingest/session.h"
 #include "pipeline/process_session.h"
@@ -136,7 +139,11 @@ size_t ClassifyParallel(const VisibleVolume& v, const std::vector<Eigen::Vector3
       std::plus<>());
 }
 
-Result<json> Accuracy(const VisibilityBenchOptions& o, const Progress& say) {
+// `on_truth`: the cloud is the truth's observed surface and the poses are the
+// true ones, which measures the method alone; otherwise the processed map and
+// its refined poses, which adds the map's own errors (drift between passes
+// moves points by more than the exact test's 5 cm tolerance).
+Result<json> Accuracy(const VisibilityBenchOptions& o, bool on_truth, const Progress& say) {
   Result<std::vector<storage::FrameRecord>> frames = FramesOf(o.session_dir);
   if (!frames.ok()) return frames.status();
   Result<sim::Truth> truth = sim::LoadTruth(o.session_dir);
@@ -149,17 +156,31 @@ Result<json> Accuracy(const VisibilityBenchOptions& o, const Progress& say) {
   if (truth->trajectory.size() != frames->size())
     return FailedPrecondition("truth/trajectory.txt and trajectory.txt differ in length");
 
+  std::filesystem::path volume_map_dir = o.map_dir;
+  if (on_truth) {
+    for (size_t i = 0; i < frames->size(); ++i) (*frames)[i].pose = truth->trajectory[i];
+    volume_map_dir.clear();  // deskew with the true trajectory, not the refined one
+  }
   json poses = json::array();
   std::vector<double> ours_p, ours_r, ours_s, seed_p, seed_r, rec_p, rec_r;
   const size_t n = frames->size();
   for (int i = 0; i < o.poses; ++i) {
     const uint32_t k = static_cast<uint32_t>(n * (0.05 + 0.9 * (i + 0.5) / o.poses));
-    Result<pipeline::PoseVolume> pv = pipeline::LoadPoseVolume(
-        o.session_dir, *frames, o.map_dir, pipeline::PoseSelector{k, std::nullopt}, 0.0);
+    Result<pipeline::PoseVolume> pv =
+        pipeline::LoadPoseVolume(o.session_dir, *frames, volume_map_dir,
+                                 pipeline::PoseSelector{k, std::nullopt}, 0.0, o.volume);
     if (!pv.ok()) return pv.status();
     const Eigen::Isometry3d& T_map = pv->T_world_lidar;
-    const std::vector<Eigen::Vector3f> cloud =
-        PointsIn(**grid, CubeAround(T_map.translation(), o.box_m));
+    const AxisAlignedBox cube = CubeAround(T_map.translation(), o.box_m);
+    std::vector<Eigen::Vector3f> cloud;
+    if (on_truth) {
+      for (const Eigen::Vector3f& p : truth->observed_surface_m)
+        if ((p.cast<double>().array() >= cube.min_m.array()).all() &&
+            (p.cast<double>().array() <= cube.max_m.array()).all())
+          cloud.push_back(p);
+    } else {
+      cloud = PointsIn(**grid, cube);
+    }
     // Exact visibility: the map's points brought into the true world frame by
     // the local drift at this pose, ray-cast against the true scene.
     const Eigen::Isometry3d& T_true = truth->trajectory[k].T_world_lidar;
@@ -198,20 +219,23 @@ Result<json> Accuracy(const VisibilityBenchOptions& o, const Progress& say) {
         (m == 0 ? seed_r : rec_r).push_back(sh.recall);
       }
     }
-    say("accuracy: pose " + std::to_string(i + 1) + "/" + std::to_string(o.poses) + " frame " +
-        std::to_string(k) + ": " + std::to_string(cloud.size()) + " points, ours P " +
-        std::to_string(so.precision) + " R " + std::to_string(so.recall));
+    say(std::string(on_truth ? "accuracy (truth surface)" : "accuracy (map)") + ": pose " +
+        std::to_string(i + 1) + "/" + std::to_string(o.poses) + " frame " + std::to_string(k) +
+        ": " + std::to_string(cloud.size()) + " points, ours P " + std::to_string(so.precision) +
+        " R " + std::to_string(so.recall));
     poses.push_back(pose);
   }
-  json out = {{"session", o.session_dir.string()},
-              {"map", o.map_dir.string()},
-              {"box_m", o.box_m},
-              {"poses", poses},
-              {"median",
-               {{"ours",
-                 {{"precision", Median(ours_p)},
-                  {"recall", Median(ours_r)},
-                  {"seconds", Median(ours_s)}}}}}};
+  json out = {
+      {"session", o.session_dir.string()},
+      {"cloud", on_truth ? "truth/observed_surface.pcd, true poses"
+                         : (o.map_dir / pipeline::kPointsGrid).string() + ", refined poses"},
+      {"box_m", o.box_m},
+      {"poses", poses},
+      {"median",
+       {{"ours",
+         {{"precision", Median(ours_p)},
+          {"recall", Median(ours_r)},
+          {"seconds", Median(ours_s)}}}}}};
   if (!seed_p.empty()) {
     out["median"]["hpr_seed_radius"] = {{"precision", Median(seed_p)}, {"recall", Median(seed_r)}};
     out["median"]["hpr_recommended_radius"] = {{"precision", Median(rec_p)},
@@ -229,8 +253,9 @@ Result<json> Speed(const VisibilityBenchOptions& o, const Progress& say) {
   const uint32_t k = o.speed_frame >= 0 ? static_cast<uint32_t>(o.speed_frame)
                                         : static_cast<uint32_t>(frames->size() / 2);
   auto t0 = Clock::now();
-  Result<pipeline::PoseVolume> pv = pipeline::LoadPoseVolume(
-      o.speed_session_dir, *frames, o.speed_map_dir, pipeline::PoseSelector{k, std::nullopt}, 0.0);
+  Result<pipeline::PoseVolume> pv =
+      pipeline::LoadPoseVolume(o.speed_session_dir, *frames, o.speed_map_dir,
+                               pipeline::PoseSelector{k, std::nullopt}, 0.0, o.volume);
   if (!pv.ok()) return pv.status();
   const double load_s = Seconds(t0);
   // Grow a cube around the pose until it holds enough points.
@@ -249,7 +274,9 @@ Result<json> Speed(const VisibilityBenchOptions& o, const Progress& say) {
   double build_s = 1e9;
   for (int rep = 0; rep < 3; ++rep) {
     t0 = Clock::now();
-    Result<VisibleVolume> v = VisibleVolume::Build(frame->xyz_m, {});
+    VisibleVolumeOptions vo = o.volume;
+    vo.fov = pv->volume_fov;
+    Result<VisibleVolume> v = VisibleVolume::Build(frame->xyz_m, vo);
     if (!v.ok()) return v.status();
     build_s = std::min(build_s, Seconds(t0));
   }
@@ -308,14 +335,80 @@ Result<json> Speed(const VisibilityBenchOptions& o, const Progress& say) {
   return out;
 }
 
+// Reads /proc/<pid>/status's VmRSS / VmHWM of the server, in MiB (0 if not local).
+double ServerMemoryMiB(int pid, const char* field) {
+  if (pid <= 0) return 0;
+  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(in, line))
+    if (line.rfind(field, 0) == 0) return std::stod(line.substr(std::strlen(field) + 1)) / 1024.0;
+  return 0;
+}
+
+Result<json> Latency(const VisibilityBenchOptions& o, const Progress& say) {
+  client::ClientOptions co;
+  co.server = o.latency_server;
+  co.token = o.latency_token;
+  client::Client c(co);
+  Result<hazmap::v1::Session> session = c.GetSession(o.latency_session_id);
+  if (!session.ok()) return session.status();
+  const uint32_t frames = session->frame_count();
+  std::vector<double> ms, first_ms;
+  std::vector<uint64_t> counts;
+  double rss_before = ServerMemoryMiB(o.latency_server_pid, "VmRSS:"), rss_peak = 0;
+  for (int i = 0; i < o.latency_calls; ++i) {
+    hazmap::v1::VisiblePointsRequest req;
+    req.set_session_id(o.latency_session_id);
+    req.set_frame_index(static_cast<uint32_t>(frames * (0.05 + 0.9 * (i + 0.5) / o.latency_calls)));
+    uint64_t points = 0;
+    double first = -1;
+    const auto t0 = Clock::now();
+    Status s = c.VisiblePoints(req, 60, [&](const hazmap::v1::VisiblePointsChunk& m) {
+      points += m.points().xyz_m_size() / 3;
+      if (first < 0 && m.points().xyz_m_size() > 0) first = 1e3 * Seconds(t0);
+    });
+    if (!s.ok()) return s;
+    ms.push_back(1e3 * Seconds(t0));
+    first_ms.push_back(first);
+    counts.push_back(points);
+    rss_peak = std::max(rss_peak, ServerMemoryMiB(o.latency_server_pid, "VmRSS:"));
+  }
+  std::vector<double> sorted = ms;
+  std::sort(sorted.begin(), sorted.end());
+  say("latency: p50 " + std::to_string(Median(ms)) + " ms over " + std::to_string(ms.size()) +
+      " calls");
+  json out = {{"server", o.latency_server},
+              {"session", o.latency_session_id},
+              {"calls", ms.size()},
+              {"p50_ms", Median(ms)},
+              {"p90_ms", sorted[std::min(sorted.size() - 1, sorted.size() * 9 / 10)]},
+              {"max_ms", sorted.back()},
+              {"p50_first_points_ms", Median(first_ms)},
+              {"median_points", Median(std::vector<double>(counts.begin(), counts.end()))},
+              {"max_points", *std::max_element(counts.begin(), counts.end())}};
+  if (o.latency_server_pid > 0) {
+    out["server_rss_before_mib"] = rss_before;
+    out["server_rss_max_after_call_mib"] = rss_peak;
+  }
+  return out;
+}
+
 }  // namespace
 
 Result<json> RunVisibilityBench(const VisibilityBenchOptions& o, const Progress& say) {
   json out = {{"benchmark", "visibility"}};
   if (!o.session_dir.empty()) {
-    Result<json> a = Accuracy(o, say);
-    if (!a.ok()) return a.status();
-    out["accuracy"] = *a;
+    for (bool on_truth : {true, false}) {
+      if (on_truth ? !o.on_truth_surface : !o.on_map) continue;
+      Result<json> a = Accuracy(o, on_truth, say);
+      if (!a.ok()) return a.status();
+      out[on_truth ? "accuracy_truth_surface" : "accuracy_map"] = *a;
+    }
+  }
+  if (!o.latency_server.empty()) {
+    Result<json> l = Latency(o, say);
+    if (!l.ok()) return l.status();
+    out["latency"] = *l;
   }
   if (!o.speed_session_dir.empty()) {
     Result<json> s = Speed(o, say);

@@ -11,7 +11,9 @@ packages=(
   # storage
   libsqlite3-dev sqlite3 libopenvdb-dev libtbb-dev libblosc-dev libboost-iostreams-dev
   # processing and ingest
-  libeigen3-dev libpcl-dev libopencv-dev
+  libeigen3-dev libpcl-dev libopencv-dev libqhull-dev
+  # benchmarks only (HAZMAP_BUILD_BENCH=ON): the reference implementations
+  libopen3d-dev
   # utilities
   nlohmann-json3-dev libspdlog-dev libcli11-dev libssl-dev
   # tests: GoogleTest, the Python gRPC client, openssl for test TLS certificates

@@ -88,6 +88,7 @@ Result<PoseVolume> LoadPoseVolume(const std::filesystem::path& raw_dir,
     return FailedPrecondition("frame " + std::to_string(k) + " (" + frames[k].path +
                               "): " + volume.status().message());
   out.volume = std::move(volume).value();
+  out.volume_fov = vo.fov;
   out.stamp_s = selector.stamp_s.value_or(out.frame_stamp_s);
   out.T_world_lidar = trajectory.At(out.stamp_s);
 

@@ -34,6 +34,7 @@ struct PoseVolume {
   double stamp_s = 0;                // of the pose asked for
   Eigen::Isometry3d T_world_lidar;   // where the volume is placed
   bool refined_trajectory = false;   // the map's, else the uploaded one
+  LidarFov volume_fov;               // as the volume was built (calibration, max range)
   std::optional<Region> candidates;  // the map points worth testing
 };
 

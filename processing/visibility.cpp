@@ -73,6 +73,32 @@ Result<std::vector<std::array<int, 3>>> HullTriangles(std::vector<double>& dirs)
   return triangles;
 }
 
+// Each vertex's range averaged with its hull neighbours' on the same surface
+// (within `smoothing_step_m`): the frame's range noise shrinks by about the
+// square root of the neighbour count, so a small margin suffices and the
+// backs of thin plates stay outside. Neighbours across a depth edge are not
+// averaged, so edges stay sharp.
+std::vector<float> SmoothRanges(const std::vector<std::array<int, 3>>& triangles,
+                                const std::vector<float>& ranges,
+                                const VisibleVolumeOptions& options) {
+  if (options.smoothing_step_m <= 0) return ranges;
+  // Every edge lies in two triangles, so each neighbour is seen twice: the
+  // vertex itself counts twice too.
+  std::vector<double> sum(ranges.size());
+  std::vector<int> count(ranges.size(), 2);
+  for (size_t i = 0; i < ranges.size(); ++i) sum[i] = 2.0 * ranges[i];
+  for (const auto& t : triangles)
+    for (int e = 0; e < 3; ++e) {
+      const int a = t[e], b = t[(e + 1) % 3];
+      if (std::abs(ranges[a] - ranges[b]) > options.smoothing_step_m) continue;
+      sum[a] += ranges[b], ++count[a];
+      sum[b] += ranges[a], ++count[b];
+    }
+  std::vector<float> out(ranges.size());
+  for (size_t i = 0; i < ranges.size(); ++i) out[i] = static_cast<float>(sum[i] / count[i]);
+  return out;
+}
+
 float BinCentre(int i, int bins) { return -1.f + (2.f * static_cast<float>(i) + 1.f) / bins; }
 
 }  // namespace
@@ -123,9 +149,10 @@ Result<VisibleVolume> VisibleVolume::Build(const std::vector<Eigen::Vector3f>& f
   v.min_range2_ = static_cast<float>(fov.min_range_m * fov.min_range_m);
   v.max_range2_ = static_cast<float>(fov.max_range_m * fov.max_range_m);
   v.bounds_sensor_.extend(Eigen::Vector3f::Zero());
+  const std::vector<float> surface = SmoothRanges(triangles, ranges, options);
   auto lifted = [&](int i) {
     const Eigen::Vector3d d(unit[3 * i], unit[3 * i + 1], unit[3 * i + 2]);
-    return Eigen::Vector3d(d * (ranges[i] + options.expansion_m));
+    return Eigen::Vector3d(d * (surface[i] + options.expansion_m));
   };
   v.planes_.reserve(triangles.size());
   for (const auto& t : triangles) {

@@ -28,10 +28,16 @@ struct LidarFov {
 
 struct VisibleVolumeOptions {
   LidarFov fov;
-  // Each hull vertex is pushed out along its ray by this much so that map
-  // points on the frame's surfaces survive the frame's range noise: about 2.5
-  // sigma. The seed's 2.5 cm keeps only ~0.90 of the visible points of a
-  // MID-360 (sigma 2 cm) on the simulator; 5 cm keeps 0.96 at 0.99 precision.
+  // Each vertex's range becomes the mean of its own and its hull neighbours'
+  // that differ from it by at most this (the same surface), m: averaging ~6
+  // returns of MID-360 noise (sigma 2 cm) leaves ~0.8 cm. 0 = off.
+  double smoothing_step_m = 0.05;
+  // Each hull vertex is then pushed out along its ray by this much, m. It must
+  // cover the frame's remaining noise and the map's own misregistration
+  // against the frame. On the simulator's small preset (docs/BENCHMARKS.md):
+  // the seed's 2.5 cm keeps ~0.90 of the visible points; 5 cm keeps 0.92 of a
+  // processed map's at 0.97 precision; the cost is that backs of plates
+  // thinner than the margin count as seen.
   double expansion_m = 0.05;
   // Resolution of the direction lookup: bins per cube-map face edge. 512 gives
   // 0.18 deg bins, five times finer than a MID-360 frame's point spacing.

@@ -56,6 +56,33 @@ TEST(Trajectory, ParsesAndNamesBadLines) {
               StatusCode::kInvalidArgument, "'x' is not a number");
 }
 
+TEST(Calibration, LidarFieldOfViewAndItsErrors) {
+  Result<LidarFov> fov = ParseLidarFov(
+      R"({"lidar": {"fov_deg": {"horizontal": 70.4, "vertical_min": -38.6, "vertical_max": 38.6},
+                    "range_m": {"min": 1.0, "max": 450}}})",
+      "calibration.json");
+  ASSERT_TRUE(fov.ok()) << fov.status().ToString();
+  EXPECT_DOUBLE_EQ(fov->horizontal_deg, 70.4);
+  EXPECT_DOUBLE_EQ(fov->elevation_min_deg, -38.6);
+  EXPECT_DOUBLE_EQ(fov->max_range_m, 450);
+  EXPECT_TRUE(fov->Contains({1, 0.5, 0.2}));
+  EXPECT_FALSE(fov->Contains({0, 1, 0})) << "90 deg left of a 70 deg wide view";
+  Result<LidarFov> defaults = ParseLidarFov(R"({"lidar": {}})", "calibration.json");
+  ASSERT_TRUE(defaults.ok());
+  EXPECT_DOUBLE_EQ(defaults->elevation_max_deg, 52.0) << "MID-360 when not given";
+  ExpectError(
+      ParseLidarFov(R"({"lidar": {"fov_deg": {"vertical_min": "low"}}})", "calibration.json")
+          .status(),
+      StatusCode::kInvalidArgument, "lidar.fov_deg.vertical_min must be a number");
+  ExpectError(ParseLidarFov(R"({"lidar": {"fov_deg": {"vertical_min": 10, "vertical_max": 5}}})",
+                            "calibration.json")
+                  .status(),
+              StatusCode::kInvalidArgument, "vertical_min < vertical_max");
+  ExpectError(
+      ParseLidarFov(R"({"lidar": {"range_m": {"min": 5, "max": 1}}})", "calibration.json").status(),
+      StatusCode::kInvalidArgument, "lidar.range_m needs 0 <= min < max");
+}
+
 TEST(Pcd, RoundTripThroughPcl) {
   TempDir dir;
   PointCloud c;

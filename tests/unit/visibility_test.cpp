@@ -51,6 +51,41 @@ TEST(VisibleVolumeTest, ASphereOfReturnsBoundsTheVolumeAtItsRangePlusTheMargin) 
   EXPECT_FALSE(v->Contains(Vector3f(0.05f, 0.f, 0.f))) << "closer than the minimum range";
 }
 
+// Range noise of sigma 2 cm on the frame: averaging each vertex with its
+// neighbours on the same surface tightens the volume's boundary around the
+// true one, so a smaller margin keeps the surface in and what is behind out.
+TEST(VisibleVolumeTest, SmoothingTheFramesRangesTightensTheBoundary) {
+  VisibleVolumeOptions o;
+  std::vector<Vector3f> frame = SphereFrame(5.f, o.fov);
+  uint64_t state = 7;
+  auto gauss = [&] {  // Box-Muller on a 64-bit LCG: fixed and portable
+    auto u = [&] {
+      state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+      return ((state >> 11) + 0.5) / 9007199254740992.0;
+    };
+    return std::sqrt(-2 * std::log(u())) * std::cos(2 * M_PI * u());
+  };
+  for (auto& p : frame) p *= static_cast<float>(1.0 + 0.02 * gauss() / 5.0);
+  o.expansion_m = 0.0;
+  // Share of directions where the boundary lies between 4.98 and 5.02 m.
+  auto tight = [&](double smoothing_step_m) {
+    o.smoothing_step_m = smoothing_step_m;
+    const Result<VisibleVolume> v = VisibleVolume::Build(frame, o);
+    EXPECT_TRUE(v.ok());
+    int n = 0, within = 0;
+    for (int i = 0; i < 4000; ++i) {
+      const double az = 0.0157 * i, el = (-5.0 + 55.0 * ((i * 37) % 1000) / 1000.0) * M_PI / 180;
+      const Vector3f d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+      within += v->Contains(4.98f * d) && !v->Contains(5.02f * d);
+      ++n;
+    }
+    return static_cast<double>(within) / n;
+  };
+  const double raw = tight(0.0), smoothed = tight(0.05);
+  EXPECT_GT(smoothed, 0.9);
+  EXPECT_GT(smoothed, raw + 0.1) << "raw " << raw;  // measured: 0.84 -> 0.98
+}
+
 TEST(VisibleVolumeTest, PlacedAtAPoseItTestsWorldPoints) {
   VisibleVolumeOptions o;
   o.fov.horizontal_deg = 90;  // a forward-looking lidar: the hull's back faces are dropped
