@@ -220,7 +220,11 @@ Result<VisibleVolume> VisibleVolume::Build(const std::vector<Eigen::Vector3f>& f
       }
     }
   }
-  // Directions outside the field of view are never visible.
+  // Directions outside the field of view are never visible. Elevation bounds
+  // as bounds on z / |d|, so the 1.5 M bin centres need no trigonometry.
+  const double sin_lo = std::sin(fov.elevation_min_deg * kPi / 180.0);
+  const double sin_hi = std::sin(fov.elevation_max_deg * kPi / 180.0);
+  const bool full_circle = fov.horizontal_deg >= 360.0;
   for (int f = 0; f < 6; ++f) {
     const Face& face = kFaces[f];
     for (int j = 0; j < bins; ++j)
@@ -231,7 +235,8 @@ Result<VisibleVolume> VisibleVolume::Build(const std::vector<Eigen::Vector3f>& f
         d[face.axis] = face.sign;
         d[face.j] = BinCentre(i, bins);
         d[face.k] = BinCentre(j, bins);
-        if (!fov.Contains(d)) bin = kNoTriangle;
+        const double s = d.z() / d.norm();
+        if (s < sin_lo || s > sin_hi || (!full_circle && !fov.Contains(d))) bin = kNoTriangle;
       }
   }
   return v;
