@@ -5,6 +5,7 @@
 #include <iostream>
 #include <thread>
 
+#include "bench/reconstruction_bench.h"
 #include "bench/visibility_bench.h"
 
 namespace {
@@ -58,6 +59,38 @@ void PrintVisibility(const nlohmann::json& r) {
   }
 }
 
+void PrintReconstruction(const nlohmann::json& r) {
+  if (r.contains("gicp")) {
+    const auto& g = r["gicp"];
+    std::printf("GICP on %d frames from a guess off by %.3f m / %.2f deg (median)\n",
+                g["frames"].get<int>(), g["guess"]["median_error_m"].get<double>(),
+                g["guess"]["median_error_deg"].get<double>());
+    std::printf("  %-10s %10s %10s %12s %12s\n", "method", "median ms", "p90 ms", "median m",
+                "median deg");
+    for (const char* name : {"ours", "pcl_gicp"}) {
+      const auto& m = g[name];
+      std::printf("  %-10s %10.1f %10.1f %12.4f %12.3f\n", name, m["median_ms"].get<double>(),
+                  m["p90_ms"].get<double>(), m["median_error_m"].get<double>(),
+                  m["median_error_deg"].get<double>());
+    }
+  }
+  if (r.contains("sor")) {
+    const auto& s = r["sor"];
+    std::printf("outlier removal on %llu points (%llu injected outliers)\n",
+                static_cast<unsigned long long>(s["points"].get<uint64_t>()),
+                static_cast<unsigned long long>(s["injected_outliers"].get<uint64_t>()));
+    std::printf("  %-12s %10s %14s %10s %10s\n", "method", "seconds", "points/s", "recall",
+                "precision");
+    for (const char* name : {"ours", "pcl_sor", "open3d_sor"}) {
+      const auto& m = s[name];
+      std::printf("  %-12s %10.2f %14.3e %10.3f %10.3f\n", name, m["seconds"].get<double>(),
+                  m["points_per_s"].get<double>(), m["outlier_recall"].get<double>(),
+                  m["outlier_precision"].get<double>());
+    }
+    std::printf("  ours / faster baseline: %.1fx\n", s["ours_over_faster_baseline"].get<double>());
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -93,6 +126,22 @@ int main(int argc, char** argv) {
                          "hazmapd's pid: report its resident memory");
   visibility->fallthrough();
 
+  hazmap::bench::ReconstructionBenchOptions rec;
+  std::string part = "all";
+  auto* reconstruction = app.add_subcommand(
+      "reconstruction",
+      "GICP vs PCL GICP; denoise + outlier removal vs PCL and Open3D statistical outlier removal");
+  reconstruction->add_option("--session", rec.session_dir, "simulated session (small preset)")
+      ->required();
+  reconstruction->add_option("--part", part, "gicp | sor | all")->capture_default_str();
+  reconstruction->add_option("--first-frame", rec.first_frame)->capture_default_str();
+  reconstruction->add_option("--gicp-frames", rec.gicp_frames)->capture_default_str();
+  reconstruction->add_option("--map-frames", rec.map_frames)->capture_default_str();
+  reconstruction->add_option("--perturb-m", rec.perturb_m)->capture_default_str();
+  reconstruction->add_option("--perturb-deg", rec.perturb_deg)->capture_default_str();
+  reconstruction->add_option("--cloud-frames", rec.cloud_frames)->capture_default_str();
+  reconstruction->fallthrough();
+
   CLI11_PARSE(app, argc, argv);
   auto say = [&](const std::string& line) { std::cerr << line << "\n"; };
   if (*visibility) {
@@ -114,6 +163,24 @@ int main(int argc, char** argv) {
       std::cout << r->dump(2) << "\n";
     else
       PrintVisibility(*r);
+  }
+  if (*reconstruction) {
+    if (part != "all" && part != "gicp" && part != "sor") {
+      std::cerr << "hazmap-bench reconstruction: --part is gicp, sor or all\n";
+      return 2;
+    }
+    rec.gicp = part != "sor";
+    rec.sor = part != "gicp";
+    hazmap::Result<nlohmann::json> r = hazmap::bench::RunReconstructionBench(rec, say);
+    if (!r.ok()) {
+      std::cerr << "hazmap-bench: " << r.status().message() << "\n";
+      return 1;
+    }
+    PrintMachine(*r);
+    if (json)
+      std::cout << r->dump(2) << "\n";
+    else
+      PrintReconstruction(*r);
   }
   return 0;
 }

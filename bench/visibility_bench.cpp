@@ -28,19 +28,7 @@
 namespace hazmap::bench {
 namespace {
 
-using Clock = std::chrono::steady_clock;
 using nlohmann::json;
-
-double Seconds(Clock::time_point t0) {
-  return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
 
 Result<std::vector<storage::FrameRecord>> FramesOf(const std::filesystem::path& session_dir) {
   ingest::ValidateOptions vo;

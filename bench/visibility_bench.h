@@ -2,16 +2,14 @@
 #pragma once
 
 #include <filesystem>
-#include <functional>
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "bench/common.h"
 #include "processing/status.h"
 #include "processing/visibility.h"
 
 namespace hazmap::bench {
-
-using Progress = std::function<void(const std::string&)>;
 
 struct VisibilityBenchOptions {
   // Accuracy: a simulated session (with truth/) and its processed map.

@@ -1,0 +1,294 @@
+#include "bench/reconstruction_bench.h"
+
+#include <pcl/filters/statistical_outlier_removal.h>
+#include <pcl/filters/voxel_grid.h>
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
+#include <pcl/registration/gicp.h>
+
+#include <open3d/geometry/PointCloud.h>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <deque>
+
+#include "eval/metrics.h"
+#include "ingest/pcd.h"
+#include "ingest/session.h"
+#include "processing/denoise.h"
+#include "processing/deskew.h"
+#include "processing/refine.h"
+#include "sim/truth.h"
+
+namespace hazmap::bench {
+namespace {
+
+using nlohmann::json;
+using PclCloud = pcl::PointCloud<pcl::PointXYZ>;
+
+struct Session {
+  std::vector<std::string> frame_paths;
+  std::vector<StampedPose> true_poses;
+  sim::Truth truth;
+};
+
+Result<Session> Load(const std::filesystem::path& dir) {
+  ingest::ValidateOptions vo;
+  vo.verify_checksums = false;
+  Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(dir, vo);
+  if (!info.ok()) return info.status();
+  Result<sim::Truth> truth = sim::LoadTruth(dir);
+  if (!truth.ok()) return truth.status();
+  if (truth->trajectory.size() != info->frame_paths.size())
+    return FailedPrecondition("truth/trajectory.txt does not match the session's frames");
+  return Session{info->frame_paths, truth->trajectory, std::move(truth).value()};
+}
+
+// Frame k in its sensor frame, deskewed with the true trajectory.
+Result<PointCloud> TrueFrame(const std::filesystem::path& dir, const Session& s,
+                             const TrajectoryInterpolator& truth, size_t k) {
+  Result<PointCloud> f = ingest::ReadPcd(dir / s.frame_paths[k], s.frame_paths[k]);
+  if (!f.ok()) return f.status();
+  DeskewFrame(*f, s.true_poses[k].stamp_s, truth);
+  return f;
+}
+
+PclCloud::Ptr ToPcl(const std::vector<Eigen::Vector3f>& pts, double voxel_m) {
+  PclCloud::Ptr c(new PclCloud);
+  c->reserve(pts.size());
+  for (const auto& p : pts) c->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+  if (voxel_m <= 0) return c;
+  PclCloud::Ptr out(new PclCloud);
+  pcl::VoxelGrid<pcl::PointXYZ> grid;
+  grid.setInputCloud(c);
+  grid.setLeafSize(voxel_m, voxel_m, voxel_m);
+  grid.filter(*out);
+  return out;
+}
+
+// The same guess error for both methods: a fixed size in a direction that turns.
+Eigen::Isometry3d Perturbation(int j, double m, double deg) {
+  const double a = 2.399963 * j;  // golden angle: directions spread evenly
+  const Eigen::Vector3d dir(std::cos(a), std::sin(a), 0.3 * std::cos(0.7 * a));
+  const Eigen::Vector3d axis(std::sin(a), 0.3, std::cos(a));
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.translation() = m * dir.normalized();
+  T.linear() = Eigen::AngleAxisd(deg * M_PI / 180, axis.normalized()).toRotationMatrix();
+  return T;
+}
+
+struct PoseError {
+  double m = 0, deg = 0;
+};
+PoseError ErrorOf(const Eigen::Isometry3d& est, const Eigen::Isometry3d& truth) {
+  const Eigen::Isometry3d d = truth.inverse() * est;
+  return {d.translation().norm(), Eigen::AngleAxisd(d.rotation()).angle() * 180 / M_PI};
+}
+
+json Summary(const std::vector<double>& secs, const std::vector<PoseError>& errs) {
+  std::vector<double> m, deg;
+  for (const auto& e : errs) m.push_back(e.m), deg.push_back(e.deg);
+  return {{"median_ms", 1e3 * Quantile(secs, 0.5)}, {"p90_ms", 1e3 * Quantile(secs, 0.9)},
+          {"median_error_m", Quantile(m, 0.5)},     {"p90_error_m", Quantile(m, 0.9)},
+          {"median_error_deg", Quantile(deg, 0.5)}, {"p90_error_deg", Quantile(deg, 0.9)}};
+}
+
+Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const Progress& say) {
+  const TrajectoryInterpolator truth(s.true_poses);
+  const size_t n = s.frame_paths.size();
+  const size_t first = o.first_frame >= 0 ? static_cast<size_t>(o.first_frame) : n / 2;
+  if (first < static_cast<size_t>(o.map_frames) || first + o.gicp_frames > n)
+    return InvalidArgument("reconstruction bench: frames " + std::to_string(first) + " + " +
+                           std::to_string(o.gicp_frames) + " do not fit the session's " +
+                           std::to_string(n) + " frames with " + std::to_string(o.map_frames) +
+                           " map frames before them");
+  const RefineOptions ro;
+  LocalMapRefiner ours(ro);
+  std::deque<std::vector<Eigen::Vector3f>> recent;  // the target frames, world frame
+  auto add_to_maps = [&](size_t k, const PointCloud& f) {
+    const Eigen::Isometry3d& T = s.true_poses[k].T_world_lidar;
+    ours.Insert(f, T);
+    std::vector<Eigen::Vector3f> w;
+    w.reserve(f.size());
+    for (const auto& p : f.xyz_m) w.push_back((T * p.cast<double>()).cast<float>());
+    recent.push_back(std::move(w));
+    if (recent.size() > static_cast<size_t>(o.map_frames)) recent.pop_front();
+  };
+  for (size_t k = first - o.map_frames; k < first; ++k) {
+    Result<PointCloud> f = TrueFrame(o.session_dir, s, truth, k);
+    if (!f.ok()) return f.status();
+    add_to_maps(k, *f);
+  }
+  std::vector<double> ours_s, pcl_s;
+  std::vector<PoseError> ours_e, pcl_e, guess_e;
+  int ours_rejected = 0, pcl_unconverged = 0;
+  for (int j = 0; j < o.gicp_frames; ++j) {
+    const size_t k = first + j;
+    Result<PointCloud> f = TrueFrame(o.session_dir, s, truth, k);
+    if (!f.ok()) return f.status();
+    const Eigen::Isometry3d& T_true = s.true_poses[k].T_world_lidar;
+    const Eigen::Isometry3d guess = T_true * Perturbation(j, o.perturb_m, o.perturb_deg);
+    guess_e.push_back(ErrorOf(guess, T_true));
+
+    auto t0 = Clock::now();
+    const RefineResult fit = ours.Refine(*f, guess);
+    ours_s.push_back(Seconds(t0));
+    ours_rejected += !fit.accepted;
+    ours_e.push_back(ErrorOf(fit.T_world_lidar, T_true));
+
+    // PCL: the same source voxel size as ours, the target at 5 cm.
+    std::vector<Eigen::Vector3f> target_pts;
+    for (const auto& w : recent) target_pts.insert(target_pts.end(), w.begin(), w.end());
+    PclCloud::Ptr target = ToPcl(target_pts, 0.05);
+    PclCloud::Ptr source = ToPcl(f->xyz_m, ro.source_voxel_m);
+    pcl::GeneralizedIterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ> gicp;
+    gicp.setMaximumIterations(50);
+    gicp.setMaxCorrespondenceDistance(1.0);
+    gicp.setTransformationEpsilon(1e-6);
+    PclCloud aligned;
+    t0 = Clock::now();
+    gicp.setInputTarget(target);
+    gicp.setInputSource(source);
+    gicp.align(aligned, guess.matrix().cast<float>());
+    pcl_s.push_back(Seconds(t0));
+    pcl_unconverged += !gicp.hasConverged();
+    Eigen::Isometry3d T_pcl;
+    T_pcl.matrix() = gicp.getFinalTransformation().cast<double>();
+    pcl_e.push_back(ErrorOf(T_pcl, T_true));
+    if (j % 10 == 0)
+      say("gicp: frame " + std::to_string(k) + ": ours " + std::to_string(1e3 * ours_s.back()) +
+          " ms, " + std::to_string(ours_e.back().m) + " m; PCL " +
+          std::to_string(1e3 * pcl_s.back()) + " ms, " + std::to_string(pcl_e.back().m) + " m");
+    add_to_maps(k, *f);
+  }
+  json guess_summary = Summary(std::vector<double>(guess_e.size(), 0.0), guess_e);
+  guess_summary.erase("median_ms");
+  guess_summary.erase("p90_ms");
+  return json{{"frames", o.gicp_frames},
+              {"first_frame", first},
+              {"map_frames", o.map_frames},
+              {"points_per_frame", 20000},
+              {"guess", guess_summary},
+              {"ours", Summary(ours_s, ours_e)},
+              {"ours_rejected", ours_rejected},
+              {"pcl_gicp", Summary(pcl_s, pcl_e)},
+              {"pcl_unconverged", pcl_unconverged},
+              {"pcl_target_voxel_m", 0.05},
+              {"source_voxel_m", ro.source_voxel_m}};
+}
+
+Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Progress& say) {
+  const TrajectoryInterpolator truth(s.true_poses);
+  const size_t n = s.frame_paths.size();
+  const size_t first = o.first_frame >= 0 ? static_cast<size_t>(o.first_frame) : n / 2;
+  const size_t last = std::min(n, first + static_cast<size_t>(o.cloud_frames));
+  // Outlier flags by (frame, index).
+  std::vector<std::vector<uint32_t>> outliers(n);
+  for (const sim::PointFlag& f : s.truth.flags)
+    if (f.kind == 'o' && f.frame < n) outliers[f.frame].push_back(f.index);
+  PointCloud cloud;
+  std::vector<bool> is_outlier;
+  for (size_t k = first; k < last; ++k) {
+    Result<PointCloud> f = TrueFrame(o.session_dir, s, truth, k);
+    if (!f.ok()) return f.status();
+    const Eigen::Isometry3d& T = s.true_poses[k].T_world_lidar;
+    const size_t base = is_outlier.size();
+    is_outlier.resize(base + f->size(), false);
+    for (uint32_t i : outliers[k])
+      if (i < f->size()) is_outlier[base + i] = true;
+    for (const auto& p : f->xyz_m) cloud.xyz_m.push_back((T * p.cast<double>()).cast<float>());
+  }
+  const size_t points = cloud.size();
+  if (points >= (1u << 24)) return InvalidArgument("reconstruction bench: cloud too large");
+  // Each point carries its index through our filters in `intensity` (exact below 2^24).
+  cloud.intensity.resize(points);
+  for (size_t i = 0; i < points; ++i) cloud.intensity[i] = static_cast<float>(i);
+  cloud.count.assign(points, 1);
+  say("sor: " + std::to_string(points) + " points from " + std::to_string(last - first) +
+      " frames, " + std::to_string(std::count(is_outlier.begin(), is_outlier.end(), true)) +
+      " injected outliers");
+
+  auto score = [&](const std::vector<bool>& removed) {
+    const eval::PrecisionRecall pr = eval::ScoreFlags(is_outlier, removed);
+    return json{{"removed", std::count(removed.begin(), removed.end(), true)},
+                {"outlier_recall", pr.recall},
+                {"outlier_precision", pr.precision}};
+  };
+  json out = {{"points", points},
+              {"frames", last - first},
+              {"injected_outliers", std::count(is_outlier.begin(), is_outlier.end(), true)}};
+
+  {  // ours: density-gradient denoising, then statistical outlier removal
+    PointCloud c = cloud;
+    const auto t0 = Clock::now();
+    Result<DenoiseStats> d = DenoiseByDensityGradient(c, DenoiseOptions{});
+    if (!d.ok()) return d.status();
+    const double denoise_s = Seconds(t0);
+    Result<OutlierStats> r = RemoveStatisticalOutliers(c, OutlierOptions{});
+    if (!r.ok()) return r.status();
+    const double total_s = Seconds(t0);
+    std::vector<bool> removed(points, true);
+    for (float idx : c.intensity) removed[static_cast<size_t>(idx)] = false;
+    out["ours"] = score(removed);
+    out["ours"]["denoise_s"] = denoise_s;
+    out["ours"]["seconds"] = total_s;
+    out["ours"]["points_per_s"] = points / total_s;
+    say("sor: ours (denoise + SOR) " + std::to_string(total_s) + " s");
+  }
+  {  // PCL StatisticalOutlierRemoval, k = 16, 2 sigma
+    PclCloud::Ptr c = ToPcl(cloud.xyz_m, 0.0);
+    pcl::StatisticalOutlierRemoval<pcl::PointXYZ> sor(true);
+    sor.setInputCloud(c);
+    sor.setMeanK(16);
+    sor.setStddevMulThresh(2.0);
+    PclCloud kept;
+    const auto t0 = Clock::now();
+    sor.filter(kept);
+    const double secs = Seconds(t0);
+    std::vector<bool> removed(points, false);
+    for (int i : *sor.getRemovedIndices()) removed[static_cast<size_t>(i)] = true;
+    out["pcl_sor"] = score(removed);
+    out["pcl_sor"]["seconds"] = secs;
+    out["pcl_sor"]["points_per_s"] = points / secs;
+    say("sor: PCL " + std::to_string(secs) + " s");
+  }
+  {  // Open3D RemoveStatisticalOutliers, 16 neighbours, 2 sigma
+    open3d::geometry::PointCloud c;
+    c.points_.reserve(points);
+    for (const auto& p : cloud.xyz_m) c.points_.push_back(p.cast<double>());
+    const auto t0 = Clock::now();
+    auto [kept_cloud, kept] = c.RemoveStatisticalOutliers(16, 2.0);
+    const double secs = Seconds(t0);
+    std::vector<bool> removed(points, true);
+    for (size_t i : kept) removed[i] = false;
+    out["open3d_sor"] = score(removed);
+    out["open3d_sor"]["seconds"] = secs;
+    out["open3d_sor"]["points_per_s"] = points / secs;
+    say("sor: Open3D " + std::to_string(secs) + " s");
+  }
+  const double faster = std::max(out["pcl_sor"]["points_per_s"].get<double>(),
+                                 out["open3d_sor"]["points_per_s"].get<double>());
+  out["ours_over_faster_baseline"] = out["ours"]["points_per_s"].get<double>() / faster;
+  return out;
+}
+
+}  // namespace
+
+Result<json> RunReconstructionBench(const ReconstructionBenchOptions& o, const Progress& say) {
+  Result<Session> s = Load(o.session_dir);
+  if (!s.ok()) return s.status();
+  json out = {{"benchmark", "reconstruction"}, {"session", o.session_dir.string()}};
+  if (o.gicp) {
+    Result<json> g = Gicp(o, *s, say);
+    if (!g.ok()) return g.status();
+    out["gicp"] = *g;
+  }
+  if (o.sor) {
+    Result<json> r = Sor(o, *s, say);
+    if (!r.ok()) return r.status();
+    out["sor"] = *r;
+  }
+  return out;
+}
+
+}  // namespace hazmap::bench

@@ -1,0 +1,32 @@
+// hazmap-bench reconstruction: our GICP refinement against PCL's
+// GeneralizedIterativeClosestPoint on the same frames and guesses, and our
+// denoise + outlier removal against PCL's and Open3D's statistical outlier
+// removal on the same cloud, with the simulator's truth for both.
+#pragma once
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+
+#include "bench/common.h"
+#include "processing/status.h"
+
+namespace hazmap::bench {
+
+struct ReconstructionBenchOptions {
+  std::filesystem::path session_dir;  // simulated (its truth/ gives poses and outlier flags)
+  bool gicp = true, sor = true;       // which parts to run
+  int first_frame = -1;               // -1 = the session's middle
+  // GICP: frames registered by both from the true pose moved by a fixed
+  // perturbation; the target is the `map_frames` frames before, at true poses.
+  int gicp_frames = 50;
+  int map_frames = 20;
+  double perturb_m = 0.10, perturb_deg = 2.0;
+  // SOR: this many frames at their true poses, without de-duplication, so that
+  // every spurious return is a point of its own.
+  int cloud_frames = 200;
+};
+
+Result<nlohmann::json> RunReconstructionBench(const ReconstructionBenchOptions& options,
+                                              const Progress& say);
+
+}  // namespace hazmap::bench
