@@ -91,6 +91,20 @@ void PrintReconstruction(const nlohmann::json& r) {
   }
 }
 
+// Prints a benchmark's result (or its error): the summary, or all of it as JSON.
+int Report(hazmap::Result<nlohmann::json> r, bool json, void (*summary)(const nlohmann::json&)) {
+  if (!r.ok()) {
+    std::cerr << "hazmap-bench: " << r.status().message() << "\n";
+    return 1;
+  }
+  PrintMachine(*r);
+  if (json)
+    std::cout << r->dump(2) << "\n";
+  else
+    summary(*r);
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -140,6 +154,9 @@ int main(int argc, char** argv) {
   reconstruction->add_option("--perturb-m", rec.perturb_m)->capture_default_str();
   reconstruction->add_option("--perturb-deg", rec.perturb_deg)->capture_default_str();
   reconstruction->add_option("--cloud-frames", rec.cloud_frames)->capture_default_str();
+  reconstruction
+      ->add_option("--voxel-m", rec.voxel_m, "accumulation voxel of the SOR cloud (0 = none)")
+      ->capture_default_str();
   reconstruction->fallthrough();
 
   CLI11_PARSE(app, argc, argv);
@@ -153,16 +170,7 @@ int main(int argc, char** argv) {
                    "--speed-session and --speed-map (speed)\n";
       return 2;
     }
-    hazmap::Result<nlohmann::json> r = hazmap::bench::RunVisibilityBench(vis, say);
-    if (!r.ok()) {
-      std::cerr << "hazmap-bench: " << r.status().message() << "\n";
-      return 1;
-    }
-    PrintMachine(*r);
-    if (json)
-      std::cout << r->dump(2) << "\n";
-    else
-      PrintVisibility(*r);
+    return Report(hazmap::bench::RunVisibilityBench(vis, say), json, PrintVisibility);
   }
   if (*reconstruction) {
     if (part != "all" && part != "gicp" && part != "sor") {
@@ -171,16 +179,7 @@ int main(int argc, char** argv) {
     }
     rec.gicp = part != "sor";
     rec.sor = part != "gicp";
-    hazmap::Result<nlohmann::json> r = hazmap::bench::RunReconstructionBench(rec, say);
-    if (!r.ok()) {
-      std::cerr << "hazmap-bench: " << r.status().message() << "\n";
-      return 1;
-    }
-    PrintMachine(*r);
-    if (json)
-      std::cout << r->dump(2) << "\n";
-    else
-      PrintReconstruction(*r);
+    return Report(hazmap::bench::RunReconstructionBench(rec, say), json, PrintReconstruction);
   }
   return 0;
 }

@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <deque>
+#include <unordered_map>
 
 #include "eval/metrics.h"
 #include "ingest/pcd.h"
@@ -18,6 +19,7 @@
 #include "processing/denoise.h"
 #include "processing/deskew.h"
 #include "processing/refine.h"
+#include "processing/voxel_key.h"
 #include "sim/truth.h"
 
 namespace hazmap::bench {
@@ -186,26 +188,48 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
   std::vector<std::vector<uint32_t>> outliers(n);
   for (const sim::PointFlag& f : s.truth.flags)
     if (f.kind == 'o' && f.frame < n) outliers[f.frame].push_back(f.index);
-  PointCloud cloud;
-  std::vector<bool> is_outlier;
+  // The frames as the pipeline accumulates them: centroids of voxel_m cells,
+  // each with its count of returns. A cell is an injected outlier when all of
+  // its returns are.
+  struct Cell {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    uint32_t returns = 0, outliers = 0;
+  };
+  std::unordered_map<uint64_t, uint32_t> cell_of;
+  std::vector<Cell> cells;
+  uint64_t returns = 0;
   for (size_t k = first; k < last; ++k) {
     Result<PointCloud> f = TrueFrame(o.session_dir, s, truth, k);
     if (!f.ok()) return f.status();
     const Eigen::Isometry3d& T = s.true_poses[k].T_world_lidar;
-    const size_t base = is_outlier.size();
-    is_outlier.resize(base + f->size(), false);
+    std::vector<bool> flagged(f->size(), false);
     for (uint32_t i : outliers[k])
-      if (i < f->size()) is_outlier[base + i] = true;
-    for (const auto& p : f->xyz_m) cloud.xyz_m.push_back((T * p.cast<double>()).cast<float>());
+      if (i < f->size()) flagged[i] = true;
+    for (size_t i = 0; i < f->size(); ++i) {
+      const Eigen::Vector3d w = T * f->xyz_m[i].cast<double>();
+      const uint64_t key = o.voxel_m > 0 ? VoxelKeyOf(w, o.voxel_m) : returns;
+      auto [it, fresh] = cell_of.try_emplace(key, static_cast<uint32_t>(cells.size()));
+      if (fresh) cells.emplace_back();
+      Cell& c = cells[it->second];
+      c.sum += w, ++c.returns, c.outliers += flagged[i];
+      ++returns;
+    }
+  }
+  PointCloud cloud;
+  std::vector<bool> is_outlier;
+  for (const Cell& c : cells) {
+    cloud.xyz_m.push_back((c.sum / c.returns).cast<float>());
+    cloud.count.push_back(c.returns);
+    is_outlier.push_back(c.outliers == c.returns);
   }
   const size_t points = cloud.size();
   if (points >= (1u << 24)) return InvalidArgument("reconstruction bench: cloud too large");
   // Each point carries its index through our filters in `intensity` (exact below 2^24).
   cloud.intensity.resize(points);
   for (size_t i = 0; i < points; ++i) cloud.intensity[i] = static_cast<float>(i);
-  cloud.count.assign(points, 1);
-  say("sor: " + std::to_string(points) + " points from " + std::to_string(last - first) +
-      " frames, " + std::to_string(std::count(is_outlier.begin(), is_outlier.end(), true)) +
+  say("sor: " + std::to_string(points) + " points (" + std::to_string(returns) + " returns) from " +
+      std::to_string(last - first) + " frames, " +
+      std::to_string(std::count(is_outlier.begin(), is_outlier.end(), true)) +
       " injected outliers");
 
   auto score = [&](const std::vector<bool>& removed) {
@@ -215,6 +239,8 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
                 {"outlier_precision", pr.precision}};
   };
   json out = {{"points", points},
+              {"returns", returns},
+              {"voxel_m", o.voxel_m},
               {"frames", last - first},
               {"injected_outliers", std::count(is_outlier.begin(), is_outlier.end(), true)}};
 
@@ -231,6 +257,7 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
     for (float idx : c.intensity) removed[static_cast<size_t>(idx)] = false;
     out["ours"] = score(removed);
     out["ours"]["denoise_s"] = denoise_s;
+    out["ours"]["outliers_s"] = total_s - denoise_s;
     out["ours"]["seconds"] = total_s;
     out["ours"]["points_per_s"] = points / total_s;
     say("sor: ours (denoise + SOR) " + std::to_string(total_s) + " s");

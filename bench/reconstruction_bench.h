@@ -21,9 +21,10 @@ struct ReconstructionBenchOptions {
   int gicp_frames = 50;
   int map_frames = 20;
   double perturb_m = 0.10, perturb_deg = 2.0;
-  // SOR: this many frames at their true poses, without de-duplication, so that
-  // every spurious return is a point of its own.
+  // SOR: this many frames at their true poses, accumulated as the pipeline
+  // does (voxel_m centroids; 0 = every return a point of its own).
   int cloud_frames = 200;
+  double voxel_m = 0.02;
 };
 
 Result<nlohmann::json> RunReconstructionBench(const ReconstructionBenchOptions& options,

@@ -435,6 +435,8 @@ class JobServiceImpl final : public pb::JobService::CallbackService {
 template <typename Message>
 class StreamReactor : public grpc::ServerWriteReactor<Message> {
  public:
+  StreamReactor(std::string method, std::string session)
+      : method_(std::move(method)), session_(std::move(session)) {}
   void OnWriteDone(bool ok) override {
     std::lock_guard lock(mu_);
     writing_ = false;
@@ -449,6 +451,14 @@ class StreamReactor : public grpc::ServerWriteReactor<Message> {
   void OnDone() override { delete this; }
 
  protected:
+  // Called last by the derived constructor: refuses an unauthorised call, or
+  // runs Produce on a pool thread (never inside a gRPC reaction).
+  void Start(WorkPool& pool, const Status& auth) {
+    if (!auth.ok()) return End(auth);
+    pool.Submit([this] { Produce(); });
+  }
+  virtual void Produce() = 0;
+
   // Waits for the previous write, then sends the message `fill` writes; false
   // when the client cancelled or the deadline passed.
   bool Send(const std::function<void(Message&)>& fill) {
@@ -468,17 +478,16 @@ class StreamReactor : public grpc::ServerWriteReactor<Message> {
   }
   // Waits for the last write and finishes with `s`, or CANCELLED when the
   // client went away; logs the call.
-  void End(std::string_view method, Status s, const std::string& session, uint64_t points,
-           Clock::time_point start) {
+  void End(Status s, uint64_t points = 0) {
     {
       std::unique_lock lock(mu_);
       cv_.wait(lock, [&] { return !writing_ || cancelled_; });
       if (s.ok() && cancelled_) s = Cancelled("client cancelled or deadline passed");
     }
-    const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+    const double ms = std::chrono::duration<double, std::milli>(Clock::now() - start_).count();
     Log(s.ok() ? LogLevel::kInfo : LogLevel::kWarn, "rpc",
-        {{"method", std::string(method)},
-         {"session", session},
+        {{"method", method_},
+         {"session", session_},
          {"points", std::to_string(points)},
          {"ms", std::to_string(ms)},
          {"code", StatusCodeName(s.code())},
@@ -487,6 +496,8 @@ class StreamReactor : public grpc::ServerWriteReactor<Message> {
   }
 
  private:
+  const std::string method_, session_;
+  const Clock::time_point start_ = Clock::now();
   std::mutex mu_;
   std::condition_variable cv_;
   Message message_;
@@ -505,25 +516,20 @@ class PointsReactor : public StreamReactor<pb::PointChunk> {
  public:
   PointsReactor(Core& core, WorkPool& pool, const pb::PointsInRegionRequest* req,
                 const Status& auth, const ServiceOptions& options)
-      : core_(core), req_(req), options_(options) {
-    if (!auth.ok()) {
-      Finish(auth);
-      return;
-    }
-    pool.Submit([this] { Produce(); });
+      : StreamReactor("PointsInRegion", req->session_id()),
+        core_(core),
+        req_(req),
+        options_(options) {
+    Start(pool, auth);
   }
 
  private:
-  void Finish(const Status& s, uint64_t points = 0) {
-    End("PointsInRegion", s, req_->session_id(), points, start_);
-  }
-
-  void Produce() {
+  void Produce() override {
     Result<Region> region = RegionFromProto(req_->region());
-    if (!region.ok()) return Finish(region.status());
+    if (!region.ok()) return End(region.status());
     Result<PointsQuery> q =
         core_.PreparePointsQuery(req_->session_id(), *region, req_->max_points());
-    if (!q.ok()) return Finish(q.status());
+    if (!q.ok()) return End(q.status());
     uint32_t chunk = req_->chunk_points() ? req_->chunk_points() : options_.default_chunk_points;
     chunk = std::min(chunk, options_.max_chunk_points);
     const std::vector<std::string> attributes = q->grid->attributes();
@@ -549,52 +555,46 @@ class PointsReactor : public StreamReactor<pb::PointChunk> {
     } else {
       q->grid->VisitRegion(*region, chunk, q->send_points, send);
     }
-    Finish(Status::Ok(), sent);
+    End(Status::Ok(), sent);
   }
 
   Core& core_;
   const pb::PointsInRegionRequest* req_;
   ServiceOptions options_;
-  Clock::time_point start_ = Clock::now();
 };
 
 class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
  public:
   VisibleReactor(Core& core, WorkPool& pool, const pb::VisiblePointsRequest* req,
                  const Status& auth, const ServiceOptions& options)
-      : core_(core), req_(req), options_(options) {
-    if (!auth.ok()) {
-      Finish(auth);
-      return;
-    }
-    pool.Submit([this] { Produce(); });
+      : StreamReactor("VisiblePoints", req->session_id()),
+        core_(core),
+        req_(req),
+        options_(options) {
+    Start(pool, auth);
   }
 
  private:
-  void Finish(const Status& s, uint64_t points = 0) {
-    End("VisiblePoints", s, req_->session_id(), points, start_);
-  }
-
-  void Produce() {
+  void Produce() override {
     pipeline::PoseSelector selector;
     if (req_->pose_case() == pb::VisiblePointsRequest::kFrameIndex) {
       selector.frame_index = req_->frame_index();
     } else if (req_->pose_case() == pb::VisiblePointsRequest::kStampS) {
       selector.stamp_s = req_->stamp_s();
     } else {
-      return Finish(InvalidArgument("VisiblePoints needs frame_index or stamp_s"));
+      return End(InvalidArgument("VisiblePoints needs frame_index or stamp_s"));
     }
     Result<VisibleQuery> q =
         core_.PrepareVisibleQuery(req_->session_id(), selector, req_->max_range_m());
-    if (!q.ok()) return Finish(q.status());
+    if (!q.ok()) return End(q.status());
     const std::vector<std::string> available = q->grid->attributes();
     bool with_intensity = req_->attributes().empty();
     for (const std::string& a : req_->attributes()) {
       if (std::find(available.begin(), available.end(), a) == available.end()) {
         std::string names;
         for (const auto& n : available) names += (names.empty() ? "" : ", ") + n;
-        return Finish(InvalidArgument("attribute '" + a + "' is not in this map (it has: " +
-                                      (names.empty() ? "none" : names) + ")"));
+        return End(InvalidArgument("attribute '" + a + "' is not in this map (it has: " +
+                                   (names.empty() ? "none" : names) + ")"));
       }
       if (a == "intensity") with_intensity = true;
     }
@@ -608,7 +608,7 @@ class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
       if (with_intensity && !available.empty())
         for (const auto& a : available) m.mutable_points()->add_attributes(a);
     });
-    if (!sent_header) return Finish(Status::Ok());
+    if (!sent_header) return End(Status::Ok());
     uint32_t chunk = req_->chunk_points() ? req_->chunk_points() : options_.default_chunk_points;
     chunk = std::min(chunk, options_.max_chunk_points);
     Interrupter interrupter;
@@ -620,19 +620,18 @@ class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
             if (!with_intensity) m.mutable_points()->clear_intensity();
           });
         });
-    if (!counts.ok()) return Finish(counts.status());
+    if (!counts.ok()) return End(counts.status());
     Send([&](pb::VisiblePointsChunk& m) {
       m.mutable_points()->set_last(true);
       m.mutable_points()->set_total_points(counts->visible);
       m.set_tested_points(counts->tested);
     });
-    Finish(Status::Ok(), counts->visible);
+    End(Status::Ok(), counts->visible);
   }
 
   Core& core_;
   const pb::VisiblePointsRequest* req_;
   ServiceOptions options_;
-  Clock::time_point start_ = Clock::now();
 };
 
 class MapServiceImpl final : public pb::MapService::CallbackService {
