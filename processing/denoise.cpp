@@ -9,6 +9,7 @@
 #include <atomic>
 #include <cmath>
 #include <mutex>
+#include <optional>
 #include <unordered_map>
 
 namespace hazmap {
@@ -41,6 +42,8 @@ struct Buckets {
     return it == cells.end() ? nullptr : &it->second;
   }
 };
+
+constexpr double kMinNeighbourCell = 0.01;  // m: the outlier search's finest hash cell
 
 Status CheckKeyRange(const PointCloud& cloud, double cell) {
   for (const Vector3f& p : cloud.xyz_m) {
@@ -256,13 +259,24 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
                                                const Interrupter& interrupter) {
   if (o.k < 1 || o.k > 256 || !(o.std_ratio > 0) || !(o.search_radius_m > 0))
     return InvalidArgument("outliers: k in [1, 256], std_ratio > 0, search_radius_m > 0");
-  const double cell = 0.05;
-  HAZMAP_RETURN_IF_ERROR(CheckKeyRange(cloud, cell));
+  HAZMAP_RETURN_IF_ERROR(CheckKeyRange(cloud, kMinNeighbourCell));
   OutlierStats stats;
   stats.points = cloud.size();
   if (cloud.size() < 2) return stats;
-  const Buckets grid(cloud, cell);
-  const int max_ring = std::max(1, int(std::ceil(o.search_radius_m / cell)));
+  // Cells of about k/3 points: the 27 gathered around a point on a surface
+  // (which crosses ~9 of them) then hold a few times k candidates, whatever
+  // the density. 5 cm suits a 2 cm accumulated scan; denser clouds get smaller
+  // cells.
+  double cell = 0.05;
+  std::optional<Buckets> buckets(std::in_place, cloud, cell);
+  const double per_cell = double(cloud.size()) / double(buckets->cells.size());
+  const double wanted = std::max(2.0, o.k / 3.0);
+  if (per_cell > 1.5 * wanted) {
+    cell = std::max(kMinNeighbourCell, cell * std::sqrt(wanted / per_cell));
+    buckets.emplace(cloud, cell);
+  }
+  const Buckets& grid = *buckets;
+  const Buckets coarse(cloud, o.search_radius_m);
   const double r2_max = o.search_radius_m * o.search_radius_m;
   std::vector<float> mean_dist(cloud.size());
   std::atomic<bool> cancelled{false};
@@ -277,7 +291,8 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
     return float(s / o.k);
   };
   // Cell by cell: the 27 neighbouring cells are gathered once for all points of
-  // a cell; a point whose k-th neighbour may lie beyond them is searched ring by ring.
+  // a cell; a point whose k-th neighbour may lie beyond them searches the
+  // coarse grid, whose cells are as large as the search radius.
   tbb::parallel_for(tbb::blocked_range<size_t>(0, grid.keys.size(), 256), [&](const auto& range) {
     if (cancelled || interrupter.cancelled()) {
       cancelled = true;
@@ -314,25 +329,19 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
             continue;
           }
         }
-        // Rare: sparse surroundings. Grow rings up to the search radius.
-        for (int ring = 2; ring <= max_ring; ++ring) {
-          for (int64_t dz = -ring; dz <= ring; ++dz)
-            for (int64_t dy = -ring; dy <= ring; ++dy)
-              for (int64_t dx = -ring; dx <= ring; ++dx) {
-                if (std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) != ring) continue;
-                const auto* pts = grid.Find(cx + dx, cy + dy, cz + dz);
-                if (!pts) continue;
+        // Sparse surroundings: the 27 cells of the search radius's own grid
+        // around p hold every point within the radius.
+        d2.clear();
+        int64_t qx, qy, qz;
+        UnpackVoxelKey(coarse.Key(p), &qx, &qy, &qz);
+        for (int64_t dz = -1; dz <= 1; ++dz)
+          for (int64_t dy = -1; dy <= 1; ++dy)
+            for (int64_t dx = -1; dx <= 1; ++dx)
+              if (const auto* pts = coarse.Find(qx + dx, qy + dy, qz + dz))
                 for (uint32_t j : *pts) {
                   const float v = (cloud.xyz_m[j] - p).squaredNorm();
-                  if (v <= r2_max) d2.push_back(v);
+                  if (j != i && v <= r2_max) d2.push_back(v);
                 }
-              }
-          if (int(d2.size()) >= o.k) {
-            std::nth_element(d2.begin(), d2.begin() + (o.k - 1), d2.end());
-            const double covered = (ring - 1) * cell + reach;
-            if (d2[o.k - 1] <= covered * covered) break;
-          }
-        }
         mean_dist[i] = mean_of(d2);
       }
     }

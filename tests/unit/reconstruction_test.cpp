@@ -170,12 +170,9 @@ TEST(DenoiseTest, RefusesBadOptions) {
   EXPECT_EQ(DenoiseByDensityGradient(c, o).status().code(), StatusCode::kInvalidArgument);
 }
 
-TEST(OutlierTest, RemovesExactlyWhatBruteForceKnnSays) {
-  PointCloud c = NoisyPlane(0.005, 3, 0.03);
-  sim::Rng rng(9);
-  for (int i = 0; i < 60; ++i)  // spurious returns above and below
-    c.xyz_m.emplace_back(float(rng.Uniform(0, 2.5)), float(rng.Uniform(0, 2)),
-                         float(0.73 + (rng.Chance(0.5) ? 1 : -1) * rng.Uniform(0.1, 0.6)));
+// Checks RemoveStatisticalOutliers on `c` against brute-force kNN; every
+// point farther than 9 cm from the plane z = 0.73 was planted and must go.
+void ExpectBruteForceOutliers(PointCloud c) {
   OutlierOptions o;
   // Brute force: mean distance to the k nearest within the radius, missing ones at the radius.
   std::vector<double> mean(c.size());
@@ -207,6 +204,29 @@ TEST(OutlierTest, RemovesExactlyWhatBruteForceKnnSays) {
   ASSERT_EQ(c.size(), expect.size());
   for (size_t i = 0; i < c.size(); ++i) EXPECT_EQ(c.xyz_m[i], expect[i]) << i;
   EXPECT_EQ(planted_kept, 0u) << "every planted outlier is removed";
+}
+
+PointCloud WithSpuriousReturns(PointCloud c, double x_max, double y_max) {
+  sim::Rng rng(9);
+  for (int i = 0; i < 60; ++i)  // above and below the plane
+    c.xyz_m.emplace_back(float(rng.Uniform(0, x_max)), float(rng.Uniform(0, y_max)),
+                         float(0.73 + (rng.Chance(0.5) ? 1 : -1) * rng.Uniform(0.1, 0.6)));
+  return c;
+}
+
+TEST(OutlierTest, RemovesExactlyWhatBruteForceKnnSays) {
+  ExpectBruteForceOutliers(WithSpuriousReturns(NoisyPlane(0.005, 3, 0.03), 2.5, 2));
+}
+
+// 5 mm spacing puts ~100 points in a 5 cm cell: the search switches to finer
+// cells and must still find exactly the k nearest.
+TEST(OutlierTest, DenseCloudsUseFinerCellsWithTheSameAnswer) {
+  PointCloud dense = NoisyPlane(0.002, 4, 0.005);
+  PointCloud patch;
+  for (const Vector3f& p : dense.xyz_m)
+    if (p.x() < 0.6f && p.y() < 0.6f) patch.xyz_m.push_back(p);
+  ASSERT_GT(patch.size(), 10000u);
+  ExpectBruteForceOutliers(WithSpuriousReturns(patch, 0.6, 0.6));
 }
 
 }  // namespace
