@@ -5,6 +5,7 @@
 #include <iostream>
 #include <thread>
 
+#include "bench/planes_bench.h"
 #include "bench/reconstruction_bench.h"
 #include "bench/visibility_bench.h"
 
@@ -91,6 +92,16 @@ void PrintReconstruction(const nlohmann::json& r) {
   }
 }
 
+void PrintPlanes(const nlohmann::json& r) {
+  std::printf("plane fits on %g m patches: RMS distance to the best-fit plane (median)\n",
+              r["patch_m"].get<double>());
+  std::printf("  %-40s %8s %10s %10s %8s\n", "map", "patches", "raw mm", "denoised", "ratio");
+  for (const auto& m : r["maps"])
+    std::printf("  %-40s %8d %10.2f %10.2f %8.3f\n", m["map"].get<std::string>().c_str(),
+                m["patches"].get<int>(), 1e3 * m["median_rms_raw_m"].get<double>(),
+                1e3 * m["median_rms_denoised_m"].get<double>(), m["median_ratio"].get<double>());
+}
+
 // Prints a benchmark's result (or its error): the summary, or all of it as JSON.
 int Report(hazmap::Result<nlohmann::json> r, bool json, void (*summary)(const nlohmann::json&)) {
   if (!r.ok()) {
@@ -159,6 +170,13 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   reconstruction->fallthrough();
 
+  hazmap::bench::PlanesBenchOptions planes_opt;
+  auto* planes = app.add_subcommand(
+      "planes", "plane-fit residuals on planar patches before and after denoising (real maps)");
+  planes->add_option("MAPDIR", planes_opt.map_dirs, "maps written by hazmap process")->required();
+  planes->add_option("--patch-m", planes_opt.patch_m)->capture_default_str();
+  planes->fallthrough();
+
   CLI11_PARSE(app, argc, argv);
   auto say = [&](const std::string& line) { std::cerr << line << "\n"; };
   if (*visibility) {
@@ -181,5 +199,6 @@ int main(int argc, char** argv) {
     rec.sor = part != "gicp";
     return Report(hazmap::bench::RunReconstructionBench(rec, say), json, PrintReconstruction);
   }
+  if (*planes) return Report(hazmap::bench::RunPlanesBench(planes_opt, say), json, PrintPlanes);
   return 0;
 }
