@@ -1,5 +1,6 @@
 #include "processing/denoise.h"
 
+#include "processing/neighbours.h"
 #include "processing/voxel_key.h"
 
 #include <tbb/blocked_range.h>
@@ -9,50 +10,12 @@
 #include <atomic>
 #include <cmath>
 #include <mutex>
-#include <optional>
-#include <unordered_map>
 
 namespace hazmap {
 namespace {
 
 using Eigen::Vector3d;
 using Eigen::Vector3f;
-
-// Points bucketed by a cubic cell, keys sorted (deterministic order).
-struct Buckets {
-  std::unordered_map<uint64_t, std::vector<uint32_t>> cells;
-  std::vector<uint64_t> keys;
-  double cell_m;
-
-  Buckets(const PointCloud& cloud, double cell) : cell_m(cell) {
-    for (uint32_t i = 0; i < cloud.size(); ++i) {
-      const Vector3f& p = cloud.xyz_m[i];
-      cells[Key(p)].push_back(i);
-    }
-    keys.reserve(cells.size());
-    for (const auto& [k, v] : cells) keys.push_back(k);
-    std::sort(keys.begin(), keys.end());
-  }
-  uint64_t Key(const Vector3f& p) const {
-    return PackVoxelKey(int64_t(std::floor(p.x() / cell_m)), int64_t(std::floor(p.y() / cell_m)),
-                        int64_t(std::floor(p.z() / cell_m)));
-  }
-  const std::vector<uint32_t>* Find(int64_t x, int64_t y, int64_t z) const {
-    auto it = cells.find(PackVoxelKey(x, y, z));
-    return it == cells.end() ? nullptr : &it->second;
-  }
-};
-
-constexpr double kMinNeighbourCell = 0.01;  // m: the outlier search's finest hash cell
-
-Status CheckKeyRange(const PointCloud& cloud, double cell) {
-  for (const Vector3f& p : cloud.xyz_m) {
-    if (!p.allFinite()) return InvalidArgument("a point is not finite");
-    if ((p.cast<double>().cwiseAbs().array() / cell >= double(kVoxelKeyHalf - 2)).any())
-      return OutOfRange("a point lies outside the denoiser's key range");
-  }
-  return Status::Ok();
-}
 
 // One outer voxel's density grid with its halo: D^3 cells of inner size.
 class DensityGrid {
@@ -167,12 +130,12 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   if (!(o.target_density_pts_cm3 > 0) || o.max_iterations < 1 || !(o.step_scale_m > 0) ||
       !(o.max_step_m > 0) || !(o.max_shift_m > 0))
     return InvalidArgument("denoise: positive target density, steps and iterations");
-  HAZMAP_RETURN_IF_ERROR(CheckKeyRange(cloud, o.outer_voxel_m));
+  HAZMAP_RETURN_IF_ERROR(CheckVoxelKeyRange(cloud, o.outer_voxel_m, "denoise"));
   DenoiseStats stats;
   stats.points = cloud.size();
   if (cloud.size() == 0) return stats;
 
-  const Buckets outer(cloud, o.outer_voxel_m);
+  const PointBuckets outer(cloud, o.outer_voxel_m);
   stats.outer_voxels = outer.keys.size();
   const int halo = o.gaussian_window / 2;
   const int dim = cells + 2 * halo;
@@ -259,94 +222,18 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
                                                const Interrupter& interrupter) {
   if (o.k < 1 || o.k > 256 || !(o.std_ratio > 0) || !(o.search_radius_m > 0))
     return InvalidArgument("outliers: k in [1, 256], std_ratio > 0, search_radius_m > 0");
-  HAZMAP_RETURN_IF_ERROR(CheckKeyRange(cloud, kMinNeighbourCell));
   OutlierStats stats;
   stats.points = cloud.size();
   if (cloud.size() < 2) return stats;
-  // Cells of about k/3 points: the 27 gathered around a point on a surface
-  // (which crosses ~9 of them) then hold a few times k candidates, whatever
-  // the density. 5 cm suits a 2 cm accumulated scan; denser clouds get smaller
-  // cells.
-  double cell = 0.05;
-  std::optional<Buckets> buckets(std::in_place, cloud, cell);
-  const double per_cell = double(cloud.size()) / double(buckets->cells.size());
-  const double wanted = std::max(2.0, o.k / 3.0);
-  if (per_cell > 1.5 * wanted) {
-    cell = std::max(kMinNeighbourCell, cell * std::sqrt(wanted / per_cell));
-    buckets.emplace(cloud, cell);
-  }
-  const Buckets& grid = *buckets;
-  const Buckets coarse(cloud, o.search_radius_m);
-  const double r2_max = o.search_radius_m * o.search_radius_m;
+  // Mean distance to the k nearest, the missing ones counted at the radius.
   std::vector<float> mean_dist(cloud.size());
-  std::atomic<bool> cancelled{false};
-  // k smallest of d2 (squared distances) -> mean distance, missing ones at the radius.
-  auto mean_of = [&](std::vector<float>& d2) {
-    const size_t have = std::min(d2.size(), size_t(o.k));
-    if (have > 0 && have < d2.size())
-      std::nth_element(d2.begin(), d2.begin() + (have - 1), d2.end());
-    double s = 0;
-    for (size_t k = 0; k < have; ++k) s += std::sqrt(d2[k]);
-    s += double(o.k - have) * o.search_radius_m;
-    return float(s / o.k);
-  };
-  // Cell by cell: the 27 neighbouring cells are gathered once for all points of
-  // a cell; a point whose k-th neighbour may lie beyond them searches the
-  // coarse grid, whose cells are as large as the search radius.
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, grid.keys.size(), 256), [&](const auto& range) {
-    if (cancelled || interrupter.cancelled()) {
-      cancelled = true;
-      return;
-    }
-    std::vector<uint32_t> near;
-    std::vector<float> d2;
-    for (size_t r = range.begin(); r != range.end(); ++r) {
-      int64_t cx, cy, cz;
-      UnpackVoxelKey(grid.keys[r], &cx, &cy, &cz);
-      near.clear();
-      for (int64_t dz = -1; dz <= 1; ++dz)
-        for (int64_t dy = -1; dy <= 1; ++dy)
-          for (int64_t dx = -1; dx <= 1; ++dx)
-            if (const auto* pts = grid.Find(cx + dx, cy + dy, cz + dz))
-              near.insert(near.end(), pts->begin(), pts->end());
-      const Vector3f lo = Vector3f(float(cx), float(cy), float(cz)) * float(cell);
-      for (uint32_t i : grid.cells.at(grid.keys[r])) {
-        const Vector3f& p = cloud.xyz_m[i];
-        d2.clear();
-        for (uint32_t j : near)
-          if (j != i) {
-            const float v = (cloud.xyz_m[j] - p).squaredNorm();
-            if (v <= r2_max) d2.push_back(v);
-          }
-        // The gathered cube surely covers a ball of this radius around p.
-        const float to_face =
-            std::min((p - lo).minCoeff(), (lo + Vector3f::Constant(float(cell)) - p).minCoeff());
-        const float reach = float(cell) + std::max(0.0f, to_face);
-        if (int(d2.size()) >= o.k) {
-          std::nth_element(d2.begin(), d2.begin() + (o.k - 1), d2.end());
-          if (d2[o.k - 1] <= reach * reach) {
-            mean_dist[i] = mean_of(d2);
-            continue;
-          }
-        }
-        // Sparse surroundings: the 27 cells of the search radius's own grid
-        // around p hold every point within the radius.
-        d2.clear();
-        int64_t qx, qy, qz;
-        UnpackVoxelKey(coarse.Key(p), &qx, &qy, &qz);
-        for (int64_t dz = -1; dz <= 1; ++dz)
-          for (int64_t dy = -1; dy <= 1; ++dy)
-            for (int64_t dx = -1; dx <= 1; ++dx)
-              if (const auto* pts = coarse.Find(qx + dx, qy + dy, qz + dz))
-                for (uint32_t j : *pts) {
-                  const float v = (cloud.xyz_m[j] - p).squaredNorm();
-                  if (j != i && v <= r2_max) d2.push_back(v);
-                }
-        mean_dist[i] = mean_of(d2);
-      }
-    }
-  });
-  if (cancelled) return Cancelled("outlier removal cancelled");
+  HAZMAP_RETURN_IF_ERROR(VisitKNearest(cloud, {o.k, o.search_radius_m}, interrupter,
+                                       [&](uint32_t i, std::span<const Neighbour> nearest) {
+                                         double s =
+                                             double(o.k - int(nearest.size())) * o.search_radius_m;
+                                         for (const Neighbour& n : nearest) s += std::sqrt(n.d2_m2);
+                                         mean_dist[i] = float(s / o.k);
+                                       }));
   double sum = 0, sum2 = 0;
   for (float m : mean_dist) sum += m, sum2 += double(m) * m;
   const double mean = sum / cloud.size();
