@@ -15,7 +15,8 @@ namespace {
 using nlohmann::json;
 
 // Job fractions at which each stage ends.
-constexpr double kAccumulateEnd = 0.6, kRawWriteEnd = 0.65, kDenoiseEnd = 0.85, kOutliersEnd = 0.93;
+constexpr double kAccumulateEnd = 0.6, kRawWriteEnd = 0.65, kDenoiseEnd = 0.82, kOutliersEnd = 0.89,
+                 kNormalsEnd = 0.95;
 
 struct Keys {
   std::vector<std::pair<const char*, double*>> numbers;
@@ -44,10 +45,12 @@ Keys KeysOf(ProcessOptions& o) {
            {"refine", &o.refine},
            {"denoise", &o.denoise},
            {"outliers", &o.remove_outliers},
+           {"normals", &o.normals},
            {"keep_raw", &o.keep_raw}},
           {{"denoise_window", &o.denoise_options.gaussian_window},
            {"denoise_iterations", &o.denoise_options.max_iterations},
            {"outlier_k", &o.outliers.k},
+           {"normal_k", &o.normal_options.k},
            {"refine_iterations", &o.refine_options.max_iterations}}};
 }
 
@@ -151,6 +154,15 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   VoxelAccumulator acc(options.accumulate);
   uint64_t points_read = 0;
   auto last_report = std::chrono::steady_clock::now() - std::chrono::seconds(1);
+  // Wall time of each stage, s, for map.json: frames (read, deskew, refine,
+  // accumulate) and then the whole-cloud stages.
+  json seconds = json::object();
+  auto stage_start = std::chrono::steady_clock::now();
+  auto lap = [&](const char* stage) {
+    const auto now = std::chrono::steady_clock::now();
+    seconds[stage] = std::chrono::duration<double>(now - stage_start).count();
+    stage_start = now;
+  };
   for (size_t i = 0; i < frames.size(); ++i) {
     if (cancelled()) return Cancelled("processing cancelled at frame " + std::to_string(i));
     Result<PointCloud> cloud = ingest::ReadPcd(raw_dir / frames[i].path, frames[i].path);
@@ -204,6 +216,7 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   }
   if (cancelled()) return Cancelled("processing cancelled before writing the map");
   PointCloud world = acc.Extract();
+  lap("frames");
   // Free the voxel hash and the registration map before the whole-cloud stages.
   const uint64_t points_added = acc.points_added();
   acc = VoxelAccumulator(options.accumulate);
@@ -227,12 +240,14 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   if (options.keep_raw && options.denoise && world.size() > 0) {
     report("write", kAccumulateEnd, "writing " + std::to_string(world.size()) + " raw points");
     HAZMAP_RETURN_IF_ERROR(storage::WritePointGrid(map_dir / kRawPointsGrid, world, grid));
+    lap("write_raw");
   }
   if (options.denoise && world.size() > 0) {
     Result<DenoiseStats> d = DenoiseByDensityGradient(world, options.denoise_options,
                                                       within("denoise", kRawWriteEnd, kDenoiseEnd));
     if (!d.ok()) return d.status();
     stages.push_back("denoise");
+    lap("denoise");
     stats["denoise"] = {
         {"outer_voxels", d->outer_voxels}, {"moved", d->moved}, {"mean_shift_m", d->mean_shift_m}};
   }
@@ -241,11 +256,25 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
         world, options.outliers, within("outliers", kDenoiseEnd, kOutliersEnd));
     if (!s.ok()) return s.status();
     stages.push_back("outliers");
+    lap("outliers");
     stats["outliers"] = {{"removed", s->removed}, {"threshold_m", s->threshold_m}};
   }
+  if (options.normals && world.size() > 0) {
+    std::vector<Eigen::Vector3d> viewpoints;
+    viewpoints.reserve(refined.size());
+    for (const StampedPose& p : refined) viewpoints.push_back(p.T_world_lidar.translation());
+    Result<NormalStats> n = EstimateNormals(world, viewpoints, options.normal_options,
+                                            within("normals", kOutliersEnd, kNormalsEnd));
+    if (!n.ok()) return n.status();
+    stages.push_back("normals");
+    lap("normals");
+    stats["normals"] = {{"fitted", n->fitted}, {"flipped", n->flipped}};
+  }
   if (cancelled()) return Cancelled("processing cancelled before writing the map");
-  report("write", kOutliersEnd, "writing " + std::to_string(world.size()) + " points");
+  report("write", kNormalsEnd, "writing " + std::to_string(world.size()) + " points");
   HAZMAP_RETURN_IF_ERROR(storage::WritePointGrid(map_dir / kPointsGrid, world, grid));
+  lap("write");
+  stats["seconds"] = seconds;
 
   storage::MapRecord map;
   map.point_count = world.size();
@@ -253,6 +282,7 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   map.bounds_min_m = Lo(world);
   map.bounds_max_m = Hi(world);
   if (world.has_intensity()) map.attributes.push_back("intensity");
+  if (world.has_normal()) map.attributes.push_back("normal");
   map.file = kPointsGridFile;
   const json manifest = {
       {"format", "hazmap-map/1"},

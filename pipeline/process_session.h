@@ -11,6 +11,7 @@
 #include "processing/accumulate.h"
 #include "processing/denoise.h"
 #include "processing/deskew.h"
+#include "processing/normals.h"
 #include "processing/refine.h"
 #include "processing/status.h"
 #include "storage/catalog.h"
@@ -29,6 +30,8 @@ struct ProcessOptions {
   DenoiseOptions denoise_options;
   bool remove_outliers = true;  // statistical outlier removal ["outliers", "outlier_*"]
   OutlierOptions outliers;
+  bool normals = true;  // a unit normal per point, facing the trajectory ["normals", "normal_k"]
+  NormalOptions normal_options;
   // Also write the accumulated cloud before denoising, points_raw.vdb ["keep_raw"].
   bool keep_raw = true;
   storage::PointGridOptions grid;  // ["grid_voxel_size_m"]

@@ -121,6 +121,7 @@ Result<VisibleCounts> VisitVisiblePoints(const storage::PointGrid& grid, const P
     if (!visit(out)) stopped = true;
     out.xyz_m.clear();
     out.intensity.clear();
+    out.normal.clear();
   };
   // Read in chunks larger than the answer's: most candidates are not visible.
   grid.VisitRegion(*pose.candidates, 4 * chunk_points, UINT64_MAX, [&](const PointCloud& c) {
@@ -135,6 +136,7 @@ Result<VisibleCounts> VisitVisiblePoints(const storage::PointGrid& grid, const P
       if (!visible[i]) continue;
       out.xyz_m.push_back(c.xyz_m[i]);
       if (c.has_intensity()) out.intensity.push_back(c.intensity[i]);
+      if (c.has_normal()) out.normal.push_back(c.normal[i]);
       if (out.size() >= chunk_points) flush();
     }
     return !stopped;

@@ -18,10 +18,13 @@ struct PointCloud {
   std::vector<float> t_s;        // per-point time offset from the frame stamp, s
   // Accumulated clouds: how many raw returns each point stands for (its voxel's count).
   std::vector<uint32_t> count;
+  // Unit surface normals in the cloud's frame, facing the sensor that saw the point.
+  std::vector<Eigen::Vector3f> normal;
 
   size_t size() const { return xyz_m.size(); }
   bool has_intensity() const { return !intensity.empty(); }
   bool has_time() const { return !t_s.empty(); }
+  bool has_normal() const { return !normal.empty(); }
 };
 
 // A pose of the lidar in the world frame at a time (TUM / GLIM traj_lidar.txt).

@@ -510,6 +510,9 @@ void AddPoints(const PointCloud& c, pb::PointChunk* out) {
   xyz->Reserve(static_cast<int>(3 * c.size()));
   for (const auto& p : c.xyz_m) xyz->Add(p.x()), xyz->Add(p.y()), xyz->Add(p.z());
   out->mutable_intensity()->Add(c.intensity.begin(), c.intensity.end());
+  auto* normal = out->mutable_normal();
+  normal->Reserve(static_cast<int>(3 * c.normal.size()));
+  for (const auto& n : c.normal) normal->Add(n.x()), normal->Add(n.y()), normal->Add(n.z());
 }
 
 class PointsReactor : public StreamReactor<pb::PointChunk> {
@@ -588,7 +591,7 @@ class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
         core_.PrepareVisibleQuery(req_->session_id(), selector, req_->max_range_m());
     if (!q.ok()) return End(q.status());
     const std::vector<std::string> available = q->grid->attributes();
-    bool with_intensity = req_->attributes().empty();
+    bool with_intensity = req_->attributes().empty(), with_normal = with_intensity;
     for (const std::string& a : req_->attributes()) {
       if (std::find(available.begin(), available.end(), a) == available.end()) {
         std::string names;
@@ -597,6 +600,7 @@ class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
                                    (names.empty() ? "none" : names) + ")"));
       }
       if (a == "intensity") with_intensity = true;
+      if (a == "normal") with_normal = true;
     }
     const pipeline::PoseVolume& pose = q->pose;
     const bool sent_header = Send([&](pb::VisiblePointsChunk& m) {
@@ -605,8 +609,9 @@ class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
       m.set_stamp_s(pose.stamp_s);
       for (double v : ingest::RowMajor16(pose.T_world_lidar)) m.add_t_world_lidar(v);
       m.set_refined_trajectory(pose.refined_trajectory);
-      if (with_intensity && !available.empty())
-        for (const auto& a : available) m.mutable_points()->add_attributes(a);
+      for (const auto& a : available)
+        if ((a == "intensity" && with_intensity) || (a == "normal" && with_normal))
+          m.mutable_points()->add_attributes(a);
     });
     if (!sent_header) return End(Status::Ok());
     uint32_t chunk = req_->chunk_points() ? req_->chunk_points() : options_.default_chunk_points;
@@ -618,6 +623,7 @@ class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
           return Send([&](pb::VisiblePointsChunk& m) {
             AddPoints(c, m.mutable_points());
             if (!with_intensity) m.mutable_points()->clear_intensity();
+            if (!with_normal) m.mutable_points()->clear_normal();
           });
         });
     if (!counts.ok()) return End(counts.status());

@@ -19,6 +19,7 @@ namespace vp = openvdb::points;
 
 constexpr const char* kGridName = "points";
 constexpr const char* kIntensity = "intensity";
+constexpr const char* kNormal = "normal";
 constexpr const char* kSourceVoxelMeta = "hazmap_source_voxel_size_m";
 
 void InitOpenVdb() {
@@ -51,6 +52,9 @@ Status WritePointGrid(const std::filesystem::path& path, const PointCloud& cloud
   if (cloud.has_intensity() && cloud.intensity.size() != cloud.size()) {
     return InvalidArgument("intensity array length differs from the point count");
   }
+  if (cloud.has_normal() && cloud.normal.size() != cloud.size()) {
+    return InvalidArgument("normal array length differs from the point count");
+  }
   InitOpenVdb();
   try {
     auto transform = openvdb::math::Transform::createLinearTransform(options.grid_voxel_size_m);
@@ -63,6 +67,16 @@ Status WritePointGrid(const std::filesystem::path& path, const PointCloud& cloud
       vp::appendAttribute<float>(grid->tree(), kIntensity);
       vp::PointAttributeVector<float> values(cloud.intensity);
       vp::populateAttribute(grid->tree(), index_grid->tree(), kIntensity, values);
+    }
+    if (cloud.has_normal()) {
+      // Unit vectors in 16 bits (OpenVDB UnitVecCodec): within 1.7 deg, enough for
+      // view-angle weights.
+      vp::appendAttribute<openvdb::Vec3f, vp::UnitVecCodec>(grid->tree(), kNormal);
+      std::vector<openvdb::Vec3f> normals(cloud.size());
+      for (size_t i = 0; i < cloud.size(); ++i)
+        normals[i] = openvdb::Vec3f(cloud.normal[i].x(), cloud.normal[i].y(), cloud.normal[i].z());
+      vp::PointAttributeVector<openvdb::Vec3f> values(normals);
+      vp::populateAttribute(grid->tree(), index_grid->tree(), kNormal, values);
     }
     grid->setName(kGridName);
     grid->insertMeta(kSourceVoxelMeta, openvdb::DoubleMetadata(options.source_voxel_size_m));
@@ -161,8 +175,11 @@ uint64_t PointGrid::CountInRegion(const Region& region) const {
 void PointGrid::VisitRegion(const Region& region, size_t chunk_points, uint64_t limit,
                             const std::function<bool(const PointCloud& chunk)>& visit) const {
   chunk_points = std::max<size_t>(chunk_points, 1);
-  const bool with_intensity = std::find(impl_->attributes.begin(), impl_->attributes.end(),
-                                        kIntensity) != impl_->attributes.end();
+  auto has = [&](const char* name) {
+    return std::find(impl_->attributes.begin(), impl_->attributes.end(), name) !=
+           impl_->attributes.end();
+  };
+  const bool with_intensity = has(kIntensity), with_normal = has(kNormal);
   const openvdb::math::Transform& xf = impl_->grid->transform();
   PointCloud chunk;
   uint64_t sent = 0;
@@ -173,6 +190,7 @@ void PointGrid::VisitRegion(const Region& region, size_t chunk_points, uint64_t 
     if (!visit(chunk) || sent >= limit) stop = true;
     chunk.xyz_m.clear();
     chunk.intensity.clear();
+    chunk.normal.clear();
   };
   impl_->ForLeaves(region, [&](const vp::PointDataTree::LeafNodeType& leaf, bool inside) {
     if (stop) return;
@@ -181,12 +199,21 @@ void PointGrid::VisitRegion(const Region& region, size_t chunk_points, uint64_t 
     if (with_intensity) {
       inten = std::make_unique<vp::AttributeHandle<float>>(leaf.constAttributeArray(kIntensity));
     }
+    std::unique_ptr<vp::AttributeHandle<openvdb::Vec3f>> normal;
+    if (with_normal) {
+      normal =
+          std::make_unique<vp::AttributeHandle<openvdb::Vec3f>>(leaf.constAttributeArray(kNormal));
+    }
     for (auto idx = leaf.beginIndexOn(); idx && !stop; ++idx) {
       const openvdb::Vec3d w = xf.indexToWorld(pos.get(*idx) + idx.getCoord().asVec3d());
       if (!inside && !region.Contains({w[0], w[1], w[2]})) continue;
       chunk.xyz_m.emplace_back(static_cast<float>(w[0]), static_cast<float>(w[1]),
                                static_cast<float>(w[2]));
       if (inten) chunk.intensity.push_back(inten->get(*idx));
+      if (normal) {
+        const openvdb::Vec3f n = normal->get(*idx);
+        chunk.normal.emplace_back(n[0], n[1], n[2]);
+      }
       if (sent + chunk.size() >= limit || chunk.size() >= chunk_points) flush();
     }
   });

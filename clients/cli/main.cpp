@@ -250,6 +250,7 @@ int main(int argc, char** argv) {
       points.xyz.insert(points.xyz.end(), chunk.xyz_m().begin(), chunk.xyz_m().end());
       points.intensity.insert(points.intensity.end(), chunk.intensity().begin(),
                               chunk.intensity().end());
+      points.normal.insert(points.normal.end(), chunk.normal().begin(), chunk.normal().end());
       truncated = truncated || chunk.truncated();
     });
     if (!s.ok()) return Fail(s);
@@ -292,6 +293,8 @@ int main(int argc, char** argv) {
                         chunk.points().xyz_m().end());
       points.intensity.insert(points.intensity.end(), chunk.points().intensity().begin(),
                               chunk.points().intensity().end());
+      points.normal.insert(points.normal.end(), chunk.points().normal().begin(),
+                           chunk.points().normal().end());
     });
     if (!s.ok()) return Fail(s);
     const double secs =

@@ -1,4 +1,5 @@
-// Binary little-endian PLY output of points (x y z float, optional intensity),
+// Binary little-endian PLY output of points (x y z float, optional intensity
+// and normals nx ny nz),
 // written atomically. Opens in CloudCompare, MeshLab, Open3D.
 #pragma once
 
@@ -14,6 +15,7 @@ namespace hazmap::client {
 struct PlyPoints {
   std::vector<float> xyz;        // x0 y0 z0 x1 ...
   std::vector<float> intensity;  // empty or one per point
+  std::vector<float> normal;     // empty or nx0 ny0 nz0 nx1 ...
   size_t size() const { return xyz.size() / 3; }
 };
 

@@ -137,8 +137,9 @@ TEST_F(ServerTest, UploadProcessQueryAndCliPly) {
   const std::string bytes = test::ReadFile(ply);
   EXPECT_NE(bytes.find("element vertex " + std::to_string(half) + "\n"), std::string::npos);
   EXPECT_NE(bytes.find("property float intensity"), std::string::npos);
+  EXPECT_NE(bytes.find("property float nx"), std::string::npos) << "the map has normals";
   const size_t header = bytes.find("end_header\n") + 11;
-  EXPECT_EQ(bytes.size() - header, half * 16);
+  EXPECT_EQ(bytes.size() - header, half * 28) << "x y z intensity nx ny nz, 4 bytes each";
 }
 
 TEST_F(ServerTest, RealBalmRecordingEndToEnd) {
@@ -170,7 +171,7 @@ TEST_F(ServerTest, RealBalmRecordingEndToEnd) {
   EXPECT_EQ(nlohmann::json::parse(out)["points"].get<uint64_t>(), n);
   const std::string bytes = test::ReadFile(ply);
   EXPECT_NE(bytes.find("element vertex " + std::to_string(n) + "\n"), std::string::npos);
-  EXPECT_EQ(bytes.size() - (bytes.find("end_header\n") + 11), n * 16);
+  EXPECT_EQ(bytes.size() - (bytes.find("end_header\n") + 11), n * 28) << "x y z intensity nx ny nz";
   // More than the server's --max-result-points 200000 in the whole map.
   Status st;
   CountPoints(c, BoxRequest(id, {-1e3, -1e3, -1e3}, {1e3, 1e3, 1e3}), &st);

@@ -7,6 +7,7 @@
 
 #include "processing/denoise.h"
 #include "processing/deskew.h"
+#include "processing/normals.h"
 #include "processing/refine.h"
 #include "sim/rng.h"
 #include "sim/sensors.h"
@@ -227,6 +228,37 @@ TEST(OutlierTest, DenseCloudsUseFinerCellsWithTheSameAnswer) {
     if (p.x() < 0.6f && p.y() < 0.6f) patch.xyz_m.push_back(p);
   ASSERT_GT(patch.size(), 10000u);
   ExpectBruteForceOutliers(WithSpuriousReturns(patch, 0.6, 0.6));
+}
+
+// Normals of a noisy plane seen from above point up, seen from below point
+// down; on a sphere seen from its centre they point inwards, radially.
+TEST(NormalsTest, FitTheSurfaceAndFaceTheSensor) {
+  PointCloud plane = NoisyPlane(0.002, 5);  // 2 mm noise on 2 cm spacing, as after denoising
+  Result<NormalStats> up = EstimateNormals(plane, {{1.2, 1.0, 2.5}});
+  ASSERT_TRUE(up.ok()) << up.status().message();
+  EXPECT_EQ(up->fitted, plane.size());
+  size_t close = 0;
+  for (const Vector3f& n : plane.normal) {
+    EXPECT_NEAR(n.norm(), 1.0f, 1e-4f);
+    close += n.z() > std::cos(5.0 * M_PI / 180);
+  }
+  EXPECT_GT(close, 0.95 * plane.size()) << "within 5 deg of +z";
+  Result<NormalStats> down = EstimateNormals(plane, {{1.2, 1.0, -1.0}});
+  ASSERT_TRUE(down.ok());
+  for (const Vector3f& n : plane.normal) ASSERT_LT(n.z(), 0.f);
+
+  PointCloud sphere;
+  sim::Rng rng(3);
+  for (int i = 0; i < 40000; ++i) {
+    const Eigen::Vector3d d(rng.Normal(0, 1), rng.Normal(0, 1), rng.Normal(0, 1));
+    sphere.xyz_m.push_back((2.0 * d.normalized()).cast<float>());
+  }
+  ASSERT_TRUE(EstimateNormals(sphere, {{0, 0, 0}}).ok());
+  double worst = 1;
+  for (size_t i = 0; i < sphere.size(); ++i)
+    worst = std::min(worst, double(-sphere.normal[i].dot(sphere.xyz_m[i].normalized())));
+  EXPECT_GT(worst, std::cos(3.0 * M_PI / 180)) << "every normal within 3 deg of the inward radius";
+  EXPECT_FALSE(EstimateNormals(sphere, {}).ok()) << "no sensor position";
 }
 
 }  // namespace

@@ -179,6 +179,7 @@ TEST(PointGrid, RoundTripAndRegionQueriesMatchBruteForce) {
   for (int i = 0; i < 60000; ++i) {
     cloud.xyz_m.emplace_back(u(rng), u(rng), 0.25f * u(rng));
     cloud.intensity.push_back(static_cast<float>(i));
+    cloud.normal.push_back(Eigen::Vector3f(u(rng), u(rng), u(rng)).normalized());
   }
   const auto path = dir.path() / "points.vdb";
   ASSERT_TRUE(
@@ -186,7 +187,7 @@ TEST(PointGrid, RoundTripAndRegionQueriesMatchBruteForce) {
   auto grid = PointGrid::Open(path);
   ASSERT_TRUE(grid.ok()) << grid.status().ToString();
   EXPECT_EQ((*grid)->point_count(), cloud.size());
-  EXPECT_EQ((*grid)->attributes(), std::vector<std::string>{"intensity"});
+  EXPECT_EQ((*grid)->attributes(), (std::vector<std::string>{"intensity", "normal"}));
   EXPECT_DOUBLE_EQ((*grid)->source_voxel_size_m(), 0.02);
 
   const Eigen::Quaterniond q(Eigen::AngleAxisd(0.5, Eigen::Vector3d::UnitZ()));
@@ -202,10 +203,14 @@ TEST(PointGrid, RoundTripAndRegionQueriesMatchBruteForce) {
     (*grid)->VisitRegion(r, 1000, UINT64_MAX, [&](const PointCloud& chunk) {
       EXPECT_LE(chunk.size(), 1000u);
       EXPECT_EQ(chunk.intensity.size(), chunk.size());
+      EXPECT_EQ(chunk.normal.size(), chunk.size());
       for (size_t i = 0; i < chunk.size(); ++i) {
         // intensity i identifies the source point: positions survive to float precision
         const auto& src = cloud.xyz_m[static_cast<size_t>(chunk.intensity[i])];
         EXPECT_LT((src - chunk.xyz_m[i]).norm(), 1e-5f);
+        // normals in 16 bits: within 2 degrees
+        const auto& n = cloud.normal[static_cast<size_t>(chunk.intensity[i])];
+        EXPECT_GT(n.dot(chunk.normal[i]), std::cos(2.0 * M_PI / 180));
       }
       visited += chunk.size();
       return true;
