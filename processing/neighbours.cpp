@@ -80,10 +80,17 @@ Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
     }
     std::vector<uint32_t> near;
     std::vector<Neighbour> found;
-    auto keep_nearest = [&] {
-      if (found.size() >= k)  // puts the k-th nearest at k - 1, the nearer before it
-        std::nth_element(found.begin(), found.begin() + (k - 1), found.end(),
-                         [](const Neighbour& a, const Neighbour& b) { return a.d2_m2 < b.d2_m2; });
+    // `found` is a max-heap of the k nearest so far: its front is the k-th.
+    auto farther = [](const Neighbour& a, const Neighbour& b) { return a.d2_m2 < b.d2_m2; };
+    auto offer = [&](float v, uint32_t j) {
+      if (found.size() < k) {
+        found.push_back({v, j});
+        std::push_heap(found.begin(), found.end(), farther);
+      } else if (v < found.front().d2_m2) {
+        std::pop_heap(found.begin(), found.end(), farther);
+        found.back() = {v, j};
+        std::push_heap(found.begin(), found.end(), farther);
+      }
     };
     for (size_t r = range.begin(); r != range.end(); ++r) {
       int64_t cx, cy, cz;
@@ -101,14 +108,13 @@ Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
         for (uint32_t j : near)
           if (j != i) {
             const float v = (cloud.xyz_m[j] - p).squaredNorm();
-            if (v <= r2_max) found.push_back({v, j});
+            if (v <= r2_max) offer(v, j);
           }
         // The gathered cube surely covers a ball of this radius around p.
         const float to_face =
             std::min((p - lo).minCoeff(), (lo + Vector3f::Constant(float(cell)) - p).minCoeff());
         const float reach = float(cell) + std::max(0.0f, to_face);
-        keep_nearest();
-        if (found.size() >= k && found[k - 1].d2_m2 <= reach * reach) {
+        if (found.size() == k && found.front().d2_m2 <= reach * reach) {
           visit(i, std::span<const Neighbour>(found.data(), k));
           continue;
         }
@@ -123,10 +129,9 @@ Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
               if (const auto* pts = coarse.Find(qx + dx, qy + dy, qz + dz))
                 for (uint32_t j : *pts) {
                   const float v = (cloud.xyz_m[j] - p).squaredNorm();
-                  if (j != i && v <= r2_max) found.push_back({v, j});
+                  if (j != i && v <= r2_max) offer(v, j);
                 }
-        keep_nearest();
-        visit(i, std::span<const Neighbour>(found.data(), std::min(k, found.size())));
+        visit(i, std::span<const Neighbour>(found.data(), found.size()));
       }
     }
   });
