@@ -144,7 +144,6 @@ Result<VisibleVolume> VisibleVolume::Build(const std::vector<Eigen::Vector3f>& f
     return InvalidArgument("visible volume: the frame's directions span no volume");
 
   VisibleVolume v;
-  v.points_used_ = ranges.size();
   v.face_bins_ = options.face_bins;
   v.min_range2_ = static_cast<float>(fov.min_range_m * fov.min_range_m);
   v.max_range2_ = static_cast<float>(fov.max_range_m * fov.max_range_m);

@@ -65,7 +65,6 @@ class VisibleVolume {
   // Bounds of the volume in the sensor frame (contains the origin).
   const Eigen::AlignedBox3f& bounds_sensor() const { return bounds_sensor_; }
   size_t triangle_count() const { return planes_.size(); }
-  size_t frame_points_used() const { return points_used_; }
 
  private:
   int BinOf(const Eigen::Vector3f& p) const;
@@ -77,7 +76,6 @@ class VisibleVolume {
   int face_bins_ = 0;
   float min_range2_ = 0.f, max_range2_ = 0.f;
   Eigen::AlignedBox3f bounds_sensor_;
-  size_t points_used_ = 0;
 };
 
 }  // namespace hazmap
