@@ -5,6 +5,7 @@
 #include <iostream>
 #include <thread>
 
+#include "bench/gas_bench.h"
 #include "bench/planes_bench.h"
 #include "bench/reconstruction_bench.h"
 #include "bench/visibility_bench.h"
@@ -102,6 +103,23 @@ void PrintPlanes(const nlohmann::json& r) {
                 1e3 * m["median_rms_denoised_m"].get<double>(), m["median_ratio"].get<double>());
 }
 
+void PrintGas(const nlohmann::json& r) {
+  std::printf("gas source localisation over %zu sessions\n", r["sessions"].size());
+  std::printf("  %-18s %10s %10s %12s %14s %10s\n", "method", "median m", "p90 m", "compartment",
+              "false/10 sess", "seconds");
+  for (const auto& [name, m] : r["summary"].items()) {
+    if (!m.contains("median_source_error_m")) {
+      std::printf("  %-18s %59.2f\n", name.c_str(), m["median_seconds"].get<double>());
+      continue;
+    }
+    std::printf("  %-18s %10.2f %10.2f %12.2f %14.1f %10.2f\n", name.c_str(),
+                m["median_source_error_m"].get<double>(), m["p90_source_error_m"].get<double>(),
+                m["right_compartment"].get<double>(),
+                m["false_hotspots_per_10_sessions"].get<double>(),
+                m["median_seconds"].get<double>());
+  }
+}
+
 // Prints a benchmark's result (or its error): the summary, or all of it as JSON.
 int Report(hazmap::Result<nlohmann::json> r, bool json, void (*summary)(const nlohmann::json&)) {
   if (!r.ok()) {
@@ -177,6 +195,16 @@ int main(int argc, char** argv) {
   planes->add_option("--patch-m", planes_opt.patch_m)->capture_default_str();
   planes->fallthrough();
 
+  hazmap::bench::GasBenchOptions gas_opt;
+  auto* gas = app.add_subcommand(
+      "gas",
+      "gas source localisation: Kernel DM+V with walls, lag compensation and a plume fit "
+      "vs the seed's weight map");
+  gas->add_option("--session", gas_opt.sessions, "simulated sessions (repeat)")->required();
+  gas->add_option("--map", gas_opt.maps, "their maps, in the same order (repeat)")->required();
+  gas->add_flag("!--no-score", gas_opt.score, "timing only (no truth/ needed)");
+  gas->fallthrough();
+
   CLI11_PARSE(app, argc, argv);
   auto say = [&](const std::string& line) { std::cerr << line << "\n"; };
   if (*visibility) {
@@ -190,6 +218,7 @@ int main(int argc, char** argv) {
     }
     return Report(hazmap::bench::RunVisibilityBench(vis, say), json, PrintVisibility);
   }
+  if (*gas) return Report(hazmap::bench::RunGasBench(gas_opt, say), json, PrintGas);
   if (*reconstruction) {
     if (part != "all" && part != "gicp" && part != "sor") {
       std::cerr << "hazmap-bench reconstruction: --part is gicp, sor or all\n";

@@ -1,7 +1,9 @@
 #include "eval/evaluate.h"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <opencv2/imgcodecs.hpp>
 #include <sstream>
 
@@ -51,7 +53,38 @@ void SurfaceMetrics(Report& r, const std::string& group, const sim::Scene& scene
   r.Set(group, "spacing_median_m", MedianNearestNeighbour(points));
 }
 
+bool SameSpecies(const std::string& truth, const std::string& column) {
+  return column == truth || column.rfind(truth + "_", 0) == 0;
+}
+
 }  // namespace
+
+GasScore ScoreGas(const sim::Scene& scene, const sim::GasField& field,
+                  const std::vector<GasDetection>& detections, double false_radius_m) {
+  GasScore s;
+  s.detections = int(detections.size());
+  for (const sim::GasSource& src : field.sources) {
+    double best = std::numeric_limits<double>::infinity();
+    bool right = false;
+    for (const GasDetection& d : detections) {
+      if (!SameSpecies(src.species, d.species)) continue;
+      const double e = (d.position_m - src.position_m).norm();
+      if (e < best) best = e, right = scene.CompartmentAt(d.position_m) == src.compartment;
+    }
+    s.source_error_m.push_back(best);
+    s.right_compartment.push_back(right);
+  }
+  for (const GasDetection& d : detections) {
+    const int here = scene.CompartmentAt(d.position_m);
+    bool explained = false;
+    for (const sim::GasSource& src : field.sources)
+      if (SameSpecies(src.species, d.species) &&
+          (here == src.compartment || (d.position_m - src.position_m).norm() <= false_radius_m))
+        explained = true;
+    if (!explained) ++s.false_detections;
+  }
+  return s;
+}
 
 Result<MapProducts> LoadMapDir(const fs::path& map_dir) {
   MapProducts m;
@@ -71,6 +104,21 @@ Result<MapProducts> LoadMapDir(const fs::path& map_dir) {
       for (const json& s : j.at("stages")) m.stages.push_back(s.get<std::string>());
     } catch (const json::exception& e) {
       return InvalidArgument((map_dir / "map.json").string() + ": " + e.what());
+    }
+  }
+  if (Result<std::string> gas = ReadText(map_dir / "gas.json"); gas.ok()) {
+    try {
+      const json j = json::parse(*gas);
+      std::vector<GasDetection> found;
+      for (const json& sp : j.at("species"))
+        for (const json& h : sp.at("hotspots")) {
+          const json& p = h.at("source_m");
+          found.push_back({sp.at("name").get<std::string>(),
+                           {p.at(0).get<double>(), p.at(1).get<double>(), p.at(2).get<double>()}});
+        }
+      m.gas_hotspots = std::move(found);
+    } catch (const json::exception& e) {
+      return InvalidArgument((map_dir / "gas.json").string() + ": " + e.what());
     }
   }
   m.denoised = std::find(m.stages.begin(), m.stages.end(), "denoise") != m.stages.end();
@@ -172,9 +220,28 @@ Result<json> Evaluate(const fs::path& session_dir, const MapProducts& map, const
   r.Unavailable("visibility", "recall", "no visible-points result to score");
   if (truth->has_gas) {
     r.Set("gas", "sources", truth->gas.sources.size());
-    r.Unavailable("gas", "source_error_m", "the map has no gas hotspots");
-    r.Unavailable("gas", "hotspot_precision", "the map has no gas hotspots");
-    r.Unavailable("gas", "hotspot_recall", "the map has no gas hotspots");
+    if (map.gas_hotspots) {
+      const GasScore g = ScoreGas(truth->scene, truth->gas, *map.gas_hotspots);
+      std::vector<double> errors = g.source_error_m;
+      std::sort(errors.begin(), errors.end());
+      const double median = errors.empty() ? 0.0 : errors[errors.size() / 2];
+      r.Set("gas", "hotspots", g.detections);
+      if (std::isfinite(median))
+        r.Set("gas", "source_error_m", median);
+      else
+        r.Unavailable("gas", "source_error_m", "no hotspot of a source's species");
+      json listed = json::array();  // null: no hotspot of that source's species
+      for (double e : errors) listed.push_back(std::isfinite(e) ? json(e) : json(nullptr));
+      r.Set("gas", "source_errors_m", listed);
+      r.Set("gas", "right_compartment",
+            double(std::count(g.right_compartment.begin(), g.right_compartment.end(), true)) /
+                double(std::max<size_t>(1, g.right_compartment.size())));
+      r.Set("gas", "false_hotspots", g.false_detections);
+    } else {
+      r.Unavailable("gas", "source_error_m", "the map has no gas layer");
+      r.Unavailable("gas", "right_compartment", "the map has no gas layer");
+      r.Unavailable("gas", "false_hotspots", "the map has no gas layer");
+    }
   } else {
     r.Unavailable("gas", "source_error_m", "the simulation has no gas sources");
   }

@@ -10,6 +10,8 @@
 
 #include "processing/status.h"
 #include "processing/types.h"
+#include "sim/gas.h"
+#include "sim/scene.h"
 
 namespace hazmap::eval {
 
@@ -19,13 +21,34 @@ struct EvalOptions {
   uint64_t max_scored_points = 2'000'000;  // surface error on an even subsample beyond this
 };
 
+// A located gas source: a hotspot's species (gas.csv column, e.g. "CH4_ppm")
+// and where it puts the source.
+struct GasDetection {
+  std::string species;
+  Eigen::Vector3d position_m = Eigen::Vector3d::Zero();
+};
+
+struct GasScore {
+  // Per true source: distance to the nearest detection of its species
+  // (+inf: none), and whether that detection lies in the source's compartment.
+  std::vector<double> source_error_m;
+  std::vector<bool> right_compartment;
+  int detections = 0;
+  // Detections in a compartment with no source of their species and further
+  // than false_radius_m from every such source (leaked gas counts as false).
+  int false_detections = 0;
+};
+GasScore ScoreGas(const sim::Scene& scene, const sim::GasField& field,
+                  const std::vector<GasDetection>& detections, double false_radius_m = 3.0);
+
 // The products of one processed session, however they were obtained.
 struct MapProducts {
   std::vector<Eigen::Vector3f> points_m;      // the map's points, world frame
   bool denoised = false;                      // points_m went through denoising
   std::vector<Eigen::Vector3f> raw_points_m;  // the accumulated points before it, if kept
   std::optional<std::vector<StampedPose>> refined_trajectory;
-  std::vector<std::string> stages;  // processing stages the map went through
+  std::vector<std::string> stages;                        // processing stages the map went through
+  std::optional<std::vector<GasDetection>> gas_hotspots;  // from gas.json, if mapped
 };
 
 // Reads a map directory written by `hazmap process` (points.vdb, map.json,

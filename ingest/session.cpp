@@ -9,6 +9,7 @@
 #include <iomanip>
 #include <sstream>
 
+#include "ingest/gas.h"
 #include "ingest/pcd.h"
 #include "ingest/sha256.h"
 #include "storage/files.h"
@@ -290,6 +291,14 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
   Result<std::string> calib = ReadText(dir / "calibration.json", "calibration.json");
   if (!calib.ok()) return calib.status();
   HAZMAP_RETURN_IF_ERROR(ValidateCalibrationJson(*calib, "calibration.json"));
+  if (present.count("gas.csv")) {
+    Result<GasCalibration> gas_calib = ParseGasCalibration(*calib, "calibration.json");
+    if (!gas_calib.ok()) return gas_calib.status();
+    Result<std::string> gas = ReadText(dir / "gas.csv", "gas.csv");
+    if (!gas.ok()) return gas.status();
+    Result<GasLog> log = ParseGasCsv(*gas, "gas.csv", info.manifest.gas_columns);
+    if (!log.ok()) return log.status();
+  }
 
   Result<std::string> traj_text = ReadText(dir / "trajectory.txt", "trajectory.txt");
   if (!traj_text.ok()) return traj_text.status();

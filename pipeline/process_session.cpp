@@ -16,7 +16,7 @@ using nlohmann::json;
 
 // Job fractions at which each stage ends.
 constexpr double kAccumulateEnd = 0.6, kRawWriteEnd = 0.65, kDenoiseEnd = 0.82, kOutliersEnd = 0.89,
-                 kNormalsEnd = 0.95;
+                 kNormalsEnd = 0.94, kGasEnd = 0.95;
 
 struct Keys {
   std::vector<std::pair<const char*, double*>> numbers;
@@ -40,12 +40,18 @@ Keys KeysOf(ProcessOptions& o) {
            {"refine_source_voxel_m", &o.refine_options.source_voxel_m},
            {"refine_max_correction_m", &o.refine_options.max_correction_m},
            {"refine_max_correction_deg", &o.refine_options.max_correction_deg},
-           {"refine_min_inlier_share", &o.refine_options.min_inlier_share}},
+           {"refine_min_inlier_share", &o.refine_options.min_inlier_share},
+           {"gas_cell_m", &o.gas_options.map.cell_m},
+           {"gas_kernel_sigma_m", &o.gas_options.map.kernel_sigma_m},
+           {"gas_relative_threshold", &o.gas_options.hotspots.relative_threshold},
+           {"gas_min_volume_m3", &o.gas_options.hotspots.min_volume_m3}},
           {{"deskew", &o.deskew},
            {"refine", &o.refine},
            {"denoise", &o.denoise},
            {"outliers", &o.remove_outliers},
            {"normals", &o.normals},
+           {"gas", &o.gas},
+           {"gas_compensate_lag", &o.gas_options.compensate_lag},
            {"keep_raw", &o.keep_raw}},
           {{"denoise_window", &o.denoise_options.gaussian_window},
            {"denoise_iterations", &o.denoise_options.max_iterations},
@@ -114,6 +120,8 @@ Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text) {
   }
   HAZMAP_RETURN_IF_ERROR(VoxelAccumulator::Validate(o.accumulate));
   if (!(o.grid.grid_voxel_size_m > 0)) return InvalidArgument("grid_voxel_size_m must be > 0");
+  if (!(o.gas_options.map.cell_m > 0) || !(o.gas_options.map.kernel_sigma_m > 0))
+    return InvalidArgument("gas_cell_m and gas_kernel_sigma_m must be > 0");
   return o;
 }
 
@@ -270,8 +278,29 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     lap("normals");
     stats["normals"] = {{"fitted", n->fitted}, {"flipped", n->flipped}};
   }
+  std::optional<GasLayer> gas_layer;
+  if (options.gas) {
+    Result<std::optional<ingest::GasSession>> gas = ingest::ReadGasSession(raw_dir);
+    if (!gas.ok()) return gas.status();
+    if (*gas) {
+      Result<GasLayer> layer =
+          MapGas(**gas, options.refine ? refined : poses, world.size() > 0 ? &world : nullptr,
+                 options.gas_options, within("gas", kNormalsEnd, kGasEnd));
+      if (!layer.ok()) return layer.status();
+      HAZMAP_RETURN_IF_ERROR(WriteGasLayer(map_dir, *layer));
+      stages.push_back("gas");
+      lap("gas");
+      json species = json::object();
+      for (const SpeciesLayer& sp : layer->species)
+        species[sp.name] = {{"hotspots", sp.hotspots.size()},
+                            {"cells", sp.map.size()},
+                            {"background", sp.map.background}};
+      stats["gas"] = {{"readings", layer->stamp_s.size()}, {"species", species}};
+      gas_layer = std::move(layer).value();
+    }
+  }
   if (cancelled()) return Cancelled("processing cancelled before writing the map");
-  report("write", kNormalsEnd, "writing " + std::to_string(world.size()) + " points");
+  report("write", kGasEnd, "writing " + std::to_string(world.size()) + " points");
   HAZMAP_RETURN_IF_ERROR(storage::WritePointGrid(map_dir / kPointsGrid, world, grid));
   lap("write");
   stats["seconds"] = seconds;
@@ -294,7 +323,8 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
       {"points", world.size()},
       {"files",
        {{"points", kPointsGrid},
-        {"points_raw", options.keep_raw && options.denoise ? kRawPointsGrid : ""}}}};
+        {"points_raw", options.keep_raw && options.denoise ? kRawPointsGrid : ""},
+        {"gas", gas_layer ? kGasManifest : ""}}}};
   HAZMAP_RETURN_IF_ERROR(storage::WriteFileAtomic(map_dir / kMapManifest, manifest.dump(2) + "\n"));
   report("done", 1.0,
          std::to_string(world.size()) + " points from " + std::to_string(points_added) + " in " +

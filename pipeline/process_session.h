@@ -8,6 +8,7 @@
 #include <string_view>
 #include <vector>
 
+#include "pipeline/gas_mapping.h"
 #include "processing/accumulate.h"
 #include "processing/denoise.h"
 #include "processing/deskew.h"
@@ -32,6 +33,9 @@ struct ProcessOptions {
   OutlierOptions outliers;
   bool normals = true;  // a unit normal per point, facing the trajectory ["normals", "normal_k"]
   NormalOptions normal_options;
+  // Gas maps and hotspots from gas.csv, when the session has one ["gas", "gas_*"].
+  bool gas = true;
+  GasOptions gas_options;
   // Also write the accumulated cloud before denoising, points_raw.vdb ["keep_raw"].
   bool keep_raw = true;
   storage::PointGridOptions grid;  // ["grid_voxel_size_m"]
@@ -59,9 +63,9 @@ inline constexpr const char* kPointsGridFile = "map/points.vdb";
 
 // Reads every frame under `raw_dir`, deskews and accumulates the posed frames,
 // denoises and removes outliers, and writes `map_dir/points.vdb` (the final
-// points), `points_raw.vdb` (before denoising) and `map.json` (map_dir is
-// created). Thread counts come from the caller's TBB arena. Returns the map's
-// catalog record (session id left empty for the caller).
+// points), `points_raw.vdb` (before denoising), the gas layer (gas.vdb,
+// gas.json) when raw_dir has gas.csv, and `map.json` (map_dir is created). Thread counts come from
+// the caller's TBB arena. Returns the map's catalog record (session id left empty for the caller).
 Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
                                           const std::vector<storage::FrameRecord>& frames,
                                           const std::filesystem::path& map_dir,

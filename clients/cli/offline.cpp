@@ -42,6 +42,7 @@ struct OfflineCommands {
   uint64_t seed = 1;
   uint32_t frames = 0;
   int threads = 0;
+  int gas_sources = -1;
   bool no_camera = false, no_gas = false, no_imu = false;
   ingest::SampleSessionOptions sample_opt;
   std::string truth_dir, map_dir, session_id;
@@ -67,6 +68,7 @@ int RunSimulate(const OfflineCommands& c) {
   opt->threads = c.threads;
   opt->camera = !c.no_camera;
   opt->gas = !c.no_gas;
+  if (c.gas_sources >= 0) opt->gas_sources = c.gas_sources;
   opt->imu = !c.no_imu;
   client::ProgressBar bar("simulate");
   const auto t0 = std::chrono::steady_clock::now();
@@ -231,6 +233,10 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
   c->simulate->add_option("--threads", c->threads, "worker threads (0 = all cores)");
   c->simulate->add_flag("--no-camera", c->no_camera, "no images or label masks");
   c->simulate->add_flag("--no-gas", c->no_gas, "no gas sensor");
+  c->simulate
+      ->add_option("--gas-sources", c->gas_sources,
+                   "gas sources placed in compartments (default: the preset's)")
+      ->check(CLI::Range(0, 8));
   c->simulate->add_flag("--no-imu", c->no_imu, "no IMU");
 
   c->process = app.add_subcommand("process", "run the processing pipeline on a session, offline");
@@ -243,6 +249,7 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
   c->process->add_flag("!--no-denoise", c->process_opt.denoise, "skip density-gradient denoising");
   c->process->add_flag("!--no-outliers", c->process_opt.remove_outliers,
                        "skip statistical outlier removal");
+  c->process->add_flag("!--no-gas", c->process_opt.gas, "skip gas mapping");
 
   c->eval = app.add_subcommand("eval", "score a map against the simulator's ground truth");
   c->eval->fallthrough();  // --server, --token from the top level

@@ -160,7 +160,8 @@ TEST_F(EvaluateTest, ProcessedMapFromTheSessionIsScored) {
   Result<MapProducts> map = LoadMapDir(dir_->path() / "map");
   ASSERT_TRUE(map.ok()) << map.status().message();
   EXPECT_EQ(map->stages, (std::vector<std::string>{"deskew", "refine", "accumulate", "denoise",
-                                                   "outliers", "normals"}));
+                                                   "outliers", "normals", "gas"}));
+  ASSERT_TRUE(map->gas_hotspots.has_value()) << "the session has gas.csv";
   ASSERT_TRUE(map->refined_trajectory.has_value());
   EXPECT_TRUE(map->denoised);
   EXPECT_FALSE(map->raw_points_m.empty());
@@ -174,6 +175,8 @@ TEST_F(EvaluateTest, ProcessedMapFromTheSessionIsScored) {
   EXPECT_LT((*r)["trajectory"]["ate_refined_m"].get<double>(),
             0.7 * (*r)["trajectory"]["ate_input_m"].get<double>())
       << "refinement removes much of the injected drift and jitter";
+  EXPECT_EQ((*r)["gas"]["hotspots"].get<int>(), int(map->gas_hotspots->size()));
+  EXPECT_TRUE((*r)["gas"].contains("false_hotspots"));
 }
 
 }  // namespace
