@@ -255,6 +255,33 @@ GasMap GasKernel::Map(const std::string& species, const std::vector<double>& val
   return m;
 }
 
+GasMapSampler::GasMapSampler(const GasMap& map) : map_(map) {
+  index_.reserve(map.size());
+  for (size_t i = 0; i < map.size(); ++i) index_.emplace(KeyOf(map.cells[i]), uint32_t(i));
+}
+
+GasMapSampler::Sample GasMapSampler::At(const Eigen::Vector3d& p) const {
+  const Eigen::Vector3d u = p / map_.cell_m - Eigen::Vector3d::Constant(0.5);
+  const Eigen::Vector3d base = u.array().floor();
+  const Eigen::Vector3d f = u - base;
+  const Eigen::Vector3i b = base.cast<int>();
+  double mean = 0, variance = 0, confidence = 0;
+  for (int corner = 0; corner < 8; ++corner) {
+    const Eigen::Vector3i c = b + Eigen::Vector3i(corner & 1, (corner >> 1) & 1, corner >> 2);
+    const double w = (corner & 1 ? f.x() : 1 - f.x()) * ((corner >> 1) & 1 ? f.y() : 1 - f.y()) *
+                     (corner >> 2 ? f.z() : 1 - f.z());
+    if (auto it = index_.find(KeyOf(c)); it != index_.end()) {
+      mean += w * map_.mean[it->second];
+      variance += w * map_.variance[it->second];
+      confidence += w * map_.confidence[it->second];
+    } else {
+      mean += w * map_.background;
+      variance += w * map_.noise * map_.noise;
+    }
+  }
+  return {float(mean), float(variance), float(confidence)};
+}
+
 namespace {
 
 struct SourceFit {

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <limits>
 #include <string>
+#include <unordered_map>
 #include <unordered_set>
 #include <vector>
 
@@ -73,7 +74,7 @@ struct GasMapOptions {
   // kSeedWeights: a reading "detected gas" above background + max(multiple ×
   // noise, min_excess).
   double seed_detection_noise_multiple = 8.0;
-  double seed_detection_min_excess = 1.0;
+  double seed_detection_min_excess = 5.0;
 };
 
 // One species' map on the cells of a sparse grid (cell key k spans
@@ -92,6 +93,21 @@ struct GasMap {
   Eigen::Vector3d Center(size_t i) const {
     return (cells[i].cast<double>().array() + 0.5) * cell_m;
   }
+};
+
+// Trilinear samples between a map's cell centres. Cells the map lacks (away
+// from the walk) count as the background with variance noise² and confidence 0.
+class GasMapSampler {
+ public:
+  explicit GasMapSampler(const GasMap& map);
+  struct Sample {
+    float mean = 0, variance = 0, confidence = 0;
+  };
+  Sample At(const Eigen::Vector3d& p_m) const;
+
+ private:
+  const GasMap& map_;
+  std::unordered_map<uint64_t, uint32_t> index_;
 };
 
 // The reading-to-cell weights of one walk, shared by every species it measured.
@@ -121,7 +137,7 @@ struct HotspotOptions {
   // at least background + min_excess.
   double threshold = std::numeric_limits<double>::quiet_NaN();
   double relative_threshold = 8.0;
-  double min_excess = 1.0;
+  double min_excess = 5.0;  // in the species' unit (ppm-scale sensors)
   double min_volume_m3 = 0.05;
   double min_confidence = 0.1;  // cells less sure than this are never hot
   bool fit_source = true;       // locate the source by a plume fit (else the hottest cell)

@@ -1,5 +1,7 @@
 #include "server/core.h"
 
+#include <cmath>
+
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -345,6 +347,14 @@ Status Core::RunJob(const storage::JobRecord& job, const pipeline::JobProgress& 
   if (!map.ok()) return map.status();
   map->session_id = job.session_id;
   EvictMap(job.session_id);
+  Result<std::optional<pipeline::GasLayer>> gas =
+      pipeline::ReadGasLayer(dir_.session_map(job.session_id));
+  if (!gas.ok()) return gas.status();
+  std::vector<GasHotspot> hotspots;
+  if (*gas)
+    for (const pipeline::SpeciesLayer& s : (*gas)->species)
+      hotspots.insert(hotspots.end(), s.hotspots.begin(), s.hotspots.end());
+  HAZMAP_RETURN_IF_ERROR(catalog_->PutGasHotspots(job.session_id, hotspots));
   return catalog_->PutMap(*map);
 }
 
@@ -425,6 +435,123 @@ Result<std::shared_ptr<const storage::PointGrid>> Core::OpenMap(
 void Core::EvictMap(const std::string& session_id) {
   std::lock_guard lock(maps_mu_);
   maps_.remove_if([&](const auto& e) { return e.first == session_id; });
+  gas_.remove_if([&](const auto& e) { return e.first == session_id; });
+}
+
+Result<std::shared_ptr<const pipeline::GasLayer>> Core::OpenGas(const std::string& session_id) {
+  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
+  if (!session.ok()) return session.status();
+  {
+    std::lock_guard lock(maps_mu_);
+    for (auto it = gas_.begin(); it != gas_.end(); ++it)
+      if (it->first == session_id) {
+        gas_.splice(gas_.begin(), gas_, it);
+        return gas_.front().second;
+      }
+  }
+  Result<std::optional<storage::MapRecord>> record = catalog_->GetMap(session_id);
+  if (!record.ok()) return record.status();
+  if (!*record)
+    return FailedPrecondition("session " + session_id + " has no map yet (state " + session->state +
+                              "); wait for its job with 'hazmap jobs watch'");
+  Result<std::optional<pipeline::GasLayer>> layer =
+      pipeline::ReadGasLayer(dir_.session_map(session_id));
+  if (!layer.ok()) return layer.status();
+  if (!*layer)
+    return FailedPrecondition("session " + session_id +
+                              " has no gas layer: its upload had no gas.csv, or it was "
+                              "processed with gas mapping off");
+  auto shared = std::make_shared<const pipeline::GasLayer>(std::move(**layer));
+  std::lock_guard lock(maps_mu_);
+  gas_.emplace_front(session_id, shared);
+  while (gas_.size() > std::max<size_t>(1, options_.map_cache_size)) gas_.pop_back();
+  return shared;
+}
+
+Result<std::vector<const pipeline::SpeciesLayer*>> Core::SelectSpecies(
+    const pipeline::GasLayer& layer, const std::string& session_id,
+    const std::vector<std::string>& names) const {
+  std::vector<const pipeline::SpeciesLayer*> out;
+  if (names.empty())
+    for (const pipeline::SpeciesLayer& s : layer.species) out.push_back(&s);
+  for (const std::string& name : names) {
+    const pipeline::SpeciesLayer* s = layer.Find(name);
+    if (!s) {
+      std::string known;
+      for (const pipeline::SpeciesLayer& k : layer.species)
+        known += (known.empty() ? "" : ", ") + k.name;
+      return NotFound("session " + session_id + " has no gas species '" + name +
+                      "'; it has: " + (known.empty() ? "none" : known));
+    }
+    out.push_back(s);
+  }
+  return out;
+}
+
+Result<GasQuery> Core::GasHotspots(const std::string& session_id, const std::string& species,
+                                   std::optional<double> threshold,
+                                   std::optional<double> min_volume_m3) {
+  if (threshold && !std::isfinite(*threshold))
+    return InvalidArgument("threshold must be a finite concentration");
+  if (min_volume_m3 && !(*min_volume_m3 >= 0)) return InvalidArgument("min_volume_m3 must be >= 0");
+  Result<std::shared_ptr<const pipeline::GasLayer>> layer = OpenGas(session_id);
+  if (!layer.ok()) return layer.status();
+  GasQuery q;
+  q.layer = *layer;
+  Result<std::vector<const pipeline::SpeciesLayer*>> chosen = SelectSpecies(
+      *q.layer, session_id, species.empty() ? std::vector<std::string>{} : std::vector{species});
+  if (!chosen.ok()) return chosen.status();
+  q.species = *chosen;
+  if (!threshold && !min_volume_m3) {
+    Result<std::vector<GasHotspot>> rows = catalog_->ListGasHotspots(session_id, "");
+    if (!rows.ok()) return rows.status();
+    for (const pipeline::SpeciesLayer* s : q.species)
+      for (const GasHotspot& h : *rows)
+        if (h.species == s->name) q.hotspots.push_back(h);
+    return q;
+  }
+  HotspotOptions o = q.layer->options.hotspots;
+  if (threshold) o.threshold = *threshold;
+  if (min_volume_m3) o.min_volume_m3 = *min_volume_m3;
+  for (const pipeline::SpeciesLayer* s : q.species) {
+    Result<std::vector<GasHotspot>> found =
+        FindHotspots(s->map, q.layer->inlet_world_m, s->value,
+                     q.layer->walls.size() ? &q.layer->walls : nullptr, o);
+    if (!found.ok()) return found.status();
+    q.hotspots.insert(q.hotspots.end(), found->begin(), found->end());
+  }
+  return q;
+}
+
+Result<std::vector<GasSamples>> Core::SampleGas(const std::string& session_id,
+                                                const std::vector<std::string>& species,
+                                                const std::vector<Eigen::Vector3d>& points) {
+  if (points.size() > options_.max_gas_samples)
+    return ResourceExhausted(std::to_string(points.size()) +
+                             " points in one SampleGas call; the "
+                             "server's limit is " +
+                             std::to_string(options_.max_gas_samples));
+  for (size_t i = 0; i < points.size(); ++i)
+    if (!points[i].allFinite())
+      return InvalidArgument("point " + std::to_string(i) + " is not finite");
+  Result<std::shared_ptr<const pipeline::GasLayer>> layer = OpenGas(session_id);
+  if (!layer.ok()) return layer.status();
+  Result<std::vector<const pipeline::SpeciesLayer*>> chosen =
+      SelectSpecies(**layer, session_id, species);
+  if (!chosen.ok()) return chosen.status();
+  std::vector<GasSamples> out;
+  for (const pipeline::SpeciesLayer* s : *chosen) {
+    const GasMapSampler sampler(s->map);
+    GasSamples g{s->name, s->unit, {}, {}, {}};
+    for (const Eigen::Vector3d& p : points) {
+      const GasMapSampler::Sample v = sampler.At(p);
+      g.mean.push_back(v.mean);
+      g.variance.push_back(v.variance);
+      g.confidence.push_back(v.confidence);
+    }
+    out.push_back(std::move(g));
+  }
+  return out;
 }
 
 Result<PointsQuery> Core::PreparePointsQuery(const std::string& session_id, const Region& region,

@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/gas_mapping.h"
 #include "pipeline/process_session.h"
 #include "pipeline/visible_points.h"
 #include "processing/region.h"
@@ -27,6 +28,7 @@ struct CoreOptions {
   uint64_t max_upload_bytes = uint64_t{256} << 30;  // one session, all files
   uint64_t max_manifest_files = 1'000'000;
   uint64_t max_result_points = 50'000'000;  // PointsInRegion limit
+  uint64_t max_gas_samples = 1'000'000;     // SampleGas points per call
   size_t map_cache_size = 4;                // open session maps kept in memory
   size_t queue_capacity = 64;               // jobs waiting
   int workers = 1;                          // processing threads
@@ -63,6 +65,17 @@ struct VisibleQuery {
   pipeline::PoseVolume pose;
 };
 
+struct GasQuery {
+  std::shared_ptr<const pipeline::GasLayer> layer;
+  std::vector<const pipeline::SpeciesLayer*> species;  // asked for, in layer
+  std::vector<GasHotspot> hotspots;                    // of those species, hottest first each
+};
+
+struct GasSamples {
+  std::string species, unit;
+  std::vector<float> mean, variance, confidence;  // one per point
+};
+
 class Core {
  public:
   // Opens the catalog, recovers from an interrupted run (see RecoverAfterCrash)
@@ -89,13 +102,26 @@ class Core {
   // Loads the pose's frame and builds its visible volume over the session's map.
   Result<VisibleQuery> PrepareVisibleQuery(const std::string& session_id,
                                            const pipeline::PoseSelector& pose, double max_range_m);
+  // The stored hotspots, or found again with a threshold / minimum volume.
+  // species: a gas.csv column or its name; empty = all.
+  Result<GasQuery> GasHotspots(const std::string& session_id, const std::string& species,
+                               std::optional<double> threshold,
+                               std::optional<double> min_volume_m3);
+  Result<std::vector<GasSamples>> SampleGas(const std::string& session_id,
+                                            const std::vector<std::string>& species,
+                                            const std::vector<Eigen::Vector3d>& points_m);
 
  private:
   explicit Core(const CoreOptions& options);
   Status RecoverAfterCrash();
   Status RunJob(const storage::JobRecord& job, const pipeline::JobProgress& progress);
   Result<std::shared_ptr<const storage::PointGrid>> OpenMap(const storage::SessionRecord& session);
-  void EvictMap(const std::string& session_id);
+  void EvictMap(const std::string& session_id);  // and its gas layer
+  Result<std::shared_ptr<const pipeline::GasLayer>> OpenGas(const std::string& session_id);
+  // The layer's species that `names` select (all when empty); NOT_FOUND names the unknown one.
+  Result<std::vector<const pipeline::SpeciesLayer*>> SelectSpecies(
+      const pipeline::GasLayer& layer, const std::string& session_id,
+      const std::vector<std::string>& names) const;
   std::shared_ptr<std::mutex> UploadLock(const std::string& upload_id);
   UploadState StateOf(storage::UploadRecord record, bool resumed) const;
 
@@ -110,6 +136,7 @@ class Core {
 
   std::mutex maps_mu_;  // LRU of open maps, most recent first
   std::list<std::pair<std::string, std::shared_ptr<const storage::PointGrid>>> maps_;
+  std::list<std::pair<std::string, std::shared_ptr<const pipeline::GasLayer>>> gas_;  // same LRU
 };
 
 // 16 random hex characters.

@@ -105,6 +105,47 @@ void ToProto(const SessionView& v, pb::Session* out) {
 
 Eigen::Vector3d FromProto(const pb::Vec3& v) { return {v.x(), v.y(), v.z()}; }
 
+void ToProto(const GasQuery& q, pb::GasHotspotsResponse* resp) {
+  const pipeline::GasLayer& layer = *q.layer;
+  for (const pipeline::SpeciesLayer* s : q.species) {
+    pb::GasSpecies* out = resp->add_species();
+    out->set_name(s->name);
+    out->set_unit(s->unit);
+    out->set_background(s->map.background);
+    out->set_noise(s->map.noise);
+    out->set_cells(s->map.size());
+    out->set_cell_m(s->map.cell_m);
+    out->set_t90_s(layer.t90_s);
+  }
+  std::map<std::string, uint32_t> rank;
+  for (const GasHotspot& h : q.hotspots) {
+    pb::GasHotspot* out = resp->add_hotspots();
+    out->set_species(h.species);
+    out->set_rank(rank[h.species]++);
+    out->set_threshold(h.threshold);
+    out->set_peak_value(h.peak_value);
+    out->set_mean_value(h.mean_value);
+    ToProto(h.peak_cell_m, out->mutable_peak_cell_m());
+    ToProto(h.source_m, out->mutable_source_m());
+    out->set_source_uncertainty_m(h.source_uncertainty_m);
+    out->set_source_value(h.source_value);
+    ToProto(h.centroid_m, out->mutable_centroid_m());
+    ToProto(h.lo_m, out->mutable_bounds()->mutable_min_m());
+    ToProto(h.hi_m, out->mutable_bounds()->mutable_max_m());
+    out->set_volume_m3(h.volume_m3);
+    out->set_confidence(h.confidence);
+    const pipeline::SpeciesLayer* s = layer.Find(h.species);
+    for (uint32_t i : h.readings) {
+      if (!s || i >= layer.stamp_s.size()) continue;
+      pb::GasReading* r = out->add_readings();
+      r->set_stamp_s(layer.stamp_s[i]);
+      ToProto(layer.inlet_world_m[i], r->mutable_inlet_m());
+      r->set_value(s->value[i]);
+      r->set_raw(s->raw[i]);
+    }
+  }
+}
+
 Result<Region> RegionFromProto(const pb::Region& r) {
   if (r.has_aabb()) {
     if (!r.aabb().has_min_m() || !r.aabb().has_max_m()) {
@@ -655,6 +696,55 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
       grpc::CallbackServerContext* ctx, const pb::VisiblePointsRequest* req) override {
     return new VisibleReactor(core_, pool_, req, Authorize(ctx, tokens_, Role::kReader).status(),
                               options_);
+  }
+
+  grpc::ServerUnaryReactor* GasHotspots(grpc::CallbackServerContext* ctx,
+                                        const pb::GasHotspotsRequest* req,
+                                        pb::GasHotspotsResponse* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    if (auto a = Authorize(ctx, tokens_, Role::kReader); !a.ok()) {
+      Done(reactor, "GasHotspots", start, a.status());
+      return reactor;
+    }
+    pool_.Submit([=, this] {
+      Result<GasQuery> q = core_.GasHotspots(
+          req->session_id(), req->species(),
+          req->has_threshold() ? std::optional(req->threshold()) : std::nullopt,
+          req->has_min_volume_m3() ? std::optional(req->min_volume_m3()) : std::nullopt);
+      if (q.ok()) ToProto(*q, resp);
+      Done(reactor, "GasHotspots", start, q.status());
+    });
+    return reactor;
+  }
+
+  grpc::ServerUnaryReactor* SampleGas(grpc::CallbackServerContext* ctx,
+                                      const pb::SampleGasRequest* req,
+                                      pb::SampleGasResponse* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    if (auto a = Authorize(ctx, tokens_, Role::kReader); !a.ok()) {
+      Done(reactor, "SampleGas", start, a.status());
+      return reactor;
+    }
+    pool_.Submit([=, this] {
+      std::vector<Eigen::Vector3d> points;
+      points.reserve(size_t(req->points_m_size()));
+      for (const pb::Vec3& p : req->points_m()) points.push_back(FromProto(p));
+      Result<std::vector<GasSamples>> r = core_.SampleGas(
+          req->session_id(), {req->species().begin(), req->species().end()}, points);
+      if (r.ok())
+        for (const GasSamples& g : *r) {
+          pb::GasSamples* out = resp->add_samples();
+          out->set_species(g.species);
+          out->set_unit(g.unit);
+          *out->mutable_mean() = {g.mean.begin(), g.mean.end()};
+          *out->mutable_variance() = {g.variance.begin(), g.variance.end()};
+          *out->mutable_confidence() = {g.confidence.begin(), g.confidence.end()};
+        }
+      Done(reactor, "SampleGas", start, r.status());
+    });
+    return reactor;
   }
 
  private:

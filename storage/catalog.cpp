@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cstdio>
 #include <ctime>
+#include <map>
 #include <sstream>
 
 #include "storage/sqlite.h"
@@ -89,6 +90,29 @@ CREATE TABLE maps (
   attributes TEXT NOT NULL,  -- comma separated
   file TEXT NOT NULL,
   created_at TEXT NOT NULL
+);
+)sql",
+    // 2: gas hotspots of a session's map, hottest first per species.
+    R"sql(
+CREATE TABLE gas_hotspots (
+  session_id TEXT NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+  species TEXT NOT NULL,
+  rank INTEGER NOT NULL,
+  threshold REAL NOT NULL,
+  peak_value REAL NOT NULL,
+  mean_value REAL NOT NULL,
+  peak_cell_x REAL NOT NULL, peak_cell_y REAL NOT NULL, peak_cell_z REAL NOT NULL,
+  source_x REAL NOT NULL, source_y REAL NOT NULL, source_z REAL NOT NULL,
+  source_uncertainty_m REAL NOT NULL,
+  source_value REAL NOT NULL,
+  centroid_x REAL NOT NULL, centroid_y REAL NOT NULL, centroid_z REAL NOT NULL,
+  min_x REAL NOT NULL, min_y REAL NOT NULL, min_z REAL NOT NULL,
+  max_x REAL NOT NULL, max_y REAL NOT NULL, max_z REAL NOT NULL,
+  volume_m3 REAL NOT NULL,
+  cell_count INTEGER NOT NULL,
+  readings TEXT NOT NULL,  -- reading indices (gas.json), comma separated
+  confidence REAL NOT NULL,
+  PRIMARY KEY (session_id, species, rank)
 );
 )sql",
 };
@@ -560,6 +584,94 @@ Result<std::optional<MapRecord>> Catalog::GetMap(const std::string& session_id) 
   m.file = s.Text(9);
   m.created_at = s.Text(10);
   return std::optional<MapRecord>(std::move(m));
+}
+
+}  // namespace hazmap::storage
+
+namespace hazmap::storage {
+
+Status Catalog::PutGasHotspots(const std::string& session_id,
+                               const std::vector<GasHotspot>& hotspots) {
+  std::lock_guard lock(mu_);
+  sqlite::Transaction tx(*db_);
+  HAZMAP_RETURN_IF_ERROR(tx.begin_status());
+  {
+    HAZMAP_ASSIGN_STMT(d, db_->Prepare("DELETE FROM gas_hotspots WHERE session_id = ?"));
+    HAZMAP_RETURN_IF_ERROR(d.Bind(1, session_id).Run());
+  }
+  HAZMAP_ASSIGN_STMT(
+      s, db_->Prepare("INSERT INTO gas_hotspots VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, "
+                      "?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"));
+  std::map<std::string, int> rank;
+  for (const GasHotspot& h : hotspots) {
+    s.Reset();
+    std::string readings;
+    for (uint32_t r : h.readings) readings += (readings.empty() ? "" : ",") + std::to_string(r);
+    int k = 1;
+    const auto bind = [&](const auto& v) { s.Bind(k++, v); };
+    const auto bind3 = [&](const Eigen::Vector3d& v) {
+      for (int i = 0; i < 3; ++i) bind(v[i]);
+    };
+    bind(session_id);
+    bind(h.species);
+    bind(int64_t(rank[h.species]++));
+    bind(h.threshold);
+    bind(h.peak_value);
+    bind(h.mean_value);
+    bind3(h.peak_cell_m);
+    bind3(h.source_m);
+    bind(h.source_uncertainty_m);
+    bind(h.source_value);
+    bind3(h.centroid_m);
+    bind3(h.lo_m);
+    bind3(h.hi_m);
+    bind(h.volume_m3);
+    bind(int64_t(h.cell_count));
+    bind(readings);
+    HAZMAP_RETURN_IF_ERROR(s.Bind(k++, h.confidence).Run());
+  }
+  return tx.Commit();
+}
+
+Result<std::vector<GasHotspot>> Catalog::ListGasHotspots(const std::string& session_id,
+                                                         const std::string& species) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT * FROM gas_hotspots WHERE session_id = ? AND (? = '' "
+                                     "OR species = ?) ORDER BY species, rank"));
+  s.Bind(1, session_id).Bind(2, species).Bind(3, species);
+  std::vector<GasHotspot> out;
+  while (true) {
+    Result<bool> row = s.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) break;
+    GasHotspot h;
+    int k = 1;
+    const auto vec = [&] {
+      const Eigen::Vector3d v(s.Double(k), s.Double(k + 1), s.Double(k + 2));
+      k += 3;
+      return v;
+    };
+    h.species = s.Text(k++);
+    ++k;  // rank
+    h.threshold = s.Double(k++);
+    h.peak_value = s.Double(k++);
+    h.mean_value = s.Double(k++);
+    h.peak_cell_m = vec();
+    h.source_m = vec();
+    h.source_uncertainty_m = s.Double(k++);
+    h.source_value = s.Double(k++);
+    h.centroid_m = vec();
+    h.lo_m = vec();
+    h.hi_m = vec();
+    h.volume_m3 = s.Double(k++);
+    h.cell_count = uint32_t(s.Int(k++));
+    std::stringstream readings(s.Text(k++));
+    for (std::string r; std::getline(readings, r, ',');)
+      h.readings.push_back(uint32_t(std::stoul(r)));
+    h.confidence = s.Double(k++);
+    out.push_back(std::move(h));
+  }
+  return out;
 }
 
 }  // namespace hazmap::storage

@@ -1,5 +1,5 @@
 // The SQLite catalog: ships, sessions, uploads and their files, jobs, frames,
-// poses and maps. One connection, serialised by a mutex; every multi-row change
+// poses, maps and gas hotspots. One connection, serialised by a mutex; every multi-row change
 // is one transaction. The schema is versioned and migrated on Open.
 #pragma once
 
@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "processing/gas_map.h"
 #include "processing/status.h"
 #include "processing/types.h"
 
@@ -87,7 +88,7 @@ class Catalog {
   // Opens or creates the catalog (":memory:" for tests) and migrates it to
   // kSchemaVersion. Fails on a catalog newer than this build.
   static Result<std::unique_ptr<Catalog>> Open(const std::string& path);
-  static constexpr int kSchemaVersion = 1;
+  static constexpr int kSchemaVersion = 2;
   ~Catalog();
 
   Result<int> SchemaVersion();
@@ -127,6 +128,12 @@ class Catalog {
   // Maps.
   Status PutMap(const MapRecord& map);
   Result<std::optional<MapRecord>> GetMap(const std::string& session_id);
+
+  // Gas hotspots: replaces the session's rows; lists them by species, hottest
+  // first (species "" for all).
+  Status PutGasHotspots(const std::string& session_id, const std::vector<GasHotspot>& hotspots);
+  Result<std::vector<GasHotspot>> ListGasHotspots(const std::string& session_id,
+                                                  const std::string& species);
 
  private:
   explicit Catalog(std::unique_ptr<sqlite::Database> db);

@@ -4,6 +4,7 @@
 
 #include <CLI/CLI.hpp>
 #include <chrono>
+#include <cmath>
 #include <cstdlib>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -77,6 +78,67 @@ int Finished(const Result<pb::Job>& job) {
   return job->state() == "succeeded" ? 0 : 1;
 }
 
+std::string Xyz(const pb::Vec3& v) {
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "(%.2f, %.2f, %.2f)", v.x(), v.y(), v.z());
+  return buf;
+}
+
+int RunQueryGas(client::Client& c, const std::string& session_id, const std::string& species,
+                bool has_threshold, double threshold, bool has_min_volume, double min_volume,
+                const std::vector<std::string>& at) {
+  if (!at.empty()) {
+    pb::SampleGasRequest req;
+    req.set_session_id(session_id);
+    if (!species.empty()) req.add_species(species);
+    for (const std::string& text : at) {
+      double x, y, z;
+      char tail;
+      if (std::sscanf(text.c_str(), "%lf,%lf,%lf%c", &x, &y, &z, &tail) != 3)
+        return Fail(
+            InvalidArgument("--at '" + text + "': expected x,y,z in metres, e.g. 3.5,-1,1.2"));
+      pb::Vec3* p = req.add_points_m();
+      p->set_x(x), p->set_y(y), p->set_z(z);
+    }
+    Result<pb::SampleGasResponse> r = c.SampleGas(req);
+    if (!r.ok()) return Fail(r.status());
+    if (g_json) {
+      std::cout << Json(*r) << "\n";
+      return 0;
+    }
+    for (const pb::GasSamples& g : r->samples())
+      for (int i = 0; i < g.mean_size(); ++i)
+        std::printf("%-10s at %-24s mean %8.2f %s  sd %7.2f  confidence %.2f\n",
+                    g.species().c_str(), Xyz(req.points_m(i)).c_str(), g.mean(i), g.unit().c_str(),
+                    std::sqrt(std::max(0.f, g.variance(i))), g.confidence(i));
+    return 0;
+  }
+  pb::GasHotspotsRequest req;
+  req.set_session_id(session_id);
+  req.set_species(species);
+  if (has_threshold) req.set_threshold(threshold);
+  if (has_min_volume) req.set_min_volume_m3(min_volume);
+  Result<pb::GasHotspotsResponse> r = c.GasHotspots(req);
+  if (!r.ok()) return Fail(r.status());
+  if (g_json) {
+    std::cout << Json(*r) << "\n";
+    return 0;
+  }
+  for (const pb::GasSpecies& s : r->species())
+    std::printf("%s: background %.2f %s, noise %.2f, %llu cells of %.2f m, lag T90 %.0f s\n",
+                s.name().c_str(), s.background(), s.unit().c_str(), s.noise(),
+                static_cast<unsigned long long>(s.cells()), s.cell_m(), s.t90_s());
+  if (r->hotspots_size() == 0) std::printf("no hotspots\n");
+  for (const pb::GasHotspot& h : r->hotspots())
+    std::printf(
+        "hotspot %s #%u: source at %s +- %.2f m (%.0f fitted), peak %.1f at %s, %.2f m³ above "
+        "%.1f, %d readings, confidence %.2f\n",
+        h.species().c_str(), h.rank(), Xyz(h.source_m()).c_str(), h.source_uncertainty_m(),
+        h.source_value(), h.peak_value(), Xyz(h.peak_cell_m()).c_str(), h.volume_m3(),
+        h.threshold(), h.readings_size(), h.confidence());
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -148,6 +210,19 @@ int main(int argc, char** argv) {
   q_visible->add_option("--timeout", timeout_s, "s: the server stops the work after this")
       ->capture_default_str();
   q_visible->add_option("--out", out_path, "output .ply")->required();
+
+  std::string species;
+  double gas_threshold = 0, gas_min_volume = 0;
+  std::vector<std::string> sample_at;
+  auto* q_gas = query->add_subcommand(
+      "gas", "gas hotspots (fitted source, extent, confidence), or concentrations --at points");
+  q_gas->add_option("--session", session_id)->required();
+  q_gas->add_option("--species", species, "e.g. CH4 or CH4_ppm (default: all)");
+  auto* threshold_opt =
+      q_gas->add_option("--threshold", gas_threshold,
+                        "hot above this, in the species' unit (default: background + 8 noise)");
+  auto* min_volume_opt = q_gas->add_option("--min-volume", gas_min_volume, "m³ a hotspot needs");
+  q_gas->add_option("--at", sample_at, "x,y,z (m, world): sample the maps there instead (repeat)");
 
   const std::shared_ptr<OfflineCommands> offline = AddOfflineCommands(app, &copt);
 
@@ -272,6 +347,9 @@ int main(int argc, char** argv) {
     }
     return 0;
   }
+  if (*q_gas)
+    return RunQueryGas(c, session_id, species, threshold_opt->count() > 0, gas_threshold,
+                       min_volume_opt->count() > 0, gas_min_volume, sample_at);
   if (*q_visible) {
     if (pose_opt->count() == 0 && stamp_opt->count() == 0)
       return Fail(InvalidArgument("query visible: give --pose FRAME or --stamp SECONDS"));

@@ -250,4 +250,14 @@ Status Client::VisiblePoints(const pb::VisiblePointsRequest& request, double tim
   return FromGrpc(reader->Finish());
 }
 
+Result<pb::GasHotspotsResponse> Client::GasHotspots(const pb::GasHotspotsRequest& req) {
+  return Unary<pb::GasHotspotsResponse>(
+      [&](auto* ctx, auto* resp) { return maps_->GasHotspots(ctx, req, resp); });
+}
+
+Result<pb::SampleGasResponse> Client::SampleGas(const pb::SampleGasRequest& req) {
+  return Unary<pb::SampleGasResponse>(
+      [&](auto* ctx, auto* resp) { return maps_->SampleGas(ctx, req, resp); });
+}
+
 }  // namespace hazmap::client

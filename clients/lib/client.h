@@ -70,6 +70,10 @@ class Client {
   Status VisiblePoints(const hazmap::v1::VisiblePointsRequest& request, double timeout_s,
                        const std::function<void(const hazmap::v1::VisiblePointsChunk&)>& on_chunk);
 
+  Result<hazmap::v1::GasHotspotsResponse> GasHotspots(
+      const hazmap::v1::GasHotspotsRequest& request);
+  Result<hazmap::v1::SampleGasResponse> SampleGas(const hazmap::v1::SampleGasRequest& request);
+
   std::shared_ptr<grpc::Channel> channel() const { return channel_; }
 
  private:

@@ -4,6 +4,7 @@
 #include <sqlite3.h>
 
 #include <atomic>
+#include <cmath>
 #include <nlohmann/json.hpp>
 #include <thread>
 
@@ -280,6 +281,108 @@ TEST_F(ServerTest, EvalOfAStoredSessionMatchesTheOfflineMap) {
   EXPECT_NEAR(a["completeness"].get<double>(), b["completeness"].get<double>(), 1e-12);
   EXPECT_EQ(a["trajectory"]["ate_input_m"], b["trajectory"]["ate_input_m"]);
   EXPECT_TRUE(b["raw"]["surface_rms_m"].is_null()) << "not served: the points before denoising";
+}
+
+// GasHotspots and SampleGas serve the gas layer the pipeline writes, and the
+// hotspots found again at another threshold; clear errors otherwise.
+TEST_F(ServerTest, GasHotspotsAndSamplesServeTheStoredGasLayer) {
+  const fs::path sim = tmp_.path() / "gas", map = tmp_.path() / "gas_map";
+  std::string out;
+  const std::string cli = HAZMAP_CLI_PATH;
+  ASSERT_EQ(test::RunCommand(cli +
+                                 " --json simulate --preset tiny --frames 200 --seed 2 "
+                                 "--no-camera --out " +
+                                 sim.string(),
+                             &out),
+            0)
+      << out;
+  ASSERT_EQ(
+      test::RunCommand(cli + " --json process " + sim.string() + " --out " + map.string(), &out), 0)
+      << out;
+  Result<std::optional<pipeline::GasLayer>> offline = pipeline::ReadGasLayer(map);
+  ASSERT_TRUE(offline.ok() && offline->has_value()) << offline.status().ToString();
+  const pipeline::SpeciesLayer* h2 = (*offline)->Find("H2");
+  ASSERT_NE(h2, nullptr);
+  ASSERT_EQ(h2->hotspots.size(), 1u) << "seed 2 walks past an H2 source";
+  ASSERT_TRUE((*offline)->Find("CH4")->hotspots.empty());
+
+  auto c = MakeClient();
+  const std::string id = UploadAndProcess(c, sim);
+  pb::GasHotspotsRequest req;
+  req.set_session_id(id);
+  Result<pb::GasHotspotsResponse> all = c.GasHotspots(req);
+  ASSERT_TRUE(all.ok()) << all.status().ToString();
+  ASSERT_EQ(all->species_size(), 2);
+  EXPECT_EQ(all->species(0).name(), "CH4_ppm");
+  EXPECT_EQ(all->species(1).t90_s(), 15.0);
+  ASSERT_EQ(all->hotspots_size(), 1) << "from the catalog, as processing found them";
+  const pb::GasHotspot& h = all->hotspots(0);
+  const GasHotspot& want = h2->hotspots[0];
+  EXPECT_EQ(h.species(), "H2_ppm");
+  EXPECT_NEAR(h.source_m().x(), want.source_m.x(), 1e-9);
+  EXPECT_NEAR(h.source_m().y(), want.source_m.y(), 1e-9);
+  EXPECT_NEAR(h.peak_value(), want.peak_value, 1e-6);
+  EXPECT_NEAR(h.volume_m3(), want.volume_m3, 1e-9);
+  ASSERT_EQ(size_t(h.readings_size()), want.readings.size());
+  for (const pb::GasReading& r : h.readings()) EXPECT_GT(r.value(), h.threshold());
+  EXPECT_LE(h.bounds().min_m().x(), h.peak_cell_m().x());
+
+  req.set_species("H2");
+  req.set_threshold(1e6);
+  Result<pb::GasHotspotsResponse> none = c.GasHotspots(req);
+  ASSERT_TRUE(none.ok());
+  EXPECT_EQ(none->species_size(), 1);
+  EXPECT_EQ(none->hotspots_size(), 0) << "nothing reaches a million ppm";
+  req.set_threshold(0.5 * h.peak_value());
+  Result<pb::GasHotspotsResponse> half = c.GasHotspots(req);
+  ASSERT_TRUE(half.ok());
+  ASSERT_EQ(half->hotspots_size(), 1);
+  EXPECT_LT(half->hotspots(0).volume_m3(), h.volume_m3()) << "a higher threshold, a smaller region";
+
+  pb::SampleGasRequest sample;
+  sample.set_session_id(id);
+  *sample.add_points_m() = h.peak_cell_m();
+  sample.add_points_m()->set_x(1000);
+  Result<pb::SampleGasResponse> at = c.SampleGas(sample);
+  ASSERT_TRUE(at.ok()) << at.status().ToString();
+  ASSERT_EQ(at->samples_size(), 2);
+  const pb::GasSamples& s = at->samples(1);
+  EXPECT_EQ(s.species(), "H2_ppm");
+  EXPECT_NEAR(s.mean(0), h.peak_value(), 0.02 * h.peak_value()) << "trilinear at a cell centre";
+  EXPECT_GT(s.confidence(0), 0.9f);
+  EXPECT_EQ(s.confidence(1), 0.f) << "far from the walk nothing is known";
+  EXPECT_NEAR(s.mean(1), all->species(1).background(), 1e-4);
+
+  req.set_species("H2S");
+  Result<pb::GasHotspotsResponse> unknown = c.GasHotspots(req);
+  ASSERT_FALSE(unknown.ok());
+  EXPECT_EQ(unknown.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(unknown.status().message().find("CH4_ppm, H2_ppm"), std::string::npos);
+  req.set_species("");
+  req.set_threshold(std::nan(""));
+  EXPECT_EQ(c.GasHotspots(req).status().code(), StatusCode::kInvalidArgument);
+
+  ASSERT_EQ(
+      test::RunCommand(
+          cli + " --json --server " + server_->address() + " query gas --session " + id, &out),
+      0)
+      << out;
+  EXPECT_EQ(nlohmann::json::parse(out)["hotspots"].size(), 1u);
+  ASSERT_EQ(test::RunCommand(cli + " --server " + server_->address() + " query gas --session " +
+                                 id + " --species H2 --at 1,2,x 2>&1",
+                             &out),
+            1);
+  EXPECT_NE(out.find("expected x,y,z"), std::string::npos) << out;
+
+  // A session without gas.csv has no gas layer to query.
+  const fs::path plain = tmp_.path() / "plain";
+  ASSERT_EQ(test::RunCommand(cli + " sample --out " + plain.string(), &out), 0) << out;
+  const std::string plain_id = UploadAndProcess(c, plain);
+  req.set_session_id(plain_id);
+  req.clear_threshold();
+  Result<pb::GasHotspotsResponse> no_layer = c.GasHotspots(req);
+  EXPECT_EQ(no_layer.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(no_layer.status().message().find("gas.csv"), std::string::npos);
 }
 
 // VisiblePoints through gRPC gives exactly what the pipeline computes offline

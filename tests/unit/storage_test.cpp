@@ -86,11 +86,42 @@ void CatalogLifecycle(Catalog& c) {
   ASSERT_TRUE(c.PutMap(m).ok());
   EXPECT_EQ((*c.GetMap("u1"))->attributes, std::vector<std::string>{"intensity"});
 
-  // Delete cascades to frames, poses, jobs and maps.
+  GasHotspot h;
+  h.species = "CH4_ppm";
+  h.threshold = 7.5;
+  h.peak_value = 120;
+  h.source_m = {1, 2, 1.2};
+  h.source_uncertainty_m = 0.3;
+  h.lo_m = {0, 1, 0.5};
+  h.hi_m = {2, 3, 2};
+  h.volume_m3 = 1.25;
+  h.cell_count = 80;
+  h.readings = {4, 5, 9};
+  h.confidence = 0.97;
+  GasHotspot weaker = h;
+  weaker.peak_value = 30;
+  GasHotspot h2 = h;
+  h2.species = "H2_ppm";
+  ASSERT_TRUE(c.PutGasHotspots("u1", {h, weaker, h2}).ok());
+  auto ch4 = c.ListGasHotspots("u1", "CH4_ppm");
+  ASSERT_TRUE(ch4.ok()) << ch4.status().ToString();
+  ASSERT_EQ(ch4->size(), 2u);
+  EXPECT_EQ((*ch4)[0].peak_value, 120);
+  EXPECT_EQ((*ch4)[1].peak_value, 30) << "hottest first";
+  EXPECT_EQ((*ch4)[0].readings, h.readings);
+  EXPECT_EQ((*ch4)[0].source_m, h.source_m);
+  EXPECT_EQ((*ch4)[0].hi_m, h.hi_m);
+  EXPECT_EQ((*ch4)[0].cell_count, 80u);
+  EXPECT_EQ(c.ListGasHotspots("u1", "")->size(), 3u);
+  ASSERT_TRUE(c.PutGasHotspots("u1", {h2}).ok());
+  EXPECT_EQ(c.ListGasHotspots("u1", "")->size(), 1u) << "a new run replaces the rows";
+
+  // Delete cascades to frames, poses, jobs, maps and gas hotspots.
   ASSERT_TRUE(c.DeleteSession("u1").ok());
   EXPECT_EQ(c.GetJob("j1").status().code(), StatusCode::kNotFound);
   EXPECT_FALSE(c.GetMap("u1")->has_value());
   EXPECT_TRUE(c.ListFrames("u1")->empty());
+  EXPECT_TRUE(c.ListGasHotspots("u1", "")->empty());
   EXPECT_EQ(c.DeleteSession("u1").code(), StatusCode::kNotFound);
   EXPECT_EQ(*c.IntegrityCheck(), "ok");
 }
@@ -131,6 +162,27 @@ TEST(Catalog, RefusesNewerSchema) {
   auto c = Catalog::Open(path);
   ASSERT_FALSE(c.ok());
   EXPECT_EQ(c.status().code(), StatusCode::kFailedPrecondition);
+}
+
+TEST(Catalog, AVersionOneCatalogMigratesAndKeepsItsRows) {
+  TempDir dir;
+  const std::string path = (dir.path() / "catalog.sqlite").string();
+  {
+    auto c = Catalog::Open(path);
+    ASSERT_TRUE(c.ok());
+    UploadRecord u{"u7", "d7", "open", "", "", {}};
+    ASSERT_TRUE((*c)->CreateUpload(u).ok());
+  }
+  {
+    auto db = sqlite::Database::Open(path);
+    ASSERT_TRUE(db->Exec("DROP TABLE gas_hotspots").ok());
+    ASSERT_TRUE(db->Exec("UPDATE schema_version SET version = 1").ok());
+  }
+  auto c = Catalog::Open(path);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  EXPECT_EQ(*(*c)->SchemaVersion(), 2);
+  EXPECT_EQ((*c)->GetUpload("u7")->state, "open");
+  EXPECT_TRUE((*c)->ListGasHotspots("none", "")->empty());
 }
 
 TEST(Sqlite, TransactionRollsBackUnlessCommitted) {
