@@ -5,6 +5,7 @@
 #include "pipeline/gas_mapping.h"
 #include "pipeline/process_session.h"
 #include "sim/truth.h"
+#include "storage/point_grid.h"
 
 namespace hazmap::bench {
 namespace {
@@ -30,6 +31,7 @@ std::vector<Method> Methods() {
   seed.map.method = GasMethod::kSeedWeights;
   seed.hotspots.fit_source = false;
   return {{"ours", ours, true},
+          {"ours_no_walls", ours, false},
           {"ours_no_lag", no_lag, true},
           {"ours_hottest_cell", peak_cell, true},
           {"seed", seed, false}};
@@ -52,10 +54,17 @@ Result<json> RunGasBench(const GasBenchOptions& o, const Progress& say) {
     Result<std::vector<StampedPose>> traj =
         ingest::ReadTumTrajectory(o.maps[k] / pipeline::kRefinedTrajectory);
     if (!traj.ok()) return traj.status();
-    Result<eval::MapProducts> map = eval::LoadMapDir(o.maps[k]);
-    if (!map.ok()) return map.status();
+    Result<std::shared_ptr<const storage::PointGrid>> grid =
+        storage::PointGrid::Open(o.maps[k] / pipeline::kPointsGrid);
+    if (!grid.ok()) return grid.status();
     PointCloud structure;
-    structure.xyz_m = std::move(map->points_m);
+    structure.xyz_m.reserve((*grid)->point_count());
+    const Region everything =
+        *Region::FromAxisAligned({Eigen::Vector3d::Constant(-1e7), Eigen::Vector3d::Constant(1e7)});
+    (*grid)->VisitRegion(everything, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
+      structure.xyz_m.insert(structure.xyz_m.end(), chunk.xyz_m.begin(), chunk.xyz_m.end());
+      return true;
+    });
     std::optional<sim::Truth> truth;
     if (o.score) {
       Result<sim::Truth> t = sim::LoadTruth(o.sessions[k]);

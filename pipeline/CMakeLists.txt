@@ -1,7 +1,8 @@
 # A session's processing job: ingest -> processing -> storage.
-add_library(hazmap_pipeline STATIC process_session.cpp visible_points.cpp gas_mapping.cpp)
+add_library(hazmap_pipeline STATIC process_session.cpp visible_points.cpp gas_mapping.cpp map_render.cpp)
 add_library(hazmap::pipeline ALIAS hazmap_pipeline)
 target_link_libraries(hazmap_pipeline
   PUBLIC hazmap::processing hazmap::storage hazmap::storage_vdb hazmap::ingest
-  PRIVATE nlohmann_json::nlohmann_json)
+  PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs)
+target_include_directories(hazmap_pipeline SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 hazmap_target_warnings(hazmap_pipeline)

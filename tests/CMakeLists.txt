@@ -45,4 +45,5 @@ target_link_libraries(reconstruction_test PRIVATE hazmap::processing hazmap::sim
 hazmap_test(visibility_test unit/visibility_test.cpp)
 target_link_libraries(visibility_test PRIVATE hazmap::processing hazmap::sim)
 hazmap_test(gas_test unit/gas_test.cpp)
-target_link_libraries(gas_test PRIVATE hazmap::pipeline hazmap::sim)
+target_link_libraries(gas_test PRIVATE hazmap::pipeline hazmap::sim opencv_core opencv_imgcodecs)
+target_include_directories(gas_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})

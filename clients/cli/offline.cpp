@@ -12,6 +12,7 @@
 #include "eval/evaluate.h"
 #include "ingest/importers.h"
 #include "ingest/session.h"
+#include "pipeline/map_render.h"
 #include "pipeline/process_session.h"
 #include "sim/simulate.h"
 
@@ -36,6 +37,10 @@ struct OfflineCommands {
   ingest::RgbdOptions rgbd_opt;
   CLI::App* sample = nullptr;
   CLI::App* validate = nullptr;
+  CLI::App* render = nullptr;
+  pipeline::RenderOptions render_opt;
+  std::string render_view = "top";
+  std::vector<double> slab;
 
   std::string src, out_dir;
   std::string preset = "tiny";
@@ -304,6 +309,20 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
 
   c->validate = app.add_subcommand("validate", "check a session directory offline");
   c->validate->add_option("DIR", c->src)->required();
+
+  c->render = app.add_subcommand(
+      "render", "PNG of a map directory: structure in grey, a layer (gas heat map) over it");
+  c->render->add_option("MAPDIR", c->map_dir, "from hazmap process, or DATA_DIR/sessions/ID/map")
+      ->required();
+  c->render->add_option("--out", c->out_dir, "output .png")->required();
+  c->render->add_option("--layer", c->render_opt.layer, "gas | structure")->capture_default_str();
+  c->render->add_option("--species", c->render_opt.species,
+                        "gas species (default: one with a hotspot)");
+  c->render->add_option("--view", c->render_view, "top (z slab) | section (y slab)")
+      ->capture_default_str();
+  c->render->add_option("--slab", c->slab, "LO HI, m: z range (top) or y range (section)")
+      ->expected(2);
+  c->render->add_option("--px-per-m", c->render_opt.pixels_per_m)->capture_default_str();
   return c;
 }
 
@@ -335,6 +354,30 @@ std::optional<int> RunOfflineCommand(const OfflineCommands& c) {
     bar.Done();
     if (!s.ok()) return Fail(s);
     Say({{"session_dir", c.out_dir}}, "wrote session " + c.out_dir);
+    return 0;
+  }
+  if (*c.render) {
+    pipeline::RenderOptions o = c.render_opt;
+    if (c.render_view != "top" && c.render_view != "section")
+      return Fail(InvalidArgument("render: --view is top or section, not '" + c.render_view + "'"));
+    o.view = c.render_view == "top" ? pipeline::RenderView::kTop : pipeline::RenderView::kSection;
+    if (c.slab.size() == 2) o.slab_lo_m = c.slab[0], o.slab_hi_m = c.slab[1];
+    Result<pipeline::RenderResult> r = pipeline::RenderMap(c.map_dir, c.out_dir, o);
+    if (!r.ok()) return Fail(r.status());
+    Say({{"out", c.out_dir},
+         {"width_px", r->width_px},
+         {"height_px", r->height_px},
+         {"pixels_per_m", r->pixels_per_m},
+         {"points", r->points_drawn},
+         {"species", r->species},
+         {"value_range", {r->value_lo, r->value_hi}},
+         {"hotspots", r->hotspots}},
+        "wrote " + c.out_dir + " (" + std::to_string(r->width_px) + " x " +
+            std::to_string(r->height_px) + " px, " + std::to_string(r->points_drawn) + " points" +
+            (r->species.empty()
+                 ? ""
+                 : ", " + r->species + ", " + std::to_string(r->hotspots) + " hotspots") +
+            ")");
     return 0;
   }
   if (*c.validate) {

@@ -4,14 +4,18 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <opencv2/imgcodecs.hpp>
 #include <random>
 
 #include "ingest/gas.h"
 #include "pipeline/gas_mapping.h"
+#include "pipeline/map_render.h"
+#include "pipeline/process_session.h"
 #include "processing/gas_map.h"
 #include "processing/voxel_key.h"
 #include "sim/sensors.h"
 #include "storage/gas_grid.h"
+#include "storage/point_grid.h"
 #include "tests/support/test_support.h"
 
 namespace hazmap {
@@ -307,6 +311,38 @@ TEST(GasFilesTest, TheLayerRoundTripsThroughGasVdbAndGasJson) {
   Result<std::optional<pipeline::GasLayer>> none = pipeline::ReadGasLayer(dir.path() / "nothing");
   ASSERT_TRUE(none.ok());
   EXPECT_FALSE(none->has_value());
+
+  // The picture: the heat map over the structure, hottest near the source.
+  ASSERT_TRUE(storage::WritePointGrid(dir.path() / pipeline::kPointsGrid, walls, {}).ok());
+  pipeline::RenderOptions ro;
+  ro.pixels_per_m = 50;
+  Result<pipeline::RenderResult> r = pipeline::RenderMap(dir.path(), dir.path() / "gas.png", ro);
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  EXPECT_EQ(r->species, "CH4_ppm");
+  EXPECT_EQ(r->hotspots, 1);
+  EXPECT_EQ(r->points_drawn, walls.size());
+  EXPECT_NEAR(r->value_hi, layer->species[0].hotspots[0].peak_value, 1e-3);
+  const cv::Mat png = cv::imread((dir.path() / "gas.png").string(), cv::IMREAD_COLOR);
+  ASSERT_FALSE(png.empty());
+  EXPECT_EQ(png.cols, r->width_px);
+  EXPECT_EQ(png.rows, r->height_px);
+  const auto colourful = [](const cv::Vec3b& p) {
+    return std::max({p[0], p[1], p[2]}) - std::min({p[0], p[1], p[2]}) > 60;
+  };
+  // The map area starts 12 px from the left and 34 px from the top, at x = -0.25 m.
+  const auto pixel = [&](double x, double y) {
+    return png.at<cv::Vec3b>(int(34 + (r->pixels_per_m * (6.25 - y))),
+                             int(12 + r->pixels_per_m * (x + 0.25)));
+  };
+  EXPECT_TRUE(colourful(pixel(4.0, 0.0))) << "gas on the walk near the source";
+  EXPECT_FALSE(colourful(pixel(0.0, 3.0))) << "clean air far from it";
+  EXPECT_FALSE(pipeline::RenderMap(dir.path(), dir.path() / "x.png",
+                                   [] {
+                                     pipeline::RenderOptions bad;
+                                     bad.layer = "labels";
+                                     return bad;
+                                   }())
+                   .ok());
 }
 
 }  // namespace

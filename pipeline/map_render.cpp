@@ -1,0 +1,250 @@
+#include "pipeline/map_render.h"
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "pipeline/gas_mapping.h"
+#include "pipeline/process_session.h"
+#include "storage/point_grid.h"
+
+namespace hazmap::pipeline {
+namespace {
+
+constexpr int kTitle_px = 34, kBar_px = 130, kMargin_px = 12;
+
+// The picture's frame: which world axes are drawn and the pixel of a point.
+struct Frame {
+  int u_axis = 0, v_axis = 1, slab_axis = 2;
+  double u0 = 0, v1 = 0, ppm = 1;  // world u at the left edge, v at the top
+  int width = 0, height = 0;       // of the map area
+  cv::Point2d Pixel(const Eigen::Vector3d& p) const {
+    return {kMargin_px + (p[u_axis] - u0) * ppm, kTitle_px + (v1 - p[v_axis]) * ppm};
+  }
+};
+
+cv::Vec3b HeatColour(double t) {
+  static const cv::Mat lut = [] {
+    cv::Mat ramp(1, 256, CV_8UC1), out;
+    for (int i = 0; i < 256; ++i) ramp.at<uint8_t>(i) = uint8_t(i);
+    cv::applyColorMap(ramp, out, cv::COLORMAP_INFERNO);
+    return out;
+  }();
+  // Skip the near-black start: low concentrations stay visible over grey.
+  const int i = std::clamp(int(std::lround(60 + 195 * std::clamp(t, 0.0, 1.0))), 0, 255);
+  return lut.at<cv::Vec3b>(0, i);
+}
+
+void Text(cv::Mat& img, const std::string& s, cv::Point at, double scale = 0.5,
+          cv::Scalar colour = {30, 30, 30}) {
+  cv::putText(img, s, at, cv::FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv::LINE_AA);
+}
+
+std::string Fixed(double v, int decimals) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
+  return buf;
+}
+
+}  // namespace
+
+Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
+                               const std::filesystem::path& out_png, const RenderOptions& o) {
+  if (o.layer != "gas" && o.layer != "structure")
+    return InvalidArgument("render: unknown layer '" + o.layer + "' (use gas or structure)");
+  if (!(o.pixels_per_m > 0) || o.max_side_px < 100)
+    return InvalidArgument("render: pixels_per_m must be > 0 and max_side_px >= 100");
+  if (std::isfinite(o.slab_lo_m) && std::isfinite(o.slab_hi_m) && !(o.slab_lo_m < o.slab_hi_m))
+    return InvalidArgument("render: the slab's low end must be below its high end");
+  std::optional<GasLayer> gas;
+  const SpeciesLayer* species = nullptr;
+  if (o.layer == "gas") {
+    Result<std::optional<GasLayer>> g = ReadGasLayer(map_dir);
+    if (!g.ok()) return g.status();
+    if (!*g)
+      return FailedPrecondition(map_dir.string() +
+                                " has no gas layer (gas.json): the session had no gas.csv or was "
+                                "processed with --no-gas; try --layer structure");
+    gas = std::move(*g);
+    if (!o.species.empty()) {
+      species = gas->Find(o.species);
+      if (!species)
+        return NotFound("render: no gas species '" + o.species + "' in " + map_dir.string());
+    } else {
+      for (const SpeciesLayer& s : gas->species)
+        if (!species || (species->hotspots.empty() && !s.hotspots.empty())) species = &s;
+      if (!species) return FailedPrecondition(map_dir.string() + ": the gas layer maps no species");
+    }
+  }
+  Result<std::shared_ptr<const storage::PointGrid>> grid =
+      storage::PointGrid::Open(map_dir / kPointsGrid);
+  if (!grid.ok()) return grid.status();
+
+  Frame f;
+  if (o.view == RenderView::kSection) f.u_axis = 0, f.v_axis = 2, f.slab_axis = 1;
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(-1e7), hi = Eigen::Vector3d::Constant(1e7);
+  if (std::isfinite(o.slab_lo_m)) lo[f.slab_axis] = o.slab_lo_m;
+  if (std::isfinite(o.slab_hi_m)) hi[f.slab_axis] = o.slab_hi_m;
+  const Region slab = *Region::FromAxisAligned({lo, hi});
+  // Extent: the slab's points, and the walk's readings for the gas layer.
+  Eigen::Vector2d ext_lo = Eigen::Vector2d::Constant(1e300), ext_hi = -ext_lo;
+  auto grow = [&](const Eigen::Vector3d& p) {
+    const Eigen::Vector2d q(p[f.u_axis], p[f.v_axis]);
+    ext_lo = ext_lo.cwiseMin(q);
+    ext_hi = ext_hi.cwiseMax(q);
+  };
+  (*grid)->VisitRegion(slab, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
+    for (const Eigen::Vector3f& p : c.xyz_m) grow(p.cast<double>());
+    return true;
+  });
+  if (gas)
+    for (const Eigen::Vector3d& p : gas->inlet_world_m)
+      if (p[f.slab_axis] >= lo[f.slab_axis] && p[f.slab_axis] <= hi[f.slab_axis]) grow(p);
+  if (!(ext_lo.x() <= ext_hi.x()))
+    return FailedPrecondition("render: nothing to draw in the slab " + Fixed(lo[f.slab_axis], 2) +
+                              " .. " + Fixed(hi[f.slab_axis], 2) + " m; widen it");
+  ext_lo.array() -= 0.25;
+  ext_hi.array() += 0.25;
+  const Eigen::Vector2d size = ext_hi - ext_lo;
+  f.ppm = std::min(o.pixels_per_m, double(o.max_side_px) / std::max(size.x(), size.y()));
+  f.u0 = ext_lo.x();
+  f.v1 = ext_hi.y();
+  f.width = std::max(1, int(std::ceil(size.x() * f.ppm)));
+  f.height = std::max(1, int(std::ceil(size.y() * f.ppm)));
+
+  RenderResult r;
+  r.pixels_per_m = f.ppm;
+  // Structure: point density, log-scaled to grey.
+  cv::Mat count(f.height, f.width, CV_32FC1, cv::Scalar(0));
+  (*grid)->VisitRegion(slab, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
+    for (const Eigen::Vector3f& p : c.xyz_m) {
+      const cv::Point2d px = f.Pixel(p.cast<double>()) - cv::Point2d(kMargin_px, kTitle_px);
+      const int x = int(px.x), y = int(px.y);
+      if (x >= 0 && y >= 0 && x < f.width && y < f.height) count.at<float>(y, x) += 1.f;
+    }
+    r.points_drawn += c.size();
+    return true;
+  });
+  std::vector<float> nonzero;
+  for (int y = 0; y < f.height; ++y)
+    for (int x = 0; x < f.width; ++x)
+      if (float v = count.at<float>(y, x); v > 0) nonzero.push_back(v);
+  float top = 1;
+  if (!nonzero.empty()) {
+    const size_t k = size_t(0.98 * double(nonzero.size() - 1));
+    std::nth_element(nonzero.begin(), nonzero.begin() + long(k), nonzero.end());
+    top = std::max(1.f, nonzero[k]);
+  }
+  const int width = kMargin_px * 2 + f.width + (gas ? kBar_px : 0);
+  const int height = kTitle_px + f.height + kMargin_px + 26;
+  cv::Mat img(height, width, CV_8UC3, cv::Scalar(250, 250, 250));
+  cv::Mat map_area = img(cv::Rect(kMargin_px, kTitle_px, f.width, f.height));
+  for (int y = 0; y < f.height; ++y)
+    for (int x = 0; x < f.width; ++x) {
+      const float v = count.at<float>(y, x);
+      if (v <= 0) continue;
+      const double t = std::min(1.0, double(std::log1p(v) / std::log1p(top)));
+      const uint8_t g = uint8_t(215 - 165 * t);
+      map_area.at<cv::Vec3b>(y, x) = {g, g, g};
+    }
+
+  std::string title = o.view == RenderView::kTop ? "top view" : "section";
+  const char* slab_name = o.view == RenderView::kTop ? "z" : "y";
+  if (std::isfinite(o.slab_lo_m) || std::isfinite(o.slab_hi_m))
+    title += std::string(", ") + slab_name + " " +
+             (std::isfinite(o.slab_lo_m) ? Fixed(o.slab_lo_m, 2) : "-") + " .. " +
+             (std::isfinite(o.slab_hi_m) ? Fixed(o.slab_hi_m, 2) : "+") + " m";
+  if (gas) {
+    const GasMap& m = species->map;
+    r.species = species->name;
+    // Highest mean per pixel over the slab's confident cells.
+    cv::Mat value(f.height, f.width, CV_32FC1, cv::Scalar(-1e30f));
+    cv::Mat conf(f.height, f.width, CV_32FC1, cv::Scalar(0));
+    float peak = float(m.background);
+    for (size_t i = 0; i < m.size(); ++i) {
+      if (m.confidence[i] < o.min_confidence) continue;
+      const Eigen::Vector3d c = m.Center(i);
+      if (c[f.slab_axis] < lo[f.slab_axis] || c[f.slab_axis] > hi[f.slab_axis]) continue;
+      peak = std::max(peak, m.mean[i]);
+      const Eigen::Vector3d half = Eigen::Vector3d::Constant(0.5 * m.cell_m);
+      const cv::Point2d a = f.Pixel(c - half) - cv::Point2d(kMargin_px, kTitle_px),
+                        b = f.Pixel(c + half) - cv::Point2d(kMargin_px, kTitle_px);
+      const int x0 = std::max(0, int(std::min(a.x, b.x))),
+                x1 = std::min(f.width, int(std::max(a.x, b.x)) + 1);
+      const int y0 = std::max(0, int(std::min(a.y, b.y))),
+                y1 = std::min(f.height, int(std::max(a.y, b.y)) + 1);
+      for (int y = y0; y < y1; ++y)
+        for (int x = x0; x < x1; ++x)
+          if (m.mean[i] > value.at<float>(y, x)) {
+            value.at<float>(y, x) = m.mean[i];
+            conf.at<float>(y, x) = m.confidence[i];
+          }
+    }
+    r.value_lo = m.background;
+    r.value_hi = std::max(double(peak), m.background + 1e-6);
+    const double span = r.value_hi - r.value_lo;
+    for (int y = 0; y < f.height; ++y)
+      for (int x = 0; x < f.width; ++x) {
+        const double t = (value.at<float>(y, x) - r.value_lo) / span;
+        if (t <= 0.02) continue;
+        const double alpha = std::min(1.0, 0.35 + 0.65 * std::sqrt(t)) * conf.at<float>(y, x);
+        cv::Vec3b& px = map_area.at<cv::Vec3b>(y, x);
+        const cv::Vec3b heat = HeatColour(t);
+        for (int k = 0; k < 3; ++k) px[k] = uint8_t((1 - alpha) * px[k] + alpha * heat[k]);
+      }
+    // The walk, then the hotspots' sources with their uncertainty.
+    std::vector<cv::Point> walk;
+    for (const Eigen::Vector3d& p : gas->inlet_world_m) {
+      const cv::Point2d px = f.Pixel(p);
+      walk.emplace_back(int(px.x), int(px.y));
+    }
+    if (walk.size() > 1) cv::polylines(img, walk, false, cv::Scalar(200, 120, 40), 1, cv::LINE_AA);
+    for (const GasHotspot& h : species->hotspots) {
+      if (h.source_m[f.slab_axis] < lo[f.slab_axis] - 1 ||
+          h.source_m[f.slab_axis] > hi[f.slab_axis] + 1)
+        continue;
+      const cv::Point2d px = f.Pixel(h.source_m);
+      const cv::Point c(int(px.x), int(px.y));
+      cv::circle(img, c, std::max(6, int(h.source_uncertainty_m * f.ppm)), cv::Scalar(255, 60, 0),
+                 2, cv::LINE_AA);
+      cv::drawMarker(img, c, cv::Scalar(255, 60, 0), cv::MARKER_CROSS, 12, 2);
+      Text(img,
+           "#" + std::to_string(r.hotspots) + " " + Fixed(h.source_value, 0) + " " + species->unit,
+           c + cv::Point(9, -9), 0.45, cv::Scalar(120, 30, 0));
+      ++r.hotspots;
+    }
+    // Colour bar.
+    const int bx = kMargin_px * 2 + f.width + 10, by = kTitle_px + 10,
+              bh = std::max(60, std::min(f.height - 20, 300));
+    for (int y = 0; y < bh; ++y) {
+      const cv::Vec3b c = HeatColour(1.0 - double(y) / (bh - 1));
+      cv::line(img, {bx, by + y}, {bx + 18, by + y}, cv::Scalar(c[0], c[1], c[2]));
+    }
+    cv::rectangle(img, {bx, by}, {bx + 18, by + bh}, cv::Scalar(60, 60, 60));
+    for (int k = 0; k <= 4; ++k) {
+      const int y = by + int(std::lround((bh - 1) * (1.0 - k / 4.0)));
+      cv::line(img, {bx + 18, y}, {bx + 23, y}, cv::Scalar(60, 60, 60));
+      Text(img, Fixed(r.value_lo + span * k / 4.0, span < 10 ? 1 : 0), {bx + 26, y + 4}, 0.4);
+    }
+    Text(img, species->unit, {bx, by + bh + 18}, 0.45);
+    title = "gas " + species->name + " (Kernel DM+V, lag " + Fixed(gas->t90_s, 0) + " s), " + title;
+  }
+  Text(img, title, {kMargin_px, 22}, 0.55);
+  // Scale bar: 1 m (or 5 m on large maps).
+  const double bar_m = size.x() > 40 ? 5.0 : 1.0;
+  const int sx = kMargin_px, sy = height - 12;
+  cv::line(img, {sx, sy}, {sx + int(bar_m * f.ppm), sy}, cv::Scalar(30, 30, 30), 2);
+  Text(img, Fixed(bar_m, 0) + " m", {sx + int(bar_m * f.ppm) + 6, sy + 4}, 0.4);
+  r.width_px = width;
+  r.height_px = height;
+  try {
+    if (!cv::imwrite(out_png.string(), img))
+      return Internal("render: could not write " + out_png.string());
+  } catch (const cv::Exception& e) {
+    return InvalidArgument("render: " + out_png.string() + ": " + e.what() + " (use a .png name)");
+  }
+  return r;
+}
+
+}  // namespace hazmap::pipeline

@@ -1,0 +1,45 @@
+// PNG pictures of a map directory for people: the structure in grey (point
+// density of a slab), with a layer over it — the gas concentration heat map
+// with a colour bar, the walk and the hotspots' sources (seed 1, Fig. 7).
+#pragma once
+
+#include <filesystem>
+#include <limits>
+#include <string>
+
+#include "processing/status.h"
+
+namespace hazmap::pipeline {
+
+enum class RenderView {
+  kTop,      // looking down: x to the right, y up, over z in [lo, hi]
+  kSection,  // looking along +y: x to the right, z up, over y in [lo, hi]
+};
+
+struct RenderOptions {
+  std::string layer = "gas";  // "gas" or "structure"
+  std::string species;        // gas: a column or its name; empty = the first with a hotspot
+  RenderView view = RenderView::kTop;
+  // The slab drawn (z for kTop, y for kSection); NaN = the map's extent.
+  double slab_lo_m = std::numeric_limits<double>::quiet_NaN();
+  double slab_hi_m = std::numeric_limits<double>::quiet_NaN();
+  double pixels_per_m = 40;  // reduced when the picture would exceed max_side_px
+  int max_side_px = 3000;
+  double min_confidence = 0.2;  // gas cells less sure than this are not coloured
+};
+
+struct RenderResult {
+  int width_px = 0, height_px = 0;
+  double pixels_per_m = 0;
+  uint64_t points_drawn = 0;
+  std::string species;  // gas layer drawn
+  double value_lo = 0, value_hi = 0;  // the colour bar's range
+  int hotspots = 0;
+};
+
+// Writes `out_png` from map_dir (points.vdb and, for the gas layer, gas.vdb
+// and gas.json).
+Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
+                               const std::filesystem::path& out_png, const RenderOptions& options);
+
+}  // namespace hazmap::pipeline
