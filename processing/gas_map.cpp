@@ -354,9 +354,13 @@ SourceFit FitSource(const Eigen::Vector3d& peak_m, const std::vector<Eigen::Vect
   const auto best =
       std::min_element(candidates.begin(), candidates.end(),
                        [](const Candidate& a, const Candidate& b) { return a.sse < b.sse; });
+  // When the best fit's residuals exceed the assumed noise (reduced χ² > 1:
+  // the plume model explains the readings only roughly), widen the posterior
+  // by that factor rather than trust the assumed noise.
+  const double scale = std::max(1.0, best->sse / double(std::max<size_t>(1, use.size() - 4)));
   double p_sum = 0, spread = 0;
   for (const Candidate& c : candidates) {
-    const double p = std::exp(-0.5 * (c.sse - best->sse));
+    const double p = std::exp(-0.5 * (c.sse - best->sse) / scale);
     p_sum += p;
     spread += p * (c.s - best->s).squaredNorm();
   }
