@@ -58,13 +58,7 @@ Result<json> RunGasBench(const GasBenchOptions& o, const Progress& say) {
         storage::PointGrid::Open(o.maps[k] / pipeline::kPointsGrid);
     if (!grid.ok()) return grid.status();
     PointCloud structure;
-    structure.xyz_m.reserve((*grid)->point_count());
-    const Region everything =
-        *Region::FromAxisAligned({Eigen::Vector3d::Constant(-1e7), Eigen::Vector3d::Constant(1e7)});
-    (*grid)->VisitRegion(everything, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
-      structure.xyz_m.insert(structure.xyz_m.end(), chunk.xyz_m.begin(), chunk.xyz_m.end());
-      return true;
-    });
+    structure.xyz_m = (*grid)->ReadAll().xyz_m;
     std::optional<sim::Truth> truth;
     if (o.score) {
       Result<sim::Truth> t = sim::LoadTruth(o.sessions[k]);

@@ -5,6 +5,7 @@
 #include <iostream>
 #include <thread>
 
+#include "bench/fusion_bench.h"
 #include "bench/gas_bench.h"
 #include "bench/planes_bench.h"
 #include "bench/reconstruction_bench.h"
@@ -120,6 +121,19 @@ void PrintGas(const nlohmann::json& r) {
   }
 }
 
+void PrintFusion(const nlohmann::json& r) {
+  const auto& m = r["median"];
+  std::printf("multi-view fusion over %zu sessions (median)\n", r["sessions"].size());
+  std::printf("  label mIoU: masks %.3f, fused %.3f (%+.1f points)\n",
+              m["miou_masks"].get<double>(), m["miou_fused"].get<double>(),
+              100 * (m["miou_fused"].get<double>() - m["miou_masks"].get<double>()));
+  std::printf(
+      "  colour error (8-bit, mean abs per channel): mean %.2f, median %.2f, weighted %.2f\n",
+      m["colour_error_mean"].get<double>(), m["colour_error_median"].get<double>(),
+      m["colour_error_weighted"].get<double>());
+  std::printf("  %.1f s per session\n", m["seconds"].get<double>());
+}
+
 // Prints a benchmark's result (or its error): the summary, or all of it as JSON.
 int Report(hazmap::Result<nlohmann::json> r, bool json, void (*summary)(const nlohmann::json&)) {
   if (!r.ok()) {
@@ -205,6 +219,19 @@ int main(int argc, char** argv) {
   gas->add_flag("!--no-score", gas_opt.score, "timing only (no truth/ needed)");
   gas->fallthrough();
 
+  hazmap::bench::FusionBenchOptions fusion_opt;
+  auto* fusion = app.add_subcommand(
+      "fusion", "fused labels and colours vs the truth: mIoU vs the masks, three colour methods");
+  fusion->add_option("--session", fusion_opt.sessions, "simulated sessions with camera (repeat)")
+      ->required();
+  fusion->add_option("--map", fusion_opt.maps, "their maps with normals (repeat)")->required();
+  fusion->add_option("--distance-share", fusion_opt.fusion.fusion.distance_share)
+      ->capture_default_str();
+  std::string fusion_visibility = "camera";
+  fusion->add_option("--visibility", fusion_visibility, "camera (depth test) | lidar (volume)")
+      ->capture_default_str();
+  fusion->fallthrough();
+
   CLI11_PARSE(app, argc, argv);
   auto say = [&](const std::string& line) { std::cerr << line << "\n"; };
   if (*visibility) {
@@ -218,6 +245,12 @@ int main(int argc, char** argv) {
     }
     return Report(hazmap::bench::RunVisibilityBench(vis, say), json, PrintVisibility);
   }
+  if (*fusion) {
+    fusion_opt.fusion.visibility = fusion_visibility == "lidar"
+                                       ? hazmap::pipeline::ImageVisibility::kLidarVolume
+                                       : hazmap::pipeline::ImageVisibility::kCameraDepth;
+  }
+  if (*fusion) return Report(hazmap::bench::RunFusionBench(fusion_opt, say), json, PrintFusion);
   if (*gas) return Report(hazmap::bench::RunGasBench(gas_opt, say), json, PrintGas);
   if (*reconstruction) {
     if (part != "all" && part != "gicp" && part != "sor") {

@@ -91,13 +91,7 @@ Result<MapProducts> LoadMapDir(const fs::path& map_dir) {
   Result<std::shared_ptr<const storage::PointGrid>> grid =
       storage::PointGrid::Open(map_dir / "points.vdb");
   if (!grid.ok()) return grid.status();
-  const Region everything =
-      *Region::FromAxisAligned({Eigen::Vector3d::Constant(-1e7), Eigen::Vector3d::Constant(1e7)});
-  m.points_m.reserve((*grid)->point_count());
-  (*grid)->VisitRegion(everything, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
-    m.points_m.insert(m.points_m.end(), chunk.xyz_m.begin(), chunk.xyz_m.end());
-    return true;
-  });
+  m.points_m = (*grid)->ReadAll().xyz_m;
   if (Result<std::string> manifest = ReadText(map_dir / "map.json"); manifest.ok()) {
     try {
       const json j = json::parse(*manifest);
@@ -126,10 +120,7 @@ Result<MapProducts> LoadMapDir(const fs::path& map_dir) {
     Result<std::shared_ptr<const storage::PointGrid>> raw =
         storage::PointGrid::Open(map_dir / "points_raw.vdb");
     if (!raw.ok()) return raw.status();
-    (*raw)->VisitRegion(everything, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
-      m.raw_points_m.insert(m.raw_points_m.end(), chunk.xyz_m.begin(), chunk.xyz_m.end());
-      return true;
-    });
+    m.raw_points_m = (*raw)->ReadAll().xyz_m;
   }
   if (Result<std::string> t = ReadText(map_dir / "trajectory_refined.txt"); t.ok()) {
     Result<std::vector<StampedPose>> traj =

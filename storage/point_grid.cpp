@@ -220,4 +220,18 @@ void PointGrid::VisitRegion(const Region& region, size_t chunk_points, uint64_t 
   flush();
 }
 
+PointCloud PointGrid::ReadAll() const {
+  PointCloud all;
+  all.xyz_m.reserve(point_count());
+  const Region everything =
+      *Region::FromAxisAligned({Eigen::Vector3d::Constant(-1e7), Eigen::Vector3d::Constant(1e7)});
+  VisitRegion(everything, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
+    all.xyz_m.insert(all.xyz_m.end(), c.xyz_m.begin(), c.xyz_m.end());
+    all.intensity.insert(all.intensity.end(), c.intensity.begin(), c.intensity.end());
+    all.normal.insert(all.normal.end(), c.normal.begin(), c.normal.end());
+    return true;
+  });
+  return all;
+}
+
 }  // namespace hazmap::storage

@@ -45,6 +45,8 @@ class PointGrid {
   // in a deterministic order, until it returns false or `limit` points were sent.
   void VisitRegion(const Region& region, size_t chunk_points, uint64_t limit,
                    const std::function<bool(const PointCloud& chunk)>& visit) const;
+  // Every point with its attributes, in one cloud (benchmarks, evaluation).
+  PointCloud ReadAll() const;
 
  private:
   struct Impl;

@@ -7,6 +7,7 @@
 #include <iomanip>
 #include <sstream>
 
+#include "ingest/camera.h"
 #include "ingest/importers.h"
 #include "ingest/pcd.h"
 #include "ingest/session.h"
@@ -81,6 +82,52 @@ TEST(Calibration, LidarFieldOfViewAndItsErrors) {
   ExpectError(
       ParseLidarFov(R"({"lidar": {"range_m": {"min": 5, "max": 1}}})", "calibration.json").status(),
       StatusCode::kInvalidArgument, "lidar.range_m needs 0 <= min < max");
+}
+
+TEST(Calibration, CameraModelAndItsErrors) {
+  const std::string lidar = R"("lidar": {"model": "x"})";
+  const std::string camera =
+      R"("camera": {"width": 640, "height": 400, "fx": 330, "fy": 331, "cx": 319.5, "cy": 199.5,
+                    "distortion": {"model": "radtan", "coeffs": [-0.06, 0.012, 0.0005, -0.0003]}})";
+  const std::string mount =
+      R"("T_lidar_camera": [0, 0, 1, 0.05,  -1, 0, 0, 0,  0, -1, 0, -0.08,  0, 0, 0, 1])";
+  Result<std::optional<CameraModel>> c =
+      ingest::ParseCameraModel("{" + lidar + "," + camera + "," + mount + "}", "calibration.json");
+  ASSERT_TRUE(c.ok()) << c.status().message();
+  ASSERT_TRUE(c->has_value());
+  EXPECT_EQ((*c)->width, 640);
+  EXPECT_EQ((*c)->fy, 331);
+  EXPECT_EQ((*c)->k1, -0.06);
+  EXPECT_EQ((*c)->p2, -0.0003);
+  EXPECT_EQ((*c)->T_lidar_camera.translation(), Eigen::Vector3d(0.05, 0, -0.08));
+  EXPECT_EQ((*c)->T_lidar_camera.linear().col(2), Eigen::Vector3d(1, 0, 0)) << "row-major";
+  Result<std::optional<CameraModel>> none = ingest::ParseCameraModel("{" + lidar + "}", "c");
+  ASSERT_TRUE(none.ok());
+  EXPECT_FALSE(none->has_value());
+  std::string fisheye = camera;
+  fisheye.replace(fisheye.find("radtan"), 6, "kannala_brandt");
+  Result<std::optional<CameraModel>> bad =
+      ingest::ParseCameraModel("{" + lidar + "," + fisheye + "}", "calibration.json");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("kannala_brandt"), std::string::npos);
+  std::string skew = mount;
+  skew.replace(skew.find("[0, 0, 1"), 8, "[0, 0, 2");
+  EXPECT_FALSE(ingest::ParseCameraModel("{" + lidar + "," + camera + "," + skew + "}", "c").ok());
+
+  test::TempDir dir;
+  std::filesystem::create_directories(dir.path() / "camera");
+  std::ofstream(dir.path() / "camera/stamps.csv") << "index,stamp\n0,10.5\n1,11.0\n";
+  std::ofstream(dir.path() / "camera/000000.png") << "x";
+  Result<std::vector<ingest::CameraFrame>> frames = ingest::ReadCameraFrames(dir.path());
+  ASSERT_FALSE(frames.ok());
+  EXPECT_NE(frames.status().message().find("line 3"), std::string::npos);
+  EXPECT_NE(frames.status().message().find("000001"), std::string::npos);
+  std::ofstream(dir.path() / "camera/000001.jpg") << "x";
+  frames = ingest::ReadCameraFrames(dir.path());
+  ASSERT_TRUE(frames.ok()) << frames.status().message();
+  EXPECT_EQ((*frames)[1].image, "camera/000001.jpg");
+  EXPECT_EQ((*frames)[1].stamp_s, 11.0);
+  EXPECT_TRUE((*frames)[0].label.empty());
 }
 
 TEST(Pcd, RoundTripThroughPcl) {

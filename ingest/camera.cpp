@@ -1,0 +1,94 @@
+#include "ingest/camera.h"
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+
+#include "ingest/session.h"
+
+namespace hazmap::ingest {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+}  // namespace
+
+Result<std::optional<CameraModel>> ParseCameraModel(const std::string& text,
+                                                    const std::string& name) {
+  HAZMAP_RETURN_IF_ERROR(ValidateCalibrationJson(text, name));
+  const json j = json::parse(text);
+  if (!j.contains("camera")) return std::optional<CameraModel>();
+  const json& c = j["camera"];
+  CameraModel m;
+  m.width = c["width"].get<int>();
+  m.height = c["height"].get<int>();
+  m.fx = c["fx"], m.fy = c["fy"], m.cx = c["cx"], m.cy = c["cy"];
+  if (c.contains("distortion")) {
+    const json& d = c["distortion"];
+    const std::string model = d.value("model", "none");
+    const json coeffs = d.value("coeffs", json::array());
+    if (model == "radtan" || model == "plumb_bob") {
+      if (!coeffs.is_array() || coeffs.size() < 4 ||
+          !std::all_of(coeffs.begin(), coeffs.end(), [](const json& v) { return v.is_number(); }))
+        return InvalidArgument(name + ": camera.distortion.coeffs needs k1 k2 p1 p2 for radtan");
+      m.k1 = coeffs[0], m.k2 = coeffs[1], m.p1 = coeffs[2], m.p2 = coeffs[3];
+    } else if (model != "none") {
+      return InvalidArgument(name + ": camera.distortion.model '" + model +
+                             "' is not supported (use radtan, plumb_bob or none)");
+    }
+  }
+  if (j.contains("T_lidar_camera")) {
+    const json& t = j["T_lidar_camera"];
+    Eigen::Matrix4d T;
+    for (int k = 0; k < 16; ++k) T(k / 4, k % 4) = t[size_t(k)].get<double>();
+    const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();
+    if ((R.transpose() * R - Eigen::Matrix3d::Identity()).norm() > 1e-3)
+      return InvalidArgument(name + ": T_lidar_camera's rotation is not orthonormal");
+    m.T_lidar_camera.matrix() = T;
+  }
+  return std::optional<CameraModel>(m);
+}
+
+Result<std::vector<CameraFrame>> ReadCameraFrames(const fs::path& dir) {
+  std::ifstream in(dir / "camera" / "stamps.csv");
+  if (!in) return NotFound("camera/stamps.csv: missing (the session has camera images)");
+  std::string line;
+  std::getline(in, line);
+  if (line.rfind("index,stamp", 0) != 0)
+    return InvalidArgument("camera/stamps.csv line 1: expected the header index,stamp");
+  std::vector<CameraFrame> out;
+  int line_no = 1;
+  while (std::getline(in, line)) {
+    ++line_no;
+    if (line.empty() || line == "\r") continue;
+    CameraFrame f;
+    unsigned index = 0;
+    if (std::sscanf(line.c_str(), "%u,%lf", &index, &f.stamp_s) != 2 || !std::isfinite(f.stamp_s))
+      return InvalidArgument("camera/stamps.csv line " + std::to_string(line_no) +
+                             ": expected index,stamp");
+    if (!out.empty() && !(f.stamp_s > out.back().stamp_s))
+      return InvalidArgument("camera/stamps.csv line " + std::to_string(line_no) +
+                             ": stamp not after the previous line's");
+    f.index = index;
+    char base[32];
+    std::snprintf(base, sizeof base, "%06u", index);
+    for (const char* ext : {".png", ".jpg"})
+      if (fs::exists(dir / "camera" / (std::string(base) + ext)))
+        f.image = "camera/" + std::string(base) + ext;
+    if (f.image.empty())
+      return InvalidArgument("camera/stamps.csv line " + std::to_string(line_no) + ": camera/" +
+                             base + ".png or .jpg is missing");
+    if (fs::exists(dir / "labels" / (std::string(base) + ".png")))
+      f.label = "labels/" + std::string(base) + ".png";
+    if (fs::exists(dir / "labels" / (std::string(base) + "_conf.png")))
+      f.confidence = "labels/" + std::string(base) + "_conf.png";
+    out.push_back(f);
+  }
+  return out;
+}
+
+}  // namespace hazmap::ingest

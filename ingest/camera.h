@@ -1,0 +1,31 @@
+// calibration.json's camera and camera/stamps.csv (README, "Session format").
+#pragma once
+
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "processing/camera.h"
+#include "processing/status.h"
+
+namespace hazmap::ingest {
+
+// "camera" {width, height, fx, fy, cx, cy, distortion {model: radtan|none, coeffs
+// [k1 k2 p1 p2]}} and "T_lidar_camera"; nullopt when there is no camera.
+Result<std::optional<CameraModel>> ParseCameraModel(const std::string& text,
+                                                    const std::string& name);
+
+struct CameraFrame {
+  uint32_t index = 0;
+  double stamp_s = 0;
+  std::string image;       // relative to the session: camera/NNNNNN.png|jpg
+  std::string label;       // labels/NNNNNN.png, empty when absent
+  std::string confidence;  // labels/NNNNNN_conf.png, empty when absent
+};
+
+// camera/stamps.csv ("index,stamp", stamps increasing) with the files found
+// for each index; an image missing for a listed index is an error.
+Result<std::vector<CameraFrame>> ReadCameraFrames(const std::filesystem::path& session_dir);
+
+}  // namespace hazmap::ingest

@@ -1,0 +1,48 @@
+// A session's images fused onto its map points: for each image, the map
+// points the nearest lidar frame's visible volume holds at the image's pose
+// (visible_points.h), then processing/fusion.h. No RPC.
+#pragma once
+
+#include <filesystem>
+#include <vector>
+
+#include "processing/fusion.h"
+#include "processing/status.h"
+#include "storage/catalog.h"
+
+namespace hazmap::pipeline {
+
+// Which map points an image can see.
+enum class ImageVisibility {
+  // The nearest lidar frame's visible volume at the image's pose (seed 1). It
+  // knows only what the lidar saw: the MID-360 sees no floor near the rig.
+  kLidarVolume,
+  // A depth test from the camera: points no further than the nearest point
+  // projected within a pixel's 3 x 3 neighbourhood, plus a tolerance.
+  kCameraDepth,
+};
+
+struct ImageFusionOptions {
+  FusionOptions fusion;
+  ImageVisibility visibility = ImageVisibility::kCameraDepth;
+  double max_range_m = 15.0;        // camera depth test: points beyond are not fused
+  double depth_tolerance_m = 0.03;  // plus 1 % of the depth
+};
+
+struct ImageFusionStats {
+  size_t images = 0;
+  uint64_t visible = 0;  // point-image pairs the volumes let through
+  uint64_t seen = 0;     // points at least one image saw
+};
+
+// world: the map's points (with normals for the view weights). The session's
+// camera calibration, camera/ and labels/ come from raw_dir; the refined
+// trajectory from map_dir. INVALID_ARGUMENT when the session has no camera.
+Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
+                                      const std::vector<storage::FrameRecord>& frames,
+                                      const std::filesystem::path& map_dir, const PointCloud& world,
+                                      const ImageFusionOptions& options,
+                                      const Interrupter& interrupter,
+                                      ImageFusionStats* stats = nullptr);
+
+}  // namespace hazmap::pipeline
