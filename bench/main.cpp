@@ -227,7 +227,7 @@ int main(int argc, char** argv) {
   fusion->add_option("--map", fusion_opt.maps, "their maps with normals (repeat)")->required();
   fusion->add_option("--distance-share", fusion_opt.fusion.fusion.distance_share)
       ->capture_default_str();
-  std::string fusion_visibility = "camera";
+  std::string fusion_visibility = "lidar";
   fusion->add_option("--visibility", fusion_visibility, "camera (depth test) | lidar (volume)")
       ->capture_default_str();
   fusion->fallthrough();
@@ -246,6 +246,10 @@ int main(int argc, char** argv) {
     return Report(hazmap::bench::RunVisibilityBench(vis, say), json, PrintVisibility);
   }
   if (*fusion) {
+    if (fusion_visibility != "lidar" && fusion_visibility != "camera") {
+      std::cerr << "hazmap-bench fusion: --visibility is lidar or camera\n";
+      return 2;
+    }
     fusion_opt.fusion.visibility = fusion_visibility == "lidar"
                                        ? hazmap::pipeline::ImageVisibility::kLidarVolume
                                        : hazmap::pipeline::ImageVisibility::kCameraDepth;
