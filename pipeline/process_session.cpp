@@ -16,7 +16,7 @@ using nlohmann::json;
 
 // Job fractions at which each stage ends.
 constexpr double kAccumulateEnd = 0.6, kRawWriteEnd = 0.65, kDenoiseEnd = 0.82, kOutliersEnd = 0.89,
-                 kNormalsEnd = 0.94, kGasEnd = 0.95;
+                 kNormalsEnd = 0.91, kFusionEnd = 0.95, kGasEnd = 0.96;
 
 struct Keys {
   std::vector<std::pair<const char*, double*>> numbers;
@@ -41,6 +41,7 @@ Keys KeysOf(ProcessOptions& o) {
            {"refine_max_correction_m", &o.refine_options.max_correction_m},
            {"refine_max_correction_deg", &o.refine_options.max_correction_deg},
            {"refine_min_inlier_share", &o.refine_options.min_inlier_share},
+           {"fusion_distance_share", &o.fusion_options.fusion.distance_share},
            {"gas_cell_m", &o.gas_options.map.cell_m},
            {"gas_kernel_sigma_m", &o.gas_options.map.kernel_sigma_m},
            {"gas_relative_threshold", &o.gas_options.hotspots.relative_threshold},
@@ -50,6 +51,7 @@ Keys KeysOf(ProcessOptions& o) {
            {"denoise", &o.denoise},
            {"outliers", &o.remove_outliers},
            {"normals", &o.normals},
+           {"fusion", &o.fusion},
            {"gas", &o.gas},
            {"gas_compensate_lag", &o.gas_options.compensate_lag},
            {"keep_raw", &o.keep_raw}},
@@ -278,6 +280,21 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     lap("normals");
     stats["normals"] = {{"fitted", n->fitted}, {"flipped", n->flipped}};
   }
+  std::error_code exists_ec;
+  if (options.fusion && world.size() > 0 &&
+      std::filesystem::exists(raw_dir / "camera" / "stamps.csv", exists_ec)) {
+    ImageFusionStats fs;
+    Result<FusedPoints> fused =
+        FuseSessionImages(raw_dir, frames, map_dir, world, options.fusion_options,
+                          within("fusion", kNormalsEnd, kFusionEnd), &fs);
+    if (!fused.ok()) return fused.status();
+    world.rgb = std::move(fused->colour_weighted);
+    world.label = std::move(fused->label);
+    world.label_confidence = std::move(fused->label_confidence);
+    stages.push_back("fusion");
+    lap("fusion");
+    stats["fusion"] = {{"images", fs.images}, {"seen", fs.seen}, {"visible_pairs", fs.visible}};
+  }
   std::optional<GasLayer> gas_layer;
   if (options.gas) {
     Result<std::optional<ingest::GasSession>> gas = ingest::ReadGasSession(raw_dir);
@@ -312,6 +329,11 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   map.bounds_max_m = Hi(world);
   if (world.has_intensity()) map.attributes.push_back("intensity");
   if (world.has_normal()) map.attributes.push_back("normal");
+  if (world.has_rgb()) map.attributes.push_back("rgb");
+  if (world.has_label()) {
+    map.attributes.push_back("label");
+    map.attributes.push_back("label_confidence");
+  }
   map.file = kPointsGridFile;
   const json manifest = {
       {"format", "hazmap-map/1"},

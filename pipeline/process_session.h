@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "pipeline/gas_mapping.h"
+#include "pipeline/image_fusion.h"
 #include "processing/accumulate.h"
 #include "processing/denoise.h"
 #include "processing/deskew.h"
@@ -33,6 +34,10 @@ struct ProcessOptions {
   OutlierOptions outliers;
   bool normals = true;  // a unit normal per point, facing the trajectory ["normals", "normal_k"]
   NormalOptions normal_options;
+  // Image colours and mask labels fused onto the points, when the session has
+  // a camera ["fusion", "fusion_distance_share"]: the weighted-mean colour is stored.
+  bool fusion = true;
+  ImageFusionOptions fusion_options;
   // Gas maps and hotspots from gas.csv, when the session has one ["gas", "gas_*"].
   bool gas = true;
   GasOptions gas_options;

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <functional>
@@ -20,11 +21,18 @@ struct PointCloud {
   std::vector<uint32_t> count;
   // Unit surface normals in the cloud's frame, facing the sensor that saw the point.
   std::vector<Eigen::Vector3f> normal;
+  // Fused from the images (processing/fusion.h): 8-bit RGB, class id (0 =
+  // none) and its confidence in [0, 1].
+  std::vector<std::array<uint8_t, 3>> rgb;
+  std::vector<uint16_t> label;
+  std::vector<float> label_confidence;
 
   size_t size() const { return xyz_m.size(); }
   bool has_intensity() const { return !intensity.empty(); }
   bool has_time() const { return !t_s.empty(); }
   bool has_normal() const { return !normal.empty(); }
+  bool has_rgb() const { return !rgb.empty(); }
+  bool has_label() const { return !label.empty(); }
 };
 
 // A pose of the lidar in the world frame at a time (TUM / GLIM traj_lidar.txt).

@@ -1,5 +1,7 @@
 #include "server/services.h"
 
+#include <set>
+
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
@@ -554,6 +556,11 @@ void AddPoints(const PointCloud& c, pb::PointChunk* out) {
   auto* normal = out->mutable_normal();
   normal->Reserve(static_cast<int>(3 * c.normal.size()));
   for (const auto& n : c.normal) normal->Add(n.x()), normal->Add(n.y()), normal->Add(n.z());
+  auto* rgb = out->mutable_rgb();
+  rgb->Reserve(static_cast<int>(c.rgb.size()));
+  for (const auto& v : c.rgb) rgb->Add(uint32_t(v[0]) << 16 | uint32_t(v[1]) << 8 | v[2]);
+  out->mutable_label()->Add(c.label.begin(), c.label.end());
+  out->mutable_label_confidence()->Add(c.label_confidence.begin(), c.label_confidence.end());
 }
 
 class PointsReactor : public StreamReactor<pb::PointChunk> {
@@ -632,17 +639,17 @@ class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
         core_.PrepareVisibleQuery(req_->session_id(), selector, req_->max_range_m());
     if (!q.ok()) return End(q.status());
     const std::vector<std::string> available = q->grid->attributes();
-    bool with_intensity = req_->attributes().empty(), with_normal = with_intensity;
-    for (const std::string& a : req_->attributes()) {
+    std::set<std::string> wanted(req_->attributes().begin(), req_->attributes().end());
+    for (const std::string& a : wanted) {
       if (std::find(available.begin(), available.end(), a) == available.end()) {
         std::string names;
         for (const auto& n : available) names += (names.empty() ? "" : ", ") + n;
         return End(InvalidArgument("attribute '" + a + "' is not in this map (it has: " +
                                    (names.empty() ? "none" : names) + ")"));
       }
-      if (a == "intensity") with_intensity = true;
-      if (a == "normal") with_normal = true;
     }
+    if (wanted.empty()) wanted.insert(available.begin(), available.end());
+    if (wanted.count("label")) wanted.insert("label_confidence");
     const pipeline::PoseVolume& pose = q->pose;
     const bool sent_header = Send([&](pb::VisiblePointsChunk& m) {
       m.set_frame_index(pose.frame_index);
@@ -651,8 +658,7 @@ class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
       for (double v : ingest::RowMajor16(pose.T_world_lidar)) m.add_t_world_lidar(v);
       m.set_refined_trajectory(pose.refined_trajectory);
       for (const auto& a : available)
-        if ((a == "intensity" && with_intensity) || (a == "normal" && with_normal))
-          m.mutable_points()->add_attributes(a);
+        if (wanted.count(a)) m.mutable_points()->add_attributes(a);
     });
     if (!sent_header) return End(Status::Ok());
     uint32_t chunk = req_->chunk_points() ? req_->chunk_points() : options_.default_chunk_points;
@@ -662,9 +668,12 @@ class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
     Result<pipeline::VisibleCounts> counts =
         pipeline::VisitVisiblePoints(*q->grid, pose, chunk, interrupter, [&](const PointCloud& c) {
           return Send([&](pb::VisiblePointsChunk& m) {
-            AddPoints(c, m.mutable_points());
-            if (!with_intensity) m.mutable_points()->clear_intensity();
-            if (!with_normal) m.mutable_points()->clear_normal();
+            pb::PointChunk* out = m.mutable_points();
+            AddPoints(c, out);
+            if (!wanted.count("intensity")) out->clear_intensity();
+            if (!wanted.count("normal")) out->clear_normal();
+            if (!wanted.count("rgb")) out->clear_rgb();
+            if (!wanted.count("label")) out->clear_label(), out->clear_label_confidence();
           });
         });
     if (!counts.ok()) return End(counts.status());

@@ -20,6 +20,9 @@ namespace vp = openvdb::points;
 constexpr const char* kGridName = "points";
 constexpr const char* kIntensity = "intensity";
 constexpr const char* kNormal = "normal";
+constexpr const char* kRgb = "rgb";  // int32 0xRRGGBB
+constexpr const char* kLabel = "label";
+constexpr const char* kLabelConfidence = "label_confidence";
 constexpr const char* kSourceVoxelMeta = "hazmap_source_voxel_size_m";
 
 void InitOpenVdb() {
@@ -55,6 +58,12 @@ Status WritePointGrid(const std::filesystem::path& path, const PointCloud& cloud
   if (cloud.has_normal() && cloud.normal.size() != cloud.size()) {
     return InvalidArgument("normal array length differs from the point count");
   }
+  if ((cloud.has_rgb() && cloud.rgb.size() != cloud.size()) ||
+      (cloud.has_label() &&
+       (cloud.label.size() != cloud.size() || cloud.label_confidence.size() != cloud.size()))) {
+    return InvalidArgument(
+        "rgb, label or label_confidence array length differs from the point count");
+  }
   InitOpenVdb();
   try {
     auto transform = openvdb::math::Transform::createLinearTransform(options.grid_voxel_size_m);
@@ -77,6 +86,24 @@ Status WritePointGrid(const std::filesystem::path& path, const PointCloud& cloud
         normals[i] = openvdb::Vec3f(cloud.normal[i].x(), cloud.normal[i].y(), cloud.normal[i].z());
       vp::PointAttributeVector<openvdb::Vec3f> values(normals);
       vp::populateAttribute(grid->tree(), index_grid->tree(), kNormal, values);
+    }
+    if (cloud.has_rgb()) {
+      vp::appendAttribute<int32_t>(grid->tree(), kRgb);
+      std::vector<int32_t> packed(cloud.size());
+      for (size_t i = 0; i < cloud.size(); ++i)
+        packed[i] =
+            int32_t(cloud.rgb[i][0]) << 16 | int32_t(cloud.rgb[i][1]) << 8 | cloud.rgb[i][2];
+      vp::PointAttributeVector<int32_t> values(packed);
+      vp::populateAttribute(grid->tree(), index_grid->tree(), kRgb, values);
+    }
+    if (cloud.has_label()) {
+      vp::appendAttribute<int32_t>(grid->tree(), kLabel);
+      const std::vector<int32_t> labels(cloud.label.begin(), cloud.label.end());
+      vp::PointAttributeVector<int32_t> values(labels);
+      vp::populateAttribute(grid->tree(), index_grid->tree(), kLabel, values);
+      vp::appendAttribute<float>(grid->tree(), kLabelConfidence);
+      vp::PointAttributeVector<float> conf(cloud.label_confidence);
+      vp::populateAttribute(grid->tree(), index_grid->tree(), kLabelConfidence, conf);
     }
     grid->setName(kGridName);
     grid->insertMeta(kSourceVoxelMeta, openvdb::DoubleMetadata(options.source_voxel_size_m));
@@ -179,7 +206,8 @@ void PointGrid::VisitRegion(const Region& region, size_t chunk_points, uint64_t 
     return std::find(impl_->attributes.begin(), impl_->attributes.end(), name) !=
            impl_->attributes.end();
   };
-  const bool with_intensity = has(kIntensity), with_normal = has(kNormal);
+  const bool with_intensity = has(kIntensity), with_normal = has(kNormal), with_rgb = has(kRgb),
+             with_label = has(kLabel) && has(kLabelConfidence);
   const openvdb::math::Transform& xf = impl_->grid->transform();
   PointCloud chunk;
   uint64_t sent = 0;
@@ -191,6 +219,9 @@ void PointGrid::VisitRegion(const Region& region, size_t chunk_points, uint64_t 
     chunk.xyz_m.clear();
     chunk.intensity.clear();
     chunk.normal.clear();
+    chunk.rgb.clear();
+    chunk.label.clear();
+    chunk.label_confidence.clear();
   };
   impl_->ForLeaves(region, [&](const vp::PointDataTree::LeafNodeType& leaf, bool inside) {
     if (stop) return;
@@ -204,6 +235,15 @@ void PointGrid::VisitRegion(const Region& region, size_t chunk_points, uint64_t 
       normal =
           std::make_unique<vp::AttributeHandle<openvdb::Vec3f>>(leaf.constAttributeArray(kNormal));
     }
+    std::unique_ptr<vp::AttributeHandle<int32_t>> rgb, label;
+    std::unique_ptr<vp::AttributeHandle<float>> label_conf;
+    if (with_rgb)
+      rgb = std::make_unique<vp::AttributeHandle<int32_t>>(leaf.constAttributeArray(kRgb));
+    if (with_label) {
+      label = std::make_unique<vp::AttributeHandle<int32_t>>(leaf.constAttributeArray(kLabel));
+      label_conf =
+          std::make_unique<vp::AttributeHandle<float>>(leaf.constAttributeArray(kLabelConfidence));
+    }
     for (auto idx = leaf.beginIndexOn(); idx && !stop; ++idx) {
       const openvdb::Vec3d w = xf.indexToWorld(pos.get(*idx) + idx.getCoord().asVec3d());
       if (!inside && !region.Contains({w[0], w[1], w[2]})) continue;
@@ -213,6 +253,14 @@ void PointGrid::VisitRegion(const Region& region, size_t chunk_points, uint64_t 
       if (normal) {
         const openvdb::Vec3f n = normal->get(*idx);
         chunk.normal.emplace_back(n[0], n[1], n[2]);
+      }
+      if (rgb) {
+        const int32_t c = rgb->get(*idx);
+        chunk.rgb.push_back({uint8_t(c >> 16), uint8_t(c >> 8), uint8_t(c)});
+      }
+      if (label) {
+        chunk.label.push_back(uint16_t(label->get(*idx)));
+        chunk.label_confidence.push_back(label_conf->get(*idx));
       }
       if (sent + chunk.size() >= limit || chunk.size() >= chunk_points) flush();
     }
@@ -229,6 +277,10 @@ PointCloud PointGrid::ReadAll() const {
     all.xyz_m.insert(all.xyz_m.end(), c.xyz_m.begin(), c.xyz_m.end());
     all.intensity.insert(all.intensity.end(), c.intensity.begin(), c.intensity.end());
     all.normal.insert(all.normal.end(), c.normal.begin(), c.normal.end());
+    all.rgb.insert(all.rgb.end(), c.rgb.begin(), c.rgb.end());
+    all.label.insert(all.label.end(), c.label.begin(), c.label.end());
+    all.label_confidence.insert(all.label_confidence.end(), c.label_confidence.begin(),
+                                c.label_confidence.end());
     return true;
   });
   return all;

@@ -326,6 +326,11 @@ int main(int argc, char** argv) {
       points.intensity.insert(points.intensity.end(), chunk.intensity().begin(),
                               chunk.intensity().end());
       points.normal.insert(points.normal.end(), chunk.normal().begin(), chunk.normal().end());
+      points.rgb.insert(points.rgb.end(), chunk.rgb().begin(), chunk.rgb().end());
+      points.label.insert(points.label.end(), chunk.label().begin(), chunk.label().end());
+      points.label_confidence.insert(points.label_confidence.end(),
+                                     chunk.label_confidence().begin(),
+                                     chunk.label_confidence().end());
       truncated = truncated || chunk.truncated();
     });
     if (!s.ok()) return Fail(s);
@@ -373,6 +378,11 @@ int main(int argc, char** argv) {
                               chunk.points().intensity().end());
       points.normal.insert(points.normal.end(), chunk.points().normal().begin(),
                            chunk.points().normal().end());
+      const pb::PointChunk& pc = chunk.points();
+      points.rgb.insert(points.rgb.end(), pc.rgb().begin(), pc.rgb().end());
+      points.label.insert(points.label.end(), pc.label().begin(), pc.label().end());
+      points.label_confidence.insert(points.label_confidence.end(), pc.label_confidence().begin(),
+                                     pc.label_confidence().end());
     });
     if (!s.ok()) return Fail(s);
     const double secs =

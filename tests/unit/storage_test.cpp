@@ -232,6 +232,9 @@ TEST(PointGrid, RoundTripAndRegionQueriesMatchBruteForce) {
     cloud.xyz_m.emplace_back(u(rng), u(rng), 0.25f * u(rng));
     cloud.intensity.push_back(static_cast<float>(i));
     cloud.normal.push_back(Eigen::Vector3f(u(rng), u(rng), u(rng)).normalized());
+    cloud.rgb.push_back({uint8_t(i), uint8_t(i >> 8), uint8_t(255 - i % 256)});
+    cloud.label.push_back(uint16_t(i % 23));
+    cloud.label_confidence.push_back(float(i % 100) / 100.f);
   }
   const auto path = dir.path() / "points.vdb";
   ASSERT_TRUE(
@@ -239,7 +242,8 @@ TEST(PointGrid, RoundTripAndRegionQueriesMatchBruteForce) {
   auto grid = PointGrid::Open(path);
   ASSERT_TRUE(grid.ok()) << grid.status().ToString();
   EXPECT_EQ((*grid)->point_count(), cloud.size());
-  EXPECT_EQ((*grid)->attributes(), (std::vector<std::string>{"intensity", "normal"}));
+  EXPECT_EQ((*grid)->attributes(),
+            (std::vector<std::string>{"intensity", "label", "label_confidence", "normal", "rgb"}));
   EXPECT_DOUBLE_EQ((*grid)->source_voxel_size_m(), 0.02);
 
   const Eigen::Quaterniond q(Eigen::AngleAxisd(0.5, Eigen::Vector3d::UnitZ()));
@@ -263,6 +267,10 @@ TEST(PointGrid, RoundTripAndRegionQueriesMatchBruteForce) {
         // normals in 16 bits: within 2 degrees
         const auto& n = cloud.normal[static_cast<size_t>(chunk.intensity[i])];
         EXPECT_GT(n.dot(chunk.normal[i]), std::cos(2.0 * M_PI / 180));
+        const size_t k = static_cast<size_t>(chunk.intensity[i]);
+        EXPECT_EQ(chunk.rgb[i], cloud.rgb[k]);
+        EXPECT_EQ(chunk.label[i], cloud.label[k]);
+        EXPECT_EQ(chunk.label_confidence[i], cloud.label_confidence[k]);
       }
       visited += chunk.size();
       return true;
