@@ -44,7 +44,13 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
     at.stamp_s = frame.stamp_s;
     Result<PoseVolume> pose = LoadPoseVolume(raw_dir, frames, map_dir, at, 0.0);
     if (!pose.ok()) {
-      if (pose.status().code() == StatusCode::kOutOfRange) continue;  // outside the walk
+      // Outside the walk, or a frame that spans no volume (nothing in the
+      // lidar's field of view): that image cannot be placed; skip it.
+      const StatusCode code = pose.status().code();
+      if (code == StatusCode::kOutOfRange || code == StatusCode::kFailedPrecondition) {
+        ++s.skipped;
+        continue;
+      }
       return pose.status();
     }
     const cv::Mat rgb_bgr = cv::imread((raw_dir / frame.image).string(), cv::IMREAD_COLOR);

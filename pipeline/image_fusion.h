@@ -33,6 +33,7 @@ struct ImageFusionStats {
   size_t images = 0;
   uint64_t visible = 0;  // point-image pairs the volumes let through
   uint64_t seen = 0;     // points at least one image saw
+  size_t skipped = 0;    // images with no usable pose or volume
 };
 
 // world: the map's points (with normals for the view weights). The session's

@@ -288,12 +288,17 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
         FuseSessionImages(raw_dir, frames, map_dir, world, options.fusion_options,
                           within("fusion", kNormalsEnd, kFusionEnd), &fs);
     if (!fused.ok()) return fused.status();
-    world.rgb = std::move(fused->colour_weighted);
-    world.label = std::move(fused->label);
-    world.label_confidence = std::move(fused->label_confidence);
-    stages.push_back("fusion");
+    if (fs.images > 0) {
+      world.rgb = std::move(fused->colour_weighted);
+      world.label = std::move(fused->label);
+      world.label_confidence = std::move(fused->label_confidence);
+      stages.push_back("fusion");
+    }
     lap("fusion");
-    stats["fusion"] = {{"images", fs.images}, {"seen", fs.seen}, {"visible_pairs", fs.visible}};
+    stats["fusion"] = {{"images", fs.images},
+                       {"skipped", fs.skipped},
+                       {"seen", fs.seen},
+                       {"visible_pairs", fs.visible}};
   }
   std::optional<GasLayer> gas_layer;
   if (options.gas) {
