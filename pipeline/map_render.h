@@ -32,7 +32,7 @@ struct RenderResult {
   int width_px = 0, height_px = 0;
   double pixels_per_m = 0;
   uint64_t points_drawn = 0;
-  std::string species;  // gas layer drawn
+  std::string species;                // gas layer drawn
   double value_lo = 0, value_hi = 0;  // the colour bar's range
   int hotspots = 0;
 };
