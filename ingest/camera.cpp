@@ -91,4 +91,42 @@ Result<std::vector<CameraFrame>> ReadCameraFrames(const fs::path& dir) {
   return out;
 }
 
+Result<std::vector<SurfaceClass>> ReadSurfaceClasses(const fs::path& dir) {
+  std::vector<SurfaceClass> out;
+  std::ifstream in(dir / "classes.json");
+  if (!in) return out;
+  std::stringstream text;
+  text << in.rdbuf();
+  const json j = json::parse(text.str(), nullptr, /*allow_exceptions=*/false);
+  if (!j.is_array()) return InvalidArgument("classes.json: expected an array of {id, name, color}");
+  for (size_t k = 0; k < j.size(); ++k) {
+    const json& c = j[k];
+    const std::string where = "classes.json entry " + std::to_string(k);
+    if (!c.is_object() || !c.contains("id") || !c["id"].is_number_integer() ||
+        !c.contains("name") || !c["name"].is_string())
+      return InvalidArgument(where + ": needs an integer id and a name");
+    const int64_t id = c["id"].get<int64_t>();
+    if (id < 1 || id > 65535) return InvalidArgument(where + ": id must be in 1..65535");
+    SurfaceClass sc;
+    sc.id = uint16_t(id);
+    sc.name = c["name"].get<std::string>();
+    if (sc.name.empty()) return InvalidArgument(where + ": empty name");
+    if (c.contains("color")) {
+      const json& rgb = c["color"];
+      if (!rgb.is_array() || rgb.size() != 3)
+        return InvalidArgument(where + ": color must be [r, g, b]");
+      for (size_t a = 0; a < 3; ++a) {
+        if (!rgb[a].is_number_integer() || rgb[a].get<int>() < 0 || rgb[a].get<int>() > 255)
+          return InvalidArgument(where + ": color components must be 0..255");
+        sc.colour[a] = uint8_t(rgb[a].get<int>());
+      }
+    }
+    for (const SurfaceClass& other : out)
+      if (other.id == sc.id)
+        return InvalidArgument(where + ": id " + std::to_string(id) + " twice");
+    out.push_back(sc);
+  }
+  return out;
+}
+
 }  // namespace hazmap::ingest

@@ -1,6 +1,8 @@
 // calibration.json's camera and camera/stamps.csv (README, "Session format").
 #pragma once
 
+#include <array>
+#include <cstdint>
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -27,5 +29,14 @@ struct CameraFrame {
 // camera/stamps.csv ("index,stamp", stamps increasing) with the files found
 // for each index; an image missing for a listed index is an error.
 Result<std::vector<CameraFrame>> ReadCameraFrames(const std::filesystem::path& session_dir);
+
+// classes.json: [{"id": 1.., "name", "color": [r, g, b]}]. Empty when the
+// session has none; ids must be unique and in 1..65535, names non-empty.
+struct SurfaceClass {
+  uint16_t id = 0;
+  std::string name;
+  std::array<uint8_t, 3> colour{128, 128, 128};
+};
+Result<std::vector<SurfaceClass>> ReadSurfaceClasses(const std::filesystem::path& session_dir);
 
 }  // namespace hazmap::ingest

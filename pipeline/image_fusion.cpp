@@ -16,7 +16,8 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
                                       const std::vector<storage::FrameRecord>& frames,
                                       const std::filesystem::path& map_dir, const PointCloud& world,
                                       const ImageFusionOptions& options,
-                                      const Interrupter& interrupter, ImageFusionStats* stats) {
+                                      const Interrupter& interrupter, ImageFusionStats* stats,
+                                      const ImageObserver& observe) {
   std::ifstream in(raw_dir / "calibration.json");
   std::stringstream text;
   text << in.rdbuf();
@@ -138,6 +139,7 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
     image.label_confidence = conf.empty() ? nullptr : conf.ptr<uint8_t>();
     image.T_world_camera = T_world_camera;
     fusion.Add(image, visible);
+    if (observe) observe(k, T_world_camera, visible);
     s.visible += visible.size();
     ++s.images;
     interrupter.progress(double(k + 1) / double(images->size()),

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <vector>
 
 #include "processing/fusion.h"
@@ -36,6 +37,11 @@ struct ImageFusionStats {
   size_t skipped = 0;    // images with no usable pose or volume
 };
 
+// Called after each fused image with its row in camera/stamps.csv, its pose
+// and the points it saw.
+using ImageObserver = std::function<void(size_t image, const Eigen::Isometry3d& T_world_camera,
+                                         const std::vector<uint32_t>& visible)>;
+
 // world: the map's points (with normals for the view weights). The session's
 // camera calibration, camera/ and labels/ come from raw_dir; the refined
 // trajectory from map_dir. INVALID_ARGUMENT when the session has no camera.
@@ -44,6 +50,7 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
                                       const std::filesystem::path& map_dir, const PointCloud& world,
                                       const ImageFusionOptions& options,
                                       const Interrupter& interrupter,
-                                      ImageFusionStats* stats = nullptr);
+                                      ImageFusionStats* stats = nullptr,
+                                      const ImageObserver& observe = {});
 
 }  // namespace hazmap::pipeline

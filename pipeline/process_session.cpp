@@ -7,6 +7,7 @@
 
 #include "ingest/pcd.h"
 #include "ingest/session.h"
+#include "pipeline/label_layer.h"
 #include "storage/files.h"
 
 namespace hazmap::pipeline {
@@ -16,7 +17,8 @@ using nlohmann::json;
 
 // Job fractions at which each stage ends.
 constexpr double kAccumulateEnd = 0.6, kRawWriteEnd = 0.65, kDenoiseEnd = 0.82, kOutliersEnd = 0.89,
-                 kNormalsEnd = 0.91, kFusionEnd = 0.95, kGasEnd = 0.96;
+                 kNormalsEnd = 0.91, kFusionEnd = 0.945, kLabelsEnd = 0.95, kEvidenceEnd = 0.955,
+                 kGasEnd = 0.96;
 
 struct Keys {
   std::vector<std::pair<const char*, double*>> numbers;
@@ -42,6 +44,7 @@ Keys KeysOf(ProcessOptions& o) {
            {"refine_max_correction_deg", &o.refine_options.max_correction_deg},
            {"refine_min_inlier_share", &o.refine_options.min_inlier_share},
            {"fusion_distance_share", &o.fusion_options.fusion.distance_share},
+           {"label_voxel_m", &o.labels.voxel_m},
            {"gas_cell_m", &o.gas_options.map.cell_m},
            {"gas_kernel_sigma_m", &o.gas_options.map.kernel_sigma_m},
            {"gas_relative_threshold", &o.gas_options.hotspots.relative_threshold},
@@ -52,6 +55,7 @@ Keys KeysOf(ProcessOptions& o) {
            {"outliers", &o.remove_outliers},
            {"normals", &o.normals},
            {"fusion", &o.fusion},
+           {"evidence", &o.evidence},
            {"gas", &o.gas},
            {"gas_compensate_lag", &o.gas_options.compensate_lag},
            {"keep_raw", &o.keep_raw}},
@@ -122,6 +126,8 @@ Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text) {
   }
   HAZMAP_RETURN_IF_ERROR(VoxelAccumulator::Validate(o.accumulate));
   if (!(o.grid.grid_voxel_size_m > 0)) return InvalidArgument("grid_voxel_size_m must be > 0");
+  if (!(o.labels.voxel_m >= 0.005 && o.labels.voxel_m <= 1.0))
+    return InvalidArgument("label_voxel_m must be in 0.005 .. 1 m");
   if (!(o.gas_options.map.cell_m > 0) || !(o.gas_options.map.kernel_sigma_m > 0))
     return InvalidArgument("gas_cell_m and gas_kernel_sigma_m must be > 0");
   return o;
@@ -281,12 +287,24 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     stats["normals"] = {{"fitted", n->fitted}, {"flipped", n->flipped}};
   }
   std::error_code exists_ec;
+  bool labelled = false;
   if (options.fusion && world.size() > 0 &&
       std::filesystem::exists(raw_dir / "camera" / "stamps.csv", exists_ec)) {
+    // The label grid's voxels are known before fusion, so fusion can record
+    // which images saw each voxel best (the evidence).
+    Result<PointVoxels> voxels = VoxelizePoints(world, options.labels.voxel_m);
+    if (!voxels.ok()) return voxels.status();
+    VoxelViews views(world, *voxels, options.labels.views_per_voxel,
+                     options.fusion_options.fusion.best_distance_m,
+                     options.fusion_options.fusion.distance_falloff_m);
     ImageFusionStats fs;
     Result<FusedPoints> fused =
         FuseSessionImages(raw_dir, frames, map_dir, world, options.fusion_options,
-                          within("fusion", kNormalsEnd, kFusionEnd), &fs);
+                          within("fusion", kNormalsEnd, kFusionEnd), &fs,
+                          [&](size_t image, const Eigen::Isometry3d& T_world_camera,
+                              const std::vector<uint32_t>& visible) {
+                            views.Add(int32_t(image), T_world_camera.translation(), visible);
+                          });
     if (!fused.ok()) return fused.status();
     if (fs.images > 0) {
       world.rgb = std::move(fused->colour_weighted);
@@ -299,6 +317,37 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
                        {"skipped", fs.skipped},
                        {"seen", fs.seen},
                        {"visible_pairs", fs.visible}};
+    if (fs.images > 0) {
+      Result<LabelMap> labels = BuildLabelMap(world, *voxels, views.Release(), options.labels,
+                                              within("labels", kFusionEnd, kLabelsEnd));
+      if (!labels.ok()) return labels.status();
+      *voxels = {};
+      Result<std::vector<ingest::SurfaceClass>> classes = ingest::ReadSurfaceClasses(raw_dir);
+      if (!classes.ok()) return classes.status();
+      LabelManifest manifest;
+      manifest.voxel_m = labels->voxel_m;
+      manifest.classes = *classes;
+      for (const LabelInstance& i : labels->instances)
+        manifest.instances.push_back({i, ClassName(*classes, i.label)});
+      if (options.evidence) {
+        Result<SessionCameras> cameras = LoadSessionCameras(raw_dir, frames, map_dir);
+        if (!cameras.ok()) return cameras.status();
+        std::vector<std::vector<uint32_t>> selections(labels->instances.size());
+        for (uint32_t v = 0; v < labels->voxels.size(); ++v)
+          if (const uint32_t id = labels->voxels[v].instance) selections[id - 1].push_back(v);
+        Result<std::vector<std::vector<ImageEvidence>>> evidence =
+            CollectEvidence(raw_dir, *cameras, *labels, selections, options.evidence_options,
+                            within("evidence", kLabelsEnd, kEvidenceEnd));
+        if (!evidence.ok()) return evidence.status();
+        manifest.evidence = std::move(evidence).value();
+      }
+      HAZMAP_RETURN_IF_ERROR(WriteLabelLayer(map_dir, *labels, manifest));
+      stages.push_back("labels");
+      lap("labels");
+      labelled = true;
+      stats["labels"] = {{"voxels", labels->voxels.size()},
+                         {"instances", labels->instances.size()}};
+    }
   }
   std::optional<GasLayer> gas_layer;
   if (options.gas) {
@@ -307,7 +356,7 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     if (*gas) {
       Result<GasLayer> layer =
           MapGas(**gas, options.refine ? refined : poses, world.size() > 0 ? &world : nullptr,
-                 options.gas_options, within("gas", kNormalsEnd, kGasEnd));
+                 options.gas_options, within("gas", kEvidenceEnd, kGasEnd));
       if (!layer.ok()) return layer.status();
       HAZMAP_RETURN_IF_ERROR(WriteGasLayer(map_dir, *layer));
       stages.push_back("gas");
@@ -351,7 +400,8 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
       {"files",
        {{"points", kPointsGrid},
         {"points_raw", options.keep_raw && options.denoise ? kRawPointsGrid : ""},
-        {"gas", gas_layer ? kGasManifest : ""}}}};
+        {"gas", gas_layer ? kGasManifest : ""},
+        {"labels", labelled ? kLabelManifest : ""}}}};
   HAZMAP_RETURN_IF_ERROR(storage::WriteFileAtomic(map_dir / kMapManifest, manifest.dump(2) + "\n"));
   report("done", 1.0,
          std::to_string(world.size()) + " points from " + std::to_string(points_added) + " in " +

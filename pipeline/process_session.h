@@ -8,11 +8,13 @@
 #include <string_view>
 #include <vector>
 
+#include "pipeline/evidence.h"
 #include "pipeline/gas_mapping.h"
 #include "pipeline/image_fusion.h"
 #include "processing/accumulate.h"
 #include "processing/denoise.h"
 #include "processing/deskew.h"
+#include "processing/label_map.h"
 #include "processing/normals.h"
 #include "processing/refine.h"
 #include "processing/status.h"
@@ -38,6 +40,11 @@ struct ProcessOptions {
   // a camera ["fusion", "fusion_distance_share"]: the weighted-mean colour is stored.
   bool fusion = true;
   ImageFusionOptions fusion_options;
+  // With fusion: the 5 cm label and colour grids, instances and their evidence
+  // images (labels.vdb, labels.json) ["label_voxel_m", "evidence"].
+  LabelMapOptions labels;
+  bool evidence = true;
+  EvidenceOptions evidence_options;
   // Gas maps and hotspots from gas.csv, when the session has one ["gas", "gas_*"].
   bool gas = true;
   GasOptions gas_options;

@@ -1,6 +1,6 @@
 # Algorithms on in-memory types. No RPC, no SQLite, no file formats.
 add_library(hazmap_processing STATIC status.cpp region.cpp accumulate.cpp deskew.cpp denoise.cpp refine.cpp
-  visibility.cpp gas_map.cpp camera.cpp fusion.cpp
+  visibility.cpp gas_map.cpp camera.cpp fusion.cpp label_map.cpp label_index.cpp
   neighbours.cpp normals.cpp)
 add_library(hazmap::processing ALIAS hazmap_processing)
 target_include_directories(hazmap_processing PUBLIC ${PROJECT_SOURCE_DIR})

@@ -115,6 +115,38 @@ CREATE TABLE gas_hotspots (
   PRIMARY KEY (session_id, species, rank)
 );
 )sql",
+    // 3: label instances (connected components of a class) and the images
+    // that show them, best first.
+    R"sql(
+CREATE TABLE label_instances (
+  session_id TEXT NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+  instance INTEGER NOT NULL,
+  label INTEGER NOT NULL,
+  class_name TEXT NOT NULL,
+  min_x REAL NOT NULL, min_y REAL NOT NULL, min_z REAL NOT NULL,
+  max_x REAL NOT NULL, max_y REAL NOT NULL, max_z REAL NOT NULL,
+  centroid_x REAL NOT NULL, centroid_y REAL NOT NULL, centroid_z REAL NOT NULL,
+  points INTEGER NOT NULL,
+  voxels INTEGER NOT NULL,
+  mean_confidence REAL NOT NULL,
+  PRIMARY KEY (session_id, instance)
+);
+CREATE INDEX label_instances_by_label ON label_instances (session_id, label);
+CREATE TABLE instance_evidence (
+  session_id TEXT NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+  instance INTEGER NOT NULL,
+  rank INTEGER NOT NULL,
+  image INTEGER NOT NULL,
+  image_path TEXT NOT NULL,
+  stamp_s REAL NOT NULL,
+  u_min INTEGER NOT NULL, v_min INTEGER NOT NULL, u_max INTEGER NOT NULL, v_max INTEGER NOT NULL,
+  voxels INTEGER NOT NULL,
+  mask_label INTEGER NOT NULL,
+  mask_share REAL NOT NULL,
+  mask_confidence REAL NOT NULL,
+  PRIMARY KEY (session_id, instance, rank)
+);
+)sql",
 };
 static_assert(std::size(kMigrations) == Catalog::kSchemaVersion);
 
@@ -670,6 +702,128 @@ Result<std::vector<GasHotspot>> Catalog::ListGasHotspots(const std::string& sess
       h.readings.push_back(uint32_t(std::stoul(r)));
     h.confidence = s.Double(k++);
     out.push_back(std::move(h));
+  }
+  return out;
+}
+
+Status Catalog::PutLabelInstances(const std::string& session_id,
+                                  const std::vector<InstanceRecord>& instances,
+                                  const std::vector<std::vector<ImageEvidence>>& evidence) {
+  if (!evidence.empty() && evidence.size() != instances.size())
+    return InvalidArgument("evidence lists do not match the instances");
+  std::lock_guard lock(mu_);
+  sqlite::Transaction tx(*db_);
+  HAZMAP_RETURN_IF_ERROR(tx.begin_status());
+  for (const char* table : {"label_instances", "instance_evidence"}) {
+    HAZMAP_ASSIGN_STMT(d,
+                       db_->Prepare(std::string("DELETE FROM ") + table + " WHERE session_id = ?"));
+    HAZMAP_RETURN_IF_ERROR(d.Bind(1, session_id).Run());
+  }
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("INSERT INTO label_instances VALUES (?, ?, ?, ?, ?, ?, ?, ?, "
+                                     "?, ?, ?, ?, ?, ?, ?, ?)"));
+  HAZMAP_ASSIGN_STMT(e,
+                     db_->Prepare("INSERT INTO instance_evidence VALUES (?, ?, ?, ?, ?, ?, ?, ?, "
+                                  "?, ?, ?, ?, ?, ?)"));
+  for (size_t n = 0; n < instances.size(); ++n) {
+    const LabelInstance& in = instances[n].instance;
+    s.Reset();
+    int k = 1;
+    const auto bind = [&](const auto& v) { s.Bind(k++, v); };
+    const auto bind3 = [&](const Eigen::Vector3d& v) {
+      for (int i = 0; i < 3; ++i) bind(v[i]);
+    };
+    bind(session_id);
+    bind(int64_t(in.id));
+    bind(int64_t(in.label));
+    bind(instances[n].class_name);
+    bind3(in.bounds_m.min_m);
+    bind3(in.bounds_m.max_m);
+    bind3(in.centroid_m);
+    bind(int64_t(in.points));
+    bind(int64_t(in.voxels));
+    HAZMAP_RETURN_IF_ERROR(s.Bind(k++, double(in.mean_confidence)).Run());
+    if (evidence.empty()) continue;
+    for (size_t r = 0; r < evidence[n].size(); ++r) {
+      const ImageEvidence& v = evidence[n][r];
+      e.Reset();
+      int j = 1;
+      const auto ebind = [&](const auto& x) { e.Bind(j++, x); };
+      ebind(session_id);
+      ebind(int64_t(in.id));
+      ebind(int64_t(r));
+      ebind(int64_t(v.image));
+      ebind(v.image_path);
+      ebind(v.stamp_s);
+      for (int px : {v.u_min, v.v_min, v.u_max, v.v_max}) ebind(int64_t(px));
+      ebind(int64_t(v.voxels));
+      ebind(int64_t(v.mask_label));
+      ebind(double(v.mask_share));
+      HAZMAP_RETURN_IF_ERROR(e.Bind(j++, double(v.mask_confidence)).Run());
+    }
+  }
+  return tx.Commit();
+}
+
+Result<std::vector<InstanceRecord>> Catalog::ListLabelInstances(const std::string& session_id,
+                                                                uint16_t label) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT * FROM label_instances WHERE session_id = ? AND "
+                                     "(? = 0 OR label = ?) ORDER BY instance"));
+  s.Bind(1, session_id);
+  s.Bind(2, int64_t(label));
+  s.Bind(3, int64_t(label));
+  std::vector<InstanceRecord> out;
+  while (true) {
+    Result<bool> row = s.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) break;
+    InstanceRecord r;
+    int k = 1;
+    const auto vec = [&] {
+      const Eigen::Vector3d v(s.Double(k), s.Double(k + 1), s.Double(k + 2));
+      k += 3;
+      return v;
+    };
+    r.instance.id = uint32_t(s.Int(k++));
+    r.instance.label = uint16_t(s.Int(k++));
+    r.class_name = s.Text(k++);
+    r.instance.bounds_m.min_m = vec();
+    r.instance.bounds_m.max_m = vec();
+    r.instance.centroid_m = vec();
+    r.instance.points = uint64_t(s.Int(k++));
+    r.instance.voxels = uint32_t(s.Int(k++));
+    r.instance.mean_confidence = float(s.Double(k++));
+    out.push_back(std::move(r));
+  }
+  return out;
+}
+
+Result<std::vector<ImageEvidence>> Catalog::ListInstanceEvidence(const std::string& session_id,
+                                                                 uint32_t instance) {
+  std::lock_guard lock(mu_);
+  HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT * FROM instance_evidence WHERE session_id = ? AND "
+                                     "instance = ? ORDER BY rank"));
+  s.Bind(1, session_id);
+  s.Bind(2, int64_t(instance));
+  std::vector<ImageEvidence> out;
+  while (true) {
+    Result<bool> row = s.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) break;
+    ImageEvidence v;
+    int k = 3;  // after session_id, instance, rank
+    v.image = int32_t(s.Int(k++));
+    v.image_path = s.Text(k++);
+    v.stamp_s = s.Double(k++);
+    v.u_min = int(s.Int(k++));
+    v.v_min = int(s.Int(k++));
+    v.u_max = int(s.Int(k++));
+    v.v_max = int(s.Int(k++));
+    v.voxels = uint32_t(s.Int(k++));
+    v.mask_label = uint16_t(s.Int(k++));
+    v.mask_share = float(s.Double(k++));
+    v.mask_confidence = float(s.Double(k++));
+    out.push_back(std::move(v));
   }
   return out;
 }

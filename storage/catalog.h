@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "processing/gas_map.h"
+#include "processing/label_map.h"
 #include "processing/status.h"
 #include "processing/types.h"
 
@@ -70,6 +71,11 @@ struct JobRecord {
   std::string updated_at;
 };
 
+struct InstanceRecord {
+  LabelInstance instance;
+  std::string class_name;
+};
+
 struct MapRecord {
   std::string session_id;
   uint64_t point_count = 0;
@@ -88,7 +94,7 @@ class Catalog {
   // Opens or creates the catalog (":memory:" for tests) and migrates it to
   // kSchemaVersion. Fails on a catalog newer than this build.
   static Result<std::unique_ptr<Catalog>> Open(const std::string& path);
-  static constexpr int kSchemaVersion = 2;
+  static constexpr int kSchemaVersion = 3;
   ~Catalog();
 
   Result<int> SchemaVersion();
@@ -134,6 +140,18 @@ class Catalog {
   Status PutGasHotspots(const std::string& session_id, const std::vector<GasHotspot>& hotspots);
   Result<std::vector<GasHotspot>> ListGasHotspots(const std::string& session_id,
                                                   const std::string& species);
+
+  // Label instances with their class names and evidence images: replaces the
+  // session's rows. `evidence` is empty or one list per instance.
+  Status PutLabelInstances(const std::string& session_id,
+                           const std::vector<InstanceRecord>& instances,
+                           const std::vector<std::vector<ImageEvidence>>& evidence);
+  // label 0 = every class; ordered by id.
+  Result<std::vector<InstanceRecord>> ListLabelInstances(const std::string& session_id,
+                                                         uint16_t label);
+  // Best first.
+  Result<std::vector<ImageEvidence>> ListInstanceEvidence(const std::string& session_id,
+                                                          uint32_t instance);
 
  private:
   explicit Catalog(std::unique_ptr<sqlite::Database> db);

@@ -49,3 +49,5 @@ target_link_libraries(gas_test PRIVATE hazmap::pipeline hazmap::sim opencv_core 
 target_include_directories(gas_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 hazmap_test(fusion_test unit/fusion_test.cpp)
 target_link_libraries(fusion_test PRIVATE hazmap::processing hazmap::sim)
+hazmap_test(label_test unit/label_test.cpp)
+target_link_libraries(label_test PRIVATE hazmap::processing hazmap::storage_vdb)

@@ -176,13 +176,16 @@ TEST(Catalog, AVersionOneCatalogMigratesAndKeepsItsRows) {
   {
     auto db = sqlite::Database::Open(path);
     ASSERT_TRUE(db->Exec("DROP TABLE gas_hotspots").ok());
+    ASSERT_TRUE(db->Exec("DROP TABLE label_instances").ok());
+    ASSERT_TRUE(db->Exec("DROP TABLE instance_evidence").ok());
     ASSERT_TRUE(db->Exec("UPDATE schema_version SET version = 1").ok());
   }
   auto c = Catalog::Open(path);
   ASSERT_TRUE(c.ok()) << c.status().ToString();
-  EXPECT_EQ(*(*c)->SchemaVersion(), 2);
+  EXPECT_EQ(*(*c)->SchemaVersion(), 3);
   EXPECT_EQ((*c)->GetUpload("u7")->state, "open");
   EXPECT_TRUE((*c)->ListGasHotspots("none", "")->empty());
+  EXPECT_TRUE((*c)->ListLabelInstances("none", 0)->empty());
 }
 
 TEST(Sqlite, TransactionRollsBackUnlessCommitted) {
