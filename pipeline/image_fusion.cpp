@@ -139,7 +139,7 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
     image.label_confidence = conf.empty() ? nullptr : conf.ptr<uint8_t>();
     image.T_world_camera = T_world_camera;
     fusion.Add(image, visible);
-    if (observe) observe(k, T_world_camera, visible);
+    if (observe) observe(k, cam, T_world_camera, visible);
     s.visible += visible.size();
     ++s.images;
     interrupter.progress(double(k + 1) / double(images->size()),

@@ -37,9 +37,10 @@ struct ImageFusionStats {
   size_t skipped = 0;    // images with no usable pose or volume
 };
 
-// Called after each fused image with its row in camera/stamps.csv, its pose
-// and the points it saw.
-using ImageObserver = std::function<void(size_t image, const Eigen::Isometry3d& T_world_camera,
+// Called after each fused image with its row in camera/stamps.csv, the
+// camera, its pose and the points its visibility test let through.
+using ImageObserver = std::function<void(size_t image, const CameraModel& camera,
+                                         const Eigen::Isometry3d& T_world_camera,
                                          const std::vector<uint32_t>& visible)>;
 
 // world: the map's points (with normals for the view weights). The session's

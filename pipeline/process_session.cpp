@@ -298,13 +298,13 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
                      options.fusion_options.fusion.best_distance_m,
                      options.fusion_options.fusion.distance_falloff_m);
     ImageFusionStats fs;
-    Result<FusedPoints> fused =
-        FuseSessionImages(raw_dir, frames, map_dir, world, options.fusion_options,
-                          within("fusion", kNormalsEnd, kFusionEnd), &fs,
-                          [&](size_t image, const Eigen::Isometry3d& T_world_camera,
-                              const std::vector<uint32_t>& visible) {
-                            views.Add(int32_t(image), T_world_camera.translation(), visible);
-                          });
+    Result<FusedPoints> fused = FuseSessionImages(
+        raw_dir, frames, map_dir, world, options.fusion_options,
+        within("fusion", kNormalsEnd, kFusionEnd), &fs,
+        [&](size_t image, const CameraModel& camera, const Eigen::Isometry3d& T_world_camera,
+            const std::vector<uint32_t>& visible) {
+          views.Add(int32_t(image), camera, T_world_camera, visible);
+        });
     if (!fused.ok()) return fused.status();
     if (fs.images > 0) {
       world.rgb = std::move(fused->colour_weighted);

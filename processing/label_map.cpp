@@ -68,8 +68,11 @@ VoxelViews::VoxelViews(const PointCloud& cloud, const PointVoxels& voxels, int p
       score_(voxels.keys.size() * size_t(per_voxel_), 0.f),
       seen_(voxels.keys.size(), 0) {}
 
-void VoxelViews::Add(int32_t image, const Eigen::Vector3d& camera_m,
+void VoxelViews::Add(int32_t image, const CameraModel& camera,
+                     const Eigen::Isometry3d& T_world_camera,
                      const std::vector<uint32_t>& visible) {
+  const Eigen::Isometry3d T_camera_world = T_world_camera.inverse();
+  const Eigen::Vector3d camera_m = T_world_camera.translation();
   touched_.clear();
   for (uint32_t i : visible) {
     const uint32_t v = voxels_.point_voxel[i];
@@ -83,6 +86,11 @@ void VoxelViews::Add(int32_t image, const Eigen::Vector3d& camera_m,
     const Eigen::Vector3d c =
         (Eigen::Vector3d(double(x), double(y), double(z)) + Eigen::Vector3d::Constant(0.5)) *
         voxels_.voxel_m;
+    const Eigen::Vector3d c_camera = T_camera_world * c;
+    if (!(c_camera.z() > 0.05) || !camera.Project(c_camera)) {
+      seen_[v] = 0;
+      continue;
+    }
     const double d = (c - camera_m).norm();
     const double w_dist =
         std::clamp((1.0 - std::abs(d - best_m_) / falloff_m_) * 0.9 + 0.1, 0.0, 1.0);

@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "processing/camera.h"
 #include "processing/region.h"
 #include "processing/status.h"
 #include "processing/types.h"
@@ -32,12 +33,13 @@ Result<PointVoxels> VoxelizePoints(const PointCloud& cloud_world, double voxel_m
 
 // The images that saw each voxel best, for evidence: per voxel the
 // `per_voxel` images with the highest score = points seen × w_dist (the
-// fusion's distance weight). Add() is not thread-safe.
+// fusion's distance weight), counting only voxels whose centre falls in the
+// image. Add() is not thread-safe.
 class VoxelViews {
  public:
   VoxelViews(const PointCloud& cloud_world, const PointVoxels& voxels, int per_voxel,
              double best_distance_m = 2.5, double distance_falloff_m = 5.0);
-  void Add(int32_t image, const Eigen::Vector3d& camera_world_m,
+  void Add(int32_t image, const CameraModel& camera, const Eigen::Isometry3d& T_world_camera,
            const std::vector<uint32_t>& visible_points);
   int per_voxel() const { return per_voxel_; }
   // per_voxel() image indices for each voxel, best first, -1 for none.

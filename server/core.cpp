@@ -355,6 +355,12 @@ Status Core::RunJob(const storage::JobRecord& job, const pipeline::JobProgress& 
     for (const pipeline::SpeciesLayer& s : (*gas)->species)
       hotspots.insert(hotspots.end(), s.hotspots.begin(), s.hotspots.end());
   HAZMAP_RETURN_IF_ERROR(catalog_->PutGasHotspots(job.session_id, hotspots));
+  Result<std::optional<pipeline::LabelManifest>> labels =
+      pipeline::ReadLabelManifest(dir_.session_map(job.session_id));
+  if (!labels.ok()) return labels.status();
+  HAZMAP_RETURN_IF_ERROR(catalog_->PutLabelInstances(
+      job.session_id, *labels ? (*labels)->instances : std::vector<storage::InstanceRecord>{},
+      *labels ? (*labels)->evidence : std::vector<std::vector<ImageEvidence>>{}));
   return catalog_->PutMap(*map);
 }
 
@@ -436,6 +442,7 @@ void Core::EvictMap(const std::string& session_id) {
   std::lock_guard lock(maps_mu_);
   maps_.remove_if([&](const auto& e) { return e.first == session_id; });
   gas_.remove_if([&](const auto& e) { return e.first == session_id; });
+  labels_.remove_if([&](const auto& e) { return e.first == session_id; });
 }
 
 Result<std::shared_ptr<const pipeline::GasLayer>> Core::OpenGas(const std::string& session_id) {
@@ -588,6 +595,147 @@ Result<VisibleQuery> Core::PrepareVisibleQuery(const std::string& session_id,
       dir_.session_raw(session_id), *frames, dir_.session_map(session_id), pose, max_range_m);
   if (!volume.ok()) return volume.status();
   return VisibleQuery{*grid, std::move(volume).value()};
+}
+
+Result<std::shared_ptr<const LabelLayerView>> Core::OpenLabels(const std::string& session_id) {
+  {
+    std::lock_guard lock(maps_mu_);
+    for (auto it = labels_.begin(); it != labels_.end(); ++it)
+      if (it->first == session_id) {
+        labels_.splice(labels_.begin(), labels_, it);
+        return labels_.front().second;
+      }
+  }
+  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
+  if (!session.ok()) return session.status();
+  Result<std::optional<storage::MapRecord>> record = catalog_->GetMap(session_id);
+  if (!record.ok()) return record.status();
+  if (!*record)
+    return FailedPrecondition("session " + session_id + " has no map yet (state " + session->state +
+                              "); wait for its job with 'hazmap jobs watch'");
+  const std::filesystem::path map_dir = dir_.session_map(session_id);
+  Result<std::optional<pipeline::LabelManifest>> manifest = pipeline::ReadLabelManifest(map_dir);
+  if (!manifest.ok()) return manifest.status();
+  if (!*manifest)
+    return FailedPrecondition("session " + session_id +
+                              " has no label layer: its upload had no camera images, or it was "
+                              "processed with fusion off");
+  Result<LabelMap> map = pipeline::ReadLabelGridsOf(map_dir);
+  if (!map.ok()) return map.status();
+  auto view = std::make_shared<LabelLayerView>();
+  view->classes = (*manifest)->classes;
+  view->totals = pipeline::SummariseClasses(*map);
+  view->index =
+      std::make_shared<const LabelIndex>(std::make_shared<const LabelMap>(std::move(map).value()));
+  Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(session_id);
+  if (!frames.ok()) return frames.status();
+  Result<pipeline::SessionCameras> cameras =
+      pipeline::LoadSessionCameras(dir_.session_raw(session_id), *frames, map_dir);
+  if (cameras.ok())
+    view->cameras = std::move(cameras).value();
+  else
+    view->cameras_status = cameras.status();
+  std::shared_ptr<const LabelLayerView> shared = std::move(view);
+  std::lock_guard lock(maps_mu_);
+  labels_.emplace_front(session_id, shared);
+  while (labels_.size() > std::max<size_t>(1, options_.map_cache_size)) labels_.pop_back();
+  return shared;
+}
+
+Result<uint16_t> Core::ResolveClass(const LabelLayerView& layer, const std::string& name) const {
+  for (const ingest::SurfaceClass& c : layer.classes)
+    if (c.name == name || std::to_string(c.id) == name) return c.id;
+  for (const pipeline::ClassTotals& t : layer.totals)
+    if (std::to_string(t.label) == name) return t.label;
+  std::string known;
+  for (const ingest::SurfaceClass& c : layer.classes) known += (known.empty() ? "" : ", ") + c.name;
+  return NotFound("class '" + name + "' is not in the session's classes (" +
+                  (known.empty() ? std::string("none named") : known) + ")");
+}
+
+Result<LabelsAnswer> Core::LabelsInRegion(const std::string& session_id, const Region& region,
+                                          const std::vector<std::string>& classes,
+                                          uint64_t max_voxels) {
+  Result<std::shared_ptr<const LabelLayerView>> layer = OpenLabels(session_id);
+  if (!layer.ok()) return layer.status();
+  if (max_voxels > options_.max_label_voxels)
+    return ResourceExhausted("max_voxels " + std::to_string(max_voxels) +
+                             " is over the server's limit of " +
+                             std::to_string(options_.max_label_voxels) + "; ask for fewer");
+  LabelQueryOptions o;
+  o.max_voxels = max_voxels;
+  for (const std::string& name : classes) {
+    Result<uint16_t> id = ResolveClass(**layer, name);
+    if (!id.ok()) return id.status();
+    o.classes.push_back(*id);
+  }
+  LabelsAnswer out;
+  out.result = (*layer)->index->Query(region, o);
+  out.layer = std::move(layer).value();
+  return out;
+}
+
+Result<std::shared_ptr<const LabelLayerView>> Core::ClassSummary(const std::string& session_id) {
+  return OpenLabels(session_id);
+}
+
+Result<EvidenceAnswer> Core::Evidence(const std::string& session_id, const EvidenceTarget& target,
+                                      size_t max_images) {
+  if (int(target.instance.has_value()) + int(target.point_m.has_value()) +
+          int(target.region.has_value()) !=
+      1)
+    return InvalidArgument("evidence needs exactly one target: an instance, a point or a region");
+  Result<std::shared_ptr<const LabelLayerView>> layer = OpenLabels(session_id);
+  if (!layer.ok()) return layer.status();
+  EvidenceAnswer out;
+  out.layer = *layer;
+  const LabelMap& map = (*layer)->index->map();
+  if (target.instance) {
+    if (*target.instance == 0 || *target.instance > map.instances.size())
+      return NotFound("instance " + std::to_string(*target.instance) + " does not exist: session " +
+                      session_id + " has instances 1.." + std::to_string(map.instances.size()));
+    out.instances.push_back(*target.instance);
+    out.target_voxels = map.instances[*target.instance - 1].voxels;
+    Result<std::vector<ImageEvidence>> rows =
+        catalog_->ListInstanceEvidence(session_id, *target.instance);
+    if (!rows.ok()) return rows.status();
+    out.images = std::move(rows).value();
+    if (out.images.size() > max_images) out.images.resize(max_images);
+    return out;
+  }
+  std::optional<Region> region = target.region;
+  if (target.point_m) {
+    if (!target.point_m->allFinite()) return InvalidArgument("point_m must be finite");
+    if (!(target.radius_m > 0 && target.radius_m <= 10))
+      return InvalidArgument("radius_m must be in (0, 10] m");
+    const Eigen::Vector3d r = Eigen::Vector3d::Constant(target.radius_m);
+    Result<Region> around = Region::FromAxisAligned({*target.point_m - r, *target.point_m + r});
+    if (!around.ok()) return around.status();
+    region = *around;
+  }
+  LabelQueryOptions o;
+  o.max_voxels = options_.max_evidence_voxels;
+  const LabelQueryResult q = (*layer)->index->Query(*region, o);
+  for (const LabelCount& c : q.instances)
+    if (c.instance != 0) out.instances.push_back(c.instance);
+  std::sort(out.instances.begin(), out.instances.end());
+  out.instances.erase(std::unique(out.instances.begin(), out.instances.end()), out.instances.end());
+  std::vector<uint32_t> selection;
+  for (uint32_t v : q.voxels)
+    if (!target.point_m || (map.Center(map.voxels[v]) - *target.point_m).norm() <= target.radius_m)
+      selection.push_back(v);
+  out.target_voxels = selection.size();
+  if (selection.empty()) return out;
+  if (!(*layer)->cameras)
+    return FailedPrecondition("the session's images cannot be placed: " +
+                              (*layer)->cameras_status.message());
+  pipeline::EvidenceOptions eo;
+  eo.max_images = max_images;
+  Result<std::vector<std::vector<ImageEvidence>>> images = pipeline::CollectEvidence(
+      dir_.session_raw(session_id), *(*layer)->cameras, map, {selection}, eo, {});
+  if (!images.ok()) return images.status();
+  out.images = std::move((*images)[0]);
+  return out;
 }
 
 }  // namespace hazmap::server

@@ -12,9 +12,12 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/evidence.h"
 #include "pipeline/gas_mapping.h"
+#include "pipeline/label_layer.h"
 #include "pipeline/process_session.h"
 #include "pipeline/visible_points.h"
+#include "processing/label_index.h"
 #include "processing/region.h"
 #include "server/job_queue.h"
 #include "storage/catalog.h"
@@ -29,6 +32,8 @@ struct CoreOptions {
   uint64_t max_manifest_files = 1'000'000;
   uint64_t max_result_points = 50'000'000;  // PointsInRegion limit
   uint64_t max_gas_samples = 1'000'000;     // SampleGas points per call
+  uint64_t max_label_voxels = 1'000'000;    // LabelsInRegion voxels listed per call
+  uint64_t max_evidence_voxels = 200'000;   // Evidence: target voxels considered
   size_t map_cache_size = 4;                // open session maps kept in memory
   size_t queue_capacity = 64;               // jobs waiting
   int workers = 1;                          // processing threads
@@ -76,6 +81,36 @@ struct GasSamples {
   std::vector<float> mean, variance, confidence;  // one per point
 };
 
+// A session's label layer as queries use it, cached beside its map.
+struct LabelLayerView {
+  std::shared_ptr<const LabelIndex> index;
+  std::vector<ingest::SurfaceClass> classes;
+  std::vector<pipeline::ClassTotals> totals;
+  std::optional<pipeline::SessionCameras> cameras;  // when the raw session has them
+  Status cameras_status;                            // why not, otherwise
+  std::string ClassName(uint16_t label) const { return pipeline::ClassName(classes, label); }
+};
+
+struct LabelsAnswer {
+  std::shared_ptr<const LabelLayerView> layer;
+  LabelQueryResult result;
+};
+
+// Exactly one of instance, point_m or region.
+struct EvidenceTarget {
+  std::optional<uint32_t> instance;
+  std::optional<Eigen::Vector3d> point_m;
+  double radius_m = 0.1;
+  std::optional<Region> region;
+};
+
+struct EvidenceAnswer {
+  std::shared_ptr<const LabelLayerView> layer;
+  std::vector<uint32_t> instances;  // ids
+  std::vector<ImageEvidence> images;
+  uint64_t target_voxels = 0;
+};
+
 class Core {
  public:
   // Opens the catalog, recovers from an interrupted run (see RecoverAfterCrash)
@@ -110,13 +145,22 @@ class Core {
   Result<std::vector<GasSamples>> SampleGas(const std::string& session_id,
                                             const std::vector<std::string>& species,
                                             const std::vector<Eigen::Vector3d>& points_m);
+  // classes: names or ids, empty = all; NOT_FOUND names an unknown one.
+  Result<LabelsAnswer> LabelsInRegion(const std::string& session_id, const Region& region,
+                                      const std::vector<std::string>& classes, uint64_t max_voxels);
+  Result<std::shared_ptr<const LabelLayerView>> ClassSummary(const std::string& session_id);
+  // Resolves a class name or id of the session's layer.
+  Result<uint16_t> ResolveClass(const LabelLayerView& layer, const std::string& name) const;
+  Result<EvidenceAnswer> Evidence(const std::string& session_id, const EvidenceTarget& target,
+                                  size_t max_images);
 
  private:
   explicit Core(const CoreOptions& options);
   Status RecoverAfterCrash();
   Status RunJob(const storage::JobRecord& job, const pipeline::JobProgress& progress);
   Result<std::shared_ptr<const storage::PointGrid>> OpenMap(const storage::SessionRecord& session);
-  void EvictMap(const std::string& session_id);  // and its gas layer
+  void EvictMap(const std::string& session_id);  // and its gas and label layers
+  Result<std::shared_ptr<const LabelLayerView>> OpenLabels(const std::string& session_id);
   Result<std::shared_ptr<const pipeline::GasLayer>> OpenGas(const std::string& session_id);
   // The layer's species that `names` select (all when empty); NOT_FOUND names the unknown one.
   Result<std::vector<const pipeline::SpeciesLayer*>> SelectSpecies(
@@ -137,6 +181,7 @@ class Core {
   std::mutex maps_mu_;  // LRU of open maps, most recent first
   std::list<std::pair<std::string, std::shared_ptr<const storage::PointGrid>>> maps_;
   std::list<std::pair<std::string, std::shared_ptr<const pipeline::GasLayer>>> gas_;  // same LRU
+  std::list<std::pair<std::string, std::shared_ptr<const LabelLayerView>>> labels_;   // same LRU
 };
 
 // 16 random hex characters.

@@ -163,6 +163,95 @@ Result<Region> RegionFromProto(const pb::Region& r) {
   return InvalidArgument("region must be an aabb or an obb");
 }
 
+uint32_t PackRgb(const std::array<uint8_t, 3>& c) {
+  return uint32_t(c[0]) << 16 | uint32_t(c[1]) << 8 | uint32_t(c[2]);
+}
+
+void ToProto(const AxisAlignedBox& b, pb::AxisAlignedBox* out) {
+  ToProto(b.min_m, out->mutable_min_m());
+  ToProto(b.max_m, out->mutable_max_m());
+}
+
+void ToProto(const LabelInstance& i, const LabelLayerView& layer, pb::LabelInstance* out) {
+  out->set_id(i.id);
+  out->set_label(i.label);
+  out->set_name(layer.ClassName(i.label));
+  ToProto(i.bounds_m, out->mutable_bounds());
+  ToProto(i.centroid_m, out->mutable_centroid_m());
+  out->set_points(i.points);
+  out->set_voxels(i.voxels);
+  out->set_mean_confidence(i.mean_confidence);
+}
+
+void ToProto(const pipeline::ClassTotals& t, const LabelLayerView& layer, pb::ClassTotals* out) {
+  out->set_label(t.label);
+  out->set_name(layer.ClassName(t.label));
+  for (const ingest::SurfaceClass& c : layer.classes)
+    if (c.id == t.label) out->set_rgb(PackRgb(c.colour));
+  out->set_voxels(t.voxels);
+  out->set_points(t.points);
+  out->set_instances(t.instances);
+  out->set_mean_confidence(t.mean_confidence);
+  ToProto(t.bounds_m, out->mutable_bounds());
+}
+
+void ToProto(const LabelsAnswer& a, bool instances, pb::LabelsInRegionResponse* resp) {
+  const LabelLayerView& layer = *a.layer;
+  const LabelMap& map = layer.index->map();
+  resp->set_voxel_m(map.voxel_m);
+  for (const LabelCount& c : a.result.classes) {
+    pb::ClassCount* out = resp->add_classes();
+    out->set_label(c.label);
+    out->set_name(layer.ClassName(c.label));
+    out->set_voxels(c.voxels);
+    out->set_points(c.points);
+    out->set_mean_confidence(c.confidence);
+  }
+  if (instances)
+    for (const LabelCount& c : a.result.instances) {
+      if (c.instance == 0) {
+        resp->set_unassigned_voxels(resp->unassigned_voxels() + c.voxels);
+        continue;
+      }
+      pb::LabelInstance* out = resp->add_instances();
+      ToProto(map.instances[c.instance - 1], layer, out);
+      out->set_voxels_in_region(c.voxels);
+    }
+  for (uint32_t v : a.result.voxels) {
+    const LabelVoxel& vox = map.voxels[v];
+    pb::LabelVoxel* out = resp->add_voxels();
+    ToProto(map.Center(vox), out->mutable_center_m());
+    out->set_label(vox.label);
+    out->set_confidence(vox.confidence);
+    out->set_rgb(PackRgb(vox.rgb));
+    out->set_instance(vox.instance);
+    out->set_points(vox.points);
+  }
+  resp->set_voxels_truncated(a.result.voxels_truncated);
+}
+
+void ToProto(const EvidenceAnswer& a, pb::EvidenceResponse* resp) {
+  const LabelLayerView& layer = *a.layer;
+  const LabelMap& map = layer.index->map();
+  for (uint32_t id : a.instances) ToProto(map.instances[id - 1], layer, resp->add_instances());
+  for (const ImageEvidence& e : a.images) {
+    pb::ImageEvidence* out = resp->add_images();
+    out->set_image(e.image);
+    out->set_path(e.image_path);
+    out->set_stamp_s(e.stamp_s);
+    out->set_u_min(uint32_t(e.u_min));
+    out->set_v_min(uint32_t(e.v_min));
+    out->set_u_max(uint32_t(e.u_max));
+    out->set_v_max(uint32_t(e.v_max));
+    out->set_voxels(e.voxels);
+    out->set_mask_label(e.mask_label);
+    out->set_mask_name(e.mask_label ? layer.ClassName(e.mask_label) : "");
+    out->set_mask_share(e.mask_share);
+    out->set_mask_confidence(e.mask_confidence);
+  }
+  resp->set_target_voxels(a.target_voxels);
+}
+
 // --- SessionService ---------------------------------------------------------
 
 class UploadReactor : public grpc::ServerReadReactor<pb::UploadChunk> {
@@ -752,6 +841,100 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
           *out->mutable_confidence() = {g.confidence.begin(), g.confidence.end()};
         }
       Done(reactor, "SampleGas", start, r.status());
+    });
+    return reactor;
+  }
+
+  grpc::ServerUnaryReactor* LabelsInRegion(grpc::CallbackServerContext* ctx,
+                                           const pb::LabelsInRegionRequest* req,
+                                           pb::LabelsInRegionResponse* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    if (auto a = Authorize(ctx, tokens_, Role::kReader); !a.ok()) {
+      Done(reactor, "LabelsInRegion", start, a.status());
+      return reactor;
+    }
+    pool_.Submit([=, this] {
+      Result<Region> region = RegionFromProto(req->region());
+      if (!region.ok()) return Done(reactor, "LabelsInRegion", start, region.status());
+      Result<LabelsAnswer> a =
+          core_.LabelsInRegion(req->session_id(), *region,
+                               {req->classes().begin(), req->classes().end()}, req->max_voxels());
+      if (a.ok()) ToProto(*a, req->instances(), resp);
+      Done(reactor, "LabelsInRegion", start, a.status());
+    });
+    return reactor;
+  }
+
+  grpc::ServerUnaryReactor* ClassSummary(grpc::CallbackServerContext* ctx,
+                                         const pb::ClassSummaryRequest* req,
+                                         pb::ClassSummaryResponse* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    if (auto a = Authorize(ctx, tokens_, Role::kReader); !a.ok()) {
+      Done(reactor, "ClassSummary", start, a.status());
+      return reactor;
+    }
+    pool_.Submit([=, this] {
+      Result<std::shared_ptr<const LabelLayerView>> layer = core_.ClassSummary(req->session_id());
+      if (!layer.ok()) return Done(reactor, "ClassSummary", start, layer.status());
+      uint16_t only = 0;
+      if (!req->instance_class().empty()) {
+        Result<uint16_t> id = core_.ResolveClass(**layer, req->instance_class());
+        if (!id.ok()) return Done(reactor, "ClassSummary", start, id.status());
+        only = *id;
+      }
+      const LabelMap& map = (*layer)->index->map();
+      resp->set_voxel_m(map.voxel_m);
+      for (const pipeline::ClassTotals& t : (*layer)->totals)
+        ToProto(t, **layer, resp->add_classes());
+      for (const ingest::SurfaceClass& c : (*layer)->classes) {
+        pipeline::ClassTotals empty;
+        empty.label = c.id;
+        empty.bounds_m = {Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
+        ToProto(empty, **layer, resp->add_known());
+      }
+      if (req->instances())
+        for (const LabelInstance& i : map.instances)
+          if (only == 0 || i.label == only) ToProto(i, **layer, resp->add_instances());
+      Done(reactor, "ClassSummary", start, Status::Ok());
+    });
+    return reactor;
+  }
+
+  grpc::ServerUnaryReactor* Evidence(grpc::CallbackServerContext* ctx,
+                                     const pb::EvidenceRequest* req,
+                                     pb::EvidenceResponse* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    const auto start = Clock::now();
+    if (auto a = Authorize(ctx, tokens_, Role::kReader); !a.ok()) {
+      Done(reactor, "Evidence", start, a.status());
+      return reactor;
+    }
+    pool_.Submit([=, this] {
+      EvidenceTarget target;
+      switch (req->target_case()) {
+        case pb::EvidenceRequest::kInstance:
+          target.instance = req->instance();
+          break;
+        case pb::EvidenceRequest::kPointM:
+          target.point_m = FromProto(req->point_m());
+          if (req->radius_m() != 0) target.radius_m = req->radius_m();
+          break;
+        case pb::EvidenceRequest::kRegion: {
+          Result<Region> region = RegionFromProto(req->region());
+          if (!region.ok()) return Done(reactor, "Evidence", start, region.status());
+          target.region = *region;
+          break;
+        }
+        default:
+          return Done(reactor, "Evidence", start,
+                      InvalidArgument("evidence needs a target: instance, point_m or region"));
+      }
+      Result<EvidenceAnswer> a =
+          core_.Evidence(req->session_id(), target, req->max_images() ? req->max_images() : 8);
+      if (a.ok()) ToProto(*a, resp);
+      Done(reactor, "Evidence", start, a.status());
     });
     return reactor;
   }

@@ -9,8 +9,10 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
+#include "clients/cli/label_queries.h"
 #include "clients/cli/offline.h"
 #include "clients/cli/output.h"
+#include "clients/cli/proto_output.h"
 #include "clients/lib/client.h"
 #include "clients/lib/ply.h"
 #include "clients/lib/progress.h"
@@ -20,15 +22,6 @@ namespace {
 using namespace hazmap;
 using namespace hazmap::cli;
 namespace pb = hazmap::v1;
-
-std::string Json(const google::protobuf::Message& m) {
-  std::string out;
-  google::protobuf::util::JsonPrintOptions o;
-  o.always_print_primitive_fields = true;
-  o.preserve_proto_field_names = true;
-  (void)google::protobuf::util::MessageToJsonString(m, &out, o);
-  return out;
-}
 
 std::string Env(const char* name, const std::string& fallback) {
   const char* v = std::getenv(name);
@@ -76,12 +69,6 @@ int Finished(const Result<pb::Job>& job) {
     PrintJob(*job);
   }
   return job->state() == "succeeded" ? 0 : 1;
-}
-
-std::string Xyz(const pb::Vec3& v) {
-  char buf[96];
-  std::snprintf(buf, sizeof buf, "(%.2f, %.2f, %.2f)", v.x(), v.y(), v.z());
-  return buf;
 }
 
 int RunQueryGas(client::Client& c, const std::string& session_id, const std::string& species,
@@ -224,6 +211,7 @@ int main(int argc, char** argv) {
   auto* min_volume_opt = q_gas->add_option("--min-volume", gas_min_volume, "m³ a hotspot needs");
   q_gas->add_option("--at", sample_at, "x,y,z (m, world): sample the maps there instead (repeat)");
 
+  const std::shared_ptr<LabelCommands> label_commands = AddLabelCommands(*query);
   const std::shared_ptr<OfflineCommands> offline = AddOfflineCommands(app, &copt);
 
   CLI11_PARSE(app, argc, argv);
@@ -352,6 +340,7 @@ int main(int argc, char** argv) {
     }
     return 0;
   }
+  if (std::optional<int> rc = RunLabelCommand(*label_commands, c)) return *rc;
   if (*q_gas)
     return RunQueryGas(c, session_id, species, threshold_opt->count() > 0, gas_threshold,
                        min_volume_opt->count() > 0, gas_min_volume, sample_at);

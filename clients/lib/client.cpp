@@ -260,4 +260,19 @@ Result<pb::SampleGasResponse> Client::SampleGas(const pb::SampleGasRequest& req)
       [&](auto* ctx, auto* resp) { return maps_->SampleGas(ctx, req, resp); });
 }
 
+Result<pb::LabelsInRegionResponse> Client::LabelsInRegion(const pb::LabelsInRegionRequest& req) {
+  return Unary<pb::LabelsInRegionResponse>(
+      [&](auto* ctx, auto* resp) { return maps_->LabelsInRegion(ctx, req, resp); });
+}
+
+Result<pb::ClassSummaryResponse> Client::ClassSummary(const pb::ClassSummaryRequest& req) {
+  return Unary<pb::ClassSummaryResponse>(
+      [&](auto* ctx, auto* resp) { return maps_->ClassSummary(ctx, req, resp); });
+}
+
+Result<pb::EvidenceResponse> Client::Evidence(const pb::EvidenceRequest& req) {
+  return Unary<pb::EvidenceResponse>(
+      [&](auto* ctx, auto* resp) { return maps_->Evidence(ctx, req, resp); });
+}
+
 }  // namespace hazmap::client

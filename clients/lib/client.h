@@ -73,6 +73,11 @@ class Client {
   Result<hazmap::v1::GasHotspotsResponse> GasHotspots(
       const hazmap::v1::GasHotspotsRequest& request);
   Result<hazmap::v1::SampleGasResponse> SampleGas(const hazmap::v1::SampleGasRequest& request);
+  Result<hazmap::v1::LabelsInRegionResponse> LabelsInRegion(
+      const hazmap::v1::LabelsInRegionRequest& request);
+  Result<hazmap::v1::ClassSummaryResponse> ClassSummary(
+      const hazmap::v1::ClassSummaryRequest& request);
+  Result<hazmap::v1::EvidenceResponse> Evidence(const hazmap::v1::EvidenceRequest& request);
 
   std::shared_ptr<grpc::Channel> channel() const { return channel_; }
 

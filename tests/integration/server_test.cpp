@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <cmath>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <thread>
 
@@ -15,6 +16,7 @@
 #include "ingest/sha256.h"
 #include "pipeline/process_session.h"
 #include "pipeline/visible_points.h"
+#include "processing/voxel_key.h"
 #include "tests/support/test_support.h"
 
 namespace hazmap {
@@ -383,6 +385,156 @@ TEST_F(ServerTest, GasHotspotsAndSamplesServeTheStoredGasLayer) {
   Result<pb::GasHotspotsResponse> no_layer = c.GasHotspots(req);
   EXPECT_EQ(no_layer.status().code(), StatusCode::kFailedPrecondition);
   EXPECT_NE(no_layer.status().message().find("gas.csv"), std::string::npos);
+}
+
+// The fused label layer through gRPC: region counts agree with the stored
+// points' labels voxel by voxel, whole-map counts with the class summary, and
+// evidence names images whose masks saw the instance's class.
+TEST_F(ServerTest, LabelQueriesAgreeWithTheFusedPointsAndShowEvidence) {
+  const fs::path sim = tmp_.path() / "cam";
+  std::string out;
+  const std::string cli = HAZMAP_CLI_PATH;
+  ASSERT_EQ(
+      test::RunCommand(
+          cli + " --json simulate --preset tiny --frames 200 --seed 2 --out " + sim.string(), &out),
+      0)
+      << out;
+  auto c = MakeClient();
+  const std::string id = UploadAndProcess(c, sim);
+
+  pb::ClassSummaryRequest sreq;
+  sreq.set_session_id(id);
+  sreq.set_instances(true);
+  Result<pb::ClassSummaryResponse> summary = c.ClassSummary(sreq);
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  EXPECT_DOUBLE_EQ(summary->voxel_m(), 0.05);
+  ASSERT_GE(summary->classes_size(), 5);
+  EXPECT_GE(summary->known_size(), summary->classes_size()) << "classes.json lists them all";
+  ASSERT_GE(summary->instances_size(), 10);
+  const pb::LabelInstance* largest = &summary->instances(0);
+  for (const pb::LabelInstance& i : summary->instances())
+    if (i.voxels() > largest->voxels()) largest = &i;
+
+  // The whole map: node aggregation gives the summary's totals.
+  pb::LabelsInRegionRequest lreq;
+  lreq.set_session_id(id);
+  pb::AxisAlignedBox* everything = lreq.mutable_region()->mutable_aabb();
+  everything->mutable_min_m()->set_x(-1e4), everything->mutable_min_m()->set_y(-1e4);
+  everything->mutable_min_m()->set_z(-1e4);
+  everything->mutable_max_m()->set_x(1e4), everything->mutable_max_m()->set_y(1e4);
+  everything->mutable_max_m()->set_z(1e4);
+  lreq.set_instances(true);
+  Result<pb::LabelsInRegionResponse> all = c.LabelsInRegion(lreq);
+  ASSERT_TRUE(all.ok()) << all.status().ToString();
+  ASSERT_EQ(all->classes_size(), summary->classes_size());
+  uint64_t labelled = 0, in_instances = 0;
+  for (int k = 0; k < all->classes_size(); ++k) {
+    EXPECT_EQ(all->classes(k).voxels(), summary->classes(k).voxels());
+    EXPECT_EQ(all->classes(k).points(), summary->classes(k).points());
+    labelled += all->classes(k).voxels();
+  }
+  for (const pb::LabelInstance& i : all->instances()) in_instances += i.voxels_in_region();
+  EXPECT_EQ(in_instances + all->unassigned_voxels(), labelled);
+  EXPECT_EQ(all->instances_size(), summary->instances_size());
+
+  // A box on the 5 cm lattice around the largest instance's centroid: the
+  // stored points' labels, voxelised by brute force, give the same counts.
+  auto snap = [](double v) { return std::round(v / 0.05) * 0.05; };
+  const pb::Vec3& at = largest->centroid_m();
+  pb::LabelsInRegionRequest box = lreq;
+  box.set_instances(false);
+  pb::AxisAlignedBox* b = box.mutable_region()->mutable_aabb();
+  b->mutable_min_m()->set_x(snap(at.x() - 0.8)), b->mutable_min_m()->set_y(snap(at.y() - 0.8));
+  b->mutable_min_m()->set_z(snap(at.z() - 0.8));
+  b->mutable_max_m()->set_x(snap(at.x() + 0.8)), b->mutable_max_m()->set_y(snap(at.y() + 0.8));
+  b->mutable_max_m()->set_z(snap(at.z() + 0.8));
+  Result<pb::LabelsInRegionResponse> here = c.LabelsInRegion(box);
+  ASSERT_TRUE(here.ok()) << here.status().ToString();
+  pb::PointsInRegionRequest preq;
+  preq.set_session_id(id);
+  *preq.mutable_region() = box.region();
+  std::map<uint64_t, std::map<uint32_t, std::pair<int, double>>> voxels;  // label: count, conf
+  Status st = c.PointsInRegion(preq, [&](const pb::PointChunk& chunk) {
+    for (int i = 0; i < chunk.label_size(); ++i) {
+      if (chunk.label(i) == 0) continue;
+      const uint64_t key = VoxelKeyOf(
+          Eigen::Vector3d(chunk.xyz_m(3 * i), chunk.xyz_m(3 * i + 1), chunk.xyz_m(3 * i + 2)),
+          0.05);
+      auto& [n, conf] = voxels[key][chunk.label(i)];
+      ++n;
+      conf += chunk.label_confidence(i);
+    }
+  });
+  ASSERT_TRUE(st.ok()) << st.ToString();
+  std::map<uint32_t, uint64_t> want;
+  for (const auto& [key, labels] : voxels) {
+    uint32_t best = 0;
+    std::pair<int, double> top{-1, 0};
+    for (const auto& [l, v] : labels)
+      if (v.first > top.first || (v.first == top.first && v.second > top.second)) best = l, top = v;
+    ++want[best];
+  }
+  ASSERT_FALSE(want.empty());
+  ASSERT_EQ(size_t(here->classes_size()), want.size());
+  for (const pb::ClassCount& k : here->classes())
+    EXPECT_EQ(k.voxels(), want[k.label()]) << k.name();
+
+  // Evidence of the largest instance: images whose masks mostly say its class.
+  pb::EvidenceRequest ereq;
+  ereq.set_session_id(id);
+  ereq.set_instance(largest->id());
+  Result<pb::EvidenceResponse> ev = c.Evidence(ereq);
+  ASSERT_TRUE(ev.ok()) << ev.status().ToString();
+  ASSERT_GE(ev->images_size(), 2);
+  EXPECT_LE(ev->images_size(), 8);
+  int agree = 0;
+  for (const pb::ImageEvidence& e : ev->images()) {
+    EXPECT_LE(e.u_min(), e.u_max());
+    EXPECT_TRUE(fs::exists(sim / e.path())) << e.path();
+    agree += e.mask_label() == largest->label();
+  }
+  EXPECT_GT(agree, ev->images_size() / 2) << "the masks that saw it mostly say " << largest->name();
+  // A point on the instance: the same images are among its evidence.
+  pb::LabelsInRegionRequest one = box;
+  one.add_classes(largest->name());
+  one.set_max_voxels(1);
+  Result<pb::LabelsInRegionResponse> v = c.LabelsInRegion(one);
+  ASSERT_TRUE(v.ok() && v->voxels_size() == 1);
+  pb::EvidenceRequest preq2;
+  preq2.set_session_id(id);
+  *preq2.mutable_point_m() = v->voxels(0).center_m();
+  Result<pb::EvidenceResponse> pev = c.Evidence(preq2);
+  ASSERT_TRUE(pev.ok()) << pev.status().ToString();
+  EXPECT_GE(pev->target_voxels(), 1u);
+  EXPECT_GE(pev->images_size(), 1) << test::ReadFile(server_->log_path());
+
+  // Errors that say what is wrong.
+  one.clear_classes();
+  one.add_classes("unobtainium");
+  Result<pb::LabelsInRegionResponse> unknown = c.LabelsInRegion(one);
+  EXPECT_EQ(unknown.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(unknown.status().message().find("pipe"), std::string::npos)
+      << unknown.status().message();
+  ereq.set_instance(100000);
+  EXPECT_EQ(c.Evidence(ereq).status().code(), StatusCode::kNotFound);
+  ereq.clear_instance();
+  EXPECT_EQ(c.Evidence(ereq).status().code(), StatusCode::kInvalidArgument);
+  lreq.set_max_voxels(uint64_t(1) << 40);
+  EXPECT_EQ(c.LabelsInRegion(lreq).status().code(), StatusCode::kResourceExhausted);
+
+  ASSERT_EQ(
+      test::RunCommand(
+          cli + " --json --server " + server_->address() + " query classes --session " + id, &out),
+      0)
+      << out;
+  EXPECT_EQ(int(nlohmann::json::parse(out)["classes"].size()), summary->classes_size());
+  ASSERT_EQ(
+      test::RunCommand(cli + " --server " + server_->address() + " query evidence --session " + id +
+                           " --instance " + std::to_string(largest->id()),
+                       &out),
+      0)
+      << out;
+  EXPECT_NE(out.find("mask says " + largest->name()), std::string::npos) << out;
 }
 
 // VisiblePoints through gRPC gives exactly what the pipeline computes offline

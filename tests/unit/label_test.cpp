@@ -176,9 +176,21 @@ TEST(VoxelViews, KeepTheImagesThatSawAVoxelBestNearTheBestDistance) {
   Result<PointVoxels> v = VoxelizePoints(c, 0.05);
   ASSERT_TRUE(v.ok());
   VoxelViews views(c, *v, 2);
-  views.Add(0, {10, 0, 0}, {0, 1, 2, 3, 4});   // far: w_dist small
-  views.Add(1, {2.5, 0, 0}, {0, 1});           // best distance, 2 points
-  views.Add(2, {2.5, 0, 0}, {0, 1, 2, 3, 4});  // best distance, 5 points
+  CameraModel cam;
+  cam.width = 640, cam.height = 400, cam.fx = cam.fy = 300, cam.cx = 320, cam.cy = 200;
+  // Cameras on the x axis looking back at the origin (z forward = -x).
+  auto at = [](double x) {
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear() << 0, 0, -1, 1, 0, 0, 0, -1, 0;  // columns: x_cam = y, y_cam = -z, z_cam = -x
+    T.translation() = Eigen::Vector3d(x, 0, 0);
+    return T;
+  };
+  Eigen::Isometry3d away = at(2.5);  // turned about its y axis: the voxel is behind it
+  away.linear() << 0, 0, 1, -1, 0, 0, 0, -1, 0;
+  views.Add(0, cam, at(10), {0, 1, 2, 3, 4});   // far: w_dist small
+  views.Add(1, cam, at(2.5), {0, 1});           // best distance, 2 points
+  views.Add(2, cam, at(2.5), {0, 1, 2, 3, 4});  // best distance, 5 points
+  views.Add(3, cam, away, {0, 1, 2, 3, 4});     // the lidar saw it, the camera did not
   const std::vector<int32_t> best = views.Release();
   ASSERT_EQ(best.size(), 2u);
   EXPECT_EQ(best[0], 2);
@@ -192,8 +204,13 @@ TEST(LabelGrid, WritesAndReadsBackEveryVoxelViewAndInstance) {
   VoxelViews views(c, *v, 3);
   std::vector<uint32_t> all(c.size());
   for (uint32_t i = 0; i < all.size(); ++i) all[i] = i;
-  views.Add(4, {0, 0, 0}, all);
-  views.Add(9, {1, 0, 0}, {0, 1, 2});
+  CameraModel cam;
+  cam.width = 640, cam.height = 400, cam.fx = cam.fy = 100, cam.cx = 320, cam.cy = 200;
+  Eigen::Isometry3d above = Eigen::Isometry3d::Identity();  // looking down from 30 m
+  above.linear() << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  above.translation() = Eigen::Vector3d(0, 0, 30);
+  views.Add(4, cam, above, all);
+  views.Add(9, cam, above, {0, 1, 2});
   LabelMapOptions o;
   o.views_per_voxel = 3;
   Result<LabelMap> m = BuildLabelMap(c, *v, views.Release(), o, {});
