@@ -2,17 +2,19 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "pipeline/gas_mapping.h"
+#include "pipeline/label_layer.h"
 #include "pipeline/process_session.h"
 #include "storage/point_grid.h"
 
 namespace hazmap::pipeline {
 namespace {
 
-constexpr int kTitle_px = 34, kBar_px = 130, kMargin_px = 12;
+constexpr int kTitle_px = 34, kBar_px = 130, kLegend_px = 210, kMargin_px = 12;
 
 // The picture's frame: which world axes are drawn and the pixel of a point.
 struct Frame {
@@ -23,6 +25,16 @@ struct Frame {
     return {kMargin_px + (p[u_axis] - u0) * ppm, kTitle_px + (v1 - p[v_axis]) * ppm};
   }
 };
+
+cv::Vec3b ConfidenceColour(double t) {  // BGR, viridis
+  static const cv::Mat lut = [] {
+    cv::Mat ramp(1, 256, CV_8UC1), out;
+    for (int i = 0; i < 256; ++i) ramp.at<uint8_t>(i) = uint8_t(i);
+    cv::applyColorMap(ramp, out, cv::COLORMAP_VIRIDIS);
+    return out;
+  }();
+  return lut.at<cv::Vec3b>(0, std::clamp(int(std::lround(255 * t)), 0, 255));
+}
 
 cv::Vec3b HeatColour(double t) {
   static const cv::Mat lut = [] {
@@ -51,8 +63,10 @@ std::string Fixed(double v, int decimals) {
 
 Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
                                const std::filesystem::path& out_png, const RenderOptions& o) {
-  if (o.layer != "gas" && o.layer != "structure")
-    return InvalidArgument("render: unknown layer '" + o.layer + "' (use gas or structure)");
+  const bool label_layer = o.layer == "colour" || o.layer == "labels" || o.layer == "confidence";
+  if (o.layer != "gas" && o.layer != "structure" && !label_layer)
+    return InvalidArgument("render: unknown layer '" + o.layer +
+                           "' (use gas, structure, colour, labels or confidence)");
   if (!(o.pixels_per_m > 0) || o.max_side_px < 100)
     return InvalidArgument("render: pixels_per_m must be > 0 and max_side_px >= 100");
   if (std::isfinite(o.slab_lo_m) && std::isfinite(o.slab_hi_m) && !(o.slab_lo_m < o.slab_hi_m))
@@ -76,6 +90,20 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
         if (!species || (species->hotspots.empty() && !s.hotspots.empty())) species = &s;
       if (!species) return FailedPrecondition(map_dir.string() + ": the gas layer maps no species");
     }
+  }
+  std::optional<LabelMap> labels;
+  std::vector<ingest::SurfaceClass> classes;
+  if (label_layer) {
+    Result<std::optional<LabelManifest>> manifest = ReadLabelManifest(map_dir);
+    if (!manifest.ok()) return manifest.status();
+    if (!*manifest)
+      return FailedPrecondition(map_dir.string() +
+                                " has no label layer (labels.json): the session had no camera "
+                                "images or was processed with --no-fusion; try --layer structure");
+    classes = (*manifest)->classes;
+    Result<LabelMap> m = ReadLabelGridsOf(map_dir);
+    if (!m.ok()) return m.status();
+    labels = std::move(m).value();
   }
   Result<std::shared_ptr<const storage::PointGrid>> grid =
       storage::PointGrid::Open(map_dir / kPointsGrid);
@@ -136,7 +164,10 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
     std::nth_element(nonzero.begin(), nonzero.begin() + long(k), nonzero.end());
     top = std::max(1.f, nonzero[k]);
   }
-  const int width = kMargin_px * 2 + f.width + (gas ? kBar_px : 0);
+  const int width = kMargin_px * 2 + f.width +
+                    (gas || o.layer == "confidence" ? kBar_px
+                     : o.layer == "labels"          ? kLegend_px
+                                                    : 0);
   const int height = kTitle_px + f.height + kMargin_px + 26;
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(250, 250, 250));
   cv::Mat map_area = img(cv::Rect(kMargin_px, kTitle_px, f.width, f.height));
@@ -229,6 +260,92 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
     }
     Text(img, species->unit, {bx, by + bh + 18}, 0.45);
     title = "gas " + species->name + " (Kernel DM+V, lag " + Fixed(gas->t90_s, 0) + " s), " + title;
+  }
+  if (labels) {
+    // The voxel nearest the viewer per pixel: highest z from the top, lowest y
+    // in a section looking along +y.
+    const LabelMap& m = *labels;
+    const double sign = o.view == RenderView::kTop ? 1.0 : -1.0;
+    cv::Mat depth(f.height, f.width, CV_32FC1, cv::Scalar(-1e30f));
+    cv::Mat which(f.height, f.width, CV_32SC1, cv::Scalar(-1));
+    const Eigen::Vector3d half = Eigen::Vector3d::Constant(0.5 * m.voxel_m);
+    for (size_t i = 0; i < m.voxels.size(); ++i) {
+      const Eigen::Vector3d c = m.Center(m.voxels[i]);
+      if (c[f.slab_axis] < lo[f.slab_axis] || c[f.slab_axis] > hi[f.slab_axis]) continue;
+      const float d = float(sign * c[f.slab_axis]);
+      const cv::Point2d a = f.Pixel(c - half) - cv::Point2d(kMargin_px, kTitle_px),
+                        b = f.Pixel(c + half) - cv::Point2d(kMargin_px, kTitle_px);
+      const int x0 = std::max(0, int(std::min(a.x, b.x))),
+                x1 = std::min(f.width,
+                              std::max(int(std::max(a.x, b.x)), int(std::min(a.x, b.x)) + 1));
+      const int y0 = std::max(0, int(std::min(a.y, b.y))),
+                y1 = std::min(f.height,
+                              std::max(int(std::max(a.y, b.y)), int(std::min(a.y, b.y)) + 1));
+      for (int y = y0; y < y1; ++y)
+        for (int x = x0; x < x1; ++x)
+          if (d > depth.at<float>(y, x)) {
+            depth.at<float>(y, x) = d;
+            which.at<int32_t>(y, x) = int32_t(i);
+          }
+    }
+    std::map<uint16_t, uint64_t> drawn;  // class: pixels
+    auto class_colour = [&](uint16_t label) {
+      for (const ingest::SurfaceClass& k : classes)
+        if (k.id == label) return cv::Vec3b(k.colour[2], k.colour[1], k.colour[0]);
+      // Unknown ids: a stable hue of their own.
+      cv::Mat hsv(1, 1, CV_8UC3, cv::Scalar((label * 47) % 180, 200, 220)), bgr;
+      cv::cvtColor(hsv, bgr, cv::COLOR_HSV2BGR);
+      return bgr.at<cv::Vec3b>(0, 0);
+    };
+    std::vector<bool> counted(m.voxels.size(), false);
+    for (int y = 0; y < f.height; ++y)
+      for (int x = 0; x < f.width; ++x) {
+        const int32_t i = which.at<int32_t>(y, x);
+        if (i < 0) continue;
+        const LabelVoxel& v = m.voxels[size_t(i)];
+        if (!counted[size_t(i)]) counted[size_t(i)] = true, ++r.voxels_drawn;
+        cv::Vec3b& px = map_area.at<cv::Vec3b>(y, x);
+        if (o.layer == "colour") {
+          if (v.rgb[0] | v.rgb[1] | v.rgb[2]) px = {v.rgb[2], v.rgb[1], v.rgb[0]};
+        } else if (v.label != 0) {
+          px = o.layer == "labels" ? class_colour(v.label) : ConfidenceColour(v.confidence);
+          ++drawn[v.label];
+        }
+      }
+    const int bx = kMargin_px * 2 + f.width + 10, by = kTitle_px + 10;
+    if (o.layer == "labels") {
+      // Legend: the classes drawn, most pixels first.
+      std::vector<std::pair<uint64_t, uint16_t>> order;
+      for (const auto& [label, n] : drawn) order.push_back({n, label});
+      std::sort(order.rbegin(), order.rend());
+      int y = by;
+      for (const auto& [n, label] : order) {
+        if (y > kTitle_px + std::max(f.height, 200) - 10) break;
+        const cv::Vec3b c = class_colour(label);
+        cv::rectangle(img, {bx, y}, {bx + 14, y + 14}, cv::Scalar(c[0], c[1], c[2]), cv::FILLED);
+        cv::rectangle(img, {bx, y}, {bx + 14, y + 14}, cv::Scalar(60, 60, 60));
+        Text(img, ClassName(classes, label), {bx + 20, y + 12}, 0.42);
+        y += 19;
+        ++r.classes;
+      }
+      title = "labels (fused, " + Fixed(100 * m.voxel_m, 0) + " cm), " + title;
+    } else if (o.layer == "confidence") {
+      const int bh = std::max(60, std::min(f.height - 20, 300));
+      for (int y = 0; y < bh; ++y) {
+        const cv::Vec3b c = ConfidenceColour(1.0 - double(y) / (bh - 1));
+        cv::line(img, {bx, by + y}, {bx + 18, by + y}, cv::Scalar(c[0], c[1], c[2]));
+      }
+      cv::rectangle(img, {bx, by}, {bx + 18, by + bh}, cv::Scalar(60, 60, 60));
+      for (int k = 0; k <= 4; ++k) {
+        const int y = by + int(std::lround((bh - 1) * (1.0 - k / 4.0)));
+        cv::line(img, {bx + 18, y}, {bx + 23, y}, cv::Scalar(60, 60, 60));
+        Text(img, Fixed(k / 4.0, 2), {bx + 26, y + 4}, 0.4);
+      }
+      Text(img, "label conf.", {bx, by + bh + 18}, 0.45);
+      title = "label confidence, " + title;
+    } else {
+      title = "true colour (fused), " + title;
+    }
   }
   Text(img, title, {kMargin_px, 22}, 0.55);
   // Scale bar: 1 m (or 5 m on large maps).

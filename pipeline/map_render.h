@@ -1,6 +1,8 @@
 // PNG pictures of a map directory for people: the structure in grey (point
 // density of a slab), with a layer over it — the gas concentration heat map
-// with a colour bar, the walk and the hotspots' sources (seed 1, Fig. 7).
+// with a colour bar, the walk and the hotspots' sources (seed 1, Fig. 7); or
+// the fused label grid's surface nearest the viewer in true colour, by class
+// (with a legend) or by label confidence (with a colour bar).
 #pragma once
 
 #include <filesystem>
@@ -17,7 +19,7 @@ enum class RenderView {
 };
 
 struct RenderOptions {
-  std::string layer = "gas";  // "gas" or "structure"
+  std::string layer = "gas";  // "gas", "structure", "colour", "labels" or "confidence"
   std::string species;        // gas: a column or its name; empty = the first with a hotspot
   RenderView view = RenderView::kTop;
   // The slab drawn (z for kTop, y for kSection); NaN = the map's extent.
@@ -35,10 +37,12 @@ struct RenderResult {
   std::string species;                // gas layer drawn
   double value_lo = 0, value_hi = 0;  // the colour bar's range
   int hotspots = 0;
+  uint64_t voxels_drawn = 0;  // label layers
+  int classes = 0;            // in the legend
 };
 
 // Writes `out_png` from map_dir (points.vdb and, for the gas layer, gas.vdb
-// and gas.json).
+// and gas.json; for the label layers labels.vdb and labels.json).
 Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
                                const std::filesystem::path& out_png, const RenderOptions& options);
 

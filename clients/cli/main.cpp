@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "clients/cli/label_queries.h"
+#include "clients/cli/map_export.h"
 #include "clients/cli/offline.h"
 #include "clients/cli/output.h"
 #include "clients/cli/proto_output.h"
@@ -213,10 +214,12 @@ int main(int argc, char** argv) {
 
   const std::shared_ptr<LabelCommands> label_commands = AddLabelCommands(*query);
   const std::shared_ptr<OfflineCommands> offline = AddOfflineCommands(app, &copt);
+  const std::shared_ptr<ExportCommand> export_command = AddExportCommand(app);
 
   CLI11_PARSE(app, argc, argv);
 
   if (std::optional<int> rc = RunOfflineCommand(*offline)) return *rc;
+  if (std::optional<int> rc = RunExportCommand(*export_command)) return *rc;
 
   client::Client c(copt);
   if (*health) {

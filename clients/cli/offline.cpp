@@ -310,12 +310,15 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
   c->validate = app.add_subcommand("validate", "check a session directory offline");
   c->validate->add_option("DIR", c->src)->required();
 
-  c->render = app.add_subcommand(
-      "render", "PNG of a map directory: structure in grey, a layer (gas heat map) over it");
+  c->render = app.add_subcommand("render",
+                                 "PNG of a map directory: structure in grey, a layer (gas heat "
+                                 "map, true colour, labels, confidence) over it");
   c->render->add_option("MAPDIR", c->map_dir, "from hazmap process, or DATA_DIR/sessions/ID/map")
       ->required();
   c->render->add_option("--out", c->out_dir, "output .png")->required();
-  c->render->add_option("--layer", c->render_opt.layer, "gas | structure")->capture_default_str();
+  c->render
+      ->add_option("--layer", c->render_opt.layer, "gas | structure | colour | labels | confidence")
+      ->capture_default_str();
   c->render->add_option("--species", c->render_opt.species,
                         "gas species (default: one with a hotspot)");
   c->render->add_option("--view", c->render_view, "top (z slab) | section (y slab)")
@@ -371,7 +374,9 @@ std::optional<int> RunOfflineCommand(const OfflineCommands& c) {
          {"points", r->points_drawn},
          {"species", r->species},
          {"value_range", {r->value_lo, r->value_hi}},
-         {"hotspots", r->hotspots}},
+         {"hotspots", r->hotspots},
+         {"voxels", r->voxels_drawn},
+         {"classes", r->classes}},
         "wrote " + c.out_dir + " (" + std::to_string(r->width_px) + " x " +
             std::to_string(r->height_px) + " px, " + std::to_string(r->points_drawn) + " points" +
             (r->species.empty()

@@ -535,6 +535,30 @@ TEST_F(ServerTest, LabelQueriesAgreeWithTheFusedPointsAndShowEvidence) {
       0)
       << out;
   EXPECT_NE(out.find("mask says " + largest->name()), std::string::npos) << out;
+
+  // Pictures and a coloured PLY of the stored map.
+  const fs::path map_dir = data_ / "sessions" / id / "map";
+  const fs::path png = tmp_.path() / "labels.png", ply = tmp_.path() / "labels.ply";
+  ASSERT_EQ(test::RunCommand(cli + " --json render " + map_dir.string() + " --out " + png.string() +
+                                 " --layer labels --slab 0.3 2.2",
+                             &out),
+            0)
+      << out;
+  const nlohmann::json rendered = nlohmann::json::parse(out);
+  EXPECT_GE(rendered["classes"].get<int>(), 3) << "the legend names the classes drawn";
+  EXPECT_GT(rendered["voxels"].get<uint64_t>(), 1000u);
+  EXPECT_GT(fs::file_size(png), 10'000u);
+  ASSERT_EQ(test::RunCommand(cli + " --json export " + map_dir.string() + " --out " + ply.string() +
+                                 " --by confidence",
+                             &out),
+            0)
+      << out;
+  const std::string header = test::ReadFile(ply).substr(0, 400);
+  EXPECT_NE(header.find("element vertex " +
+                        std::to_string(nlohmann::json::parse(out)["points"].get<uint64_t>())),
+            std::string::npos);
+  EXPECT_NE(header.find("property uchar red"), std::string::npos);
+  EXPECT_NE(header.find("property ushort label"), std::string::npos);
 }
 
 // VisiblePoints through gRPC gives exactly what the pipeline computes offline
