@@ -8,6 +8,7 @@
 #include "bench/fusion_bench.h"
 #include "bench/gas_bench.h"
 #include "bench/planes_bench.h"
+#include "bench/queries_bench.h"
 #include "bench/reconstruction_bench.h"
 #include "bench/visibility_bench.h"
 
@@ -134,6 +135,25 @@ void PrintFusion(const nlohmann::json& r) {
   std::printf("  %.1f s per session\n", m["seconds"].get<double>());
 }
 
+void PrintQueries(const nlohmann::json& r) {
+  std::printf("LabelsInRegion of %.0f m boxes on session %s (%llu points, %llu label voxels)\n",
+              r["box_m"].get<double>(), r["session"].get<std::string>().c_str(),
+              static_cast<unsigned long long>(r["map_points"].get<uint64_t>()),
+              static_cast<unsigned long long>(r["label_voxels"].get<uint64_t>()));
+  const auto& l = r["latency"];
+  std::printf("  one client: p50 %.3f ms, p99 %.3f ms over %d calls (median %.0f voxels counted)\n",
+              l["p50_ms"].get<double>(), l["p99_ms"].get<double>(), l["calls"].get<int>(),
+              l["median_voxels_counted"].get<double>());
+  for (const char* name : {"noop", "labels"}) {
+    const auto& t = r[name];
+    std::printf("  %d clients, %-22s %9.0f queries/s, p50 %.3f ms, p99 %.3f ms\n",
+                t["clients"].get<int>(),
+                std::string(name) == "noop" ? "no-op (health check):" : "LabelsInRegion:",
+                t["qps"].get<double>(), t["p50_ms"].get<double>(), t["p99_ms"].get<double>());
+  }
+  std::printf("  LabelsInRegion / no-op queries/s: %.2f\n", r["labels_to_noop_qps"].get<double>());
+}
+
 // Prints a benchmark's result (or its error): the summary, or all of it as JSON.
 int Report(hazmap::Result<nlohmann::json> r, bool json, void (*summary)(const nlohmann::json&)) {
   if (!r.ok()) {
@@ -232,6 +252,21 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   fusion->fallthrough();
 
+  hazmap::bench::QueriesBenchOptions queries_opt;
+  auto* queries = app.add_subcommand(
+      "queries", "a load client: LabelsInRegion latency and throughput beside a no-op RPC");
+  queries->add_option("--server", queries_opt.server, "HOST:PORT of hazmapd")->required();
+  queries->add_option("--token", queries_opt.token, "bearer token (reader)");
+  queries->add_option("--session", queries_opt.session_id, "a session with a label layer")
+      ->required();
+  queries->add_option("--box-m", queries_opt.box_m)->capture_default_str();
+  queries->add_option("--calls", queries_opt.latency_calls, "sequential calls for latency")
+      ->capture_default_str();
+  queries->add_option("--clients", queries_opt.clients)->capture_default_str();
+  queries->add_option("--seconds", queries_opt.seconds_per_phase, "per throughput phase")
+      ->capture_default_str();
+  queries->fallthrough();
+
   CLI11_PARSE(app, argc, argv);
   auto say = [&](const std::string& line) { std::cerr << line << "\n"; };
   if (*visibility) {
@@ -256,6 +291,7 @@ int main(int argc, char** argv) {
   }
   if (*fusion) return Report(hazmap::bench::RunFusionBench(fusion_opt, say), json, PrintFusion);
   if (*gas) return Report(hazmap::bench::RunGasBench(gas_opt, say), json, PrintGas);
+  if (*queries) return Report(hazmap::bench::RunQueriesBench(queries_opt, say), json, PrintQueries);
   if (*reconstruction) {
     if (part != "all" && part != "gicp" && part != "sor") {
       std::cerr << "hazmap-bench reconstruction: --part is gicp, sor or all\n";

@@ -1,0 +1,173 @@
+#include "bench/queries_bench.h"
+
+#include <grpcpp/grpcpp.h>
+
+#include <Eigen/Core>
+
+#include <atomic>
+#include <mutex>
+#include <random>
+#include <thread>
+
+#include "clients/lib/client.h"
+#include "grpc/health/v1/health.grpc.pb.h"
+
+namespace hazmap::bench {
+namespace {
+
+using nlohmann::json;
+namespace pb = hazmap::v1;
+
+double Ms(Clock::time_point t0) { return 1e3 * Seconds(t0); }
+
+json Stats(std::vector<double> ms, double seconds) {
+  return {{"calls", ms.size()},
+          {"qps", seconds > 0 ? double(ms.size()) / seconds : 0.0},
+          {"p50_ms", Quantile(ms, 0.5)},
+          {"p90_ms", Quantile(ms, 0.9)},
+          {"p99_ms", Quantile(ms, 0.99)},
+          {"max_ms", ms.empty() ? 0.0 : *std::max_element(ms.begin(), ms.end())}};
+}
+
+// N threads, each with its own client, calling `call` until the time is up.
+template <typename Call>
+Result<json> Load(const QueriesBenchOptions& o, Call&& call) {
+  std::vector<std::vector<double>> ms(size_t(o.clients));
+  std::atomic<bool> failed{false};
+  std::mutex mu;
+  Status error;
+  const auto t0 = Clock::now();
+  std::vector<std::thread> threads;
+  for (int t = 0; t < o.clients; ++t)
+    threads.emplace_back([&, t] {
+      client::ClientOptions co;
+      co.server = o.server;
+      co.token = o.token;
+      client::Client c(co);
+      std::mt19937 rng(o.seed + uint32_t(t) + 1);
+      while (!failed && Seconds(t0) < o.seconds_per_phase) {
+        const auto c0 = Clock::now();
+        if (Status s = call(c, rng); !s.ok()) {
+          std::lock_guard lock(mu);
+          error = s;
+          failed = true;
+          return;
+        }
+        ms[size_t(t)].push_back(Ms(c0));
+      }
+    });
+  for (std::thread& t : threads) t.join();
+  if (failed) return error;
+  const double seconds = Seconds(t0);
+  std::vector<double> all;
+  for (const auto& v : ms) all.insert(all.end(), v.begin(), v.end());
+  json out = Stats(all, seconds);
+  out["clients"] = o.clients;
+  out["seconds"] = seconds;
+  return out;
+}
+
+}  // namespace
+
+Result<json> RunQueriesBench(const QueriesBenchOptions& o, const Progress& say) {
+  if (o.server.empty() || o.session_id.empty())
+    return InvalidArgument("queries: give --server HOST:PORT and --session ID of a served map");
+  if (!(o.box_m > 0) || o.clients < 1 || !(o.seconds_per_phase > 0) || o.latency_calls < 1)
+    return InvalidArgument("queries: --box-m, --clients, --seconds and --calls must be > 0");
+  client::ClientOptions co;
+  co.server = o.server;
+  co.token = o.token;
+  client::Client c(co);
+  Result<pb::Session> session = c.GetSession(o.session_id);
+  if (!session.ok()) return session.status();
+  say("loading the label layer of session " + o.session_id);
+  pb::ClassSummaryRequest sreq;
+  sreq.set_session_id(o.session_id);
+  sreq.set_instances(true);
+  const auto load0 = Clock::now();
+  Result<pb::ClassSummaryResponse> summary = c.ClassSummary(sreq);
+  if (!summary.ok()) return summary.status();
+  const double first_call_s = Seconds(load0);
+  if (summary->instances_size() == 0)
+    return FailedPrecondition("queries: the session's label layer has no instances");
+  // Box centres on labelled surfaces: a random instance's voxel region.
+  std::vector<Eigen::Vector3d> lo, hi;
+  for (const pb::LabelInstance& i : summary->instances()) {
+    lo.emplace_back(i.bounds().min_m().x(), i.bounds().min_m().y(), i.bounds().min_m().z());
+    hi.emplace_back(i.bounds().max_m().x(), i.bounds().max_m().y(), i.bounds().max_m().z());
+  }
+  auto box_request = [&](std::mt19937& rng) {
+    std::uniform_int_distribution<size_t> pick(0, lo.size() - 1);
+    std::uniform_real_distribution<double> u(0, 1);
+    const size_t k = pick(rng);
+    Eigen::Vector3d centre;
+    for (int a = 0; a < 3; ++a) centre[a] = lo[k][a] + u(rng) * (hi[k][a] - lo[k][a]);
+    pb::LabelsInRegionRequest req;
+    req.set_session_id(o.session_id);
+    pb::AxisAlignedBox* b = req.mutable_region()->mutable_aabb();
+    b->mutable_min_m()->set_x(centre.x() - 0.5 * o.box_m);
+    b->mutable_min_m()->set_y(centre.y() - 0.5 * o.box_m);
+    b->mutable_min_m()->set_z(centre.z() - 0.5 * o.box_m);
+    b->mutable_max_m()->set_x(centre.x() + 0.5 * o.box_m);
+    b->mutable_max_m()->set_y(centre.y() + 0.5 * o.box_m);
+    b->mutable_max_m()->set_z(centre.z() + 0.5 * o.box_m);
+    return req;
+  };
+  uint64_t total_voxels = 0;
+  for (const pb::ClassTotals& t : summary->classes()) total_voxels += t.voxels();
+
+  say("latency: " + std::to_string(o.latency_calls) + " sequential LabelsInRegion calls");
+  std::vector<double> ms;
+  std::vector<double> voxels, classes;
+  std::mt19937 rng(o.seed);
+  for (int i = 0; i < o.latency_calls; ++i) {
+    const pb::LabelsInRegionRequest req = box_request(rng);
+    const auto t0 = Clock::now();
+    Result<pb::LabelsInRegionResponse> r = c.LabelsInRegion(req);
+    if (!r.ok()) return r.status();
+    ms.push_back(Ms(t0));
+    uint64_t n = 0;
+    for (const pb::ClassCount& k : r->classes()) n += k.voxels();
+    voxels.push_back(double(n));
+    classes.push_back(double(r->classes_size()));
+  }
+  json latency = Stats(ms, 0);
+  latency.erase("qps");
+  latency["median_voxels_counted"] = Median(voxels);
+  latency["median_classes"] = Median(classes);
+
+  auto noop = [](client::Client& cl, std::mt19937&) -> Status {
+    thread_local std::unique_ptr<grpc::health::v1::Health::Stub> stub;
+    if (!stub) stub = grpc::health::v1::Health::NewStub(cl.channel());
+    grpc::ClientContext ctx;
+    grpc::health::v1::HealthCheckRequest req;
+    grpc::health::v1::HealthCheckResponse resp;
+    const grpc::Status s = stub->Check(&ctx, req, &resp);
+    return s.ok() ? Status::Ok()
+                  : Status{StatusCode::kUnavailable, "health check: " + s.error_message()};
+  };
+  say("throughput: no-op RPC (health check), " + std::to_string(o.clients) + " clients");
+  Result<json> noop_load = Load(o, noop);
+  if (!noop_load.ok()) return noop_load.status();
+  say("throughput: LabelsInRegion, " + std::to_string(o.clients) + " clients");
+  Result<json> labels_load = Load(o, [&](client::Client& cl, std::mt19937& r) -> Status {
+    Result<pb::LabelsInRegionResponse> resp = cl.LabelsInRegion(box_request(r));
+    return resp.ok() ? Status::Ok() : resp.status();
+  });
+  if (!labels_load.ok()) return labels_load.status();
+  const double ratio =
+      (*labels_load)["qps"].get<double>() / std::max(1e-9, (*noop_load)["qps"].get<double>());
+  return json{{"server", o.server},
+              {"session", o.session_id},
+              {"map_points", session->map().point_count()},
+              {"label_voxels", total_voxels},
+              {"instances", summary->instances_size()},
+              {"box_m", o.box_m},
+              {"first_call_s", first_call_s},
+              {"latency", latency},
+              {"noop", *noop_load},
+              {"labels", *labels_load},
+              {"labels_to_noop_qps", ratio}};
+}
+
+}  // namespace hazmap::bench
