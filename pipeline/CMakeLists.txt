@@ -3,6 +3,6 @@ add_library(hazmap_pipeline STATIC process_session.cpp visible_points.cpp gas_ma
 add_library(hazmap::pipeline ALIAS hazmap_pipeline)
 target_link_libraries(hazmap_pipeline
   PUBLIC hazmap::processing hazmap::storage hazmap::storage_vdb hazmap::ingest
-  PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs)
+  PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs TBB::tbb)
 target_include_directories(hazmap_pipeline SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 hazmap_target_warnings(hazmap_pipeline)

@@ -2,9 +2,13 @@
 
 #include <fstream>
 #include <limits>
+#include <memory>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
+
+#include <tbb/parallel_pipeline.h>
+#include <tbb/task_arena.h>
 
 #include "ingest/camera.h"
 #include "pipeline/visible_points.h"
@@ -27,60 +31,69 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
   if (!*camera) return InvalidArgument("calibration.json has no camera: nothing to fuse");
   Result<std::vector<ingest::CameraFrame>> images = ingest::ReadCameraFrames(raw_dir);
   if (!images.ok()) return images.status();
+  Result<SessionPoses> poses = LoadSessionPoses(raw_dir, frames, map_dir);
+  if (!poses.ok()) return poses.status();
   // Cells of 1 m: an image's candidate box selects whole cells, then the
   // volume decides point by point.
   const PointBuckets buckets(world, 1.0);
   MultiViewFusion fusion(world, **camera, options.fusion);
   const CameraModel& cam = **camera;
-  std::vector<float> depth, zbuf;
-  std::vector<int32_t> pixel;
-  ImageFusionStats s;
-  std::vector<Eigen::Vector3f> candidate_xyz;
-  std::vector<uint32_t> candidate, visible;
-  std::vector<uint8_t> inside;
-  for (size_t k = 0; k < images->size(); ++k) {
-    if (interrupter.cancelled()) return Cancelled("fusion cancelled at image " + std::to_string(k));
-    const ingest::CameraFrame& frame = (*images)[k];
+
+  // One image made ready for fusion: its pixels, pose and visible points.
+  struct Prepared {
+    size_t k = 0;
+    bool skipped = false;
+    Status error;
+    cv::Mat rgb, label, conf;
+    Eigen::Isometry3d T_world_camera;
+    std::vector<uint32_t> visible;
+  };
+  auto prepare = [&](Prepared& p) {
+    const ingest::CameraFrame& frame = (*images)[p.k];
     PoseSelector at;
     at.stamp_s = frame.stamp_s;
-    Result<PoseVolume> pose = LoadPoseVolume(raw_dir, frames, map_dir, at, 0.0);
+    Result<PoseVolume> pose = LoadPoseVolume(*poses, at, 0.0);
     if (!pose.ok()) {
       // Outside the walk, or a frame that spans no volume (nothing in the
       // lidar's field of view): that image cannot be placed; skip it.
       const StatusCode code = pose.status().code();
-      if (code == StatusCode::kOutOfRange || code == StatusCode::kFailedPrecondition) {
-        ++s.skipped;
-        continue;
-      }
-      return pose.status();
+      if (code == StatusCode::kOutOfRange || code == StatusCode::kFailedPrecondition)
+        p.skipped = true;
+      else
+        p.error = pose.status();
+      return;
     }
     const cv::Mat rgb_bgr = cv::imread((raw_dir / frame.image).string(), cv::IMREAD_COLOR);
-    if (rgb_bgr.empty() || rgb_bgr.cols != (*camera)->width || rgb_bgr.rows != (*camera)->height)
-      return InvalidArgument(frame.image + ": unreadable or not " +
-                             std::to_string((*camera)->width) + " x " +
-                             std::to_string((*camera)->height) + " as calibration says");
-    cv::Mat rgb;
-    cv::cvtColor(rgb_bgr, rgb, cv::COLOR_BGR2RGB);
-    cv::Mat label, conf;
+    if (rgb_bgr.empty() || rgb_bgr.cols != cam.width || rgb_bgr.rows != cam.height) {
+      p.error = InvalidArgument(frame.image + ": unreadable or not " + std::to_string(cam.width) +
+                                " x " + std::to_string(cam.height) + " as calibration says");
+      return;
+    }
+    cv::cvtColor(rgb_bgr, p.rgb, cv::COLOR_BGR2RGB);
     if (!frame.label.empty()) {
-      label = cv::imread((raw_dir / frame.label).string(), cv::IMREAD_UNCHANGED);
-      if (label.type() != CV_16UC1 || label.size != rgb.size)
-        return InvalidArgument(frame.label + ": labels must be 16-bit, the image's size");
+      p.label = cv::imread((raw_dir / frame.label).string(), cv::IMREAD_UNCHANGED);
+      if (p.label.type() != CV_16UC1 || p.label.size != p.rgb.size) {
+        p.error = InvalidArgument(frame.label + ": labels must be 16-bit, the image's size");
+        return;
+      }
       if (!frame.confidence.empty()) {
-        conf = cv::imread((raw_dir / frame.confidence).string(), cv::IMREAD_UNCHANGED);
-        if (conf.type() != CV_8UC1 || conf.size != rgb.size)
-          return InvalidArgument(frame.confidence + ": confidence must be 8-bit, the image's size");
+        p.conf = cv::imread((raw_dir / frame.confidence).string(), cv::IMREAD_UNCHANGED);
+        if (p.conf.type() != CV_8UC1 || p.conf.size != p.rgb.size) {
+          p.error =
+              InvalidArgument(frame.confidence + ": confidence must be 8-bit, the image's size");
+          return;
+        }
       }
     }
-    const Eigen::Isometry3d T_world_camera = pose->T_world_lidar * cam.T_lidar_camera;
+    p.T_world_camera = pose->T_world_lidar * cam.T_lidar_camera;
     // Candidates: the points in the cells the box overlaps (the volume's box,
     // or the camera's reach).
     AxisAlignedBox box = pose->candidates->Bounds();
     if (options.visibility == ImageVisibility::kCameraDepth)
-      box = {T_world_camera.translation().array() - options.max_range_m,
-             T_world_camera.translation().array() + options.max_range_m};
-    candidate.clear();
-    candidate_xyz.clear();
+      box = {p.T_world_camera.translation().array() - options.max_range_m,
+             p.T_world_camera.translation().array() + options.max_range_m};
+    std::vector<uint32_t> candidate;
+    std::vector<Eigen::Vector3f> candidate_xyz;
     for (int64_t z = int64_t(std::floor(box.min_m.z())); z <= int64_t(std::floor(box.max_m.z()));
          ++z)
       for (int64_t y = int64_t(std::floor(box.min_m.y())); y <= int64_t(std::floor(box.max_m.y()));
@@ -92,59 +105,103 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
               candidate.push_back(i);
               candidate_xyz.push_back(world.xyz_m[i]);
             }
-    visible.clear();
     if (options.visibility == ImageVisibility::kLidarVolume) {
-      inside.assign(candidate.size(), 0);
+      std::vector<uint8_t> inside(candidate.size(), 0);
       pose->volume.Classify(candidate_xyz.data(), candidate_xyz.size(), pose->T_world_lidar,
                             inside.data());
       for (size_t j = 0; j < candidate.size(); ++j)
-        if (inside[j]) visible.push_back(candidate[j]);
-    } else {
-      // Z-buffer of the nearest projected point per pixel, then keep the
-      // points no deeper than their 3 x 3 neighbourhood's nearest.
-      const Eigen::Isometry3d T_camera_world = T_world_camera.inverse();
-      const size_t pixels = size_t(cam.width) * size_t(cam.height);
-      zbuf.assign(pixels, std::numeric_limits<float>::infinity());
-      depth.resize(candidate.size());
-      pixel.resize(candidate.size());
-      for (size_t j = 0; j < candidate.size(); ++j) {
-        pixel[j] = -1;
-        const Eigen::Vector3d pc = T_camera_world * candidate_xyz[j].cast<double>();
-        if (!(pc.z() > 0.05) || pc.z() > options.max_range_m) continue;
-        const std::optional<Eigen::Vector2d> uv = cam.Project(pc);
-        if (!uv) continue;
-        const int u = int(std::lround(uv->x())), v = int(std::lround(uv->y()));
-        if (u < 0 || v < 0 || u >= cam.width || v >= cam.height) continue;
-        pixel[j] = v * cam.width + u;
-        depth[j] = float(pc.z());
-        zbuf[size_t(pixel[j])] = std::min(zbuf[size_t(pixel[j])], depth[j]);
-      }
-      for (size_t j = 0; j < candidate.size(); ++j) {
-        if (pixel[j] < 0) continue;
-        const int u = pixel[j] % cam.width, v = pixel[j] / cam.width;
-        float nearest = zbuf[size_t(pixel[j])];
-        for (int dv = -1; dv <= 1; ++dv)
-          for (int du = -1; du <= 1; ++du) {
-            const int uu = u + du, vv = v + dv;
-            if (uu >= 0 && vv >= 0 && uu < cam.width && vv < cam.height)
-              nearest = std::min(nearest, zbuf[size_t(vv) * size_t(cam.width) + size_t(uu)]);
-          }
-        if (depth[j] <= nearest + options.depth_tolerance_m + 0.01f * nearest)
-          visible.push_back(candidate[j]);
-      }
+        if (inside[j]) p.visible.push_back(candidate[j]);
+      return;
     }
-    FusionImage image;
-    image.rgb = rgb.ptr<uint8_t>();
-    image.label = label.empty() ? nullptr : label.ptr<uint16_t>();
-    image.label_confidence = conf.empty() ? nullptr : conf.ptr<uint8_t>();
-    image.T_world_camera = T_world_camera;
-    fusion.Add(image, visible);
-    if (observe) observe(k, cam, T_world_camera, visible);
-    s.visible += visible.size();
-    ++s.images;
-    interrupter.progress(double(k + 1) / double(images->size()),
-                         "image " + std::to_string(k + 1) + "/" + std::to_string(images->size()));
-  }
+    // Z-buffer of the nearest projected point per pixel, then keep the
+    // points no deeper than their 3 x 3 neighbourhood's nearest.
+    const Eigen::Isometry3d T_camera_world = p.T_world_camera.inverse();
+    const size_t pixels = size_t(cam.width) * size_t(cam.height);
+    std::vector<float> zbuf(pixels, std::numeric_limits<float>::infinity());
+    std::vector<float> depth(candidate.size());
+    std::vector<int32_t> pixel(candidate.size(), -1);
+    for (size_t j = 0; j < candidate.size(); ++j) {
+      const Eigen::Vector3d pc = T_camera_world * candidate_xyz[j].cast<double>();
+      if (!(pc.z() > 0.05) || pc.z() > options.max_range_m) continue;
+      const std::optional<Eigen::Vector2d> uv = cam.Project(pc);
+      if (!uv) continue;
+      const int u = int(std::lround(uv->x())), v = int(std::lround(uv->y()));
+      if (u < 0 || v < 0 || u >= cam.width || v >= cam.height) continue;
+      pixel[j] = v * cam.width + u;
+      depth[j] = float(pc.z());
+      zbuf[size_t(pixel[j])] = std::min(zbuf[size_t(pixel[j])], depth[j]);
+    }
+    for (size_t j = 0; j < candidate.size(); ++j) {
+      if (pixel[j] < 0) continue;
+      const int u = pixel[j] % cam.width, v = pixel[j] / cam.width;
+      float nearest = zbuf[size_t(pixel[j])];
+      for (int dv = -1; dv <= 1; ++dv)
+        for (int du = -1; du <= 1; ++du) {
+          const int uu = u + du, vv = v + dv;
+          if (uu >= 0 && vv >= 0 && uu < cam.width && vv < cam.height)
+            nearest = std::min(nearest, zbuf[size_t(vv) * size_t(cam.width) + size_t(uu)]);
+        }
+      if (depth[j] <= nearest + options.depth_tolerance_m + 0.01f * nearest)
+        p.visible.push_back(candidate[j]);
+    }
+  };
+
+  // Images are prepared in parallel and fused one at a time in stamp order,
+  // so the result does not depend on the thread count.
+  ImageFusionStats s;
+  Status failure;
+  bool cancelled = false;
+  size_t next = 0;
+  const size_t tokens = 2 * size_t(std::max(1, tbb::this_task_arena::max_concurrency()));
+  tbb::parallel_pipeline(
+      tokens, tbb::make_filter<void, std::shared_ptr<Prepared>>(
+                  tbb::filter_mode::serial_in_order,
+                  [&](tbb::flow_control& fc) -> std::shared_ptr<Prepared> {
+                    if (next >= images->size() || !failure.ok()) {
+                      fc.stop();
+                      return nullptr;
+                    }
+                    if (interrupter.cancelled()) {
+                      cancelled = true;
+                      fc.stop();
+                      return nullptr;
+                    }
+                    auto p = std::make_shared<Prepared>();
+                    p->k = next++;
+                    return p;
+                  }) &
+                  tbb::make_filter<std::shared_ptr<Prepared>, std::shared_ptr<Prepared>>(
+                      tbb::filter_mode::parallel,
+                      [&](std::shared_ptr<Prepared> p) {
+                        prepare(*p);
+                        return p;
+                      }) &
+                  tbb::make_filter<std::shared_ptr<Prepared>, void>(
+                      tbb::filter_mode::serial_in_order, [&](std::shared_ptr<Prepared> p) {
+                        if (!failure.ok()) return;
+                        if (!p->error.ok()) {
+                          failure = p->error;
+                          return;
+                        }
+                        if (p->skipped) {
+                          ++s.skipped;
+                          return;
+                        }
+                        FusionImage image;
+                        image.rgb = p->rgb.ptr<uint8_t>();
+                        image.label = p->label.empty() ? nullptr : p->label.ptr<uint16_t>();
+                        image.label_confidence = p->conf.empty() ? nullptr : p->conf.ptr<uint8_t>();
+                        image.T_world_camera = p->T_world_camera;
+                        fusion.Add(image, p->visible);
+                        if (observe) observe(p->k, cam, p->T_world_camera, p->visible);
+                        s.visible += p->visible.size();
+                        ++s.images;
+                        interrupter.progress(double(p->k + 1) / double(images->size()),
+                                             "image " + std::to_string(p->k + 1) + "/" +
+                                                 std::to_string(images->size()));
+                      }));
+  if (cancelled) return Cancelled("fusion cancelled at image " + std::to_string(next));
+  if (!failure.ok()) return failure;
   FusedPoints fused = fusion.Finish();
   for (uint16_t v : fused.views) s.seen += v > 0;
   if (stats) *stats = s;

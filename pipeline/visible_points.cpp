@@ -25,11 +25,48 @@ size_t NearestFrame(const std::vector<storage::FrameRecord>& frames, double stam
 
 }  // namespace
 
+Result<SessionPoses> LoadSessionPoses(const std::filesystem::path& raw_dir,
+                                      const std::vector<storage::FrameRecord>& frames,
+                                      const std::filesystem::path& map_dir) {
+  if (frames.empty()) return FailedPrecondition("the session has no lidar frames");
+  SessionPoses out;
+  out.raw_dir = raw_dir;
+  out.frames = frames;
+  std::vector<StampedPose> poses;
+  const std::filesystem::path refined_path = map_dir / kRefinedTrajectory;
+  std::error_code ec;
+  if (std::filesystem::exists(refined_path, ec)) {
+    Result<std::vector<StampedPose>> refined = ingest::ReadTumTrajectory(refined_path);
+    if (!refined.ok()) return refined.status();
+    if (refined->size() != frames.size())
+      return DataLoss(refined_path.string() + " has " + std::to_string(refined->size()) +
+                      " poses for " + std::to_string(frames.size()) + " frames");
+    poses = std::move(refined).value();
+    out.refined_trajectory = true;
+  } else {
+    for (const storage::FrameRecord& f : frames) poses.push_back(f.pose);
+  }
+  out.trajectory = std::make_shared<const TrajectoryInterpolator>(std::move(poses));
+  Result<LidarFov> fov = ingest::ReadLidarFov(raw_dir);
+  if (!fov.ok()) return fov.status();
+  out.fov = *fov;
+  return out;
+}
+
 Result<PoseVolume> LoadPoseVolume(const std::filesystem::path& raw_dir,
                                   const std::vector<storage::FrameRecord>& frames,
                                   const std::filesystem::path& map_dir,
                                   const PoseSelector& selector, double max_range_m,
                                   const VisibleVolumeOptions& options) {
+  Result<SessionPoses> session = LoadSessionPoses(raw_dir, frames, map_dir);
+  if (!session.ok()) return session.status();
+  return LoadPoseVolume(*session, selector, max_range_m, options);
+}
+
+Result<PoseVolume> LoadPoseVolume(const SessionPoses& session, const PoseSelector& selector,
+                                  double max_range_m, const VisibleVolumeOptions& options) {
+  const std::vector<storage::FrameRecord>& frames = session.frames;
+  const std::filesystem::path& raw_dir = session.raw_dir;
   if (frames.empty()) return FailedPrecondition("the session has no lidar frames");
   if (selector.frame_index.has_value() == selector.stamp_s.has_value())
     return InvalidArgument("choose the pose by frame index or by stamp, exactly one of them");
@@ -53,26 +90,10 @@ Result<PoseVolume> LoadPoseVolume(const std::filesystem::path& raw_dir,
   }
 
   PoseVolume out;
-  std::vector<StampedPose> poses;
-  const std::filesystem::path refined_path = map_dir / kRefinedTrajectory;
-  std::error_code ec;
-  if (std::filesystem::exists(refined_path, ec)) {
-    Result<std::vector<StampedPose>> refined = ingest::ReadTumTrajectory(refined_path);
-    if (!refined.ok()) return refined.status();
-    if (refined->size() != frames.size())
-      return DataLoss(refined_path.string() + " has " + std::to_string(refined->size()) +
-                      " poses for " + std::to_string(frames.size()) + " frames");
-    poses = std::move(refined).value();
-    out.refined_trajectory = true;
-  } else {
-    for (const storage::FrameRecord& f : frames) poses.push_back(f.pose);
-  }
-  const TrajectoryInterpolator trajectory(std::move(poses));
-
+  out.refined_trajectory = session.refined_trajectory;
+  const TrajectoryInterpolator& trajectory = *session.trajectory;
   VisibleVolumeOptions vo = options;
-  Result<LidarFov> fov = ingest::ReadLidarFov(raw_dir);
-  if (!fov.ok()) return fov.status();
-  vo.fov = *fov;
+  vo.fov = session.fov;
   if (max_range_m > 0) vo.fov.max_range_m = std::min(vo.fov.max_range_m, max_range_m);
   if (!(vo.fov.max_range_m > vo.fov.min_range_m))
     return InvalidArgument("max_range_m " + std::to_string(max_range_m) +

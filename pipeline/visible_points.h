@@ -7,9 +7,11 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <vector>
 
+#include "processing/deskew.h"
 #include "processing/region.h"
 #include "processing/status.h"
 #include "processing/types.h"
@@ -37,6 +39,23 @@ struct PoseVolume {
   LidarFov volume_fov;               // as the volume was built (calibration, max range)
   std::optional<Region> candidates;  // the map points worth testing
 };
+
+// What every pose of a session shares: its frames, the trajectory (the
+// map's refined one when there is one) and the lidar's field of view. Load it
+// once to place many poses (a session's images).
+struct SessionPoses {
+  std::filesystem::path raw_dir;
+  std::vector<storage::FrameRecord> frames;
+  std::shared_ptr<const TrajectoryInterpolator> trajectory;
+  bool refined_trajectory = false;
+  LidarFov fov;  // from raw_dir/calibration.json
+};
+Result<SessionPoses> LoadSessionPoses(const std::filesystem::path& raw_dir,
+                                      const std::vector<storage::FrameRecord>& frames,
+                                      const std::filesystem::path& map_dir);
+// As below, from loaded session poses; safe to call from many threads.
+Result<PoseVolume> LoadPoseVolume(const SessionPoses& session, const PoseSelector& selector,
+                                  double max_range_m, const VisibleVolumeOptions& options = {});
 
 // `frames`: the session's frames (catalog order); `map_dir` may hold the
 // refined trajectory. The field of view comes from raw_dir/calibration.json;
