@@ -53,6 +53,14 @@ Result<std::optional<CameraModel>> ParseCameraModel(const std::string& text,
   return std::optional<CameraModel>(m);
 }
 
+Result<std::optional<CameraModel>> ReadCameraModel(const fs::path& dir) {
+  std::ifstream in(dir / "calibration.json");
+  if (!in) return NotFound("calibration.json: missing in " + dir.string());
+  std::stringstream text;
+  text << in.rdbuf();
+  return ParseCameraModel(text.str(), "calibration.json");
+}
+
 Result<std::vector<CameraFrame>> ReadCameraFrames(const fs::path& dir) {
   std::ifstream in(dir / "camera" / "stamps.csv");
   if (!in) return NotFound("camera/stamps.csv: missing (the session has camera images)");

@@ -18,6 +18,9 @@ namespace hazmap::ingest {
 Result<std::optional<CameraModel>> ParseCameraModel(const std::string& text,
                                                     const std::string& name);
 
+// The session's calibration.json's camera (nullopt when it has none).
+Result<std::optional<CameraModel>> ReadCameraModel(const std::filesystem::path& session_dir);
+
 struct CameraFrame {
   uint32_t index = 0;
   double stamp_s = 0;

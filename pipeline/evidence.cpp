@@ -16,11 +16,7 @@ namespace hazmap::pipeline {
 Result<SessionCameras> LoadSessionCameras(const std::filesystem::path& raw_dir,
                                           const std::vector<storage::FrameRecord>& frames,
                                           const std::filesystem::path& map_dir) {
-  std::ifstream in(raw_dir / "calibration.json");
-  std::stringstream text;
-  text << in.rdbuf();
-  Result<std::optional<CameraModel>> camera =
-      ingest::ParseCameraModel(text.str(), "calibration.json");
+  Result<std::optional<CameraModel>> camera = ingest::ReadCameraModel(raw_dir);
   if (!camera.ok()) return camera.status();
   if (!*camera) return InvalidArgument("calibration.json has no camera: the session has no images");
   if (frames.empty()) return FailedPrecondition("the session has no lidar frames to place images");

@@ -22,11 +22,7 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
                                       const ImageFusionOptions& options,
                                       const Interrupter& interrupter, ImageFusionStats* stats,
                                       const ImageObserver& observe) {
-  std::ifstream in(raw_dir / "calibration.json");
-  std::stringstream text;
-  text << in.rdbuf();
-  Result<std::optional<CameraModel>> camera =
-      ingest::ParseCameraModel(text.str(), "calibration.json");
+  Result<std::optional<CameraModel>> camera = ingest::ReadCameraModel(raw_dir);
   if (!camera.ok()) return camera.status();
   if (!*camera) return InvalidArgument("calibration.json has no camera: nothing to fuse");
   Result<std::vector<ingest::CameraFrame>> images = ingest::ReadCameraFrames(raw_dir);

@@ -59,6 +59,24 @@ std::string Fixed(double v, int decimals) {
   return buf;
 }
 
+// A vertical colour bar at `at` for a map area `map_height_px` high: five
+// ticks from lo to hi, the unit below.
+void ColourBar(cv::Mat& img, cv::Point at, int map_height_px, cv::Vec3b (*colour)(double),
+               double lo, double hi, int decimals, const std::string& unit) {
+  const int bh = std::max(60, std::min(map_height_px - 20, 300));
+  for (int y = 0; y < bh; ++y) {
+    const cv::Vec3b c = colour(1.0 - double(y) / (bh - 1));
+    cv::line(img, {at.x, at.y + y}, {at.x + 18, at.y + y}, cv::Scalar(c[0], c[1], c[2]));
+  }
+  cv::rectangle(img, at, {at.x + 18, at.y + bh}, cv::Scalar(60, 60, 60));
+  for (int k = 0; k <= 4; ++k) {
+    const int y = at.y + int(std::lround((bh - 1) * (1.0 - k / 4.0)));
+    cv::line(img, {at.x + 18, y}, {at.x + 23, y}, cv::Scalar(60, 60, 60));
+    Text(img, Fixed(lo + (hi - lo) * k / 4.0, decimals), {at.x + 26, y + 4}, 0.4);
+  }
+  Text(img, unit, {at.x, at.y + bh + 18}, 0.45);
+}
+
 }  // namespace
 
 Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
@@ -245,20 +263,8 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
            c + cv::Point(9, -9), 0.45, cv::Scalar(120, 30, 0));
       ++r.hotspots;
     }
-    // Colour bar.
-    const int bx = kMargin_px * 2 + f.width + 10, by = kTitle_px + 10,
-              bh = std::max(60, std::min(f.height - 20, 300));
-    for (int y = 0; y < bh; ++y) {
-      const cv::Vec3b c = HeatColour(1.0 - double(y) / (bh - 1));
-      cv::line(img, {bx, by + y}, {bx + 18, by + y}, cv::Scalar(c[0], c[1], c[2]));
-    }
-    cv::rectangle(img, {bx, by}, {bx + 18, by + bh}, cv::Scalar(60, 60, 60));
-    for (int k = 0; k <= 4; ++k) {
-      const int y = by + int(std::lround((bh - 1) * (1.0 - k / 4.0)));
-      cv::line(img, {bx + 18, y}, {bx + 23, y}, cv::Scalar(60, 60, 60));
-      Text(img, Fixed(r.value_lo + span * k / 4.0, span < 10 ? 1 : 0), {bx + 26, y + 4}, 0.4);
-    }
-    Text(img, species->unit, {bx, by + bh + 18}, 0.45);
+    ColourBar(img, {kMargin_px * 2 + f.width + 10, kTitle_px + 10}, f.height, HeatColour,
+              r.value_lo, r.value_hi, span < 10 ? 1 : 0, species->unit);
     title = "gas " + species->name + " (Kernel DM+V, lag " + Fixed(gas->t90_s, 0) + " s), " + title;
   }
   if (labels) {
@@ -330,18 +336,7 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
       }
       title = "labels (fused, " + Fixed(100 * m.voxel_m, 0) + " cm), " + title;
     } else if (o.layer == "confidence") {
-      const int bh = std::max(60, std::min(f.height - 20, 300));
-      for (int y = 0; y < bh; ++y) {
-        const cv::Vec3b c = ConfidenceColour(1.0 - double(y) / (bh - 1));
-        cv::line(img, {bx, by + y}, {bx + 18, by + y}, cv::Scalar(c[0], c[1], c[2]));
-      }
-      cv::rectangle(img, {bx, by}, {bx + 18, by + bh}, cv::Scalar(60, 60, 60));
-      for (int k = 0; k <= 4; ++k) {
-        const int y = by + int(std::lround((bh - 1) * (1.0 - k / 4.0)));
-        cv::line(img, {bx + 18, y}, {bx + 23, y}, cv::Scalar(60, 60, 60));
-        Text(img, Fixed(k / 4.0, 2), {bx + 26, y + 4}, 0.4);
-      }
-      Text(img, "label conf.", {bx, by + bh + 18}, 0.45);
+      ColourBar(img, {bx, by}, f.height, ConfidenceColour, 0.0, 1.0, 2, "label conf.");
       title = "label confidence, " + title;
     } else {
       title = "true colour (fused), " + title;

@@ -47,6 +47,22 @@ bool Holds(const Region& region, const AxisAlignedBox& box) {
   return true;
 }
 
+// Adds `in` to the accumulator's entry for its (instance, class).
+template <typename Hist>
+void Accumulate(std::map<std::pair<uint32_t, uint16_t>, Hist>& acc, const Hist& in) {
+  Hist& out = acc[{in.instance, in.label}];
+  out.instance = in.instance;
+  out.label = in.label;
+  out.voxels += in.voxels;
+  out.points += in.points;
+  out.confidence_sum += in.confidence_sum;
+}
+
+template <typename Hist>
+Hist OfVoxel(const LabelVoxel& v) {
+  return {v.instance, v.label, 1, v.label_points, double(v.confidence) * double(v.label_points)};
+}
+
 constexpr int kBlockBits = 3;  // 8^3 voxels
 constexpr int kSuperBits = 6;  // 8^3 blocks
 
@@ -73,13 +89,7 @@ LabelIndex::LabelIndex(std::shared_ptr<const LabelMap> map) : map_(std::move(map
   for (uint32_t i = 0; i < order_.size();) {
     Node block{block_of(order_[i]), i, i, 0, 0};
     while (block.end < order_.size() && block_of(order_[block.end]) == block.key) {
-      const LabelVoxel& v = voxels[order_[block.end]];
-      Hist& h = acc[{v.instance, v.label}];
-      h.instance = v.instance;
-      h.label = v.label;
-      ++h.voxels;
-      h.points += v.label_points;
-      h.confidence_sum += double(v.confidence) * double(v.label_points);
+      Accumulate(acc, OfVoxel<Hist>(voxels[order_[block.end]]));
       ++block.end;
     }
     flush(block);
@@ -91,15 +101,8 @@ LabelIndex::LabelIndex(std::shared_ptr<const LabelMap> map) : map_(std::move(map
     Node super{key, b, b, 0, 0};
     while (super.end < blocks_.size() &&
            NodeKey(voxels[order_[blocks_[super.end].begin]].key, kSuperBits) == key) {
-      for (uint32_t h = blocks_[super.end].hist_begin; h < blocks_[super.end].hist_end; ++h) {
-        const Hist& in = hist_[h];
-        Hist& out = acc[{in.instance, in.label}];
-        out.instance = in.instance;
-        out.label = in.label;
-        out.voxels += in.voxels;
-        out.points += in.points;
-        out.confidence_sum += in.confidence_sum;
-      }
+      for (uint32_t h = blocks_[super.end].hist_begin; h < blocks_[super.end].hist_end; ++h)
+        Accumulate(acc, hist_[h]);
       ++super.end;
     }
     flush(super);
@@ -120,16 +123,8 @@ LabelQueryResult LabelIndex::Query(const Region& region, const LabelQueryOptions
   std::map<std::pair<uint32_t, uint16_t>, Hist> acc;
   auto add_hist = [&](const Node& node) {
     ++out.nodes_aggregated;
-    for (uint32_t h = node.hist_begin; h < node.hist_end; ++h) {
-      const Hist& in = hist_[h];
-      if (!wanted(in.label)) continue;
-      Hist& a = acc[{in.instance, in.label}];
-      a.instance = in.instance;
-      a.label = in.label;
-      a.voxels += in.voxels;
-      a.points += in.points;
-      a.confidence_sum += in.confidence_sum;
-    }
+    for (uint32_t h = node.hist_begin; h < node.hist_end; ++h)
+      if (wanted(hist_[h].label)) Accumulate(acc, hist_[h]);
   };
   auto list = [&](uint32_t voxel) {
     if (out.voxels.size() < options.max_voxels)
@@ -147,12 +142,7 @@ LabelQueryResult LabelIndex::Query(const Region& region, const LabelQueryOptions
       const LabelVoxel& v = voxels[order_[o]];
       ++out.voxels_tested;
       if (!wanted(v.label) || !region.Contains(map_->Center(v))) continue;
-      Hist& a = acc[{v.instance, v.label}];
-      a.instance = v.instance;
-      a.label = v.label;
-      ++a.voxels;
-      a.points += v.label_points;
-      a.confidence_sum += double(v.confidence) * double(v.label_points);
+      Accumulate(acc, OfVoxel<Hist>(v));
       list(order_[o]);
     }
   };

@@ -5,7 +5,7 @@
 #include <algorithm>
 
 #include "processing/voxel_key.h"
-#include "storage/files.h"
+#include "storage/vdb_files.h"
 
 namespace hazmap::storage {
 namespace {
@@ -13,13 +13,6 @@ namespace {
 constexpr const char* kWalls = "walls";
 constexpr const char* kBackground = "hazmap_background";
 constexpr const char* kNoise = "hazmap_noise";
-
-// Index k's voxel centre at (k + 0.5) · voxel, as the maps' floor-keyed cells.
-openvdb::math::Transform::Ptr CellTransform(double voxel_m) {
-  auto t = openvdb::math::Transform::createLinearTransform(voxel_m);
-  t->postTranslate(openvdb::Vec3d(0.5 * voxel_m));
-  return t;
-}
 
 }  // namespace
 
@@ -55,12 +48,7 @@ Status WriteGasGrids(const std::filesystem::path& path, const std::vector<GasMap
       acc.setValueOn(openvdb::Coord(int(x), int(y), int(z)));
     }
     grids.push_back(mask);
-    return WriteFileAtomicWith(path, [&](const std::filesystem::path& tmp) -> Status {
-      openvdb::io::File file(tmp.string());
-      file.write(grids);
-      file.close();
-      return Status::Ok();
-    });
+    return WriteGridsAtomic(path, grids);
   } catch (const openvdb::Exception& e) {
     return Internal("writing " + path.string() + ": " + e.what());
   }
@@ -70,10 +58,9 @@ Result<GasGrids> ReadGasGrids(const std::filesystem::path& path) {
   openvdb::initialize();
   GasGrids out;
   try {
-    openvdb::io::File file(path.string());
-    file.open(/*delayLoad=*/false);
-    openvdb::GridPtrVecPtr grids = file.getGrids();
-    file.close();
+    Result<openvdb::GridPtrVecPtr> loaded = ReadAllGrids(path);
+    if (!loaded.ok()) return loaded.status();
+    const openvdb::GridPtrVecPtr grids = *loaded;
     auto find = [&](const std::string& name) -> openvdb::FloatGrid::Ptr {
       for (const auto& g : *grids)
         if (g->getName() == name) return openvdb::gridPtrCast<openvdb::FloatGrid>(g);

@@ -5,17 +5,10 @@
 #include <algorithm>
 
 #include "processing/voxel_key.h"
-#include "storage/files.h"
+#include "storage/vdb_files.h"
 
 namespace hazmap::storage {
 namespace {
-
-// Index k's voxel centre at (k + 0.5) · voxel, as the floor-keyed voxels.
-openvdb::math::Transform::Ptr CellTransform(double voxel_m) {
-  auto t = openvdb::math::Transform::createLinearTransform(voxel_m);
-  t->postTranslate(openvdb::Vec3d(0.5 * voxel_m));
-  return t;
-}
 
 openvdb::Coord CoordOf(uint64_t key) {
   int64_t x, y, z;
@@ -81,12 +74,7 @@ Status WriteLabelGrids(const std::filesystem::path& path, const LabelMap& map) {
     }
     openvdb::GridPtrVec grids{points, label, label_points, confidence, instance, colour};
     for (auto& g : views) grids.push_back(g);
-    return WriteFileAtomicWith(path, [&](const std::filesystem::path& tmp) -> Status {
-      openvdb::io::File file(tmp.string());
-      file.write(grids);
-      file.close();
-      return Status::Ok();
-    });
+    return WriteGridsAtomic(path, grids);
   } catch (const openvdb::Exception& e) {
     return Internal("writing " + path.string() + ": " + e.what());
   }
@@ -96,10 +84,9 @@ Result<LabelMap> ReadLabelGrids(const std::filesystem::path& path) {
   openvdb::initialize();
   LabelMap map;
   try {
-    openvdb::io::File file(path.string());
-    file.open(/*delayLoad=*/false);
-    openvdb::GridPtrVecPtr grids = file.getGrids();
-    file.close();
+    Result<openvdb::GridPtrVecPtr> loaded = ReadAllGrids(path);
+    if (!loaded.ok()) return loaded.status();
+    const openvdb::GridPtrVecPtr grids = *loaded;
     auto points = Find<openvdb::Int32Grid>(*grids, "points");
     auto label = Find<openvdb::Int32Grid>(*grids, "label");
     auto label_points = Find<openvdb::Int32Grid>(*grids, "label_points");

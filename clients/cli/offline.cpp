@@ -255,6 +255,10 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
   c->process->add_flag("!--no-outliers", c->process_opt.remove_outliers,
                        "skip statistical outlier removal");
   c->process->add_flag("!--no-gas", c->process_opt.gas, "skip gas mapping");
+  c->process->add_flag("!--no-fusion", c->process_opt.fusion,
+                       "skip fusing image colours and labels (no label layer)");
+  c->process->add_flag("!--no-evidence", c->process_opt.evidence,
+                       "skip finding the images that show each instance");
 
   c->eval = app.add_subcommand("eval", "score a map against the simulator's ground truth");
   c->eval->fallthrough();  // --server, --token from the top level
