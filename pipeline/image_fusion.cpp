@@ -38,7 +38,7 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
   // One image made ready for fusion: its pixels, pose and visible points.
   struct Prepared {
     size_t k = 0;
-    bool skipped = false;
+    bool skipped = false, depth_fallback = false;
     Status error;
     cv::Mat rgb, label, conf;
     Eigen::Isometry3d T_world_camera;
@@ -49,11 +49,19 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
     PoseSelector at;
     at.stamp_s = frame.stamp_s;
     Result<PoseVolume> pose = LoadPoseVolume(*poses, at, 0.0);
-    if (!pose.ok()) {
-      // Outside the walk, or a frame that spans no volume (nothing in the
-      // lidar's field of view): that image cannot be placed; skip it.
-      const StatusCode code = pose.status().code();
-      if (code == StatusCode::kOutOfRange || code == StatusCode::kFailedPrecondition)
+    ImageVisibility visibility = options.visibility;
+    Eigen::Isometry3d T_world_lidar = Eigen::Isometry3d::Identity();
+    if (pose.ok()) {
+      T_world_lidar = pose->T_world_lidar;
+    } else if (pose.status().code() == StatusCode::kFailedPrecondition) {
+      // The nearest frame spans no volume (an RGB-D import's depth frames,
+      // nothing in the lidar's field of view): the camera's own depth test.
+      visibility = ImageVisibility::kCameraDepth;
+      T_world_lidar = poses->trajectory->At(frame.stamp_s);
+      p.depth_fallback = true;
+    } else {
+      // Outside the walk: that image cannot be placed; skip it.
+      if (pose.status().code() == StatusCode::kOutOfRange)
         p.skipped = true;
       else
         p.error = pose.status();
@@ -81,11 +89,11 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
         }
       }
     }
-    p.T_world_camera = pose->T_world_lidar * cam.T_lidar_camera;
+    p.T_world_camera = T_world_lidar * cam.T_lidar_camera;
     // Candidates: the points in the cells the box overlaps (the volume's box,
     // or the camera's reach).
-    AxisAlignedBox box = pose->candidates->Bounds();
-    if (options.visibility == ImageVisibility::kCameraDepth)
+    AxisAlignedBox box = pose.ok() ? pose->candidates->Bounds() : AxisAlignedBox{};
+    if (visibility == ImageVisibility::kCameraDepth)
       box = {p.T_world_camera.translation().array() - options.max_range_m,
              p.T_world_camera.translation().array() + options.max_range_m};
     std::vector<uint32_t> candidate;
@@ -101,7 +109,7 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
               candidate.push_back(i);
               candidate_xyz.push_back(world.xyz_m[i]);
             }
-    if (options.visibility == ImageVisibility::kLidarVolume) {
+    if (visibility == ImageVisibility::kLidarVolume) {
       std::vector<uint8_t> inside(candidate.size(), 0);
       pose->volume.Classify(candidate_xyz.data(), candidate_xyz.size(), pose->T_world_lidar,
                             inside.data());
@@ -189,6 +197,7 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
                         image.label_confidence = p->conf.empty() ? nullptr : p->conf.ptr<uint8_t>();
                         image.T_world_camera = p->T_world_camera;
                         fusion.Add(image, p->visible);
+                        s.depth_fallback += p->depth_fallback;
                         if (observe) observe(p->k, cam, p->T_world_camera, p->visible);
                         s.visible += p->visible.size();
                         ++s.images;

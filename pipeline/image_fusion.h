@@ -17,6 +17,7 @@ namespace hazmap::pipeline {
 enum class ImageVisibility {
   // The nearest lidar frame's visible volume at the image's pose (seed 1). It
   // knows only what the lidar saw: the MID-360 sees no floor near the rig.
+  // Images whose frame spans no volume fall back to kCameraDepth.
   kLidarVolume,
   // A depth test from the camera: points no further than the nearest point
   // projected within a pixel's 3 x 3 neighbourhood, plus a tolerance.
@@ -32,9 +33,10 @@ struct ImageFusionOptions {
 
 struct ImageFusionStats {
   size_t images = 0;
-  uint64_t visible = 0;  // point-image pairs the volumes let through
-  uint64_t seen = 0;     // points at least one image saw
-  size_t skipped = 0;    // images with no usable pose or volume
+  uint64_t visible = 0;       // point-image pairs the volumes let through
+  uint64_t seen = 0;          // points at least one image saw
+  size_t skipped = 0;         // images outside the walk
+  size_t depth_fallback = 0;  // images whose frame spans no volume: camera depth test instead
 };
 
 // Called after each fused image with its row in camera/stamps.csv, the

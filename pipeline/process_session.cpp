@@ -315,6 +315,7 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     lap("fusion");
     stats["fusion"] = {{"images", fs.images},
                        {"skipped", fs.skipped},
+                       {"depth_fallback", fs.depth_fallback},
                        {"seen", fs.seen},
                        {"visible_pairs", fs.visible}};
     if (fs.images > 0) {

@@ -238,6 +238,14 @@ TEST_F(ServerTest, EveryRealRecordingConvertsAndIngests) {
     EXPECT_EQ(s->frame_count(), k.frames);
     EXPECT_GT(k.frames, 0u);
     EXPECT_TRUE(s->map().available());
+    if (k.name == "fountain") {
+      // Its frames are the RGB-D camera's own: the images fall back to the
+      // camera depth test and still colour the map.
+      const auto& stages = s->map().stages();
+      EXPECT_NE(std::find(stages.begin(), stages.end(), "fusion"), stages.end());
+      const auto& attrs = s->map().attributes();
+      EXPECT_NE(std::find(attrs.begin(), attrs.end(), "rgb"), attrs.end());
+    }
     if (k.has_points) {
       EXPECT_GT(s->map().point_count(), 1000u);
     } else {
