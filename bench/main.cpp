@@ -152,6 +152,14 @@ void PrintQueries(const nlohmann::json& r) {
                 t["qps"].get<double>(), t["p50_ms"].get<double>(), t["p99_ms"].get<double>());
   }
   std::printf("  LabelsInRegion / no-op queries/s: %.2f\n", r["labels_to_noop_qps"].get<double>());
+  if (const auto& p = r["in_process"]; p.is_object()) {
+    std::printf(
+        "  in process, %d boxes: index p50 %.3f ms (p99 %.3f); plain scan of the points "
+        "p50 %.2f ms (p99 %.2f, median %.0f points): %.0fx\n",
+        p["boxes"].get<int>(), p["index_p50_ms"].get<double>(), p["index_p99_ms"].get<double>(),
+        p["scan_p50_ms"].get<double>(), p["scan_p99_ms"].get<double>(),
+        p["scan_median_points"].get<double>(), p["scan_to_index_p50"].get<double>());
+  }
 }
 
 // Prints a benchmark's result (or its error): the summary, or all of it as JSON.
@@ -265,6 +273,8 @@ int main(int argc, char** argv) {
   queries->add_option("--clients", queries_opt.clients)->capture_default_str();
   queries->add_option("--seconds", queries_opt.seconds_per_phase, "per throughput phase")
       ->capture_default_str();
+  queries->add_option("--map", queries_opt.map_dir,
+                      "the session's map dir on this machine: index vs plain scan in process");
   queries->fallthrough();
 
   CLI11_PARSE(app, argc, argv);

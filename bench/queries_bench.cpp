@@ -11,6 +11,10 @@
 
 #include "clients/lib/client.h"
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "pipeline/label_layer.h"
+#include "pipeline/process_session.h"
+#include "processing/label_index.h"
+#include "storage/point_grid.h"
 
 namespace hazmap::bench {
 namespace {
@@ -136,6 +140,50 @@ Result<json> RunQueriesBench(const QueriesBenchOptions& o, const Progress& say) 
   latency["median_voxels_counted"] = Median(voxels);
   latency["median_classes"] = Median(classes);
 
+  json in_process;
+  if (!o.map_dir.empty()) {
+    // The same boxes in process: the index against counting the points' labels.
+    say("in process: label index vs a plain scan of the points, " + std::to_string(o.scan_calls) +
+        " boxes");
+    Result<LabelMap> map = pipeline::ReadLabelGridsOf(o.map_dir);
+    if (!map.ok()) return map.status();
+    const LabelIndex index(std::make_shared<const LabelMap>(std::move(map).value()));
+    Result<std::shared_ptr<const storage::PointGrid>> grid =
+        storage::PointGrid::Open(std::filesystem::path(o.map_dir) / pipeline::kPointsGrid);
+    if (!grid.ok()) return grid.status();
+    std::vector<double> index_ms, scan_ms, scan_points;
+    std::mt19937 scan_rng(o.seed + 1000);
+    for (int i = 0; i < o.scan_calls; ++i) {
+      const pb::AxisAlignedBox b = box_request(scan_rng).region().aabb();
+      const Region region =
+          *Region::FromAxisAligned({{b.min_m().x(), b.min_m().y(), b.min_m().z()},
+                                    {b.max_m().x(), b.max_m().y(), b.max_m().z()}});
+      auto t0 = Clock::now();
+      const LabelQueryResult q = index.Query(region, {});
+      index_ms.push_back(Ms(t0));
+      t0 = Clock::now();
+      std::vector<uint64_t> per_class(65536, 0);
+      uint64_t points = 0;
+      (*grid)->VisitRegion(region, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
+        for (uint16_t l : c.label) ++per_class[l];
+        points += c.size();
+        return true;
+      });
+      scan_ms.push_back(Ms(t0));
+      scan_points.push_back(double(points));
+      if (q.classes.empty() && points > 0 && per_class[0] < points)
+        return Internal("the index found no class where the points have one");
+    }
+    in_process = {
+        {"boxes", o.scan_calls},
+        {"index_p50_ms", Quantile(index_ms, 0.5)},
+        {"index_p99_ms", Quantile(index_ms, 0.99)},
+        {"scan_p50_ms", Quantile(scan_ms, 0.5)},
+        {"scan_p99_ms", Quantile(scan_ms, 0.99)},
+        {"scan_median_points", Median(scan_points)},
+        {"scan_to_index_p50", Quantile(scan_ms, 0.5) / std::max(1e-9, Quantile(index_ms, 0.5))}};
+  }
+
   auto noop = [](client::Client& cl, std::mt19937&) -> Status {
     thread_local std::unique_ptr<grpc::health::v1::Health::Stub> stub;
     if (!stub) stub = grpc::health::v1::Health::NewStub(cl.channel());
@@ -167,7 +215,8 @@ Result<json> RunQueriesBench(const QueriesBenchOptions& o, const Progress& say) 
               {"latency", latency},
               {"noop", *noop_load},
               {"labels", *labels_load},
-              {"labels_to_noop_qps", ratio}};
+              {"labels_to_noop_qps", ratio},
+              {"in_process", in_process}};
 }
 
 }  // namespace hazmap::bench

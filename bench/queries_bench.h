@@ -21,6 +21,10 @@ struct QueriesBenchOptions {
   int clients = 8;                // concurrent clients (one channel each)
   double seconds_per_phase = 10;  // each throughput phase
   uint32_t seed = 1;
+  // The served session's map directory on this machine (DATA_DIR/sessions/ID/map):
+  // also time, in process, the index against a plain scan of the points.
+  std::string map_dir;
+  int scan_calls = 200;
 };
 
 Result<nlohmann::json> RunQueriesBench(const QueriesBenchOptions& options, const Progress& say);
