@@ -35,6 +35,18 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
   MultiViewFusion fusion(world, **camera, options.fusion);
   const CameraModel& cam = **camera;
 
+  // The image's viewing cone, widened by a fifth for the lens distortion.
+  struct Frustum {
+    double tan_x, tan_y;
+    // Can a sphere (camera frame) of radius r hold a point of the cone?
+    bool MayHold(const Eigen::Vector3d& c, double r) const {
+      return std::abs(c.x()) - tan_x * c.z() <= r * std::sqrt(1 + tan_x * tan_x) &&
+             std::abs(c.y()) - tan_y * c.z() <= r * std::sqrt(1 + tan_y * tan_y);
+    }
+  };
+  const Frustum frustum{1.2 * std::max(cam.cx, cam.width - cam.cx) / cam.fx,
+                        1.2 * std::max(cam.cy, cam.height - cam.cy) / cam.fy};
+
   // One image made ready for fusion: its pixels, pose and visible points.
   struct Prepared {
     size_t k = 0;
@@ -92,10 +104,17 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
     p.T_world_camera = T_world_lidar * cam.T_lidar_camera;
     // Candidates: the points in the cells the box overlaps (the volume's box,
     // or the camera's reach).
-    AxisAlignedBox box = pose.ok() ? pose->candidates->Bounds() : AxisAlignedBox{};
-    if (visibility == ImageVisibility::kCameraDepth)
-      box = {p.T_world_camera.translation().array() - options.max_range_m,
-             p.T_world_camera.translation().array() + options.max_range_m};
+    // Candidates: the points within reach of the camera, in the 1 m cells
+    // that meet its viewing frustum (and the volume's box).
+    const Eigen::Isometry3d T_camera_world = p.T_world_camera.inverse();
+    const Eigen::Vector3d eye = p.T_world_camera.translation();
+    AxisAlignedBox box = {eye.array() - options.max_range_m, eye.array() + options.max_range_m};
+    if (visibility == ImageVisibility::kLidarVolume) {
+      const AxisAlignedBox v = pose->candidates->Bounds();
+      box = {box.min_m.cwiseMax(v.min_m), box.max_m.cwiseMin(v.max_m)};
+    }
+    const double cell_r = 0.5 * std::sqrt(3.0) + 1e-6;  // a 1 m cell's bounding sphere
+    const double reach2 = options.max_range_m * options.max_range_m;
     std::vector<uint32_t> candidate;
     std::vector<Eigen::Vector3f> candidate_xyz;
     for (int64_t z = int64_t(std::floor(box.min_m.z())); z <= int64_t(std::floor(box.max_m.z()));
@@ -103,12 +122,18 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
       for (int64_t y = int64_t(std::floor(box.min_m.y())); y <= int64_t(std::floor(box.max_m.y()));
            ++y)
         for (int64_t x = int64_t(std::floor(box.min_m.x()));
-             x <= int64_t(std::floor(box.max_m.x())); ++x)
-          if (const std::vector<uint32_t>* cell = buckets.Find(x, y, z))
-            for (uint32_t i : *cell) {
-              candidate.push_back(i);
-              candidate_xyz.push_back(world.xyz_m[i]);
-            }
+             x <= int64_t(std::floor(box.max_m.x())); ++x) {
+          const std::vector<uint32_t>* cell = buckets.Find(x, y, z);
+          if (!cell) continue;
+          const Eigen::Vector3d c =
+              T_camera_world * Eigen::Vector3d(double(x) + 0.5, double(y) + 0.5, double(z) + 0.5);
+          if (c.z() < -cell_r || !frustum.MayHold(c, cell_r)) continue;
+          for (uint32_t i : *cell) {
+            if ((world.xyz_m[i].cast<double>() - eye).squaredNorm() > reach2) continue;
+            candidate.push_back(i);
+            candidate_xyz.push_back(world.xyz_m[i]);
+          }
+        }
     if (visibility == ImageVisibility::kLidarVolume) {
       std::vector<uint8_t> inside(candidate.size(), 0);
       pose->volume.Classify(candidate_xyz.data(), candidate_xyz.size(), pose->T_world_lidar,
@@ -119,7 +144,6 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
     }
     // Z-buffer of the nearest projected point per pixel, then keep the
     // points no deeper than their 3 x 3 neighbourhood's nearest.
-    const Eigen::Isometry3d T_camera_world = p.T_world_camera.inverse();
     const size_t pixels = size_t(cam.width) * size_t(cam.height);
     std::vector<float> zbuf(pixels, std::numeric_limits<float>::infinity());
     std::vector<float> depth(candidate.size());

@@ -27,7 +27,7 @@ enum class ImageVisibility {
 struct ImageFusionOptions {
   FusionOptions fusion;
   ImageVisibility visibility = ImageVisibility::kLidarVolume;
-  double max_range_m = 15.0;        // camera depth test: points beyond are not fused
+  double max_range_m = 15.0;        // points further from the camera are not fused
   double depth_tolerance_m = 0.03;  // plus 1 % of the depth
 };
 
