@@ -137,12 +137,52 @@ LabelQueryResult LabelIndex::Query(const Region& region, const LabelQueryOptions
     for (uint32_t o = block.begin; o < block.end; ++o)
       if (wanted(voxels[order_[o]].label)) list(order_[o]);
   };
+  // An axis-aligned box holds the voxels whose raw key components lie in
+  // [in_lo, in_hi]: the same centres Contains() accepts, tested on integers.
+  const AxisAlignedBox* aabb = region.axis_aligned();
+  uint64_t in_lo[3] = {0, 0, 0}, in_hi[3] = {0, 0, 0};
+  bool empty_box = false;
+  if (aabb) {
+    auto centre = [&](int64_t k) { return (double(k) + 0.5) * voxel_m; };
+    for (int a = 0; a < 3; ++a) {
+      const double lo_m = std::clamp(aabb->min_m[a], -1e9, 1e9),
+                   hi_m = std::clamp(aabb->max_m[a], -1e9, 1e9);
+      int64_t k_lo = int64_t(std::ceil(lo_m / voxel_m - 0.5));
+      while (centre(k_lo - 1) >= lo_m) --k_lo;
+      while (centre(k_lo) < lo_m) ++k_lo;
+      int64_t k_hi = int64_t(std::floor(hi_m / voxel_m - 0.5));
+      while (centre(k_hi + 1) <= hi_m) ++k_hi;
+      while (centre(k_hi) > hi_m) --k_hi;
+      k_lo = std::max<int64_t>(k_lo + kVoxelKeyHalf, 0);
+      k_hi = std::min<int64_t>(k_hi + kVoxelKeyHalf, 2 * kVoxelKeyHalf - 1);
+      if (k_lo > k_hi) empty_box = true;
+      in_lo[a] = uint64_t(std::max<int64_t>(k_lo, 0));
+      in_hi[a] = uint64_t(std::max<int64_t>(k_hi, 0));
+    }
+  }
+  auto inside = [&](const LabelVoxel& v) {
+    if (!aabb) return region.Contains(map_->Center(v));
+    for (int a = 0; a < 3; ++a) {
+      const uint64_t c = (v.key >> (21 * a)) & kAxisMask;
+      if (c < in_lo[a] || c > in_hi[a]) return false;
+    }
+    return !empty_box;
+  };
+  // Neighbouring voxels mostly share their (instance, class): remember the last entry.
+  Hist* last = nullptr;
   auto test_block = [&](const Node& block) {
     for (uint32_t o = block.begin; o < block.end; ++o) {
       const LabelVoxel& v = voxels[order_[o]];
       ++out.voxels_tested;
-      if (!wanted(v.label) || !region.Contains(map_->Center(v))) continue;
-      Accumulate(acc, OfVoxel<Hist>(v));
+      if (!wanted(v.label) || !inside(v)) continue;
+      if (!last || last->instance != v.instance || last->label != v.label) {
+        last = &acc[{v.instance, v.label}];
+        last->instance = v.instance;
+        last->label = v.label;
+      }
+      ++last->voxels;
+      last->points += v.label_points;
+      last->confidence_sum += double(v.confidence) * double(v.label_points);
       list(order_[o]);
     }
   };

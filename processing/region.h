@@ -30,6 +30,8 @@ class Region {
   bool Contains(const Eigen::Vector3d& p_world) const;
   // The tightest axis-aligned box around the region.
   AxisAlignedBox Bounds() const;
+  // The box itself when the region is axis-aligned, else nullptr.
+  const AxisAlignedBox* axis_aligned() const { return std::get_if<AxisAlignedBox>(&shape_); }
 
  private:
   explicit Region(std::variant<AxisAlignedBox, OrientedBox> shape) : shape_(std::move(shape)) {}
