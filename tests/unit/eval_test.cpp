@@ -159,8 +159,9 @@ TEST_F(EvaluateTest, ProcessedMapFromTheSessionIsScored) {
   ASSERT_TRUE(pipeline::ProcessSession(Sim(), frames, dir_->path() / "map", {}, {}).ok());
   Result<MapProducts> map = LoadMapDir(dir_->path() / "map");
   ASSERT_TRUE(map.ok()) << map.status().message();
-  EXPECT_EQ(map->stages, (std::vector<std::string>{"deskew", "refine", "accumulate", "denoise",
-                                                   "outliers", "normals", "fusion", "labels", "gas"}));
+  EXPECT_EQ(map->stages,
+            (std::vector<std::string>{"deskew", "refine", "accumulate", "denoise", "outliers",
+                                      "normals", "fusion", "labels", "gas"}));
   ASSERT_TRUE(map->gas_hotspots.has_value()) << "the session has gas.csv";
   ASSERT_TRUE(map->refined_trajectory.has_value());
   EXPECT_TRUE(map->denoised);
