@@ -1,15 +1,11 @@
 #include "pipeline/evidence.h"
 
 #include <algorithm>
-#include <fstream>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
-#include <sstream>
 #include <unordered_map>
 
-#include "ingest/session.h"
-#include "pipeline/process_session.h"
-#include "processing/deskew.h"
+#include "pipeline/visible_points.h"
 
 namespace hazmap::pipeline {
 
@@ -25,17 +21,10 @@ Result<SessionCameras> LoadSessionCameras(const std::filesystem::path& raw_dir,
   Result<std::vector<ingest::CameraFrame>> images = ingest::ReadCameraFrames(raw_dir);
   if (!images.ok()) return images.status();
   out.frames = std::move(images).value();
-  std::vector<StampedPose> poses;
-  std::error_code ec;
-  if (std::filesystem::exists(map_dir / kRefinedTrajectory, ec)) {
-    Result<std::vector<StampedPose>> refined =
-        ingest::ReadTumTrajectory(map_dir / kRefinedTrajectory);
-    if (!refined.ok()) return refined.status();
-    poses = std::move(refined).value();
-  } else {
-    for (const storage::FrameRecord& f : frames) poses.push_back(f.pose);
-  }
-  const TrajectoryInterpolator trajectory(std::move(poses));
+  // The same trajectory the fusion placed the images with.
+  Result<SessionPoses> poses = LoadSessionPoses(raw_dir, frames, map_dir);
+  if (!poses.ok()) return poses.status();
+  const TrajectoryInterpolator& trajectory = *poses->trajectory;
   for (const ingest::CameraFrame& f : out.frames)
     out.T_world_camera.push_back(trajectory.At(f.stamp_s) * out.camera.T_lidar_camera);
   return out;

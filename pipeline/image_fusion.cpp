@@ -1,11 +1,9 @@
 #include "pipeline/image_fusion.h"
 
-#include <fstream>
 #include <limits>
 #include <memory>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <sstream>
 
 #include <tbb/parallel_pipeline.h>
 #include <tbb/task_arena.h>

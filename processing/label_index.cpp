@@ -47,15 +47,19 @@ bool Holds(const Region& region, const AxisAlignedBox& box) {
   return true;
 }
 
-// Adds `in` to the accumulator's entry for its (instance, class).
 template <typename Hist>
-void Accumulate(std::map<std::pair<uint32_t, uint16_t>, Hist>& acc, const Hist& in) {
-  Hist& out = acc[{in.instance, in.label}];
+void AddTo(Hist& out, const Hist& in) {
   out.instance = in.instance;
   out.label = in.label;
   out.voxels += in.voxels;
   out.points += in.points;
   out.confidence_sum += in.confidence_sum;
+}
+
+// Adds `in` to the accumulator's entry for its (instance, class).
+template <typename Hist>
+void Accumulate(std::map<std::pair<uint32_t, uint16_t>, Hist>& acc, const Hist& in) {
+  AddTo(acc[{in.instance, in.label}], in);
 }
 
 template <typename Hist>
@@ -175,14 +179,9 @@ LabelQueryResult LabelIndex::Query(const Region& region, const LabelQueryOptions
       const LabelVoxel& v = voxels[order_[o]];
       ++out.voxels_tested;
       if (!wanted(v.label) || !inside(v)) continue;
-      if (!last || last->instance != v.instance || last->label != v.label) {
+      if (!last || last->instance != v.instance || last->label != v.label)
         last = &acc[{v.instance, v.label}];
-        last->instance = v.instance;
-        last->label = v.label;
-      }
-      ++last->voxels;
-      last->points += v.label_points;
-      last->confidence_sum += double(v.confidence) * double(v.label_points);
+      AddTo(*last, OfVoxel<Hist>(v));
       list(order_[o]);
     }
   };
