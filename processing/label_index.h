@@ -1,8 +1,9 @@
 // "Which classes are in this region": per-class and per-instance counts of a
 // LabelMap's labelled voxels in a box, aggregated per tree node. Blocks of 8^3
-// voxels and super-blocks of 8^3 blocks carry histograms; nodes wholly inside
-// the region add their histogram, only the border's voxels are tested one by
-// one. Immutable after construction; Query is safe from many threads.
+// voxels (0.4 m at 5 cm) and two coarser levels of 4^3 nodes carry
+// histograms; nodes wholly inside the region add their histogram, only the
+// border blocks' voxels are tested one by one, from a compact copy. Immutable after construction;
+// Query is safe from many threads.
 #pragma once
 
 #include <cstdint>
@@ -45,6 +46,7 @@ class LabelIndex {
   LabelQueryResult Query(const Region& region, const LabelQueryOptions& options) const;
 
  private:
+  static constexpr int kLevels = 3;  // blocks of 8^3 voxels, 4^3 blocks, 4^3 of those
   struct Hist {
     uint32_t instance;
     uint16_t label;
@@ -52,16 +54,26 @@ class LabelIndex {
     uint64_t points;
     double confidence_sum;  // points-weighted
   };
+  // A labelled voxel in its block: position x | y << 3 | z << 6 in the block,
+  // the index of its (instance, class) in the block's histogram, its counts.
+  struct Cell {
+    uint16_t local;
+    uint16_t entry;
+    uint32_t points;
+    float confidence_points;
+  };
   struct Node {
-    uint64_t key;                   // PackVoxelKey of the node's cell at its level
-    uint32_t begin, end;            // children: blocks (super-blocks) or order_ (blocks)
-    uint32_t hist_begin, hist_end;  // into hist_
+    uint64_t key;                   // NodeKey of the node's cell at its level
+    uint32_t begin, end;            // children: nodes one level down, or cells_ for blocks
+    uint32_t hist_begin, hist_end;  // into hist_, ascending (instance, class)
   };
   std::shared_ptr<const LabelMap> map_;
-  std::vector<uint32_t> order_;  // labelled voxels grouped by block
-  std::vector<Node> blocks_, supers_;
+  std::vector<uint32_t> order_;  // labelled voxels grouped by block: indices into map().voxels
+  std::vector<Cell> cells_;      // the same voxels, compact
+  std::vector<Node> levels_[kLevels];
   std::vector<Hist> hist_;
-  std::unordered_map<uint64_t, uint32_t> super_of_key_;
+  std::unordered_map<uint64_t, uint32_t> top_of_key_;
+  uint32_t max_block_entries_ = 0;
 };
 
 }  // namespace hazmap

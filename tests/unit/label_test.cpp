@@ -122,7 +122,8 @@ TEST(LabelIndex, CountsMatchBruteForceOverTheVoxelsInAxisAndOrientedBoxes) {
                                         angle(rng), Eigen::Vector3d(0.3, 0.2, 1.0).normalized()))});
     ASSERT_TRUE(region.ok());
     LabelQueryOptions o;
-    o.max_voxels = 1'000'000;
+    // Counts only (the servers' usual question) on half the boxes.
+    o.max_voxels = q % 4 < 2 ? 1'000'000 : 0;
     if (q % 5 == 0) o.classes = {2, 4};
     const LabelQueryResult r = index.Query(*region, o);
     aggregated += r.nodes_aggregated;
@@ -147,7 +148,10 @@ TEST(LabelIndex, CountsMatchBruteForceOverTheVoxelsInAxisAndOrientedBoxes) {
     ASSERT_EQ(r.instances.size(), instances.size()) << "query " << q;
     for (const LabelCount& k : r.instances)
       EXPECT_EQ(k.voxels, (instances[{k.instance, k.label}])) << "query " << q;
-    EXPECT_EQ(r.voxels, voxels) << "query " << q;
+    if (o.max_voxels > 0)
+      EXPECT_EQ(r.voxels, voxels) << "query " << q;
+    else
+      EXPECT_TRUE(r.voxels.empty()) << "query " << q;
     EXPECT_FALSE(r.voxels_truncated);
   }
   EXPECT_GT(aggregated, 100u) << "whole nodes are added without visiting their voxels";
