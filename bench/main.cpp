@@ -8,6 +8,7 @@
 #include "bench/fusion_bench.h"
 #include "bench/gas_bench.h"
 #include "bench/planes_bench.h"
+#include "bench/planning_bench.h"
 #include "bench/queries_bench.h"
 #include "bench/reconstruction_bench.h"
 #include "bench/visibility_bench.h"
@@ -133,6 +134,24 @@ void PrintFusion(const nlohmann::json& r) {
       m["colour_error_mean"].get<double>(), m["colour_error_median"].get<double>(),
       m["colour_error_weighted"].get<double>());
   std::printf("  %.1f s per session\n", m["seconds"].get<double>());
+}
+
+void PrintPlanning(const nlohmann::json& r) {
+  for (const auto& d : r["delaunay"]) {
+    std::printf("Delaunay, %s: %llu points, %llu triangles (CGAL %llu)\n",
+                d["name"].get<std::string>().c_str(),
+                static_cast<unsigned long long>(d["points"].get<uint64_t>()),
+                static_cast<unsigned long long>(d["triangles"].get<uint64_t>()),
+                static_cast<unsigned long long>(d["cgal_triangles"].get<uint64_t>()));
+    std::printf(
+        "  empty-circle violations %llu (CGAL's by our predicates %llu), exact tests %llu\n",
+        static_cast<unsigned long long>(d["empty_circle_violations"].get<uint64_t>()),
+        static_cast<unsigned long long>(d["cgal_violations_by_our_predicates"].get<uint64_t>()),
+        static_cast<unsigned long long>(d["exact_incircle_tests"].get<uint64_t>()));
+    std::printf("  Bowyer-Watson %.3f s, CGAL %.3f s: %.2f x CGAL's time\n",
+                d["ours_s"].get<double>(), d["cgal_s"].get<double>(),
+                d["ours_to_cgal_time"].get<double>());
+  }
 }
 
 void PrintQueries(const nlohmann::json& r) {
@@ -277,6 +296,15 @@ int main(int argc, char** argv) {
                       "the session's map dir on this machine: index vs plain scan in process");
   queries->fallthrough();
 
+  hazmap::bench::PlanningBenchOptions planning_opt;
+  auto* planning = app.add_subcommand(
+      "planning", "Bowyer-Watson Delaunay vs CGAL on random points and deck slices of maps");
+  planning->add_option("--points", planning_opt.random_points, "random points")
+      ->capture_default_str();
+  planning->add_option("--repeats", planning_opt.repeats)->capture_default_str();
+  planning->add_option("--map", planning_opt.maps, "map directories to slice (repeat)");
+  planning->fallthrough();
+
   CLI11_PARSE(app, argc, argv);
   auto say = [&](const std::string& line) { std::cerr << line << "\n"; };
   if (*visibility) {
@@ -301,6 +329,8 @@ int main(int argc, char** argv) {
   }
   if (*fusion) return Report(hazmap::bench::RunFusionBench(fusion_opt, say), json, PrintFusion);
   if (*gas) return Report(hazmap::bench::RunGasBench(gas_opt, say), json, PrintGas);
+  if (*planning)
+    return Report(hazmap::bench::RunPlanningBench(planning_opt, say), json, PrintPlanning);
   if (*queries) return Report(hazmap::bench::RunQueriesBench(queries_opt, say), json, PrintQueries);
   if (*reconstruction) {
     if (part != "all" && part != "gicp" && part != "sor") {

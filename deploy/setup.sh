@@ -14,6 +14,8 @@ packages=(
   libeigen3-dev libpcl-dev libopencv-dev libqhull-dev
   # benchmarks only (HAZMAP_BUILD_BENCH=ON): the reference implementations
   libopen3d-dev
+  # the planning issue's Delaunay reference (benchmark and its test)
+  libcgal-dev
   # utilities
   nlohmann-json3-dev libspdlog-dev libcli11-dev libssl-dev
   # tests: GoogleTest, the Python gRPC client, openssl for test TLS certificates

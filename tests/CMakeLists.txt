@@ -51,3 +51,7 @@ hazmap_test(fusion_test unit/fusion_test.cpp)
 target_link_libraries(fusion_test PRIVATE hazmap::processing hazmap::sim)
 hazmap_test(label_test unit/label_test.cpp)
 target_link_libraries(label_test PRIVATE hazmap::processing hazmap::storage_vdb)
+# Planning: the Delaunay triangulation against CGAL (header-only, one translation unit).
+find_package(CGAL REQUIRED)
+hazmap_test(delaunay_test unit/delaunay_test.cpp)
+target_link_libraries(delaunay_test PRIVATE hazmap::processing CGAL::CGAL)
