@@ -152,6 +152,27 @@ void PrintPlanning(const nlohmann::json& r) {
                 d["ours_s"].get<double>(), d["cgal_s"].get<double>(),
                 d["ours_to_cgal_time"].get<double>());
   }
+  for (const auto& d : r["decks"])
+    std::printf(
+        "%s: %llu compartments (truth %llu), %llu/%llu doors and manholes found, %llu "
+        "openings, %llu false; skeleton %.3f s (Delaunay %.3f s)\n",
+        d["name"].get<std::string>().c_str(),
+        static_cast<unsigned long long>(d["compartments"].get<uint64_t>()),
+        static_cast<unsigned long long>(d["true_compartments"].get<uint64_t>()),
+        static_cast<unsigned long long>(d["found"].get<uint64_t>()),
+        static_cast<unsigned long long>(d["doors_and_manholes"].get<uint64_t>()),
+        static_cast<unsigned long long>(d["openings_detected"].get<uint64_t>()),
+        static_cast<unsigned long long>(d["false_openings"].get<uint64_t>()),
+        d["skeleton_s"].get<double>(), d["delaunay_s"].get<double>());
+  if (const auto& op = r["openings"];
+      op.is_object() && op["doors_and_manholes"].get<uint64_t>() > 0)
+    std::printf("openings: recall %.3f (%llu/%llu), false rate %.3f (%llu/%llu)\n",
+                op["recall"].get<double>(),
+                static_cast<unsigned long long>(op["found"].get<uint64_t>()),
+                static_cast<unsigned long long>(op["doors_and_manholes"].get<uint64_t>()),
+                op["false_rate"].get<double>(),
+                static_cast<unsigned long long>(op["false"].get<uint64_t>()),
+                static_cast<unsigned long long>(op["detected"].get<uint64_t>()));
 }
 
 void PrintQueries(const nlohmann::json& r) {
@@ -302,7 +323,9 @@ int main(int argc, char** argv) {
   planning->add_option("--points", planning_opt.random_points, "random points")
       ->capture_default_str();
   planning->add_option("--repeats", planning_opt.repeats)->capture_default_str();
-  planning->add_option("--map", planning_opt.maps, "map directories to slice (repeat)");
+  planning->add_option("--session", planning_opt.sessions, "simulated sessions (repeat)");
+  planning->add_option("--map", planning_opt.maps, "their maps, in the same order (repeat)");
+  planning->add_option("--png-dir", planning_opt.png_dir, "write a picture of every deck's plan");
   planning->fallthrough();
 
   CLI11_PARSE(app, argc, argv);

@@ -3,9 +3,16 @@
 #include <CGAL/Delaunay_triangulation_2.h>
 #include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
 
+#include <filesystem>
+#include <map>
 #include <random>
 
+#include "ingest/session.h"
+#include "pipeline/deck_planning.h"
+#include "pipeline/map_render.h"
+#include "pipeline/process_session.h"
 #include "processing/delaunay.h"
+#include "sim/truth.h"
 
 namespace hazmap::bench {
 namespace {
@@ -29,9 +36,12 @@ Result<json> Compare(const std::string& name, const std::vector<Eigen::Vector2d>
     ours_s.push_back(Seconds(t0));
     if (!t.ok()) return t.status();
   }
+  // CGAL gets the snapped points in grid units: integers, exact in double,
+  // so both triangulate the very same points (in metres, origin + cells x
+  // resolution rounds, and collinear cells may not stay collinear).
   std::vector<Kernel::Point_2> pts;
-  pts.reserve(t->points.size());
-  for (const Eigen::Vector2d& p : t->points) pts.emplace_back(p.x(), p.y());
+  pts.reserve(t->cells.size());
+  for (const auto& c : t->cells) pts.emplace_back(double(c[0]), double(c[1]));
   size_t cgal_faces = 0, cgal_vertices = 0;
   uint64_t cgal_violations = 0;
   for (int r = 0; r < repeats; ++r) {
@@ -46,8 +56,8 @@ Result<json> Compare(const std::string& name, const std::vector<Eigen::Vector2d>
     c.cells = t->cells;
     c.points = t->points;
     std::map<std::pair<double, double>, uint32_t> index;
-    for (uint32_t i = 0; i < t->points.size(); ++i)
-      if (t->vertex_of[i] == i) index[{t->points[i].x(), t->points[i].y()}] = i;
+    for (uint32_t i = 0; i < t->cells.size(); ++i)
+      if (t->vertex_of[i] == i) index[{double(t->cells[i][0]), double(t->cells[i][1])}] = i;
     std::map<Cgal::Face_handle, int32_t> face_index;
     for (auto f = dt.finite_faces_begin(); f != dt.finite_faces_end(); ++f) {
       face_index[f] = int32_t(c.triangles.size());
@@ -76,6 +86,7 @@ Result<json> Compare(const std::string& name, const std::vector<Eigen::Vector2d>
               {"cgal_vertices", cgal_vertices},
               {"empty_circle_violations", check.empty_circle_violations},
               {"bad_triangles", check.bad_triangles},
+              {"missing_points", check.missing_points},
               {"cgal_violations_by_our_predicates", cgal_violations},
               {"exact_incircle_tests", t->exact_incircle},
               {"ours_s", ours},
@@ -97,7 +108,133 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
   if (!r.ok()) return r.status();
   (*r)["name"] = "random, 1 km square";
   delaunay.push_back(*r);
-  return json{{"delaunay", delaunay}};
+
+  if (o.sessions.size() != o.maps.size())
+    return InvalidArgument("planning: give one --map per --session");
+  json decks = json::array();
+  uint64_t truth_total = 0, found_total = 0, detected_total = 0, false_total = 0;
+  for (size_t k = 0; k < o.sessions.size(); ++k) {
+    Result<sim::Truth> truth = sim::LoadTruth(o.sessions[k]);
+    if (!truth.ok()) return truth.status();
+    Result<std::shared_ptr<const storage::PointGrid>> grid =
+        storage::PointGrid::Open(std::filesystem::path(o.maps[k]) / pipeline::kPointsGrid);
+    if (!grid.ok()) return grid.status();
+    Result<std::vector<StampedPose>> walk =
+        ingest::ReadTumTrajectory(std::filesystem::path(o.maps[k]) / pipeline::kRefinedTrajectory);
+    if (!walk.ok()) return walk.status();
+    // Compartments the walk entered: only openings between two of them can be
+    // seen from both sides.
+    std::vector<uint8_t> visited(truth->scene.compartments.size(), 0);
+    for (const StampedPose& p : truth->trajectory) {
+      const int c = truth->scene.CompartmentAt(p.T_world_lidar.translation());
+      if (c >= 0) visited[size_t(c)] = 1;
+    }
+    // Decks: the floors of the truth's compartments.
+    std::map<int, double> floors;
+    for (const sim::Compartment& c : truth->scene.compartments)
+      floors[c.deck] = floors.count(c.deck) ? std::min(floors[c.deck], c.lo_m.z()) : c.lo_m.z();
+    for (const auto& [deck, floor_z] : floors) {
+      // Only decks the walk went through.
+      uint64_t frames_on_deck = 0;
+      for (const StampedPose& p : truth->trajectory) {
+        const double z = p.T_world_lidar.translation().z();
+        frames_on_deck += z >= floor_z && z < floor_z + 2.9;
+      }
+      if (frames_on_deck < truth->trajectory.size() / 10) continue;
+      pipeline::DeckPlanOptions po;
+      po.slice.floor_z_m = floor_z;
+      const std::string name = std::filesystem::path(o.sessions[k]).filename().string() + " deck " +
+                               std::to_string(deck + 1);
+      say(name + ": slice, skeleton, compartments");
+      Result<pipeline::DeckPlan> plan = pipeline::PlanDeck(**grid, *walk, po, {});
+      if (!plan.ok()) return plan.status();
+      // The deck's sites against CGAL too.
+      std::vector<Eigen::Vector2d> sites;
+      for (int y = 0; y < plan->grid.height; ++y)
+        for (int x = 0; x < plan->grid.width; ++x)
+          if (plan->grid.at(x, y) == DeckGrid::kOccupied) sites.push_back(plan->grid.Center(x, y));
+      Result<json> cmp = Compare(name, sites, plan->grid.cell_m / 16, o.repeats, say);
+      if (!cmp.ok()) return cmp.status();
+      (*cmp)["name"] = name + " structure cells";
+      delaunay.push_back(*cmp);
+      // Doors and manholes on this deck, found within 0.5 m; a detection is
+      // false when no true opening of any kind is within 0.6 m.
+      const double deck_top = floor_z + 2.9;
+      uint64_t truth_n = 0, found = 0, false_n = 0, unvisited = 0;
+      json missed = json::array();
+      for (const sim::Opening& t : truth->scene.openings) {
+        if (t.kind != "door" && t.kind != "manhole") continue;
+        if (t.center_m.z() < floor_z || t.center_m.z() > deck_top) continue;
+        if (t.from < 0 || t.to < 0 || !visited[size_t(t.from)] || !visited[size_t(t.to)]) {
+          ++unvisited;
+          continue;
+        }
+        ++truth_n;
+        bool hit = false;
+        for (const DeckOpening& d : plan->compartments.openings)
+          hit = hit || (d.xy_m - t.center_m.head<2>()).norm() <= 0.5;
+        found += hit;
+        if (!hit) missed.push_back({t.kind, t.center_m.x(), t.center_m.y()});
+      }
+      json false_at = json::array();
+      for (const DeckOpening& d : plan->compartments.openings) {
+        bool real = false;
+        for (const sim::Opening& t : truth->scene.openings)
+          real =
+              real || (t.kind != "stair" && t.center_m.z() >= floor_z &&
+                       t.center_m.z() <= deck_top && (d.xy_m - t.center_m.head<2>()).norm() <= 0.6);
+        if (!real) {
+          ++false_n;
+          false_at.push_back({d.xy_m.x(), d.xy_m.y(), d.width_m});
+        }
+      }
+      truth_total += truth_n;
+      found_total += found;
+      detected_total += plan->compartments.openings.size();
+      false_total += false_n;
+      uint64_t true_rooms = 0;
+      for (const sim::Compartment& c : truth->scene.compartments) true_rooms += c.deck == deck;
+      if (!o.png_dir.empty()) {
+        std::filesystem::create_directories(o.png_dir);
+        const std::string png = (std::filesystem::path(o.png_dir) /
+                                 (std::filesystem::path(o.sessions[k]).filename().string() +
+                                  "_deck" + std::to_string(deck + 1) + ".png"))
+                                    .string();
+        Result<pipeline::RenderResult> drawn = pipeline::RenderDeck(*plan, png, {});
+        if (!drawn.ok()) return drawn.status();
+      }
+      decks.push_back({{"name", name},
+                       {"floor_z_m", floor_z},
+                       {"points_read", plan->points_read},
+                       {"cells", plan->grid.cells.size()},
+                       {"sites", plan->skeleton.sites},
+                       {"skeleton_nodes", plan->skeleton.nodes.size()},
+                       {"skeleton_edges", plan->skeleton.edges.size()},
+                       {"pruned_edges", plan->skeleton.pruned_edges},
+                       {"compartments", plan->compartments.compartments.size()},
+                       {"true_compartments", true_rooms},
+                       {"doors_and_manholes", truth_n},
+                       {"doors_and_manholes_not_walked_through", unvisited},
+                       {"found", found},
+                       {"openings_detected", plan->compartments.openings.size()},
+                       {"false_openings", false_n},
+                       {"missed", missed},
+                       {"false_at", false_at},
+                       {"read_s", plan->read_s},
+                       {"slice_s", plan->slice_s},
+                       {"skeleton_s", plan->skeleton_s},
+                       {"delaunay_s", plan->skeleton.delaunay_s},
+                       {"compartments_s", plan->compartments_s}});
+    }
+  }
+  json openings = {
+      {"doors_and_manholes", truth_total},
+      {"found", found_total},
+      {"recall", truth_total ? double(found_total) / double(truth_total) : 0.0},
+      {"detected", detected_total},
+      {"false", false_total},
+      {"false_rate", detected_total ? double(false_total) / double(detected_total) : 0.0}};
+  return json{{"delaunay", delaunay}, {"decks", decks}, {"openings", openings}};
 }
 
 }  // namespace hazmap::bench

@@ -1,7 +1,8 @@
 // hazmap-bench planning: Bowyer–Watson Delaunay against CGAL's
 // Delaunay_triangulation_2 on the same snapped points in the same run
 // (correctness by exact predicates, time as a ratio), on random points and on
-// deck slices of maps.
+// deck slices of maps; doors and manholes found on simulated decks against
+// the truth.
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -17,7 +18,10 @@ struct PlanningBenchOptions {
   size_t random_points = 1'000'000;  // uniform in a 1 km square
   int repeats = 3;                   // timing runs each; the median is reported
   uint32_t seed = 1;
-  std::vector<std::string> maps;  // map directories whose deck slices are triangulated too
+  // Simulated sessions and their processed maps, in the same order: each deck
+  // sliced, triangulated against CGAL, and its openings scored against the truth.
+  std::vector<std::string> sessions, maps;
+  std::string png_dir;  // when set, a picture of every deck's plan
 };
 
 Result<nlohmann::json> RunPlanningBench(const PlanningBenchOptions& options, const Progress& say);

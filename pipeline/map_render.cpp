@@ -359,4 +359,82 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
   return r;
 }
 
+Result<RenderResult> RenderDeck(const DeckPlan& plan, const std::filesystem::path& out_png,
+                                const std::vector<Eigen::Vector2d>& path_m, double pixels_per_m) {
+  const DeckGrid& g = plan.grid;
+  const int max_side = 4000;
+  const double ppm =
+      std::min(pixels_per_m, double(max_side) / (std::max(g.width, g.height) * g.cell_m));
+  const int w = int(std::ceil(g.width * g.cell_m * ppm)),
+            h = int(std::ceil(g.height * g.cell_m * ppm));
+  const int width = w + 2 * kMargin_px, height = h + kTitle_px + 30;
+  cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
+  auto pixel = [&](const Eigen::Vector2d& p) {
+    return cv::Point2d(kMargin_px + (p.x() - g.origin_m.x()) * ppm,
+                       kTitle_px + (g.origin_m.y() + g.height * g.cell_m - p.y()) * ppm);
+  };
+  // Compartment tints: well-separated hues.
+  auto tint = [](uint32_t id) {
+    cv::Mat hsv(1, 1, CV_8UC3, cv::Scalar(int(id * 47) % 180, 70, 245)), bgr;
+    cv::cvtColor(hsv, bgr, cv::COLOR_HSV2BGR);
+    return bgr.at<cv::Vec3b>(0, 0);
+  };
+  for (int y = 0; y < g.height; ++y)
+    for (int x = 0; x < g.width; ++x) {
+      const uint8_t c = g.at(x, y);
+      cv::Vec3b colour = c == DeckGrid::kOccupied ? cv::Vec3b(50, 50, 50)
+                         : c == DeckGrid::kFree   ? cv::Vec3b(250, 250, 250)
+                                                  : cv::Vec3b(200, 200, 200);
+      const uint32_t room =
+          plan.compartments.cell_compartment.empty()
+              ? 0
+              : plan.compartments.cell_compartment[size_t(y) * size_t(g.width) + size_t(x)];
+      if (c == DeckGrid::kFree && room != 0) colour = tint(room);
+      const cv::Point2d p0 = pixel(g.origin_m + g.cell_m * Eigen::Vector2d(x, y + 1));
+      cv::rectangle(img, cv::Point(int(p0.x), int(p0.y)),
+                    cv::Point(int(std::ceil(p0.x + g.cell_m * ppm)) - 1,
+                              int(std::ceil(p0.y + g.cell_m * ppm)) - 1),
+                    cv::Scalar(colour[0], colour[1], colour[2]), cv::FILLED);
+    }
+  double widest = 0.5;
+  for (const SkeletonNode& n : plan.skeleton.nodes) widest = std::max(widest, n.clearance_m);
+  for (const SkeletonEdge& e : plan.skeleton.edges) {
+    const cv::Vec3b c = ConfidenceColour(e.clearance_m / widest);
+    cv::line(img, pixel(plan.skeleton.nodes[e.a].xy_m), pixel(plan.skeleton.nodes[e.b].xy_m),
+             cv::Scalar(c[0], c[1], c[2]), 2, cv::LINE_AA);
+  }
+  for (const DeckCompartment& c : plan.compartments.compartments)
+    Text(img, std::to_string(c.id), pixel(c.centroid_m), 0.5);
+  for (size_t i = 1; i < path_m.size(); ++i)
+    cv::line(img, pixel(path_m[i - 1]), pixel(path_m[i]), cv::Scalar(220, 90, 20), 3, cv::LINE_AA);
+  for (const DeckOpening& o : plan.compartments.openings) {
+    cv::circle(img, pixel(o.xy_m), 7, cv::Scalar(30, 30, 220), 2, cv::LINE_AA);
+    Text(img, Fixed(o.width_m, 2) + " m", pixel(o.xy_m) + cv::Point2d(9, -6), 0.4,
+         cv::Scalar(30, 30, 200));
+  }
+  ColourBar(img, {kMargin_px + w + 10, kTitle_px + 10}, h, ConfidenceColour, 0.0, widest, 2,
+            "clearance m");
+  Text(img,
+       "deck at z " + Fixed(g.floor_z_m, 2) + " m, slice " + Fixed(g.slice_min_z_m, 2) + "-" +
+           Fixed(g.slice_max_z_m, 2) +
+           " m: " + std::to_string(plan.compartments.compartments.size()) + " compartments, " +
+           std::to_string(plan.compartments.openings.size()) + " openings",
+       {kMargin_px, 22}, 0.55);
+  const double bar_m = g.width * g.cell_m > 40 ? 5.0 : 1.0;
+  cv::line(img, {kMargin_px, height - 12}, {kMargin_px + int(bar_m * ppm), height - 12},
+           cv::Scalar(30, 30, 30), 2);
+  Text(img, Fixed(bar_m, 0) + " m", {kMargin_px + int(bar_m * ppm) + 6, height - 8}, 0.4);
+  try {
+    if (!cv::imwrite(out_png.string(), img))
+      return Internal("render: could not write " + out_png.string());
+  } catch (const cv::Exception& e) {
+    return InvalidArgument("render: " + out_png.string() + ": " + e.what() + " (use a .png name)");
+  }
+  RenderResult r;
+  r.width_px = width;
+  r.height_px = height;
+  r.pixels_per_m = ppm;
+  return r;
+}
+
 }  // namespace hazmap::pipeline

@@ -9,6 +9,7 @@
 #include <limits>
 #include <string>
 
+#include "pipeline/deck_planning.h"
 #include "processing/status.h"
 
 namespace hazmap::pipeline {
@@ -45,5 +46,12 @@ struct RenderResult {
 // and gas.json; for the label layers labels.vdb and labels.json).
 Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
                                const std::filesystem::path& out_png, const RenderOptions& options);
+
+// A deck's plan from above: free space light, structure dark, unknown grey,
+// compartments tinted and numbered, the skeleton coloured by clearance, the
+// openings in red with their widths, and `path_m` (if any) in blue.
+Result<RenderResult> RenderDeck(const DeckPlan& plan, const std::filesystem::path& out_png,
+                                const std::vector<Eigen::Vector2d>& path_m,
+                                double pixels_per_m = 40);
 
 }  // namespace hazmap::pipeline

@@ -334,6 +334,11 @@ int InCircle(const Triangulation& t, uint32_t a, uint32_t b, uint32_t c, uint32_
 DelaunayCheck CheckDelaunay(const Triangulation& t) {
   DelaunayCheck out;
   const Grid grid{t.cells};
+  std::vector<uint8_t> used(t.points.size(), 0);
+  for (const auto& v : t.triangles)
+    for (uint32_t i : v) used[i] = 1;
+  for (uint32_t i = 0; i < t.points.size(); ++i)
+    out.missing_points += t.vertex_of.size() == t.points.size() && t.vertex_of[i] == i && !used[i];
   for (size_t i = 0; i < t.triangles.size(); ++i) {
     const auto& v = t.triangles[i];
     if (grid.Orient(v[0], v[1], v[2]) <= 0) ++out.bad_triangles;

@@ -49,11 +49,13 @@ int Orientation(const Triangulation& t, uint32_t a, uint32_t b, uint32_t c);
 int InCircle(const Triangulation& t, uint32_t a, uint32_t b, uint32_t c, uint32_t d);
 
 // The interior edges whose opposite vertex lies strictly inside the
-// neighbouring triangle's circumcircle (0 for a Delaunay triangulation), and
-// triangles that are not counter-clockwise or whose adjacency is not mutual.
+// neighbouring triangle's circumcircle (0 for a Delaunay triangulation),
+// triangles that are not counter-clockwise or whose adjacency is not mutual,
+// and distinct points left out.
 struct DelaunayCheck {
   uint64_t empty_circle_violations = 0;
   uint64_t bad_triangles = 0;
+  uint64_t missing_points = 0;  // distinct points in no triangle
 };
 DelaunayCheck CheckDelaunay(const Triangulation& t);
 

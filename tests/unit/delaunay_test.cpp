@@ -25,24 +25,29 @@ uint64_t BruteForceViolations(const Triangulation& t) {
   return bad;
 }
 
-// Triangles as sorted vertex triples of snapped coordinates.
+// Triangles as sorted vertex triples in grid cells: CGAL triangulates the
+// snapped points in cell units (integers, exact in double), the very points
+// our predicates see.
 using Key = std::array<std::pair<double, double>, 3>;
-Key TriangleKey(std::array<Eigen::Vector2d, 3> v) {
-  Key k;
-  for (int i = 0; i < 3; ++i) k[i] = {v[i].x(), v[i].y()};
+Key TriangleKey(std::array<std::pair<double, double>, 3> k) {
   std::sort(k.begin(), k.end());
   return k;
 }
 
+std::pair<double, double> Cell(const Triangulation& t, uint32_t i) {
+  return {double(t.cells[i][0]), double(t.cells[i][1])};
+}
+
 std::set<Key> CgalTriangles(const Triangulation& t) {
   std::vector<Kernel::Point_2> pts;
-  for (const Eigen::Vector2d& p : t.points) pts.emplace_back(p.x(), p.y());
+  for (uint32_t i = 0; i < t.cells.size(); ++i)
+    pts.emplace_back(Cell(t, i).first, Cell(t, i).second);
   Cgal dt(pts.begin(), pts.end());
   std::set<Key> out;
   for (auto f = dt.finite_faces_begin(); f != dt.finite_faces_end(); ++f) {
-    std::array<Eigen::Vector2d, 3> v;
-    for (int i = 0; i < 3; ++i) v[i] = {f->vertex(i)->point().x(), f->vertex(i)->point().y()};
-    out.insert(TriangleKey(v));
+    Key k;
+    for (int i = 0; i < 3; ++i) k[i] = {f->vertex(i)->point().x(), f->vertex(i)->point().y()};
+    out.insert(TriangleKey(k));
   }
   return out;
 }
@@ -50,7 +55,7 @@ std::set<Key> CgalTriangles(const Triangulation& t) {
 std::set<Key> OurTriangles(const Triangulation& t) {
   std::set<Key> out;
   for (const auto& tri : t.triangles)
-    out.insert(TriangleKey({t.points[tri[0]], t.points[tri[1]], t.points[tri[2]]}));
+    out.insert(TriangleKey({Cell(t, tri[0]), Cell(t, tri[1]), Cell(t, tri[2])}));
   return out;
 }
 
@@ -65,6 +70,7 @@ TEST(Delaunay, RandomPointsHaveEmptyCircumcirclesAndMatchCgal) {
   const DelaunayCheck check = CheckDelaunay(*t);
   EXPECT_EQ(check.bad_triangles, 0u);
   EXPECT_EQ(check.empty_circle_violations, 0u);
+  EXPECT_EQ(check.missing_points, 0u);
   // General position: the triangulation is unique, so it is CGAL's exactly.
   EXPECT_EQ(OurTriangles(*t), CgalTriangles(*t));
 }

@@ -1,0 +1,38 @@
+// A deck of a stored map for planning: its slice as an occupancy grid, the
+// free-space skeleton and the compartments and openings found on it.
+#pragma once
+
+#include <filesystem>
+#include <vector>
+
+#include "processing/compartments.h"
+#include "processing/deck_slice.h"
+#include "processing/skeleton.h"
+#include "processing/status.h"
+#include "storage/point_grid.h"
+
+namespace hazmap::pipeline {
+
+struct DeckPlanOptions {
+  DeckSliceOptions slice;
+  SkeletonOptions skeleton;
+  CompartmentOptions compartments;
+};
+
+struct DeckPlan {
+  DeckGrid grid;
+  Skeleton skeleton;
+  DeckCompartments compartments;
+  uint64_t points_read = 0;
+  double read_s = 0, slice_s = 0, skeleton_s = 0, compartments_s = 0;
+};
+
+// The map points in the deck's z band.
+PointCloud ReadDeckPoints(const storage::PointGrid& points, const DeckSliceOptions& slice);
+
+// `walk` is the session's (refined) trajectory; its poses on this deck seed
+// the free space (SliceDeck).
+Result<DeckPlan> PlanDeck(const storage::PointGrid& points, const std::vector<StampedPose>& walk,
+                          const DeckPlanOptions& options, const Interrupter& interrupter);
+
+}  // namespace hazmap::pipeline
