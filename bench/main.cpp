@@ -164,6 +164,16 @@ void PrintPlanning(const nlohmann::json& r) {
         static_cast<unsigned long long>(d["openings_detected"].get<uint64_t>()),
         static_cast<unsigned long long>(d["false_openings"].get<uint64_t>()),
         d["skeleton_s"].get<double>(), d["delaunay_s"].get<double>());
+  for (const auto& d : r["decks"])
+    std::printf(
+        "%s: %llu paths planned (%llu unreachable), %llu closer to the true scene than "
+        "asked, worst margin %.3f m; %.1f ms median, %.1f ms max\n",
+        d["name"].get<std::string>().c_str(),
+        static_cast<unsigned long long>(d["paths_planned"].get<uint64_t>()),
+        static_cast<unsigned long long>(d["paths_unreachable"].get<uint64_t>()),
+        static_cast<unsigned long long>(d["paths_violating_clearance"].get<uint64_t>()),
+        d["paths_worst_true_margin_m"].get<double>(), d["path_ms_median"].get<double>(),
+        d["path_ms_max"].get<double>());
   if (const auto& op = r["openings"];
       op.is_object() && op["doors_and_manholes"].get<uint64_t>() > 0)
     std::printf("openings: recall %.3f (%llu/%llu), false rate %.3f (%llu/%llu)\n",
@@ -326,6 +336,9 @@ int main(int argc, char** argv) {
   planning->add_option("--session", planning_opt.sessions, "simulated sessions (repeat)");
   planning->add_option("--map", planning_opt.maps, "their maps, in the same order (repeat)");
   planning->add_option("--png-dir", planning_opt.png_dir, "write a picture of every deck's plan");
+  planning->add_option("--paths", planning_opt.paths_per_deck, "random paths per deck")
+      ->capture_default_str();
+  planning->add_option("--path-clearance", planning_opt.path_clearance_m)->capture_default_str();
   planning->fallthrough();
 
   CLI11_PARSE(app, argc, argv);

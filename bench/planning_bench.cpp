@@ -12,6 +12,7 @@
 #include "pipeline/map_render.h"
 #include "pipeline/process_session.h"
 #include "processing/delaunay.h"
+#include "processing/path_planner.h"
 #include "sim/truth.h"
 
 namespace hazmap::bench {
@@ -94,6 +95,25 @@ Result<json> Compare(const std::string& name, const std::vector<Eigen::Vector2d>
               {"ours_to_cgal_time", ours / std::max(1e-12, cgal)}};
 }
 
+// Distance in the plane from p to the structure of `scene` that crosses the
+// z-range: boxes and horizontal cylinders by their footprint rectangle,
+// vertical cylinders by their circle.
+double TrueClearance(const sim::Scene& scene, const Eigen::Vector2d& p, double z_lo, double z_hi) {
+  double best = INFINITY;
+  for (const sim::Primitive& q : scene.primitives) {
+    if (q.hi_m.z() < z_lo || q.lo_m.z() > z_hi) continue;
+    const Eigen::Vector2d lo = q.lo_m.head<2>(), hi = q.hi_m.head<2>();
+    if (q.shape == sim::Primitive::Shape::kCylinder && q.axis == 2) {
+      const double r = 0.5 * std::min(hi.x() - lo.x(), hi.y() - lo.y());
+      best = std::min(best, std::max(0.0, (p - 0.5 * (lo + hi)).norm() - r));
+    } else {
+      const Eigen::Vector2d d = (lo - p).cwiseMax(p - hi).cwiseMax(0.0);
+      best = std::min(best, d.norm());
+    }
+  }
+  return best;
+}
+
 }  // namespace
 
 Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say) {
@@ -113,6 +133,7 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
     return InvalidArgument("planning: give one --map per --session");
   json decks = json::array();
   uint64_t truth_total = 0, found_total = 0, detected_total = 0, false_total = 0;
+  uint64_t paths_total = 0, paths_violating = 0;
   for (size_t k = 0; k < o.sessions.size(); ++k) {
     Result<sim::Truth> truth = sim::LoadTruth(o.sessions[k]);
     if (!truth.ok()) return truth.status();
@@ -192,6 +213,49 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
       found_total += found;
       detected_total += plan->compartments.openings.size();
       false_total += false_n;
+      // Paths between random well-clear free points, checked against the scene.
+      const ClearanceMap clearance = ComputeClearance(plan->grid);
+      std::vector<Eigen::Vector2d> ends;
+      for (int y = 0; y < plan->grid.height; ++y)
+        for (int x = 0; x < plan->grid.width; ++x)
+          if (clearance.clearance_m[size_t(y) * size_t(plan->grid.width) + size_t(x)] >=
+              o.path_clearance_m + 0.1)
+            ends.push_back(plan->grid.Center(x, y));
+      std::mt19937 pick(o.seed + uint32_t(k));
+      uint64_t planned = 0, unreachable = 0, violating = 0;
+      double worst_margin = INFINITY, path_ms_max = 0;
+      std::vector<double> path_ms;
+      for (int attempt = 0;
+           attempt < 4 * o.paths_per_deck && planned < uint64_t(o.paths_per_deck) && !ends.empty();
+           ++attempt) {
+        const Eigen::Vector2d a = ends[pick() % ends.size()], b = ends[pick() % ends.size()];
+        if ((a - b).norm() < 3) continue;
+        PathOptions popt;
+        popt.clearance_m = o.path_clearance_m;
+        const auto p0 = Clock::now();
+        Result<PlannedPath> path = PlanPath(plan->grid, clearance, plan->skeleton, a, b, popt);
+        path_ms.push_back(1e3 * Seconds(p0));
+        if (!path.ok()) {
+          ++unreachable;
+          continue;
+        }
+        ++planned;
+        double margin = INFINITY;
+        for (size_t w = 1; w < path->waypoints_m.size(); ++w) {
+          const Eigen::Vector2d u = path->waypoints_m[w - 1], v = path->waypoints_m[w];
+          const int steps = std::max(1, int(std::ceil((v - u).norm() / 0.02)));
+          for (int t = 0; t <= steps; ++t)
+            margin =
+                std::min(margin, TrueClearance(truth->scene, u + (v - u) * (double(t) / steps),
+                                               plan->grid.slice_min_z_m, plan->grid.slice_max_z_m) -
+                                     o.path_clearance_m);
+        }
+        worst_margin = std::min(worst_margin, margin);
+        violating += margin < 0;
+      }
+      for (double ms : path_ms) path_ms_max = std::max(path_ms_max, ms);
+      paths_total += planned;
+      paths_violating += violating;
       uint64_t true_rooms = 0;
       for (const sim::Compartment& c : truth->scene.compartments) true_rooms += c.deck == deck;
       if (!o.png_dir.empty()) {
@@ -224,7 +288,13 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
                        {"slice_s", plan->slice_s},
                        {"skeleton_s", plan->skeleton_s},
                        {"delaunay_s", plan->skeleton.delaunay_s},
-                       {"compartments_s", plan->compartments_s}});
+                       {"compartments_s", plan->compartments_s},
+                       {"paths_planned", planned},
+                       {"paths_unreachable", unreachable},
+                       {"paths_violating_clearance", violating},
+                       {"paths_worst_true_margin_m", planned ? worst_margin : 0.0},
+                       {"path_ms_median", Median(path_ms)},
+                       {"path_ms_max", path_ms_max}});
     }
   }
   json openings = {
@@ -234,7 +304,10 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
       {"detected", detected_total},
       {"false", false_total},
       {"false_rate", detected_total ? double(false_total) / double(detected_total) : 0.0}};
-  return json{{"delaunay", delaunay}, {"decks", decks}, {"openings", openings}};
+  json paths = {{"clearance_m", o.path_clearance_m},
+                {"planned", paths_total},
+                {"violating_clearance", paths_violating}};
+  return json{{"delaunay", delaunay}, {"decks", decks}, {"openings", openings}, {"paths", paths}};
 }
 
 }  // namespace hazmap::bench

@@ -21,7 +21,9 @@ struct PlanningBenchOptions {
   // Simulated sessions and their processed maps, in the same order: each deck
   // sliced, triangulated against CGAL, and its openings scored against the truth.
   std::vector<std::string> sessions, maps;
-  std::string png_dir;  // when set, a picture of every deck's plan
+  std::string png_dir;      // when set, a picture of every deck's plan
+  int paths_per_deck = 50;  // between random free points, checked against the scene
+  double path_clearance_m = 0.3;
 };
 
 Result<nlohmann::json> RunPlanningBench(const PlanningBenchOptions& options, const Progress& say);

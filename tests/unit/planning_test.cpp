@@ -1,0 +1,161 @@
+// Deck slices, skeleton, compartments and paths on a synthetic deck whose
+// walls are known exactly: three rooms in a row joined by a 0.8 m door and
+// a 0.6 m manhole (sill 0.45 m, top 1.25 m).
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "processing/compartments.h"
+#include "processing/deck_slice.h"
+#include "processing/path_planner.h"
+#include "processing/skeleton.h"
+
+namespace hazmap {
+namespace {
+
+struct Segment {
+  Eigen::Vector2d a, b;
+};
+
+// The walls as they cross the slice (0.6-1.2 m): the door and the manhole are open there.
+std::vector<Segment> SliceWalls() {
+  return {{{0, 0}, {13, 0}},  {{13, 0}, {13, 4}}, {{13, 4}, {0, 4}},    {{0, 4}, {0, 0}},
+          {{5, 0}, {5, 1.6}}, {{5, 2.4}, {5, 4}}, {{10, 0}, {10, 1.7}}, {{10, 2.3}, {10, 4}}};
+}
+
+double DistanceToWalls(const Eigen::Vector2d& p) {
+  double best = INFINITY;
+  for (const Segment& s : SliceWalls()) {
+    const Eigen::Vector2d d = s.b - s.a;
+    const double t = std::clamp((p - s.a).dot(d) / d.squaredNorm(), 0.0, 1.0);
+    best = std::min(best, (s.a + t * d - p).norm());
+  }
+  return best;
+}
+
+// Walls sampled every 3 cm up to the deckhead, the door's lintel and the
+// manhole's sill and top; the deckhead every 5 cm.
+PointCloud Deck() {
+  PointCloud c;
+  auto wall = [&](Eigen::Vector2d a, Eigen::Vector2d b, double z0, double z1) {
+    const int n = int(std::ceil((b - a).norm() / 0.03));
+    for (int i = 0; i <= n; ++i)
+      for (double z = z0; z <= z1; z += 0.03) {
+        const Eigen::Vector2d p = a + (b - a) * (double(i) / n);
+        c.xyz_m.emplace_back(float(p.x()), float(p.y()), float(z));
+      }
+  };
+  for (const Segment& s : SliceWalls()) wall(s.a, s.b, 0, 2.95);
+  wall({5, 1.6}, {5, 2.4}, 1.9, 2.95);     // over the door
+  wall({10, 1.7}, {10, 2.3}, 0, 0.45);     // the manhole's sill
+  wall({10, 1.7}, {10, 2.3}, 1.25, 2.95);  // and above it
+  for (double x = 0; x <= 13; x += 0.05)
+    for (double y = 0; y <= 4; y += 0.05) c.xyz_m.emplace_back(float(x), float(y), 2.95f);
+  return c;
+}
+
+std::vector<Eigen::Vector2d> Walk() {
+  std::vector<Eigen::Vector2d> w;
+  for (double x = 1; x <= 12; x += 0.1) w.emplace_back(x, 2.0);
+  return w;
+}
+
+TEST(Planning, SliceSkeletonAndCompartmentsOfThreeRooms) {
+  Result<DeckGrid> grid = SliceDeck(Deck(), Walk(), {});
+  ASSERT_TRUE(grid.ok()) << grid.status().message();
+  EXPECT_EQ(grid->StateAt({2.5, 1.0}), DeckGrid::kFree);
+  EXPECT_EQ(grid->StateAt({5.0, 1.0}), DeckGrid::kOccupied);
+  EXPECT_EQ(grid->StateAt({-1.0, 1.0}), DeckGrid::kUnknown);
+
+  Result<Skeleton> skeleton = BuildSkeleton(*grid, {}, {});
+  ASSERT_TRUE(skeleton.ok()) << skeleton.status().message();
+  ASSERT_GT(skeleton->nodes.size(), 20u);
+  // Clearances never overstate the distance to the walls, and are close to it.
+  for (const SkeletonNode& n : skeleton->nodes) {
+    const double truth = DistanceToWalls(n.xy_m);
+    EXPECT_LE(n.clearance_m, truth + 1e-9);
+    EXPECT_GE(n.clearance_m, truth - 2 * grid->cell_m);
+  }
+
+  const DeckCompartments rooms = FindCompartments(*grid, *skeleton, {});
+  ASSERT_EQ(rooms.compartments.size(), 3u);
+  ASSERT_EQ(rooms.openings.size(), 2u);
+  std::vector<DeckOpening> openings = rooms.openings;
+  std::sort(openings.begin(), openings.end(),
+            [](const DeckOpening& a, const DeckOpening& b) { return a.xy_m.x() < b.xy_m.x(); });
+  EXPECT_NEAR(openings[0].xy_m.x(), 5.0, 0.1);
+  EXPECT_NEAR(openings[0].xy_m.y(), 2.0, 0.15);
+  EXPECT_NEAR(openings[0].width_m, 0.8, 0.11);  // within two cells
+  EXPECT_NEAR(openings[1].xy_m.x(), 10.0, 0.1);
+  EXPECT_NEAR(openings[1].width_m, 0.6, 0.11);
+  double area = 0;
+  for (const DeckCompartment& c : rooms.compartments) area += c.area_m2;
+  EXPECT_NEAR(area, 13 * 4, 2.5);
+}
+
+TEST(Planning, ClearanceMapIsTheExactTransformLessHalfACellDiagonal) {
+  Result<DeckGrid> grid = SliceDeck(Deck(), Walk(), {});
+  ASSERT_TRUE(grid.ok());
+  const ClearanceMap map = ComputeClearance(*grid);
+  std::vector<Eigen::Vector2i> blocked;
+  for (int y = 0; y < grid->height; ++y)
+    for (int x = 0; x < grid->width; ++x)
+      if (grid->at(x, y) != DeckGrid::kFree) blocked.emplace_back(x, y);
+  for (int y = 3; y < grid->height; y += 7)
+    for (int x = 3; x < grid->width; x += 11) {
+      if (grid->at(x, y) != DeckGrid::kFree) continue;
+      double best = INFINITY;
+      for (const Eigen::Vector2i& b : blocked)
+        best = std::min(best, (b - Eigen::Vector2i(x, y)).cast<double>().norm());
+      const double expected = best * grid->cell_m - 0.5 * std::sqrt(2.0) * grid->cell_m;
+      EXPECT_NEAR(map.clearance_m[size_t(y) * size_t(grid->width) + size_t(x)], expected, 1e-4);
+      EXPECT_NEAR(map.At(grid->Center(x, y)), expected, 1e-4);
+    }
+}
+
+TEST(Planning, PathsKeepTheirClearanceAndNarrowOpeningsStopWideMachines) {
+  Result<DeckGrid> grid = SliceDeck(Deck(), Walk(), {});
+  ASSERT_TRUE(grid.ok());
+  Result<Skeleton> skeleton = BuildSkeleton(*grid, {}, {});
+  ASSERT_TRUE(skeleton.ok());
+  const ClearanceMap map = ComputeClearance(*grid);
+  PathOptions o;
+  o.clearance_m = 0.2;
+  Result<PlannedPath> path = PlanPath(*grid, map, *skeleton, {1, 1}, {12, 3}, o);
+  ASSERT_TRUE(path.ok()) << path.status().message();
+  EXPECT_GE(path->waypoints_m.size(), 3u) << "it bends through the door and the manhole";
+  EXPECT_GE(path->min_clearance_m, 0.2);
+  EXPECT_LT(path->length_m, 14.0);
+  for (size_t k = 1; k < path->waypoints_m.size(); ++k)
+    for (double t = 0; t <= 1; t += 0.01) {
+      const Eigen::Vector2d p =
+          path->waypoints_m[k - 1] + t * (path->waypoints_m[k] - path->waypoints_m[k - 1]);
+      EXPECT_GE(DistanceToWalls(p), 0.2) << "at " << p.transpose();
+    }
+  // 0.3 m passes the 0.8 m door, not the 0.6 m manhole.
+  o.clearance_m = 0.3;
+  EXPECT_TRUE(PlanPath(*grid, map, *skeleton, {1, 1}, {8, 3}, o).ok());
+  Result<PlannedPath> blocked = PlanPath(*grid, map, *skeleton, {1, 1}, {12, 3}, o);
+  ASSERT_FALSE(blocked.ok());
+  EXPECT_EQ(blocked.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(blocked.status().message().find("not reachable"), std::string::npos);
+  // Ends off the free space are named.
+  Result<PlannedPath> off = PlanPath(*grid, map, *skeleton, {-3, 1}, {8, 3}, o);
+  ASSERT_FALSE(off.ok());
+  EXPECT_NE(off.status().message().find("start"), std::string::npos);
+}
+
+TEST(Planning, BadSlicesAreNamed) {
+  DeckSliceOptions o;
+  o.slice_min_above_floor_m = 1.5;
+  o.slice_max_above_floor_m = 1.0;
+  EXPECT_EQ(SliceDeck(Deck(), Walk(), o).status().code(), StatusCode::kInvalidArgument);
+  o = {};
+  o.floor_z_m = 40;
+  Result<DeckGrid> none = SliceDeck(Deck(), Walk(), o);
+  ASSERT_FALSE(none.ok());
+  EXPECT_NE(none.status().message().find("floor height"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace hazmap
