@@ -174,6 +174,18 @@ void PrintPlanning(const nlohmann::json& r) {
         static_cast<unsigned long long>(d["paths_violating_clearance"].get<uint64_t>()),
         d["paths_worst_true_margin_m"].get<double>(), d["path_ms_median"].get<double>(),
         d["path_ms_max"].get<double>());
+  if (const auto& c = r["collisions"]; c.is_object() && c["trajectories"].get<uint64_t>() > 0)
+    std::printf(
+        "collision warnings on %llu trajectories (%llu too close): accuracy %.3f, false alarms "
+        "%.3f of the safe ones (%.3f of the warnings), lead before the breach min %.2f s / median "
+        "%.2f s, before contact min %.2f s; CheckTrajectory of 100 samples p99 %.2f ms in "
+        "process\n",
+        static_cast<unsigned long long>(c["trajectories"].get<uint64_t>()),
+        static_cast<unsigned long long>(c["too_close"].get<uint64_t>()),
+        c["accuracy"].get<double>(), c["false_alarm_rate"].get<double>(),
+        c["false_share_of_warnings"].get<double>(), c["lead_s_min"].get<double>(),
+        c["lead_s_median"].get<double>(), c["contact_lead_s_min"].get<double>(),
+        c["check_ms_per_100_samples_p99"].get<double>());
   if (const auto& op = r["openings"];
       op.is_object() && op["doors_and_manholes"].get<uint64_t>() > 0)
     std::printf("openings: recall %.3f (%llu/%llu), false rate %.3f (%llu/%llu)\n",
@@ -339,6 +351,9 @@ int main(int argc, char** argv) {
   planning->add_option("--paths", planning_opt.paths_per_deck, "random paths per deck")
       ->capture_default_str();
   planning->add_option("--path-clearance", planning_opt.path_clearance_m)->capture_default_str();
+  planning->add_option("--trajectories", planning_opt.trajectories_per_deck, "per deck")
+      ->capture_default_str();
+  planning->add_option("--safe-distance", planning_opt.safe_distance_m)->capture_default_str();
   planning->fallthrough();
 
   CLI11_PARSE(app, argc, argv);

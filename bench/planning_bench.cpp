@@ -11,6 +11,7 @@
 #include "pipeline/deck_planning.h"
 #include "pipeline/map_render.h"
 #include "pipeline/process_session.h"
+#include "processing/collision.h"
 #include "processing/delaunay.h"
 #include "processing/path_planner.h"
 #include "sim/truth.h"
@@ -134,6 +135,9 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
   json decks = json::array();
   uint64_t truth_total = 0, found_total = 0, detected_total = 0, false_total = 0;
   uint64_t paths_total = 0, paths_violating = 0;
+  uint64_t tp = 0, tn = 0, fp = 0, fn = 0;
+  std::vector<double> leads, contact_leads, check_ms;
+  json misjudged = json::array();
   for (size_t k = 0; k < o.sessions.size(); ++k) {
     Result<sim::Truth> truth = sim::LoadTruth(o.sessions[k]);
     if (!truth.ok()) return truth.status();
@@ -143,6 +147,8 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
     Result<std::vector<StampedPose>> walk =
         ingest::ReadTumTrajectory(std::filesystem::path(o.maps[k]) / pipeline::kRefinedTrajectory);
     if (!walk.ok()) return walk.status();
+    say("structure distance field of " + o.maps[k]);
+    const StructureDistance field((*grid)->ReadAll(), {});
     // Compartments the walk entered: only openings between two of them can be
     // seen from both sides.
     std::vector<uint8_t> visited(truth->scene.compartments.size(), 0);
@@ -256,6 +262,80 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
       for (double ms : path_ms) path_ms_max = std::max(path_ms_max, ms);
       paths_total += planned;
       paths_violating += violating;
+      // Trajectories of a sphere passing structure at designed distances,
+      // judged against the scene's exact distances.
+      {
+        std::uniform_real_distribution<double> unit(0, 1);
+        std::vector<Eigen::Vector2d> walls;
+        for (int y = 1; y + 1 < plan->grid.height; ++y)
+          for (int x = 1; x + 1 < plan->grid.width; ++x)
+            if (plan->grid.at(x, y) == DeckGrid::kOccupied &&
+                (plan->grid.at(x + 1, y) == DeckGrid::kFree ||
+                 plan->grid.at(x - 1, y) == DeckGrid::kFree ||
+                 plan->grid.at(x, y + 1) == DeckGrid::kFree ||
+                 plan->grid.at(x, y - 1) == DeckGrid::kFree))
+              walls.push_back(plan->grid.Center(x, y));
+        const double r = o.trajectory_radius_m, z = floor_z + 1.0, speed = o.trajectory_speed_mps;
+        // Quotas by the truth: half too close (breaching no sooner than 2 s
+        // in, so a warning can come in time), half clear.
+        int close_made = 0, clear_made = 0;
+        const int quota = o.trajectories_per_deck / 2;
+        for (int attempt = 0; attempt < 200 * o.trajectories_per_deck &&
+                              (close_made < quota || clear_made < quota) && !walls.empty();
+             ++attempt) {
+          const Eigen::Vector2d target = walls[pick() % walls.size()];
+          const double a = 2 * M_PI * unit(pick);
+          const Eigen::Vector2d u(std::cos(a), std::sin(a)), w(-u.y(), u.x());
+          const double miss = close_made < quota && (clear_made >= quota || attempt % 2 == 0)
+                                  ? -0.2 + unit(pick) * (o.safe_distance_m + 0.2)
+                                  : o.safe_distance_m + unit(pick) * 0.6;
+          Eigen::Vector2d closest = target + w * (r + miss + 0.5 * plan->grid.cell_m);
+          if (plan->grid.StateAt(closest) != DeckGrid::kFree)
+            closest = target - w * (r + miss + 0.5 * plan->grid.cell_m);
+          const Eigen::Vector2d start = closest - u * 2.5, end = closest + u * 1.0;
+          if (plan->grid.StateAt(closest) != DeckGrid::kFree || clearance.At(start) < r + 0.3)
+            continue;
+          std::vector<PoseSample> samples;
+          std::optional<double> true_breach, true_contact;
+          double true_min = INFINITY;
+          const double length = (end - start).norm();
+          for (double t = 0; t * speed <= length; t += 0.1) {
+            PoseSample ps;
+            ps.t_s = t;
+            const Eigen::Vector2d xy = start + u * (t * speed);
+            ps.T_world_machine.translation() = Eigen::Vector3d(xy.x(), xy.y(), z);
+            samples.push_back(ps);
+            const std::optional<sim::Scene::Nearest> near =
+                truth->scene.NearestSurface(ps.T_world_machine.translation(), 5.0);
+            const double c = (near ? near->distance_m : 5.0) - r;
+            true_min = std::min(true_min, c);
+            if (!true_breach && c < o.safe_distance_m) true_breach = t;
+            if (!true_contact && c <= 0) true_contact = t;
+          }
+          if (true_breach ? (close_made >= quota || *true_breach < 2.0) : clear_made >= quota)
+            continue;
+          (true_breach ? close_made : clear_made)++;
+          Envelope sphere;
+          sphere.radius_m = r;
+          CollisionOptions copt;
+          copt.safe_distance_m = o.safe_distance_m;
+          copt.horizon_s = o.horizon_s;
+          const auto c0 = Clock::now();
+          Result<TrajectoryCheck> check = CheckTrajectory(field, sphere, samples, copt);
+          check_ms.push_back(1e3 * Seconds(c0) / double(samples.size()) * 100.0);
+          if (!check.ok()) return check.status();
+          const bool truly = bool(true_breach), warned = !check->clear;
+          (truly ? (warned ? tp : fn) : (warned ? fp : tn))++;
+          if (truly && warned) {
+            leads.push_back(*true_breach - check->warnings.front().warn_s);
+            if (true_contact)
+              contact_leads.push_back(*true_contact - check->warnings.front().warn_s);
+          }
+          if (truly != warned)
+            misjudged.push_back({{"true_min_clearance_m", true_min},
+                                 {"map_min_clearance_m", check->min_clearance_m}});
+        }
+      }
       uint64_t true_rooms = 0;
       for (const sim::Compartment& c : truth->scene.compartments) true_rooms += c.deck == deck;
       if (!o.png_dir.empty()) {
@@ -307,7 +387,34 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
   json paths = {{"clearance_m", o.path_clearance_m},
                 {"planned", paths_total},
                 {"violating_clearance", paths_violating}};
-  return json{{"delaunay", delaunay}, {"decks", decks}, {"openings", openings}, {"paths", paths}};
+  const uint64_t judged = tp + tn + fp + fn;
+  json collisions = {
+      {"trajectories", judged},
+      {"too_close", tp + fn},
+      {"true_positives", tp},
+      {"true_negatives", tn},
+      {"false_positives", fp},
+      {"false_negatives", fn},
+      {"accuracy", judged ? double(tp + tn) / double(judged) : 0.0},
+      {"false_alarm_rate", fp + tn ? double(fp) / double(fp + tn) : 0.0},
+      {"false_share_of_warnings", fp + tp ? double(fp) / double(fp + tp) : 0.0},
+      {"lead_s_min", leads.empty() ? 0.0 : *std::min_element(leads.begin(), leads.end())},
+      {"lead_s_median", Median(leads)},
+      {"contact_lead_s_min",
+       contact_leads.empty() ? 0.0 : *std::min_element(contact_leads.begin(), contact_leads.end())},
+      {"contact_lead_s_median", Median(contact_leads)},
+      {"check_ms_per_100_samples_p50", Quantile(check_ms, 0.5)},
+      {"check_ms_per_100_samples_p99", Quantile(check_ms, 0.99)},
+      {"safe_distance_m", o.safe_distance_m},
+      {"horizon_s", o.horizon_s},
+      {"radius_m", o.trajectory_radius_m},
+      {"speed_mps", o.trajectory_speed_mps},
+      {"misjudged", misjudged}};
+  return json{{"delaunay", delaunay},
+              {"decks", decks},
+              {"openings", openings},
+              {"paths", paths},
+              {"collisions", collisions}};
 }
 
 }  // namespace hazmap::bench

@@ -24,6 +24,13 @@ struct PlanningBenchOptions {
   std::string png_dir;      // when set, a picture of every deck's plan
   int paths_per_deck = 50;  // between random free points, checked against the scene
   double path_clearance_m = 0.3;
+  // Collision warnings: straight passes of a sphere by structure, half of
+  // them designed closer than the safe distance.
+  int trajectories_per_deck = 70;
+  double trajectory_radius_m = 0.25;
+  double trajectory_speed_mps = 0.5;
+  double safe_distance_m = 0.4;
+  double horizon_s = 3.0;
 };
 
 Result<nlohmann::json> RunPlanningBench(const PlanningBenchOptions& options, const Progress& say);

@@ -1,0 +1,104 @@
+// Distances to the map's structure against brute force, breaches and early
+// warnings on trajectories with known contact times, and frame chains.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "processing/collision.h"
+
+namespace hazmap {
+namespace {
+
+TEST(Collision, DistanceMatchesBruteForceWithinAVoxel) {
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<float> u(-3, 3);
+  PointCloud c;
+  for (int i = 0; i < 3000; ++i) c.xyz_m.emplace_back(u(rng), u(rng), 0.2f * u(rng));
+  const StructureDistance field(c, {});
+  const double diag = std::sqrt(3.0) * 0.05;
+  std::uniform_real_distribution<double> q(-5, 5);
+  for (int i = 0; i < 300; ++i) {
+    const Eigen::Vector3d p(q(rng), q(rng), q(rng));
+    double best = INFINITY;
+    for (const Eigen::Vector3f& x : c.xyz_m) best = std::min(best, (x.cast<double>() - p).norm());
+    const double d = field.Distance(p);
+    if (best >= 5.0) continue;
+    // The nearest centroid and the nearest point share a voxel or are nearer.
+    EXPECT_NEAR(d, best, diag) << "at " << p.transpose();
+  }
+}
+
+// A wall at x = 5 (points every 2 cm); a sphere of 0.3 m moving along +x at 1 m/s.
+TEST(Collision, WarningsComeAHorizonBeforeTheBreachAndContactIsFound) {
+  PointCloud wall;
+  for (float y = -2; y <= 2; y += 0.02f)
+    for (float z = -2; z <= 2; z += 0.02f) wall.xyz_m.emplace_back(5.0f, y, z);
+  const StructureDistance field(wall, {});
+  std::vector<PoseSample> path;
+  for (double t = 0; t <= 6; t += 0.1) {
+    PoseSample s;
+    s.t_s = t;
+    s.T_world_machine.translation() = Eigen::Vector3d(t, 0.01, 0.01);
+    path.push_back(s);
+  }
+  Envelope sphere;
+  sphere.radius_m = 0.3;
+  CollisionOptions o;
+  o.safe_distance_m = 0.5;
+  o.horizon_s = 3.0;
+  Result<TrajectoryCheck> r = CheckTrajectory(field, sphere, path, o);
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  ASSERT_EQ(r->warnings.size(), 1u);
+  const CollisionWarning& w = r->warnings[0];
+  // The surface is voxelised: breach and contact within a voxel's travel (0.1 s).
+  EXPECT_NEAR(w.breach_s, 4.2, 0.11);
+  EXPECT_NEAR(w.lead_s, 3.0, 0.11);
+  EXPECT_NEAR(w.contact_s, 4.7, 0.11);
+  EXPECT_FALSE(r->clear);
+  // Stopping at 3.5 m: clear all the way.
+  path.resize(36);
+  r = CheckTrajectory(field, sphere, path, o);
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->clear);
+  EXPECT_NEAR(r->min_clearance_m, 5.0 - 3.5 - 0.3, 0.05);
+  // A capsule pointing at the wall reaches it earlier by its length.
+  Envelope capsule;
+  capsule.shape = Envelope::Shape::kCapsule;
+  capsule.radius_m = 0.3;
+  capsule.length_m = 0.5;
+  r = CheckTrajectory(field, capsule, path, o);
+  ASSERT_TRUE(r.ok());
+  EXPECT_NEAR(r->min_clearance_m, 5.0 - 4.0 - 0.3, 0.05);
+  // Bad input is named.
+  std::vector<PoseSample> back = {path[3], path[2]};
+  EXPECT_NE(CheckTrajectory(field, sphere, back, o).status().message().find("sample 1"),
+            std::string::npos);
+  Envelope flat;
+  flat.shape = Envelope::Shape::kBox;
+  EXPECT_EQ(CheckTrajectory(field, flat, path, o).status().code(), StatusCode::kInvalidArgument);
+}
+
+TEST(Collision, FrameChainsComposeJointsOverTime) {
+  // Base at (1, 0, 0); a joint turning about z at 90 deg/s; a tool 0.5 m out.
+  FrameLink base{"base", {{0.0, Eigen::Isometry3d(Eigen::Translation3d(1, 0, 0))}}};
+  FrameLink joint{
+      "joint",
+      {{0.0, Eigen::Isometry3d::Identity()},
+       {1.0, Eigen::Isometry3d(Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitZ()))}}};
+  FrameLink tool{"tool", {{0.0, Eigen::Isometry3d(Eigen::Translation3d(0.5, 0, 0))}}};
+  const std::vector<FrameLink> chain = {base, joint, tool};
+  const std::vector<double> times = {0.0, 0.5, 1.0};
+  Result<std::vector<PoseSample>> poses = ComposeFrameChain(chain, times);
+  ASSERT_TRUE(poses.ok()) << poses.status().message();
+  EXPECT_TRUE((*poses)[0].T_world_machine.translation().isApprox(Eigen::Vector3d(1.5, 0, 0), 1e-9));
+  const double h = 0.5 * std::sqrt(0.5);
+  EXPECT_TRUE(
+      (*poses)[1].T_world_machine.translation().isApprox(Eigen::Vector3d(1 + h, h, 0), 1e-9));
+  EXPECT_TRUE((*poses)[2].T_world_machine.translation().isApprox(Eigen::Vector3d(1, 0.5, 0), 1e-9));
+  FrameLink empty{"arm", {}};
+  const std::vector<FrameLink> broken = {base, empty};
+  EXPECT_NE(ComposeFrameChain(broken, times).status().message().find("'arm'"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace hazmap
