@@ -5,7 +5,13 @@ target_link_libraries(hazmap_client PUBLIC hazmap::proto hazmap::processing hazm
                                      PRIVATE hazmap::ingest)
 hazmap_target_warnings(hazmap_client)
 
-add_executable(hazmap cli/main.cpp cli/offline.cpp cli/label_queries.cpp cli/map_export.cpp)
+add_executable(hazmap cli/main.cpp cli/offline.cpp cli/label_queries.cpp cli/map_export.cpp
+  cli/plan_commands.cpp)
 target_link_libraries(hazmap PRIVATE hazmap::client hazmap::ingest hazmap::sim hazmap::eval hazmap::pipeline TBB::tbb CLI11::CLI11
                                      nlohmann_json::nlohmann_json)
 hazmap_target_warnings(hazmap)
+
+# The cutting-plan client: a plan file in, a go/no-go report out.
+add_executable(hazmap-cutplan cutplan/main.cpp)
+target_link_libraries(hazmap-cutplan PRIVATE hazmap::client CLI11::CLI11 nlohmann_json::nlohmann_json)
+hazmap_target_warnings(hazmap-cutplan)

@@ -6,9 +6,11 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "ingest/session.h"
 #include "pipeline/gas_mapping.h"
 #include "pipeline/label_layer.h"
 #include "pipeline/process_session.h"
+#include "processing/path_planner.h"
 #include "storage/point_grid.h"
 
 namespace hazmap::pipeline {
@@ -79,12 +81,53 @@ void ColourBar(cv::Mat& img, cv::Point at, int map_height_px, cv::Vec3b (*colour
 
 }  // namespace
 
+namespace {
+
+// The deck's plan from the map directory's points and refined walk.
+Result<RenderResult> RenderSkeleton(const std::filesystem::path& map_dir,
+                                    const std::filesystem::path& out_png, const RenderOptions& o) {
+  if (!std::isfinite(o.floor_z_m))
+    return InvalidArgument("render: the skeleton layer needs the deck's floor height (--floor Z)");
+  if (!o.path_ends_m.empty() && o.path_ends_m.size() != 2)
+    return InvalidArgument("render: a path needs a start and a goal");
+  Result<std::shared_ptr<const storage::PointGrid>> grid =
+      storage::PointGrid::Open(map_dir / kPointsGrid);
+  if (!grid.ok()) return grid.status();
+  Result<std::vector<StampedPose>> walk = ingest::ReadTumTrajectory(map_dir / kRefinedTrajectory);
+  if (!walk.ok()) return walk.status();
+  DeckPlanOptions po;
+  po.slice.floor_z_m = o.floor_z_m;
+  Result<DeckPlan> plan = PlanDeck(**grid, *walk, po, {});
+  if (!plan.ok()) return plan.status();
+  std::vector<Eigen::Vector2d> path;
+  double length = 0;
+  if (o.path_ends_m.size() == 2) {
+    const ClearanceMap clearance = ComputeClearance(plan->grid);
+    PathOptions path_options;
+    path_options.clearance_m = o.path_clearance_m;
+    Result<PlannedPath> p = PlanPath(plan->grid, clearance, plan->skeleton, o.path_ends_m[0],
+                                     o.path_ends_m[1], path_options);
+    if (!p.ok()) return p.status();
+    path = p->waypoints_m;
+    length = p->length_m;
+  }
+  Result<RenderResult> r = RenderDeck(*plan, out_png, path, o.pixels_per_m);
+  if (!r.ok()) return r.status();
+  r->compartments = int(plan->compartments.compartments.size());
+  r->openings = int(plan->compartments.openings.size());
+  r->path_length_m = length;
+  return r;
+}
+
+}  // namespace
+
 Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
                                const std::filesystem::path& out_png, const RenderOptions& o) {
   const bool label_layer = o.layer == "colour" || o.layer == "labels" || o.layer == "confidence";
+  if (o.layer == "skeleton") return RenderSkeleton(map_dir, out_png, o);
   if (o.layer != "gas" && o.layer != "structure" && !label_layer)
     return InvalidArgument("render: unknown layer '" + o.layer +
-                           "' (use gas, structure, colour, labels or confidence)");
+                           "' (use gas, structure, colour, labels, confidence or skeleton)");
   if (!(o.pixels_per_m > 0) || o.max_side_px < 100)
     return InvalidArgument("render: pixels_per_m must be > 0 and max_side_px >= 100");
   if (std::isfinite(o.slab_lo_m) && std::isfinite(o.slab_hi_m) && !(o.slab_lo_m < o.slab_hi_m))
@@ -367,7 +410,7 @@ Result<RenderResult> RenderDeck(const DeckPlan& plan, const std::filesystem::pat
       std::min(pixels_per_m, double(max_side) / (std::max(g.width, g.height) * g.cell_m));
   const int w = int(std::ceil(g.width * g.cell_m * ppm)),
             h = int(std::ceil(g.height * g.cell_m * ppm));
-  const int width = w + 2 * kMargin_px, height = h + kTitle_px + 30;
+  const int width = w + 2 * kMargin_px + kBar_px, height = h + kTitle_px + 30;
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   auto pixel = [&](const Eigen::Vector2d& p) {
     return cv::Point2d(kMargin_px + (p.x() - g.origin_m.x()) * ppm,

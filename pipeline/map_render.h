@@ -2,7 +2,8 @@
 // density of a slab), with a layer over it — the gas concentration heat map
 // with a colour bar, the walk and the hotspots' sources (seed 1, Fig. 7); or
 // the fused label grid's surface nearest the viewer in true colour, by class
-// (with a legend) or by label confidence (with a colour bar).
+// (with a legend) or by label confidence (with a colour bar); or a deck's
+// plan: slice, skeleton, compartments, openings and a path.
 #pragma once
 
 #include <filesystem>
@@ -20,7 +21,7 @@ enum class RenderView {
 };
 
 struct RenderOptions {
-  std::string layer = "gas";  // "gas", "structure", "colour", "labels" or "confidence"
+  std::string layer = "gas";  // "gas", "structure", "colour", "labels", "confidence" or "skeleton"
   std::string species;        // gas: a column or its name; empty = the first with a hotspot
   RenderView view = RenderView::kTop;
   // The slab drawn (z for kTop, y for kSection); NaN = the map's extent.
@@ -29,6 +30,10 @@ struct RenderOptions {
   double pixels_per_m = 40;  // reduced when the picture would exceed max_side_px
   int max_side_px = 3000;
   double min_confidence = 0.2;  // gas cells less sure than this are not coloured
+  // skeleton: the deck (floor height, world z) and, optionally, a path to draw.
+  double floor_z_m = std::numeric_limits<double>::quiet_NaN();
+  std::vector<Eigen::Vector2d> path_ends_m;  // empty, or start and goal
+  double path_clearance_m = 0.3;
 };
 
 struct RenderResult {
@@ -38,8 +43,10 @@ struct RenderResult {
   std::string species;                // gas layer drawn
   double value_lo = 0, value_hi = 0;  // the colour bar's range
   int hotspots = 0;
-  uint64_t voxels_drawn = 0;  // label layers
-  int classes = 0;            // in the legend
+  uint64_t voxels_drawn = 0;           // label layers
+  int classes = 0;                     // in the legend
+  int compartments = 0, openings = 0;  // skeleton layer
+  double path_length_m = 0;
 };
 
 // Writes `out_png` from map_dir (points.vdb and, for the gas layer, gas.vdb

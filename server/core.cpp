@@ -416,12 +416,7 @@ Result<std::shared_ptr<const storage::PointGrid>> Core::OpenMap(
   const std::string& session_id = session.id;
   {
     std::lock_guard lock(maps_mu_);
-    for (auto it = maps_.begin(); it != maps_.end(); ++it) {
-      if (it->first == session_id) {
-        maps_.splice(maps_.begin(), maps_, it);
-        return maps_.front().second;
-      }
-    }
+    if (auto hit = LruFind(maps_, session_id)) return hit;
   }
   Result<std::optional<storage::MapRecord>> record = catalog_->GetMap(session_id);
   if (!record.ok()) return record.status();
@@ -433,8 +428,7 @@ Result<std::shared_ptr<const storage::PointGrid>> Core::OpenMap(
       storage::PointGrid::Open(dir_.session(session_id) / (*record)->file);
   if (!grid.ok()) return grid.status();
   std::lock_guard lock(maps_mu_);
-  maps_.emplace_front(session_id, *grid);
-  while (maps_.size() > std::max<size_t>(1, options_.map_cache_size)) maps_.pop_back();
+  LruPut(maps_, session_id, *grid, options_.map_cache_size);
   return *grid;
 }
 
@@ -442,6 +436,8 @@ void Core::EvictMap(const std::string& session_id) {
   std::lock_guard lock(maps_mu_);
   maps_.remove_if([&](const auto& e) { return e.first == session_id; });
   gas_.remove_if([&](const auto& e) { return e.first == session_id; });
+  structure_.remove_if([&](const auto& e) { return e.first == session_id; });
+  decks_.remove_if([&](const auto& e) { return e.first.rfind(session_id + "/", 0) == 0; });
   labels_.remove_if([&](const auto& e) { return e.first == session_id; });
 }
 
@@ -450,11 +446,7 @@ Result<std::shared_ptr<const pipeline::GasLayer>> Core::OpenGas(const std::strin
   if (!session.ok()) return session.status();
   {
     std::lock_guard lock(maps_mu_);
-    for (auto it = gas_.begin(); it != gas_.end(); ++it)
-      if (it->first == session_id) {
-        gas_.splice(gas_.begin(), gas_, it);
-        return gas_.front().second;
-      }
+    if (auto hit = LruFind(gas_, session_id)) return hit;
   }
   Result<std::optional<storage::MapRecord>> record = catalog_->GetMap(session_id);
   if (!record.ok()) return record.status();
@@ -470,8 +462,7 @@ Result<std::shared_ptr<const pipeline::GasLayer>> Core::OpenGas(const std::strin
                               "processed with gas mapping off");
   auto shared = std::make_shared<const pipeline::GasLayer>(std::move(**layer));
   std::lock_guard lock(maps_mu_);
-  gas_.emplace_front(session_id, shared);
-  while (gas_.size() > std::max<size_t>(1, options_.map_cache_size)) gas_.pop_back();
+  LruPut(gas_, session_id, shared, options_.map_cache_size);
   return shared;
 }
 
@@ -600,11 +591,7 @@ Result<VisibleQuery> Core::PrepareVisibleQuery(const std::string& session_id,
 Result<std::shared_ptr<const LabelLayerView>> Core::OpenLabels(const std::string& session_id) {
   {
     std::lock_guard lock(maps_mu_);
-    for (auto it = labels_.begin(); it != labels_.end(); ++it)
-      if (it->first == session_id) {
-        labels_.splice(labels_.begin(), labels_, it);
-        return labels_.front().second;
-      }
+    if (auto hit = LruFind(labels_, session_id)) return hit;
   }
   Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
   if (!session.ok()) return session.status();
@@ -637,8 +624,7 @@ Result<std::shared_ptr<const LabelLayerView>> Core::OpenLabels(const std::string
     view->cameras_status = cameras.status();
   std::shared_ptr<const LabelLayerView> shared = std::move(view);
   std::lock_guard lock(maps_mu_);
-  labels_.emplace_front(session_id, shared);
-  while (labels_.size() > std::max<size_t>(1, options_.map_cache_size)) labels_.pop_back();
+  LruPut(labels_, session_id, shared, options_.map_cache_size);
   return shared;
 }
 

@@ -2,6 +2,7 @@
 // directory and catalog. Knows nothing of gRPC; server/services.cpp translates.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <filesystem>
 #include <list>
@@ -12,12 +13,15 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/deck_planning.h"
 #include "pipeline/evidence.h"
 #include "pipeline/gas_mapping.h"
 #include "pipeline/label_layer.h"
 #include "pipeline/process_session.h"
 #include "pipeline/visible_points.h"
+#include "processing/collision.h"
 #include "processing/label_index.h"
+#include "processing/path_planner.h"
 #include "processing/region.h"
 #include "server/job_queue.h"
 #include "storage/catalog.h"
@@ -30,14 +34,16 @@ struct CoreOptions {
   std::filesystem::path data_dir;
   uint64_t max_upload_bytes = uint64_t{256} << 30;  // one session, all files
   uint64_t max_manifest_files = 1'000'000;
-  uint64_t max_result_points = 50'000'000;  // PointsInRegion limit
-  uint64_t max_gas_samples = 1'000'000;     // SampleGas points per call
-  uint64_t max_label_voxels = 1'000'000;    // LabelsInRegion voxels listed per call
-  uint64_t max_evidence_voxels = 200'000;   // Evidence: target voxels considered
-  size_t map_cache_size = 4;                // open session maps kept in memory
-  size_t queue_capacity = 64;               // jobs waiting
-  int workers = 1;                          // processing threads
-  pipeline::ProcessOptions process;         // defaults for new jobs
+  uint64_t max_result_points = 50'000'000;    // PointsInRegion limit
+  uint64_t max_gas_samples = 1'000'000;       // SampleGas points per call
+  uint64_t max_label_voxels = 1'000'000;      // LabelsInRegion voxels listed per call
+  uint64_t max_evidence_voxels = 200'000;     // Evidence: target voxels considered
+  uint64_t max_trajectory_samples = 100'000;  // CheckTrajectory poses per call
+  size_t deck_cache_size = 8;                 // deck plans kept in memory
+  size_t map_cache_size = 4;                  // open session maps kept in memory
+  size_t queue_capacity = 64;                 // jobs waiting
+  int workers = 1;                            // processing threads
+  pipeline::ProcessOptions process;           // defaults for new jobs
 };
 
 struct UploadState {
@@ -111,6 +117,61 @@ struct EvidenceAnswer {
   uint64_t target_voxels = 0;
 };
 
+// A deck's plan as planning queries use it, cached beside the session's map.
+struct DeckView {
+  pipeline::DeckPlan plan;
+  ClearanceMap clearance;  // over plan.grid (a DeckView is never copied)
+};
+
+// A planned cut: a polyline on a surface, what must stay clear around it.
+struct CutPlan {
+  std::vector<Eigen::Vector3d> polyline_m;  // >= 2 points
+  double margin_m = 0.3;                    // hazards and gas this near count
+  // The tool stands off the surface towards tool_side (unit, world) by
+  // tool_offset_m; structure nearer its centre than tool_radius_m is in the way.
+  Eigen::Vector3d tool_side = Eigen::Vector3d::UnitZ();
+  double tool_offset_m = 0.15;
+  double tool_radius_m = 0.1;
+  // Classes whose presence within the margin stops the cut (names or ids);
+  // empty = the usual suspects of an IHM: insulation, gaskets and flanges,
+  // coatings, cable trays, electrical panels (asbestos, PCB, heavy metals).
+  std::vector<std::string> hazard_classes;
+  double gas_limit = 0;  // mean concentration along the cut that stops it; 0 = none
+  double sample_step_m = 0.05;
+};
+
+struct CutReport {
+  std::shared_ptr<const LabelLayerView> layer;  // null when the session has no label layer
+  std::vector<LabelCount> classes;              // within the margin
+  std::vector<LabelCount> instances;            // within the margin, voxels summed per segment
+  std::vector<uint16_t> hazard_labels;          // the hazard classes asked, resolved
+  std::vector<GasSamples> gas;                  // along the cut, per sample
+  std::vector<Eigen::Vector3d> samples_m;       // the cut's sample points
+  std::vector<double> tool_clearance_m;         // per sample
+  double length_m = 0;
+  double min_tool_clearance_m = INFINITY;
+  bool go = true;
+  std::vector<std::string> reasons;  // why not, in words
+};
+
+// Loaded layers by key, most recent first; callers hold the cache's mutex.
+template <typename T>
+using Lru = std::list<std::pair<std::string, std::shared_ptr<const T>>>;
+template <typename T>
+std::shared_ptr<const T> LruFind(Lru<T>& lru, const std::string& key) {
+  for (auto it = lru.begin(); it != lru.end(); ++it)
+    if (it->first == key) {
+      lru.splice(lru.begin(), lru, it);
+      return lru.front().second;
+    }
+  return nullptr;
+}
+template <typename T>
+void LruPut(Lru<T>& lru, const std::string& key, std::shared_ptr<const T> value, size_t capacity) {
+  lru.emplace_front(key, std::move(value));
+  while (lru.size() > std::max<size_t>(1, capacity)) lru.pop_back();
+}
+
 class Core {
  public:
   // Opens the catalog, recovers from an interrupted run (see RecoverAfterCrash)
@@ -154,6 +215,20 @@ class Core {
   Result<EvidenceAnswer> Evidence(const std::string& session_id, const EvidenceTarget& target,
                                   size_t max_images);
 
+  // Planning (server/core_planning.cpp). A deck is its floor height and slice.
+  Result<std::shared_ptr<const DeckView>> Deck(const std::string& session_id,
+                                               const pipeline::DeckPlanOptions& options);
+  // Deck, and its compartments and openings stored in the catalog.
+  Result<std::shared_ptr<const DeckView>> Compartments(const std::string& session_id,
+                                                       const pipeline::DeckPlanOptions& options);
+  Result<PlannedPath> PlanPath(const std::string& session_id, const pipeline::DeckPlanOptions& deck,
+                               const Eigen::Vector2d& start_m, const Eigen::Vector2d& goal_m,
+                               const PathOptions& options);
+  Result<TrajectoryCheck> CheckTrajectory(const std::string& session_id, const Envelope& envelope,
+                                          const std::vector<PoseSample>& samples,
+                                          const CollisionOptions& options);
+  Result<CutReport> CheckCut(const std::string& session_id, const CutPlan& plan);
+
  private:
   explicit Core(const CoreOptions& options);
   Status RecoverAfterCrash();
@@ -166,6 +241,7 @@ class Core {
   Result<std::vector<const pipeline::SpeciesLayer*>> SelectSpecies(
       const pipeline::GasLayer& layer, const std::string& session_id,
       const std::vector<std::string>& names) const;
+  Result<std::shared_ptr<const StructureDistance>> OpenStructure(const std::string& session_id);
   std::shared_ptr<std::mutex> UploadLock(const std::string& upload_id);
   UploadState StateOf(storage::UploadRecord record, bool resumed) const;
 
@@ -179,9 +255,11 @@ class Core {
   std::map<std::string, std::shared_ptr<std::mutex>> upload_locks_;
 
   std::mutex maps_mu_;  // LRU of open maps, most recent first
-  std::list<std::pair<std::string, std::shared_ptr<const storage::PointGrid>>> maps_;
-  std::list<std::pair<std::string, std::shared_ptr<const pipeline::GasLayer>>> gas_;  // same LRU
-  std::list<std::pair<std::string, std::shared_ptr<const LabelLayerView>>> labels_;   // same LRU
+  Lru<storage::PointGrid> maps_;
+  Lru<pipeline::GasLayer> gas_;       // same LRU
+  Lru<LabelLayerView> labels_;        // same LRU
+  Lru<StructureDistance> structure_;  // same LRU
+  Lru<DeckView> decks_;               // by session and deck
 };
 
 // 16 random hex characters.

@@ -19,9 +19,13 @@ struct ServiceOptions {
   uint32_t max_chunk_points = 262144;     // keeps each chunk under the message limit
 };
 
-// Builds the three hazmap services; register each with a ServerBuilder.
+// Builds the hazmap services; register each with a ServerBuilder.
 std::vector<std::unique_ptr<grpc::Service>> MakeServices(Core& core, const TokenStore& tokens,
                                                          WorkPool& pool,
                                                          const ServiceOptions& options);
+
+// PlanningService (server/planning_service.cpp); MakeServices includes it.
+std::unique_ptr<grpc::Service> MakePlanningService(Core& core, const TokenStore& tokens,
+                                                   WorkPool& pool);
 
 }  // namespace hazmap::server

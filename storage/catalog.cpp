@@ -147,6 +147,30 @@ CREATE TABLE instance_evidence (
   PRIMARY KEY (session_id, instance, rank)
 );
 )sql",
+    // 4: compartments of a deck (floor height) and the openings between them,
+    // from the planning skeleton.
+    R"sql(
+CREATE TABLE deck_compartments (
+  session_id TEXT NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+  floor_z REAL NOT NULL,
+  id INTEGER NOT NULL,
+  area_m2 REAL NOT NULL,
+  min_x REAL NOT NULL, min_y REAL NOT NULL, max_x REAL NOT NULL, max_y REAL NOT NULL,
+  centroid_x REAL NOT NULL, centroid_y REAL NOT NULL,
+  max_clearance REAL NOT NULL,
+  PRIMARY KEY (session_id, floor_z, id)
+);
+CREATE TABLE deck_openings (
+  session_id TEXT NOT NULL REFERENCES sessions (id) ON DELETE CASCADE,
+  floor_z REAL NOT NULL,
+  id INTEGER NOT NULL,
+  x REAL NOT NULL, y REAL NOT NULL,
+  width REAL NOT NULL,
+  from_compartment INTEGER NOT NULL,
+  to_compartment INTEGER NOT NULL,
+  PRIMARY KEY (session_id, floor_z, id)
+);
+)sql",
 };
 static_assert(std::size(kMigrations) == Catalog::kSchemaVersion);
 
@@ -795,6 +819,94 @@ Result<std::vector<InstanceRecord>> Catalog::ListLabelInstances(const std::strin
     r.instance.mean_confidence = float(s.Double(k++));
     out.push_back(std::move(r));
   }
+  return out;
+}
+
+Status Catalog::PutDeck(const std::string& session_id, double floor_z_m,
+                        const DeckCompartments& deck) {
+  std::lock_guard lock(mu_);
+  sqlite::Transaction tx(*db_);
+  HAZMAP_RETURN_IF_ERROR(tx.begin_status());
+  for (const char* table : {"deck_compartments", "deck_openings"}) {
+    HAZMAP_ASSIGN_STMT(d, db_->Prepare(std::string("DELETE FROM ") + table +
+                                       " WHERE session_id = ? AND floor_z = ?"));
+    HAZMAP_RETURN_IF_ERROR(d.Bind(1, session_id).Bind(2, floor_z_m).Run());
+  }
+  HAZMAP_ASSIGN_STMT(c, db_->Prepare("INSERT INTO deck_compartments VALUES (?, ?, ?, ?, ?, ?, ?, "
+                                     "?, ?, ?, ?)"));
+  for (const DeckCompartment& r : deck.compartments) {
+    c.Reset();
+    int k = 1;
+    const auto bind = [&](const auto& v) { c.Bind(k++, v); };
+    bind(session_id);
+    bind(floor_z_m);
+    bind(int64_t(r.id));
+    bind(r.area_m2);
+    bind(r.lo_m.x());
+    bind(r.lo_m.y());
+    bind(r.hi_m.x());
+    bind(r.hi_m.y());
+    bind(r.centroid_m.x());
+    bind(r.centroid_m.y());
+    HAZMAP_RETURN_IF_ERROR(c.Bind(k++, r.max_clearance_m).Run());
+  }
+  HAZMAP_ASSIGN_STMT(o, db_->Prepare("INSERT INTO deck_openings VALUES (?, ?, ?, ?, ?, ?, ?, ?)"));
+  for (const DeckOpening& r : deck.openings) {
+    o.Reset();
+    int k = 1;
+    const auto bind = [&](const auto& v) { o.Bind(k++, v); };
+    bind(session_id);
+    bind(floor_z_m);
+    bind(int64_t(r.id));
+    bind(r.xy_m.x());
+    bind(r.xy_m.y());
+    bind(r.width_m);
+    bind(int64_t(r.from));
+    HAZMAP_RETURN_IF_ERROR(o.Bind(k++, int64_t(r.to)).Run());
+  }
+  return tx.Commit();
+}
+
+Result<std::vector<DeckRecord>> Catalog::ListDecks(const std::string& session_id) {
+  std::lock_guard lock(mu_);
+  std::map<double, DeckRecord> decks;
+  HAZMAP_ASSIGN_STMT(c, db_->Prepare("SELECT * FROM deck_compartments WHERE session_id = ? "
+                                     "ORDER BY floor_z, id"));
+  c.Bind(1, session_id);
+  while (true) {
+    Result<bool> row = c.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) break;
+    DeckRecord& d = decks[c.Double(1)];
+    d.floor_z_m = c.Double(1);
+    DeckCompartment r;
+    r.id = uint32_t(c.Int(2));
+    r.area_m2 = c.Double(3);
+    r.lo_m = {c.Double(4), c.Double(5)};
+    r.hi_m = {c.Double(6), c.Double(7)};
+    r.centroid_m = {c.Double(8), c.Double(9)};
+    r.max_clearance_m = c.Double(10);
+    d.deck.compartments.push_back(r);
+  }
+  HAZMAP_ASSIGN_STMT(o, db_->Prepare("SELECT * FROM deck_openings WHERE session_id = ? "
+                                     "ORDER BY floor_z, id"));
+  o.Bind(1, session_id);
+  while (true) {
+    Result<bool> row = o.Step();
+    if (!row.ok()) return row.status();
+    if (!*row) break;
+    DeckRecord& d = decks[o.Double(1)];
+    d.floor_z_m = o.Double(1);
+    DeckOpening r;
+    r.id = uint32_t(o.Int(2));
+    r.xy_m = {o.Double(3), o.Double(4)};
+    r.width_m = o.Double(5);
+    r.from = uint32_t(o.Int(6));
+    r.to = uint32_t(o.Int(7));
+    d.deck.openings.push_back(r);
+  }
+  std::vector<DeckRecord> out;
+  for (auto& [z, d] : decks) out.push_back(std::move(d));
   return out;
 }
 

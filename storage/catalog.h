@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "processing/compartments.h"
 #include "processing/gas_map.h"
 #include "processing/label_map.h"
 #include "processing/status.h"
@@ -71,6 +72,12 @@ struct JobRecord {
   std::string updated_at;
 };
 
+// A deck's compartments and openings (cell_compartment is not stored).
+struct DeckRecord {
+  double floor_z_m = 0;
+  DeckCompartments deck;
+};
+
 struct InstanceRecord {
   LabelInstance instance;
   std::string class_name;
@@ -94,7 +101,7 @@ class Catalog {
   // Opens or creates the catalog (":memory:" for tests) and migrates it to
   // kSchemaVersion. Fails on a catalog newer than this build.
   static Result<std::unique_ptr<Catalog>> Open(const std::string& path);
-  static constexpr int kSchemaVersion = 3;
+  static constexpr int kSchemaVersion = 4;
   ~Catalog();
 
   Result<int> SchemaVersion();
@@ -149,6 +156,10 @@ class Catalog {
   // label 0 = every class; ordered by id.
   Result<std::vector<InstanceRecord>> ListLabelInstances(const std::string& session_id,
                                                          uint16_t label);
+  // Replaces the compartments and openings of the session's deck at floor_z_m.
+  Status PutDeck(const std::string& session_id, double floor_z_m, const DeckCompartments& deck);
+  // Every deck stored, by floor height.
+  Result<std::vector<DeckRecord>> ListDecks(const std::string& session_id);
   // Best first.
   Result<std::vector<ImageEvidence>> ListInstanceEvidence(const std::string& session_id,
                                                           uint32_t instance);

@@ -26,9 +26,9 @@ hazmap_test(auth_test unit/auth_test.cpp)
 target_link_libraries(auth_test PRIVATE hazmap::server)
 
 hazmap_test(server_test integration/server_test.cpp)
-target_link_libraries(server_test PRIVATE hazmap::client hazmap::pipeline SQLite::SQLite3
+target_link_libraries(server_test PRIVATE hazmap::client hazmap::pipeline hazmap::sim SQLite::SQLite3
   nlohmann_json::nlohmann_json)
-add_dependencies(server_test hazmapd hazmap)
+add_dependencies(server_test hazmapd hazmap hazmap-cutplan)
 
 # The API from a client that is not C++: Debian's python3-grpcio.
 add_test(NAME python_client

@@ -13,6 +13,7 @@
 #include "clients/cli/map_export.h"
 #include "clients/cli/offline.h"
 #include "clients/cli/output.h"
+#include "clients/cli/plan_commands.h"
 #include "clients/cli/proto_output.h"
 #include "clients/lib/client.h"
 #include "clients/lib/ply.h"
@@ -215,6 +216,7 @@ int main(int argc, char** argv) {
   const std::shared_ptr<LabelCommands> label_commands = AddLabelCommands(*query);
   const std::shared_ptr<OfflineCommands> offline = AddOfflineCommands(app, &copt);
   const std::shared_ptr<ExportCommand> export_command = AddExportCommand(app);
+  const std::shared_ptr<PlanCommands> plan_commands = AddPlanCommands(app);
 
   CLI11_PARSE(app, argc, argv);
 
@@ -344,6 +346,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (std::optional<int> rc = RunLabelCommand(*label_commands, c)) return *rc;
+  if (std::optional<int> rc = RunPlanCommand(*plan_commands, c)) return *rc;
   if (*q_gas)
     return RunQueryGas(c, session_id, species, threshold_opt->count() > 0, gas_threshold,
                        min_volume_opt->count() > 0, gas_min_volume, sample_at);

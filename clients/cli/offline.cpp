@@ -39,6 +39,7 @@ struct OfflineCommands {
   CLI::App* validate = nullptr;
   CLI::App* render = nullptr;
   pipeline::RenderOptions render_opt;
+  std::vector<double> path_ends;
   std::string render_view = "top";
   std::vector<double> slab;
 
@@ -321,7 +322,8 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
       ->required();
   c->render->add_option("--out", c->out_dir, "output .png")->required();
   c->render
-      ->add_option("--layer", c->render_opt.layer, "gas | structure | colour | labels | confidence")
+      ->add_option("--layer", c->render_opt.layer,
+                   "gas | structure | colour | labels | confidence | skeleton")
       ->capture_default_str();
   c->render->add_option("--species", c->render_opt.species,
                         "gas species (default: one with a hotspot)");
@@ -330,6 +332,12 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
   c->render->add_option("--slab", c->slab, "LO HI, m: z range (top) or y range (section)")
       ->expected(2);
   c->render->add_option("--px-per-m", c->render_opt.pixels_per_m)->capture_default_str();
+  c->render->add_option("--floor", c->render_opt.floor_z_m,
+                        "skeleton: the deck's floor height (world z, m)");
+  c->render->add_option("--path", c->path_ends, "skeleton: draw a safe path X0 Y0 X1 Y1 (m)")
+      ->expected(4);
+  c->render->add_option("--clearance", c->render_opt.path_clearance_m, "skeleton: the path's (m)")
+      ->capture_default_str();
   return c;
 }
 
@@ -369,6 +377,8 @@ std::optional<int> RunOfflineCommand(const OfflineCommands& c) {
       return Fail(InvalidArgument("render: --view is top or section, not '" + c.render_view + "'"));
     o.view = c.render_view == "top" ? pipeline::RenderView::kTop : pipeline::RenderView::kSection;
     if (c.slab.size() == 2) o.slab_lo_m = c.slab[0], o.slab_hi_m = c.slab[1];
+    if (c.path_ends.size() == 4)
+      o.path_ends_m = {{c.path_ends[0], c.path_ends[1]}, {c.path_ends[2], c.path_ends[3]}};
     Result<pipeline::RenderResult> r = pipeline::RenderMap(c.map_dir, c.out_dir, o);
     if (!r.ok()) return Fail(r.status());
     Say({{"out", c.out_dir},
@@ -380,7 +390,10 @@ std::optional<int> RunOfflineCommand(const OfflineCommands& c) {
          {"value_range", {r->value_lo, r->value_hi}},
          {"hotspots", r->hotspots},
          {"voxels", r->voxels_drawn},
-         {"classes", r->classes}},
+         {"classes", r->classes},
+         {"compartments", r->compartments},
+         {"openings", r->openings},
+         {"path_length_m", r->path_length_m}},
         "wrote " + c.out_dir + " (" + std::to_string(r->width_px) + " x " +
             std::to_string(r->height_px) + " px, " + std::to_string(r->points_drawn) + " points" +
             (r->species.empty()

@@ -62,6 +62,7 @@ Client::Client(const ClientOptions& options) : options_(options) {
   sessions_ = pb::SessionService::NewStub(channel_);
   jobs_ = pb::JobService::NewStub(channel_);
   maps_ = pb::MapService::NewStub(channel_);
+  planning_ = pb::PlanningService::NewStub(channel_);
 }
 
 void Client::Prepare(grpc::ClientContext& ctx) const {
@@ -273,6 +274,31 @@ Result<pb::ClassSummaryResponse> Client::ClassSummary(const pb::ClassSummaryRequ
 Result<pb::EvidenceResponse> Client::Evidence(const pb::EvidenceRequest& req) {
   return Unary<pb::EvidenceResponse>(
       [&](auto* ctx, auto* resp) { return maps_->Evidence(ctx, req, resp); });
+}
+
+Result<pb::SkeletonResponse> Client::Skeleton(const pb::SkeletonRequest& req) {
+  return Unary<pb::SkeletonResponse>(
+      [&](auto* ctx, auto* resp) { return planning_->Skeleton(ctx, req, resp); });
+}
+
+Result<pb::CompartmentsResponse> Client::Compartments(const pb::CompartmentsRequest& req) {
+  return Unary<pb::CompartmentsResponse>(
+      [&](auto* ctx, auto* resp) { return planning_->Compartments(ctx, req, resp); });
+}
+
+Result<pb::PlanPathResponse> Client::PlanPath(const pb::PlanPathRequest& req) {
+  return Unary<pb::PlanPathResponse>(
+      [&](auto* ctx, auto* resp) { return planning_->PlanPath(ctx, req, resp); });
+}
+
+Result<pb::CheckTrajectoryResponse> Client::CheckTrajectory(const pb::CheckTrajectoryRequest& req) {
+  return Unary<pb::CheckTrajectoryResponse>(
+      [&](auto* ctx, auto* resp) { return planning_->CheckTrajectory(ctx, req, resp); });
+}
+
+Result<pb::CheckCutResponse> Client::CheckCut(const pb::CheckCutRequest& req) {
+  return Unary<pb::CheckCutResponse>(
+      [&](auto* ctx, auto* resp) { return planning_->CheckCut(ctx, req, resp); });
 }
 
 }  // namespace hazmap::client

@@ -12,6 +12,7 @@
 
 #include "hazmap/v1/job.grpc.pb.h"
 #include "hazmap/v1/map.grpc.pb.h"
+#include "hazmap/v1/planning.grpc.pb.h"
 #include "hazmap/v1/session.grpc.pb.h"
 #include "processing/status.h"
 
@@ -79,6 +80,15 @@ class Client {
       const hazmap::v1::ClassSummaryRequest& request);
   Result<hazmap::v1::EvidenceResponse> Evidence(const hazmap::v1::EvidenceRequest& request);
 
+  // PlanningService.
+  Result<hazmap::v1::SkeletonResponse> Skeleton(const hazmap::v1::SkeletonRequest& request);
+  Result<hazmap::v1::CompartmentsResponse> Compartments(
+      const hazmap::v1::CompartmentsRequest& request);
+  Result<hazmap::v1::PlanPathResponse> PlanPath(const hazmap::v1::PlanPathRequest& request);
+  Result<hazmap::v1::CheckTrajectoryResponse> CheckTrajectory(
+      const hazmap::v1::CheckTrajectoryRequest& request);
+  Result<hazmap::v1::CheckCutResponse> CheckCut(const hazmap::v1::CheckCutRequest& request);
+
   std::shared_ptr<grpc::Channel> channel() const { return channel_; }
 
  private:
@@ -99,6 +109,7 @@ class Client {
   std::unique_ptr<hazmap::v1::SessionService::Stub> sessions_;
   std::unique_ptr<hazmap::v1::JobService::Stub> jobs_;
   std::unique_ptr<hazmap::v1::MapService::Stub> maps_;
+  std::unique_ptr<hazmap::v1::PlanningService::Stub> planning_;
 };
 
 }  // namespace hazmap::client

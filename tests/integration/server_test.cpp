@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <cmath>
+#include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <thread>
@@ -17,6 +18,7 @@
 #include "pipeline/process_session.h"
 #include "pipeline/visible_points.h"
 #include "processing/voxel_key.h"
+#include "sim/truth.h"
 #include "tests/support/test_support.h"
 
 namespace hazmap {
@@ -571,6 +573,214 @@ TEST_F(ServerTest, LabelQueriesAgreeWithTheFusedPointsAndShowEvidence) {
 
 // VisiblePoints through gRPC gives exactly what the pipeline computes offline
 // for the same session and map, streamed in bounded chunks, with clear errors.
+// Planning on a simulated deck, judged by the simulator's scene: openings at
+// true doors and manholes, a path clear of structure, a trajectory's breach
+// at the true time, a cut that meets a hazard class stopped, the cutting-plan
+// client's report, and errors.
+TEST_F(ServerTest, PlanningFindsOpeningsPlansPathsAndChecksTrajectoriesAndCuts) {
+  const fs::path sim = tmp_.path() / "plan";
+  std::string out;
+  const std::string cli = HAZMAP_CLI_PATH;
+  ASSERT_EQ(
+      test::RunCommand(
+          cli + " --json simulate --preset tiny --frames 400 --seed 3 --out " + sim.string(), &out),
+      0)
+      << out;
+  Result<sim::Truth> truth = sim::LoadTruth(sim);
+  ASSERT_TRUE(truth.ok()) << truth.status().ToString();
+  auto c = MakeClient();
+  const std::string id = UploadAndProcess(c, sim);
+
+  pb::CompartmentsRequest creq;
+  creq.set_session_id(id);
+  creq.mutable_deck()->set_floor_z_m(0.0);
+  Result<pb::CompartmentsResponse> rooms = c.Compartments(creq);
+  ASSERT_TRUE(rooms.ok()) << rooms.status().ToString();
+  ASSERT_GE(rooms->compartments_size(), 2);
+  ASSERT_GE(rooms->openings_size(), 1);
+  for (const pb::Opening& o : rooms->openings()) {
+    double nearest = INFINITY;
+    for (const sim::Opening& t : truth->scene.openings)
+      if (t.kind != "stair")
+        nearest = std::min(
+            nearest, std::hypot(t.center_m.x() - o.xy_m().x(), t.center_m.y() - o.xy_m().y()));
+    EXPECT_LE(nearest, 0.6) << "opening " << o.id() << " at " << o.xy_m().x() << ", "
+                            << o.xy_m().y();
+    EXPECT_GT(o.width_m(), 0.4);
+    EXPECT_LT(o.width_m(), 1.1);
+  }
+  {  // stored in the catalog
+    auto catalog = storage::Catalog::Open((data_ / "catalog.sqlite").string());
+    ASSERT_TRUE(catalog.ok());
+    Result<std::vector<storage::DeckRecord>> decks = (*catalog)->ListDecks(id);
+    ASSERT_TRUE(decks.ok());
+    ASSERT_EQ(decks->size(), 1u);
+    EXPECT_EQ(int((*decks)[0].deck.openings.size()), rooms->openings_size());
+  }
+
+  // A path through the first opening, between the rooms it joins.
+  const pb::Opening& door = rooms->openings(0);
+  pb::PlanPathRequest preq;
+  preq.set_session_id(id);
+  preq.mutable_deck()->set_floor_z_m(0.0);
+  *preq.mutable_start_m() = rooms->compartments(int(door.from()) - 1).centroid_m();
+  *preq.mutable_goal_m() = rooms->compartments(int(door.to()) - 1).centroid_m();
+  preq.set_clearance_m(0.2);
+  Result<pb::PlanPathResponse> path = c.PlanPath(preq);
+  if (!path.ok()) {
+    // A centroid can sit on an obstacle; the opening's own sides then.
+    ASSERT_EQ(path.status().code(), StatusCode::kNotFound) << path.status().ToString();
+  } else {
+    EXPECT_GE(path->min_clearance_m(), 0.2);
+    ASSERT_GE(path->waypoints_m_size(), 2);
+    for (int k = 1; k < path->waypoints_m_size(); ++k) {
+      const pb::Vec2 &a = path->waypoints_m(k - 1), &b = path->waypoints_m(k);
+      for (double t = 0; t <= 1; t += 0.02) {
+        const Eigen::Vector3d p(a.x() + t * (b.x() - a.x()), a.y() + t * (b.y() - a.y()), 0.9);
+        const std::optional<sim::Scene::Nearest> near = truth->scene.NearestSurface(p, 2.0);
+        // In the slice, the floor is 0.9 m below and does not count.
+        if (near && near->distance_m < 0.85) {
+          EXPECT_GE(near->distance_m, 0.2) << p.transpose();
+        }
+      }
+    }
+  }
+  pb::PlanPathRequest off = preq;
+  off.mutable_start_m()->set_x(-50);
+  Result<pb::PlanPathResponse> bad = c.PlanPath(off);
+  EXPECT_EQ(bad.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.status().message().find("start"), std::string::npos);
+  pb::CompartmentsRequest nowhere = creq;
+  nowhere.mutable_deck()->set_floor_z_m(40);
+  EXPECT_NE(c.Compartments(nowhere).status().message().find("floor height"), std::string::npos);
+
+  // A sphere driven at 0.5 m/s from a room's centre along +x: it breaches
+  // where the scene says, within a sample and the map's error.
+  const pb::Vec2 from = rooms->compartments(0).centroid_m();
+  pb::CheckTrajectoryRequest treq;
+  treq.set_session_id(id);
+  treq.mutable_envelope()->set_shape(pb::Envelope::SPHERE);
+  treq.mutable_envelope()->set_radius_m(0.25);
+  treq.set_safe_distance_m(0.4);
+  treq.set_horizon_s(2.0);
+  std::optional<double> true_breach;
+  for (int i = 0; i < 200; ++i) {
+    pb::TimedPose* s = treq.add_samples();
+    s->set_t_s(0.1 * i);
+    s->mutable_position_m()->set_x(from.x() + 0.05 * i);
+    s->mutable_position_m()->set_y(from.y());
+    s->mutable_position_m()->set_z(1.0);
+    const std::optional<sim::Scene::Nearest> near =
+        truth->scene.NearestSurface({from.x() + 0.05 * i, from.y(), 1.0}, 5.0);
+    if (!true_breach && near && near->distance_m - 0.25 < 0.4) true_breach = 0.1 * i;
+  }
+  Result<pb::CheckTrajectoryResponse> check = c.CheckTrajectory(treq);
+  ASSERT_TRUE(check.ok()) << check.status().ToString();
+  ASSERT_TRUE(true_breach.has_value()) << "the line leaves the room";
+  ASSERT_FALSE(check->clear());
+  ASSERT_GE(check->warnings_size(), 1);
+  EXPECT_NEAR(check->warnings(0).breach_s(), *true_breach, 0.25);
+  EXPECT_GE(check->warnings(0).lead_s(), std::min(2.0, *true_breach) - 1e-9);
+  // The same motion as a frame chain: a fixed base and a moving link.
+  pb::CheckTrajectoryRequest chain = treq;
+  chain.clear_samples();
+  pb::FrameLink* base = chain.add_chain();
+  base->set_name("base");
+  base->add_motion()->mutable_position_m()->set_x(from.x());
+  pb::FrameLink* arm = chain.add_chain();
+  arm->set_name("carriage");
+  for (int i : {0, 199}) {
+    pb::TimedPose* m = arm->add_motion();
+    m->set_t_s(0.1 * i);
+    m->mutable_position_m()->set_x(0.05 * i);
+    m->mutable_position_m()->set_y(from.y());
+    m->mutable_position_m()->set_z(1.0);
+  }
+  for (int i = 0; i < 200; ++i) chain.add_chain_times_s(0.1 * i);
+  Result<pb::CheckTrajectoryResponse> chained = c.CheckTrajectory(chain);
+  ASSERT_TRUE(chained.ok()) << chained.status().ToString();
+  EXPECT_NEAR(chained->min_clearance_m(), check->min_clearance_m(), 1e-6);
+  EXPECT_NEAR(chained->warnings(0).breach_s(), check->warnings(0).breach_s(), 1e-6);
+
+  // A cut across the largest instance: its class as the hazard stops it.
+  pb::ClassSummaryRequest sreq;
+  sreq.set_session_id(id);
+  sreq.set_instances(true);
+  Result<pb::ClassSummaryResponse> summary = c.ClassSummary(sreq);
+  ASSERT_TRUE(summary.ok());
+  const pb::LabelInstance* largest = &summary->instances(0);
+  for (const pb::LabelInstance& i : summary->instances())
+    if (i.voxels() > largest->voxels()) largest = &i;
+  pb::CheckCutRequest cut;
+  cut.set_session_id(id);
+  for (double dx : {-0.3, 0.3}) {
+    pb::Vec3* p = cut.add_polyline_m();
+    *p = largest->centroid_m();
+    p->set_x(p->x() + dx);
+  }
+  cut.add_hazard_classes(largest->name());
+  Result<pb::CheckCutResponse> verdict = c.CheckCut(cut);
+  ASSERT_TRUE(verdict.ok()) << verdict.status().ToString();
+  EXPECT_FALSE(verdict->go());
+  ASSERT_GE(verdict->reasons_size(), 1);
+  bool named = false;
+  for (const std::string& r : verdict->reasons())
+    named = named || r.find(largest->name()) != std::string::npos;
+  EXPECT_TRUE(named) << verdict->reasons(0);
+  bool listed = false;
+  for (const pb::LabelInstance& i : verdict->instances())
+    listed = listed || i.id() == largest->id();
+  EXPECT_TRUE(listed) << "the instance cut through is reported";
+  EXPECT_GT(verdict->samples(), 10u);
+  pb::CheckCutRequest unknown = cut;
+  unknown.set_hazard_classes(0, "unobtainium");
+  EXPECT_EQ(c.CheckCut(unknown).status().code(), StatusCode::kNotFound);
+
+  // The cutting-plan client: exit 2 on a no-go, the report names it.
+  const fs::path plan = tmp_.path() / "cuts.json";
+  {
+    std::ofstream f(plan);
+    const pb::Vec3& a = cut.polyline_m(0);
+    const pb::Vec3& b = cut.polyline_m(1);
+    f << "{\"session\": \"" << id << "\", \"cuts\": [{\"name\": \"through " << largest->name()
+      << "\", \"polyline_m\": [[" << a.x() << ", " << a.y() << ", " << a.z() << "], [" << b.x()
+      << ", " << b.y() << ", " << b.z() << "]], \"hazard_classes\": [\"" << largest->name()
+      << "\"]}]}";
+  }
+  const std::string cutplan = fs::path(HAZMAP_CLI_PATH).parent_path() / "hazmap-cutplan";
+  const fs::path report = tmp_.path() / "cuts.md";
+  EXPECT_EQ(test::RunCommand(cutplan + " " + plan.string() + " --server " + server_->address() +
+                                 " --report " + report.string(),
+                             &out),
+            2)
+      << out;
+  EXPECT_NE(out.find("NO-GO"), std::string::npos) << out;
+  EXPECT_NE(test::ReadFile(report).find("**NO-GO**"), std::string::npos);
+  {
+    std::ofstream f(plan);
+    f << "{\"session\": \"" << id << "\", \"cuts\": [{\"polyline_m\": [[0, 0, 0]]}]}";
+  }
+  EXPECT_EQ(test::RunCommand(
+                cutplan + " " + plan.string() + " --server " + server_->address() + " 2>&1", &out),
+            1);
+  EXPECT_NE(out.find("cut 1"), std::string::npos) << out;
+
+  // The CLI and the picture.
+  ASSERT_EQ(test::RunCommand(cli + " --json --server " + server_->address() +
+                                 " plan compartments --session " + id + " --floor 0",
+                             &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("openings"), std::string::npos);
+  const fs::path png = tmp_.path() / "deck.png";
+  ASSERT_EQ(test::RunCommand(cli + " --json render " + (data_ / "sessions" / id / "map").string() +
+                                 " --layer skeleton --floor 0 --out " + png.string(),
+                             &out),
+            0)
+      << out;
+  EXPECT_GT(fs::file_size(png), 10000u);
+}
+
 TEST_F(ServerTest, VisiblePointsStreamsWhatThePoseSaw) {
   const fs::path sim = tmp_.path() / "sim", map = tmp_.path() / "map";
   std::string out;

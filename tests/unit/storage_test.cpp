@@ -178,14 +178,48 @@ TEST(Catalog, AVersionOneCatalogMigratesAndKeepsItsRows) {
     ASSERT_TRUE(db->Exec("DROP TABLE gas_hotspots").ok());
     ASSERT_TRUE(db->Exec("DROP TABLE label_instances").ok());
     ASSERT_TRUE(db->Exec("DROP TABLE instance_evidence").ok());
+    ASSERT_TRUE(db->Exec("DROP TABLE deck_compartments").ok());
+    ASSERT_TRUE(db->Exec("DROP TABLE deck_openings").ok());
     ASSERT_TRUE(db->Exec("UPDATE schema_version SET version = 1").ok());
   }
   auto c = Catalog::Open(path);
   ASSERT_TRUE(c.ok()) << c.status().ToString();
-  EXPECT_EQ(*(*c)->SchemaVersion(), 3);
+  EXPECT_EQ(*(*c)->SchemaVersion(), 4);
   EXPECT_EQ((*c)->GetUpload("u7")->state, "open");
   EXPECT_TRUE((*c)->ListGasHotspots("none", "")->empty());
   EXPECT_TRUE((*c)->ListLabelInstances("none", 0)->empty());
+  EXPECT_TRUE((*c)->ListDecks("none")->empty());
+}
+
+TEST(Catalog, DecksKeepTheirCompartmentsAndOpeningsPerFloor) {
+  TempDir dir;
+  auto c = Catalog::Open((dir.path() / "catalog.sqlite").string());
+  ASSERT_TRUE(c.ok());
+  UploadRecord u{"sess", "d", "open", "", "", {}};
+  ASSERT_TRUE((*c)->CreateUpload(u).ok());
+  JobRecord job;
+  job.id = "j1";
+  job.kind = "process";
+  job.options_json = "{}";
+  ASSERT_TRUE((*c)->CommitSession(Session("sess"), Frames(), job).ok());
+  DeckCompartments deck;
+  deck.compartments = {{1, 20.5, {0, 0}, {5, 4}, {2.5, 2}, 1.9},
+                       {2, 12.0, {5, 0}, {8, 4}, {6.5, 2}, 1.4}};
+  deck.openings = {{1, {5, 2}, 0.8, 1, 2}};
+  ASSERT_TRUE((*c)->PutDeck("sess", 0.0, deck).ok());
+  ASSERT_TRUE((*c)->PutDeck("sess", 3.0, deck).ok());
+  deck.openings.clear();
+  ASSERT_TRUE((*c)->PutDeck("sess", 3.0, deck).ok()) << "a deck's rows are replaced";
+  Result<std::vector<DeckRecord>> decks = (*c)->ListDecks("sess");
+  ASSERT_TRUE(decks.ok());
+  ASSERT_EQ(decks->size(), 2u);
+  EXPECT_EQ((*decks)[0].floor_z_m, 0.0);
+  ASSERT_EQ((*decks)[0].deck.compartments.size(), 2u);
+  EXPECT_EQ((*decks)[0].deck.compartments[1].area_m2, 12.0);
+  ASSERT_EQ((*decks)[0].deck.openings.size(), 1u);
+  EXPECT_EQ((*decks)[0].deck.openings[0].width_m, 0.8);
+  EXPECT_EQ((*decks)[0].deck.openings[0].to, 2u);
+  EXPECT_TRUE((*decks)[1].deck.openings.empty());
 }
 
 TEST(Sqlite, TransactionRollsBackUnlessCommitted) {

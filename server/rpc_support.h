@@ -1,0 +1,35 @@
+// What every gRPC handler of hazmapd shares: authorisation, finishing and
+// logging a call, and the common messages to and from core types.
+#pragma once
+
+#include <array>
+#include <chrono>
+#include <string_view>
+
+#include <grpcpp/grpcpp.h>
+
+#include "hazmap/v1/common.pb.h"
+#include "hazmap/v1/map.pb.h"
+#include "processing/region.h"
+#include "server/auth.h"
+#include "server/core.h"
+
+namespace hazmap::server {
+
+namespace pb = hazmap::v1;
+using Clock = std::chrono::steady_clock;
+
+Result<Principal> Authorize(grpc::CallbackServerContext* ctx, const TokenStore& tokens,
+                            Role needed);
+// Finishes a unary call and logs it.
+void Done(grpc::ServerUnaryReactor* reactor, std::string_view method, Clock::time_point start,
+          const Status& status);
+
+void ToProto(const Eigen::Vector3d& v, pb::Vec3* out);
+Eigen::Vector3d FromProto(const pb::Vec3& v);
+Result<Region> RegionFromProto(const pb::Region& r);
+uint32_t PackRgb(const std::array<uint8_t, 3>& c);
+void ToProto(const AxisAlignedBox& b, pb::AxisAlignedBox* out);
+void ToProto(const LabelInstance& i, const LabelLayerView& layer, pb::LabelInstance* out);
+
+}  // namespace hazmap::server
