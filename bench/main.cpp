@@ -186,6 +186,12 @@ void PrintPlanning(const nlohmann::json& r) {
         c["false_share_of_warnings"].get<double>(), c["lead_s_min"].get<double>(),
         c["lead_s_median"].get<double>(), c["contact_lead_s_min"].get<double>(),
         c["check_ms_per_100_samples_p99"].get<double>());
+  if (const auto& t = r["check_trajectory_rpc"]; t.is_object())
+    std::printf(
+        "CheckTrajectory of 100 samples through gRPC (%llu map points): p50 %.2f ms, p99 "
+        "%.2f ms over %d calls (first call %.1f s)\n",
+        static_cast<unsigned long long>(t["map_points"].get<uint64_t>()), t["p50_ms"].get<double>(),
+        t["p99_ms"].get<double>(), t["calls"].get<int>(), t["first_call_s"].get<double>());
   if (const auto& op = r["openings"];
       op.is_object() && op["doors_and_manholes"].get<uint64_t>() > 0)
     std::printf("openings: recall %.3f (%llu/%llu), false rate %.3f (%llu/%llu)\n",
@@ -354,6 +360,12 @@ int main(int argc, char** argv) {
   planning->add_option("--trajectories", planning_opt.trajectories_per_deck, "per deck")
       ->capture_default_str();
   planning->add_option("--safe-distance", planning_opt.safe_distance_m)->capture_default_str();
+  planning->add_option("--real-pcd", planning_opt.real_pcds,
+                       "a real lidar frame (PCD): its horizontal band against CGAL (repeat)");
+  planning->add_option("--server", planning_opt.server, "HOST:PORT: CheckTrajectory latency");
+  planning->add_option("--server-session", planning_opt.session_id, "a served session with a map");
+  planning->add_option("--token", planning_opt.token, "bearer token (reader)");
+  planning->add_option("--rpc-calls", planning_opt.rpc_calls)->capture_default_str();
   planning->fallthrough();
 
   CLI11_PARSE(app, argc, argv);

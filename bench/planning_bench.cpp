@@ -7,6 +7,8 @@
 #include <map>
 #include <random>
 
+#include "clients/lib/client.h"
+#include "ingest/pcd.h"
 #include "ingest/session.h"
 #include "pipeline/deck_planning.h"
 #include "pipeline/map_render.h"
@@ -20,6 +22,7 @@ namespace hazmap::bench {
 namespace {
 
 using json = nlohmann::json;
+namespace pb = hazmap::v1;
 using Kernel = CGAL::Exact_predicates_inexact_constructions_kernel;
 using Cgal = CGAL::Delaunay_triangulation_2<Kernel>;
 
@@ -130,6 +133,20 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
   (*r)["name"] = "random, 1 km square";
   delaunay.push_back(*r);
 
+  for (const std::string& pcd : o.real_pcds) {
+    Result<PointCloud> cloud = ingest::ReadPcd(pcd, std::filesystem::path(pcd).filename().string());
+    if (!cloud.ok()) return cloud.status();
+    std::vector<Eigen::Vector2d> band;
+    for (const Eigen::Vector3f& p : cloud->xyz_m)
+      if (p.allFinite() && std::abs(p.z()) <= 0.5) band.emplace_back(p.x(), p.y());
+    Result<json> real = Compare(pcd, band, 0.01, o.repeats, say);
+    if (!real.ok()) return real.status();
+    (*real)["name"] = "real lidar frame " + std::filesystem::path(pcd).filename().string() +
+                      ", |z| <= 0.5 m at 1 cm";
+    delaunay.push_back(*real);
+  }
+  if (!o.server.empty() && o.session_id.empty())
+    return InvalidArgument("planning: --server needs --server-session (a session with a map)");
   if (o.sessions.size() != o.maps.size())
     return InvalidArgument("planning: give one --map per --session");
   json decks = json::array();
@@ -387,6 +404,62 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
   json paths = {{"clearance_m", o.path_clearance_m},
                 {"planned", paths_total},
                 {"violating_clearance", paths_violating}};
+  json rpc;
+  if (!o.server.empty()) {
+    client::ClientOptions co;
+    co.server = o.server;
+    co.token = o.token;
+    client::Client c(co);
+    Result<pb::Session> session = c.GetSession(o.session_id);
+    if (!session.ok()) return session.status();
+    const pb::Vec3 &lo = session->map().bounds_min_m(), &hi = session->map().bounds_max_m();
+    std::uniform_real_distribution<double> u(0, 1);
+    auto trajectory = [&](std::mt19937& g) {
+      pb::CheckTrajectoryRequest req;
+      req.set_session_id(o.session_id);
+      req.mutable_envelope()->set_radius_m(o.trajectory_radius_m);
+      Eigen::Vector3d p(lo.x() + u(g) * (hi.x() - lo.x()), lo.y() + u(g) * (hi.y() - lo.y()),
+                        lo.z() + u(g) * (hi.z() - lo.z()));
+      const double a = 2 * M_PI * u(g);
+      const Eigen::Vector3d v(o.trajectory_speed_mps * std::cos(a),
+                              o.trajectory_speed_mps * std::sin(a), 0);
+      for (int i = 0; i < 100; ++i) {
+        pb::TimedPose* s = req.add_samples();
+        s->set_t_s(0.1 * i);
+        const Eigen::Vector3d q = p + v * (0.1 * i);
+        s->mutable_position_m()->set_x(q.x());
+        s->mutable_position_m()->set_y(q.y());
+        s->mutable_position_m()->set_z(q.z());
+      }
+      return req;
+    };
+    std::mt19937 g(o.seed);
+    say("CheckTrajectory through gRPC: the first call builds the distance field");
+    const auto f0 = Clock::now();
+    Result<pb::CheckTrajectoryResponse> first = c.CheckTrajectory(trajectory(g));
+    if (!first.ok()) return first.status();
+    const double first_s = Seconds(f0);
+    std::vector<double> ms;
+    uint64_t warned = 0;
+    for (int i = 0; i < o.rpc_calls; ++i) {
+      const pb::CheckTrajectoryRequest req = trajectory(g);
+      const auto t0 = Clock::now();
+      Result<pb::CheckTrajectoryResponse> r = c.CheckTrajectory(req);
+      ms.push_back(1e3 * Seconds(t0));
+      if (!r.ok()) return r.status();
+      warned += !r->clear();
+    }
+    rpc = {{"server", o.server},
+           {"session", o.session_id},
+           {"map_points", session->map().point_count()},
+           {"calls", o.rpc_calls},
+           {"samples_per_call", 100},
+           {"first_call_s", first_s},
+           {"p50_ms", Quantile(ms, 0.5)},
+           {"p99_ms", Quantile(ms, 0.99)},
+           {"max_ms", Quantile(ms, 1.0)},
+           {"warned", warned}};
+  }
   const uint64_t judged = tp + tn + fp + fn;
   json collisions = {
       {"trajectories", judged},
@@ -410,11 +483,8 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
       {"radius_m", o.trajectory_radius_m},
       {"speed_mps", o.trajectory_speed_mps},
       {"misjudged", misjudged}};
-  return json{{"delaunay", delaunay},
-              {"decks", decks},
-              {"openings", openings},
-              {"paths", paths},
-              {"collisions", collisions}};
+  return json{{"delaunay", delaunay}, {"decks", decks},           {"openings", openings},
+              {"paths", paths},       {"collisions", collisions}, {"check_trajectory_rpc", rpc}};
 }
 
 }  // namespace hazmap::bench

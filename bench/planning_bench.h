@@ -21,6 +21,9 @@ struct PlanningBenchOptions {
   // Simulated sessions and their processed maps, in the same order: each deck
   // sliced, triangulated against CGAL, and its openings scored against the truth.
   std::vector<std::string> sessions, maps;
+  // Real lidar frames (PCD, sensor frame): the band |z| <= 0.5 m of each,
+  // as 2D points at 1 cm, triangulated against CGAL too.
+  std::vector<std::string> real_pcds;
   std::string png_dir;      // when set, a picture of every deck's plan
   int paths_per_deck = 50;  // between random free points, checked against the scene
   double path_clearance_m = 0.3;
@@ -31,6 +34,10 @@ struct PlanningBenchOptions {
   double trajectory_speed_mps = 0.5;
   double safe_distance_m = 0.4;
   double horizon_s = 3.0;
+  // CheckTrajectory latency through gRPC: a running hazmapd and a session
+  // with a map; random 100-sample trajectories inside the map's bounds.
+  std::string server, token, session_id;
+  int rpc_calls = 1000;
 };
 
 Result<nlohmann::json> RunPlanningBench(const PlanningBenchOptions& options, const Progress& say);

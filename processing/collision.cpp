@@ -32,11 +32,12 @@ StructureDistance::StructureDistance(const PointCloud& points, const StructureDi
     ++s.n;
   }
   for (const auto& [key, s] : voxels) {
+    if (s.n < uint32_t(std::max(1, o.min_points_per_voxel))) continue;
     int64_t vx, vy, vz;
     UnpackVoxelKey(key, &vx, &vy, &vz);
     blocks_[PackVoxelKey(vx >> 3, vy >> 3, vz >> 3)].push_back((s.xyz / s.n).cast<float>());
+    ++voxels_;
   }
-  voxels_ = voxels.size();
 }
 
 double StructureDistance::Distance(const Eigen::Vector3d& p, Eigen::Vector3d* nearest) const {
@@ -50,10 +51,12 @@ double StructureDistance::Distance(const Eigen::Vector3d& p, Eigen::Vector3d* ne
     // Every block of Chebyshev ring r is at least (r - 1) blocks away.
     const double bound = std::max(0, r - 1) * block_m_;
     if (bound * bound > best2) break;
-    for (int64_t dz = -r; dz <= r; ++dz)
-      for (int64_t dy = -r; dy <= r; ++dy)
-        for (int64_t dx = -r; dx <= r; ++dx) {
-          if (std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) != r) continue;
+    // The shell's blocks only: whole faces at dz = +-r, the ring between.
+    for (int64_t dz = -r; dz <= r; ++dz) {
+      const bool face = std::abs(dz) == r;
+      for (int64_t dy = -r; dy <= r; ++dy) {
+        const bool edge = face || std::abs(dy) == r;
+        for (int64_t dx = -r; dx <= r; dx += edge ? 1 : std::max<int64_t>(1, 2 * r)) {
           if (!InVoxelKeyRange(bx + dx) || !InVoxelKeyRange(by + dy) || !InVoxelKeyRange(bz + dz))
             continue;
           const auto it = blocks_.find(PackVoxelKey(bx + dx, by + dy, bz + dz));
@@ -66,6 +69,8 @@ double StructureDistance::Distance(const Eigen::Vector3d& p, Eigen::Vector3d* ne
             }
           }
         }
+      }
+    }
   }
   if (!std::isfinite(best2)) return options_.max_distance_m;
   if (nearest) *nearest = best_at.cast<double>();

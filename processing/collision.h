@@ -20,8 +20,13 @@
 namespace hazmap {
 
 struct StructureDistanceOptions {
-  double voxel_m = 0.05;        // map points are kept as occupied voxels of this size
-  double max_distance_m = 5.0;  // farther structure is reported as this far
+  double voxel_m = 0.05;  // map points are kept as occupied voxels of this size
+  // Farther structure is reported as this far; the search stops there, so
+  // it bounds a query's cost in open space.
+  double max_distance_m = 2.5;
+  // Voxels with fewer map points are left out: stray returns (mixed pixels
+  // off edges, outliers the filters kept) are sparse, surfaces are not.
+  int min_points_per_voxel = 3;
 };
 
 // The distance to the nearest map structure: the map points' centroid in

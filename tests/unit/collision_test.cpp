@@ -14,7 +14,9 @@ TEST(Collision, DistanceMatchesBruteForceWithinAVoxel) {
   std::uniform_real_distribution<float> u(-3, 3);
   PointCloud c;
   for (int i = 0; i < 3000; ++i) c.xyz_m.emplace_back(u(rng), u(rng), 0.2f * u(rng));
-  const StructureDistance field(c, {});
+  StructureDistanceOptions every;  // a sparse cloud: every point is structure
+  every.min_points_per_voxel = 1;
+  const StructureDistance field(c, every);
   const double diag = std::sqrt(3.0) * 0.05;
   std::uniform_real_distribution<double> q(-5, 5);
   for (int i = 0; i < 300; ++i) {
@@ -22,7 +24,7 @@ TEST(Collision, DistanceMatchesBruteForceWithinAVoxel) {
     double best = INFINITY;
     for (const Eigen::Vector3f& x : c.xyz_m) best = std::min(best, (x.cast<double>() - p).norm());
     const double d = field.Distance(p);
-    if (best >= 5.0) continue;
+    if (best >= every.max_distance_m) continue;
     // The nearest centroid and the nearest point share a voxel or are nearer.
     EXPECT_NEAR(d, best, diag) << "at " << p.transpose();
   }
