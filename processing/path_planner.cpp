@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <queue>
 #include <string>
 
@@ -227,6 +228,77 @@ Result<PlannedPath> PlanPath(const DeckGrid& grid, const ClearanceMap& clearance
   }
   if (out.waypoints_m.size() == 1) out.min_clearance_m = clearance.At(start);
   return out;
+}
+
+Result<MultiDeckPath> PlanAcrossDecks(const PlanningDeck& from, const PlanningDeck& to,
+                                      const std::vector<StampedPose>& walk,
+                                      const Eigen::Vector2d& start, const Eigen::Vector2d& goal,
+                                      const PathOptions& o) {
+  const DeckGrid &a = *from.grid, &b = *to.grid;
+  // Deck bands: floor to the next 3.5 m up, as the slice's overhead band.
+  auto on = [](const DeckGrid& g, const Eigen::Vector3d& p) {
+    return p.z() > g.floor_z_m && p.z() < g.floor_z_m + 2.9;
+  };
+  // The walk's crossings: the last pose on `from` before it is next on `to`.
+  struct Crossing {
+    size_t leave, arrive;
+  };
+  std::vector<Crossing> crossings;
+  constexpr size_t kNone = SIZE_MAX;
+  size_t last_from = kNone;
+  for (size_t i = 0; i < walk.size(); ++i) {
+    const Eigen::Vector3d p = walk[i].T_world_lidar.translation();
+    if (on(a, p)) last_from = i;
+    if (on(b, p) && last_from != kNone) {
+      // One crossing per place: skip those within 2 m of one kept.
+      const Eigen::Vector3d l = walk[last_from].T_world_lidar.translation();
+      bool seen = false;
+      for (const Crossing& c : crossings)
+        seen = seen || (walk[c.leave].T_world_lidar.translation() - l).norm() < 2.0;
+      if (!seen) crossings.push_back({last_from, i});
+      last_from = kNone;
+    }
+  }
+  if (crossings.empty())
+    return NotFound("plan across decks: the walk never went from the deck at z " +
+                    std::to_string(a.floor_z_m) + " m to the one at z " +
+                    std::to_string(b.floor_z_m) + " m, so the map does not connect them");
+  std::optional<MultiDeckPath> best;
+  Status last = NotFound("plan across decks: no crossing of the walk is reachable");
+  for (const Crossing& c : crossings) {
+    const Eigen::Vector2d leave = walk[c.leave].T_world_lidar.translation().head<2>();
+    const Eigen::Vector2d arrive = walk[c.arrive].T_world_lidar.translation().head<2>();
+    Result<PlannedPath> first = PlanPath(a, *from.clearance, *from.skeleton, start, leave, o);
+    if (!first.ok()) {
+      last = first.status();
+      continue;
+    }
+    Result<PlannedPath> second = PlanPath(b, *to.clearance, *to.skeleton, arrive, goal, o);
+    if (!second.ok()) {
+      last = second.status();
+      continue;
+    }
+    MultiDeckPath m;
+    const double za = 0.5 * (a.slice_min_z_m + a.slice_max_z_m);
+    const double zb = 0.5 * (b.slice_min_z_m + b.slice_max_z_m);
+    for (const Eigen::Vector2d& p : first->waypoints_m)
+      m.waypoints_m.emplace_back(p.x(), p.y(), za);
+    for (size_t i = c.leave; i <= c.arrive; ++i) {
+      const Eigen::Vector3d p = walk[i].T_world_lidar.translation();
+      if (i > c.leave) m.climb_length_m += (p - walk[i - 1].T_world_lidar.translation()).norm();
+    }
+    // The climb as the rig went, some 20 points of it.
+    for (size_t i = c.leave; i <= c.arrive; i += std::max<size_t>(1, (c.arrive - c.leave) / 20))
+      m.waypoints_m.push_back(walk[i].T_world_lidar.translation());
+    for (const Eigen::Vector2d& p : second->waypoints_m)
+      m.waypoints_m.emplace_back(p.x(), p.y(), zb);
+    m.length_m = first->length_m + m.climb_length_m + second->length_m;
+    m.from_deck = std::move(first).value();
+    m.to_deck = std::move(second).value();
+    if (!best || m.length_m < best->length_m) best = std::move(m);
+  }
+  if (!best) return last;
+  return std::move(best).value();
 }
 
 }  // namespace hazmap

@@ -56,4 +56,31 @@ Result<PlannedPath> PlanPath(const DeckGrid& grid, const ClearanceMap& clearance
                              const Skeleton& skeleton, const Eigen::Vector2d& start_m,
                              const Eigen::Vector2d& goal_m, const PathOptions& options);
 
+// A deck for planning across decks: its grid, clearance map and skeleton.
+struct PlanningDeck {
+  const DeckGrid* grid = nullptr;
+  const ClearanceMap* clearance = nullptr;
+  const Skeleton* skeleton = nullptr;
+};
+
+struct MultiDeckPath {
+  // Start on the first deck, the climb the walk made, goal on the second;
+  // deck parts at the middle of their slice.
+  std::vector<Eigen::Vector3d> waypoints_m;
+  double length_m = 0;
+  double climb_length_m = 0;  // along the walk between the decks
+  PlannedPath from_deck, to_deck;
+};
+
+// Where the map connects two decks, the walk went from one to the other
+// (stairs, a hatch): the path plans to where it left the first deck's band,
+// follows the walk up or down, and plans on from where it reached the
+// second. The shortest over the walk's crossings; the climb itself keeps the
+// clearance the walk had. NOT_FOUND when the walk never went between them
+// or no crossing is reachable with the clearance.
+Result<MultiDeckPath> PlanAcrossDecks(const PlanningDeck& from, const PlanningDeck& to,
+                                      const std::vector<StampedPose>& walk,
+                                      const Eigen::Vector2d& start_m, const Eigen::Vector2d& goal_m,
+                                      const PathOptions& options);
+
 }  // namespace hazmap

@@ -224,6 +224,13 @@ class Core {
   Result<PlannedPath> PlanPath(const std::string& session_id, const pipeline::DeckPlanOptions& deck,
                                const Eigen::Vector2d& start_m, const Eigen::Vector2d& goal_m,
                                const PathOptions& options);
+  // The goal on another deck, through where the walk went between them.
+  Result<MultiDeckPath> PlanPathAcrossDecks(const std::string& session_id,
+                                            const pipeline::DeckPlanOptions& from,
+                                            const pipeline::DeckPlanOptions& to,
+                                            const Eigen::Vector2d& start_m,
+                                            const Eigen::Vector2d& goal_m,
+                                            const PathOptions& options);
   Result<TrajectoryCheck> CheckTrajectory(const std::string& session_id, const Envelope& envelope,
                                           const std::vector<PoseSample>& samples,
                                           const CollisionOptions& options);
@@ -242,6 +249,8 @@ class Core {
       const pipeline::GasLayer& layer, const std::string& session_id,
       const std::vector<std::string>& names) const;
   Result<std::shared_ptr<const StructureDistance>> OpenStructure(const std::string& session_id);
+  // The session's walk: the refined trajectory, or the uploaded poses.
+  Result<std::vector<StampedPose>> Walk(const std::string& session_id);
   std::shared_ptr<std::mutex> UploadLock(const std::string& upload_id);
   UploadState StateOf(storage::UploadRecord record, bool resumed) const;
 

@@ -39,13 +39,9 @@ Result<std::shared_ptr<const DeckView>> Core::Deck(const std::string& session_id
   if (!session.ok()) return session.status();
   Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMap(*session);
   if (!grid.ok()) return grid.status();
-  Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(session_id);
-  if (!frames.ok()) return frames.status();
-  Result<pipeline::SessionPoses> poses = pipeline::LoadSessionPoses(
-      dir_.session_raw(session_id), *frames, dir_.session_map(session_id));
-  if (!poses.ok()) return poses.status();
-  Result<pipeline::DeckPlan> plan =
-      pipeline::PlanDeck(**grid, poses->trajectory->poses(), options, {});
+  Result<std::vector<StampedPose>> walk = Walk(session_id);
+  if (!walk.ok()) return walk.status();
+  Result<pipeline::DeckPlan> plan = pipeline::PlanDeck(**grid, *walk, options, {});
   if (!plan.ok()) return plan.status();
   auto view = std::make_shared<DeckView>();
   view->plan = std::move(plan).value();
@@ -74,6 +70,34 @@ Result<PlannedPath> Core::PlanPath(const std::string& session_id,
   if (!deck.ok()) return deck.status();
   return hazmap::PlanPath((*deck)->plan.grid, (*deck)->clearance, (*deck)->plan.skeleton, start,
                           goal, options);
+}
+
+Result<std::vector<StampedPose>> Core::Walk(const std::string& session_id) {
+  Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(session_id);
+  if (!frames.ok()) return frames.status();
+  Result<pipeline::SessionPoses> poses = pipeline::LoadSessionPoses(
+      dir_.session_raw(session_id), *frames, dir_.session_map(session_id));
+  if (!poses.ok()) return poses.status();
+  return poses->trajectory->poses();
+}
+
+Result<MultiDeckPath> Core::PlanPathAcrossDecks(const std::string& session_id,
+                                                const pipeline::DeckPlanOptions& from,
+                                                const pipeline::DeckPlanOptions& to,
+                                                const Eigen::Vector2d& start,
+                                                const Eigen::Vector2d& goal,
+                                                const PathOptions& options) {
+  if (!start.allFinite() || !goal.allFinite())
+    return InvalidArgument("plan path: start and goal must be finite");
+  Result<std::shared_ptr<const DeckView>> a = Deck(session_id, from);
+  if (!a.ok()) return a.status();
+  Result<std::shared_ptr<const DeckView>> b = Deck(session_id, to);
+  if (!b.ok()) return b.status();
+  Result<std::vector<StampedPose>> walk = Walk(session_id);
+  if (!walk.ok()) return walk.status();
+  return PlanAcrossDecks({&(*a)->plan.grid, &(*a)->clearance, &(*a)->plan.skeleton},
+                         {&(*b)->plan.grid, &(*b)->clearance, &(*b)->plan.skeleton}, *walk, start,
+                         goal, options);
 }
 
 Result<std::shared_ptr<const StructureDistance>> Core::OpenStructure(

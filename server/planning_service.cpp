@@ -134,6 +134,24 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
       PathOptions o;
       if (req->clearance_m() != 0) o.clearance_m = req->clearance_m();
       o.smooth = !req->keep_route();
+      if (req->has_goal_deck()) {
+        Result<MultiDeckPath> across = core_.PlanPathAcrossDecks(
+            req->session_id(), DeckOptions(req->deck()), DeckOptions(req->goal_deck()),
+            FromProto(req->start_m()), FromProto(req->goal_m()), o);
+        if (!across.ok()) return across.status();
+        for (const Eigen::Vector3d& p : across->waypoints_m)
+          ::hazmap::server::ToProto(p, resp->add_waypoints_3d_m());
+        for (const Eigen::Vector2d& p : across->from_deck.waypoints_m)
+          ToProto(p, resp->add_waypoints_m());
+        for (const Eigen::Vector2d& p : across->to_deck.waypoints_m)
+          ToProto(p, resp->add_waypoints_m());
+        resp->set_length_m(across->length_m);
+        resp->set_climb_length_m(across->climb_length_m);
+        resp->set_min_clearance_m(
+            std::min(across->from_deck.min_clearance_m, across->to_deck.min_clearance_m));
+        resp->set_nodes_expanded(across->from_deck.nodes_expanded + across->to_deck.nodes_expanded);
+        return Status::Ok();
+      }
       Result<PlannedPath> path =
           core_.PlanPath(req->session_id(), DeckOptions(req->deck()), FromProto(req->start_m()),
                          FromProto(req->goal_m()), o);

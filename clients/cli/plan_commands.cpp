@@ -25,6 +25,7 @@ struct PlanCommands {
   double max_opening_m = 0;
   std::vector<double> from, to;
   double clearance_m = 0;
+  std::optional<double> to_floor_z_m;
   std::string trajectory;
   std::vector<std::string> chain;
   double chain_step_s = 0.1;
@@ -102,6 +103,7 @@ int RunPath(const PlanCommands& o, client::Client& c) {
   req.mutable_goal_m()->set_x(o.to[0]);
   req.mutable_goal_m()->set_y(o.to[1]);
   req.set_clearance_m(o.clearance_m);
+  if (o.to_floor_z_m) req.mutable_goal_deck()->set_floor_z_m(*o.to_floor_z_m);
   Result<pb::PlanPathResponse> r = c.PlanPath(req);
   if (!r.ok()) return Fail(r.status());
   if (g_json) {
@@ -110,6 +112,11 @@ int RunPath(const PlanCommands& o, client::Client& c) {
   }
   std::printf("path of %.2f m, least clearance %.2f m, %d guiding points:\n", r->length_m(),
               r->min_clearance_m(), r->waypoints_m_size());
+  if (r->waypoints_3d_m_size() > 0) {
+    std::printf("  across decks (climb %.2f m where the walk went):\n", r->climb_length_m());
+    for (const pb::Vec3& p : r->waypoints_3d_m()) std::printf("  %s\n", Xyz(p).c_str());
+    return 0;
+  }
   for (const pb::Vec2& p : r->waypoints_m()) std::printf("  %s\n", Xy(p).c_str());
   return 0;
 }
@@ -217,6 +224,8 @@ std::shared_ptr<PlanCommands> AddPlanCommands(CLI::App& app) {
   o->path->add_option("--from", o->from, "x y (m)")->expected(2)->required();
   o->path->add_option("--to", o->to, "x y (m)")->expected(2)->required();
   o->path->add_option("--clearance", o->clearance_m, "kept from structure (m; default 0.3)");
+  o->path->add_option("--to-floor", o->to_floor_z_m,
+                      "the goal is on the deck at this floor height (through the walk's stairs)");
   o->check = o->plan->add_subcommand(
       "check", "collision warnings for a machine's trajectory (exit 2 when it comes too close)");
   o->check->add_option("--session", o->session_id)->required();

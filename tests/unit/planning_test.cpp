@@ -145,6 +145,57 @@ TEST(Planning, PathsKeepTheirClearanceAndNarrowOpeningsStopWideMachines) {
   EXPECT_NE(off.status().message().find("start"), std::string::npos);
 }
 
+TEST(Planning, PathsCrossDecksWhereTheWalkWent) {
+  // The same deck again 3 m up; the walk crosses deck 1, climbs at x = 12,
+  // and walks back along deck 2.
+  PointCloud two = Deck();
+  const size_t n = two.size();
+  for (size_t i = 0; i < n; ++i) two.xyz_m.push_back(two.xyz_m[i] + Eigen::Vector3f(0, 0, 3));
+  std::vector<StampedPose> walk;
+  auto step = [&](double x, double z) {
+    StampedPose p;
+    p.stamp_s = double(walk.size());
+    p.T_world_lidar.translation() = Eigen::Vector3d(x, 2.0, z);
+    walk.push_back(p);
+  };
+  for (double x = 1; x <= 12; x += 0.1) step(x, 1.4);
+  for (double z = 1.5; z < 4.4; z += 0.1) step(12, z);
+  for (double x = 12; x >= 1; x -= 0.1) step(x, 4.4);
+  std::vector<Eigen::Vector2d> lower, upper;
+  for (const StampedPose& p : walk) {
+    const Eigen::Vector3d t = p.T_world_lidar.translation();
+    if (t.z() < 2.9) lower.push_back(t.head<2>());
+    if (t.z() > 3.0) upper.push_back(t.head<2>());
+  }
+  DeckSliceOptions up;
+  up.floor_z_m = 3.0;
+  Result<DeckGrid> a = SliceDeck(two, lower, {}), b = SliceDeck(two, upper, up);
+  ASSERT_TRUE(a.ok() && b.ok());
+  Result<Skeleton> sa = BuildSkeleton(*a, {}, {}), sb = BuildSkeleton(*b, {}, {});
+  ASSERT_TRUE(sa.ok() && sb.ok());
+  const ClearanceMap ca = ComputeClearance(*a), cb = ComputeClearance(*b);
+  PathOptions o;
+  o.clearance_m = 0.2;
+  Result<MultiDeckPath> path =
+      PlanAcrossDecks({&*a, &ca, &*sa}, {&*b, &cb, &*sb}, walk, {1, 1}, {2, 3}, o);
+  ASSERT_TRUE(path.ok()) << path.status().message();
+  EXPECT_NEAR(path->waypoints_m.front().z(), 0.9, 1e-9);
+  EXPECT_NEAR(path->waypoints_m.back().z(), 3.9, 1e-9);
+  // The climb between the decks' bands (z 2.9 to 3.0), as the walk went.
+  EXPECT_GT(path->climb_length_m, 0.1);
+  EXPECT_LT(path->climb_length_m, 1.0);
+  EXPECT_GT(path->length_m, 20.0) << "to the climb at x = 12 and back";
+  double highest_x = 0;
+  for (const Eigen::Vector3d& p : path->waypoints_m) highest_x = std::max(highest_x, p.x());
+  EXPECT_NEAR(highest_x, 12.0, 0.3);
+  // A walk that stayed on deck 1 does not connect the decks.
+  std::vector<StampedPose> flat(walk.begin(), walk.begin() + 100);
+  Result<MultiDeckPath> none =
+      PlanAcrossDecks({&*a, &ca, &*sa}, {&*b, &cb, &*sb}, flat, {1, 1}, {2, 3}, o);
+  ASSERT_FALSE(none.ok());
+  EXPECT_NE(none.status().message().find("never went"), std::string::npos);
+}
+
 TEST(Planning, BadSlicesAreNamed) {
   DeckSliceOptions o;
   o.slice_min_above_floor_m = 1.5;
