@@ -62,13 +62,13 @@ Result<DeckGrid> SliceDeck(const PointCloud& points, const std::vector<Eigen::Ve
                            std::to_string(g.height) + " cells is too many; use a coarser cell_m");
   const size_t n = size_t(g.width) * size_t(g.height);
   std::vector<uint16_t> hits(n, 0);
-  std::vector<uint8_t> floor(n, 0);
+  std::vector<uint8_t> inside(n, 0);  // the column lies inside the ship
   for (const Eigen::Vector3f& p : points.xyz_m) {
     const bool f = is_inside(p.z()), s = is_slice(p.z());
     if (!f && !s) continue;
     const Eigen::Vector2i c = g.CellOf(p.head<2>().cast<double>());
     const size_t i = size_t(c.y()) * size_t(g.width) + size_t(c.x());
-    if (f) floor[i] = 1;
+    if (f) inside[i] = 1;
     if (s && hits[i] < UINT16_MAX) ++hits[i];
   }
   g.cells.assign(n, DeckGrid::kUnknown);
@@ -82,7 +82,7 @@ Result<DeckGrid> SliceDeck(const PointCloud& points, const std::vector<Eigen::Ve
         if (dx * dx + dy * dy <= r * r && g.Inside(c.x() + dx, c.y() + dy)) {
           const size_t i = size_t(c.y() + dy) * size_t(g.width) + size_t(c.x() + dx);
           if (g.cells[i] == DeckGrid::kOccupied) g.cells[i] = DeckGrid::kUnknown;
-          floor[i] = 1;
+          inside[i] = 1;
         }
   }
   // Free: under observed deckhead or over observed floor, grown by floor_fill_m through cells that
@@ -90,7 +90,7 @@ Result<DeckGrid> SliceDeck(const PointCloud& points, const std::vector<Eigen::Ve
   const int steps = int(std::floor(o.floor_fill_m / o.cell_m));
   std::deque<std::pair<size_t, int>> queue;
   for (size_t i = 0; i < n; ++i)
-    if (floor[i] && g.cells[i] != DeckGrid::kOccupied) {
+    if (inside[i] && g.cells[i] != DeckGrid::kOccupied) {
       g.cells[i] = DeckGrid::kFree;
       queue.emplace_back(i, 0);
     }

@@ -2,8 +2,8 @@
 // LabelMap's labelled voxels in a box, aggregated per tree node. Blocks of 8^3
 // voxels (0.4 m at 5 cm) and two coarser levels of 4^3 nodes carry
 // histograms; nodes wholly inside the region add their histogram, only the
-// border blocks' voxels are tested one by one, from a compact copy. Immutable after construction;
-// Query is safe from many threads.
+// border blocks' voxels are tested one by one, from a compact copy.
+// Immutable after construction; Query is safe from many threads.
 #pragma once
 
 #include <cstdint>
