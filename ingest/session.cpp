@@ -247,7 +247,7 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
        it != fs::recursive_directory_iterator(); it.increment(ec)) {
     if (ec) return Internal("listing " + dir.string() + ": " + ec.message());
     const std::string rel = fs::relative(it->path(), dir).generic_string();
-    if (it.depth() == 0 && rel == kTruthDirName && it->is_directory()) {
+    if (it.depth() == 0 && IsBesideSession(rel) && it->is_directory()) {
       it.disable_recursion_pending();  // ground truth beside a simulated session
       continue;
     }
@@ -340,7 +340,7 @@ Status WriteSessionJson(const fs::path& dir, const SessionManifest& manifest) {
   for (auto it = fs::recursive_directory_iterator(dir, ec);
        it != fs::recursive_directory_iterator(); it.increment(ec)) {
     const std::string rel = fs::relative(it->path(), dir).generic_string();
-    if (it.depth() == 0 && rel == kTruthDirName) {
+    if (it.depth() == 0 && IsBesideSession(rel)) {
       it.disable_recursion_pending();
       continue;
     }

@@ -26,9 +26,15 @@ struct SessionManifest {
   std::map<std::string, std::string> gas_columns;
 };
 
-// A top-level directory a session may carry that is never part of it: the
-// simulator's ground truth. Not listed in session.json, never uploaded.
+// Top-level directories a session directory may carry that are never part of
+// the session: the simulator's ground truth, and the ship's documents (the
+// IHM and ship definition, sent through HazardService). Not listed in
+// session.json, never uploaded.
 inline constexpr const char* kTruthDirName = "truth";
+inline constexpr const char* kShipDocumentsDirName = "ihm";
+inline bool IsBesideSession(const std::string& top_level_name) {
+  return top_level_name == kTruthDirName || top_level_name == kShipDocumentsDirName;
+}
 
 struct SessionInfo {
   SessionManifest manifest;

@@ -114,11 +114,31 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
     sq = 0;
     for (const Vector3d& p : pts) {
       const Vector3d q = T * p;
-      auto found = impl_->cache.find(VoxelKeyOf(q, o.map_voxel_m));
-      if (found == impl_->cache.end()) continue;
-      const Vector3d r = q - found->second.mean;
+      const Distribution* match = nullptr;
+      if (!o.search_neighbours) {
+        auto found = impl_->cache.find(VoxelKeyOf(q, o.map_voxel_m));
+        if (found != impl_->cache.end()) match = &found->second;
+      } else {
+        const int64_t cx = int64_t(std::floor(q.x() / o.map_voxel_m)),
+                      cy = int64_t(std::floor(q.y() / o.map_voxel_m)),
+                      cz = int64_t(std::floor(q.z() / o.map_voxel_m));
+        static constexpr int kFace[7][3] = {{0, 0, 0},  {1, 0, 0}, {-1, 0, 0}, {0, 1, 0},
+                                            {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+        double best = INFINITY;
+        for (const auto& d : kFace) {
+          auto found = impl_->cache.find(PackVoxelKey(cx + d[0], cy + d[1], cz + d[2]));
+          if (found == impl_->cache.end()) continue;
+          const double e = (q - found->second.mean).squaredNorm();
+          if (e < best) {
+            best = e;
+            match = &found->second;
+          }
+        }
+      }
+      if (match == nullptr) continue;
+      const Vector3d r = q - match->mean;
       if (r.squaredNorm() > max_r2) continue;
-      const Matrix3d& W = found->second.info;
+      const Matrix3d& W = match->info;
       Eigen::Matrix<double, 3, 6> J;
       J.leftCols<3>() = -Skew(q - T.translation());  // rotation about the sensor
       J.rightCols<3>() = Matrix3d::Identity();
@@ -149,6 +169,50 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
                     angle_deg <= o.max_correction_deg && T.matrix().allFinite();
   if (result.accepted) result.T_world_lidar = T;
   return result;
+}
+
+Result<MapAlignment> AlignMaps(const PointCloud& source, const PointCloud& target,
+                               const Eigen::Isometry3d& guess, const MapAlignmentOptions& o) {
+  if (source.size() == 0 || target.size() == 0)
+    return FailedPrecondition("a map to align has no points");
+  MapAlignment out;
+  out.T_target_source = guess;
+  RefineResult last;
+  for (double residual : o.residuals_m) {
+    RefineOptions r;
+    // A point meets the target voxel it falls in: coarse voxels first, so the
+    // first passes see across the initial offset.
+    r.map_voxel_m = std::max(o.map_voxel_m, residual);
+    r.source_voxel_m = o.source_voxel_m;
+    r.min_points_per_voxel = 3;
+    r.max_iterations = o.iterations_per_pass;
+    r.max_residual_m = residual;
+    r.min_inlier_share = 0;
+    r.search_neighbours = true;
+    r.max_correction_m = o.max_correction_m;
+    r.max_correction_deg = o.max_correction_deg;
+    LocalMapRefiner refiner(r);
+    refiner.Insert(target, Eigen::Isometry3d::Identity());
+    last = refiner.Refine(source, out.T_target_source);
+    if (!last.accepted) break;
+    out.T_target_source = last.T_world_lidar;
+    out.iterations += last.iterations;
+  }
+  const Eigen::Isometry3d step = guess.inverse() * out.T_target_source;
+  const double moved_m = step.translation().norm();
+  const double turned_deg = Eigen::AngleAxisd(step.linear()).angle() * 180.0 / M_PI;
+  if (!last.accepted || moved_m > o.max_correction_m || turned_deg > o.max_correction_deg)
+    return FailedPrecondition("the maps did not align within " +
+                              std::to_string(o.max_correction_m) + " m and " +
+                              std::to_string(o.max_correction_deg) +
+                              " degrees of the guess; give reference points for a better guess");
+  out.inlier_share = last.inlier_share;
+  out.rms_residual_m = last.rms_residual_m;
+  if (out.inlier_share < o.min_inlier_share)
+    return FailedPrecondition(
+        "the maps overlap too little: " + std::to_string(int(100 * out.inlier_share)) +
+        "% of the map matched the reference within " + std::to_string(o.residuals_m.back()) + " m");
+  return out;
 }
 
 }  // namespace hazmap

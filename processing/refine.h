@@ -6,7 +6,9 @@
 #include <Eigen/Geometry>
 #include <cstdint>
 #include <memory>
+#include <vector>
 
+#include "processing/status.h"
 #include "processing/types.h"
 
 namespace hazmap {
@@ -23,6 +25,9 @@ struct RefineOptions {
   double min_inlier_share = 0.3;
   double max_correction_m = 0.5;
   double max_correction_deg = 5.0;
+  // Match a point to the nearest mean among its voxel and the 6 face
+  // neighbours, not its own voxel only: a wider basin, for map alignment.
+  bool search_neighbours = false;
   // Stop when an update moves less than this (m, and m-equivalent rad at 1 m).
   double convergence_m = 1e-5;
 };
@@ -53,5 +58,33 @@ class LocalMapRefiner {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
+
+// Aligns one session's map to another's (several sessions of one ship in one
+// frame): the same GICP, coarse to fine, starting at `guess`.
+struct MapAlignmentOptions {
+  // Correspondence limits pass by pass; a pass's target voxels are as large
+  // (at least map_voxel_m).
+  std::vector<double> residuals_m = {1.0, 0.5, 0.25, 0.15};
+  double map_voxel_m = 0.2;
+  double source_voxel_m = 0.1;
+  int iterations_per_pass = 30;
+  double max_correction_m = 3.0;  // from the guess, over all passes
+  double max_correction_deg = 20.0;
+  double min_inlier_share =
+      0.3;  // of the source's voxels matched in the last pass (sessions overlap in part)
+};
+
+struct MapAlignment {
+  Eigen::Isometry3d T_target_source = Eigen::Isometry3d::Identity();
+  double inlier_share = 0;
+  double rms_residual_m = 0;
+  int iterations = 0;
+};
+
+// FAILED_PRECONDITION when the maps do not overlap well enough or the fit
+// moves farther from the guess than allowed.
+Result<MapAlignment> AlignMaps(const PointCloud& source, const PointCloud& target,
+                               const Eigen::Isometry3d& guess,
+                               const MapAlignmentOptions& options = {});
 
 }  // namespace hazmap

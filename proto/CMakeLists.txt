@@ -5,6 +5,7 @@ set(HAZMAP_PROTOS
     ${CMAKE_CURRENT_SOURCE_DIR}/hazmap/v1/job.proto
     ${CMAKE_CURRENT_SOURCE_DIR}/hazmap/v1/map.proto
     ${CMAKE_CURRENT_SOURCE_DIR}/hazmap/v1/planning.proto
+    ${CMAKE_CURRENT_SOURCE_DIR}/hazmap/v1/hazard.proto
     ${CMAKE_CURRENT_SOURCE_DIR}/grpc/health/v1/health.proto)
 set(HAZMAP_PROTOS ${HAZMAP_PROTOS} PARENT_SCOPE)
 

@@ -1,7 +1,7 @@
 # hazmapd. The core (core, job_queue, auth, config) is RPC-free; services.cpp
 # and grpc_status.cpp translate to gRPC.
 add_library(hazmap_server STATIC
-  auth.cpp config.cpp core.cpp core_planning.cpp job_queue.cpp rpc_support.cpp planning_service.cpp log.cpp grpc_status.cpp services.cpp)
+  auth.cpp config.cpp core.cpp core_planning.cpp core_ihm.cpp job_queue.cpp rpc_support.cpp planning_service.cpp hazard_service.cpp log.cpp grpc_status.cpp services.cpp)
 add_library(hazmap::server ALIAS hazmap_server)
 target_link_libraries(hazmap_server
   PUBLIC hazmap::pipeline hazmap::proto

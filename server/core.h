@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "ingest/ihm_file.h"
 #include "pipeline/deck_planning.h"
 #include "pipeline/evidence.h"
 #include "pipeline/gas_mapping.h"
@@ -20,8 +21,10 @@
 #include "pipeline/process_session.h"
 #include "pipeline/visible_points.h"
 #include "processing/collision.h"
+#include "processing/ihm_location.h"
 #include "processing/label_index.h"
 #include "processing/path_planner.h"
+#include "processing/refine.h"
 #include "processing/region.h"
 #include "server/job_queue.h"
 #include "storage/catalog.h"
@@ -41,6 +44,10 @@ struct CoreOptions {
   uint64_t max_trajectory_samples = 100'000;  // CheckTrajectory poses per call
   size_t deck_cache_size = 8;                 // deck plans kept in memory
   size_t map_cache_size = 4;                  // open session maps kept in memory
+  double link_margin_m = 0.15;                // observations this near an item's place are in it
+  double gas_link_margin_m = 0.5;             // the same for gas sources (their fit is looser)
+  uint64_t min_unlisted_points = 200;         // smaller instances are not reported as unlisted
+  uint64_t min_scanned_points = 200;          // a place with fewer map points was not scanned
   size_t queue_capacity = 64;                 // jobs waiting
   int workers = 1;                            // processing threads
   pipeline::ProcessOptions process;           // defaults for new jobs
@@ -154,6 +161,68 @@ struct CutReport {
   std::vector<std::string> reasons;  // why not, in words
 };
 
+// IHM linking (server/core_ihm.cpp).
+struct RegisterOptions {
+  // Picked in the session's map (map_m); ship_m given, or taken from the
+  // ship's reference point of the same name.
+  std::vector<ReferencePoint> points;
+  // Align the map to this registered session's map instead; the points, if
+  // any, give the first guess (else the two maps' frames are taken as close).
+  std::string reference_session;
+  PointRegistrationOptions fit;
+  MapAlignmentOptions alignment;
+};
+
+struct IhmImport {
+  int64_t document_id = 0;  // 0: nothing imported
+  uint64_t rows = 0, imported = 0;
+  std::vector<ingest::IhmRowError> errors;
+};
+
+// Something a scan saw, in the ship frame.
+struct Observation {
+  std::string kind;  // instance | hotspot
+  std::string session_id;
+  uint32_t instance = 0;  // instance
+  std::string class_name;
+  uint64_t points = 0;
+  float confidence = 0;
+  std::string species;  // hotspot
+  uint32_t rank = 0;    // hotspot: hottest first within its species
+  double peak_value = 0;
+  Eigen::Vector3d position_ship_m = Eigen::Vector3d::Zero();  // centroid, or the gas source
+  AxisAlignedBox bounds_ship_m{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
+  int compartment = -1;               // into the ship's compartments
+  std::string where;                  // as an IHM would write it
+  std::vector<ImageEvidence> images;  // best first
+};
+
+struct ItemAnswer {
+  IhmItem item;
+  ResolvedLocation location;  // a hand link to a compartment or region overrides the text
+  std::vector<storage::IhmLinkRecord> links;
+  std::vector<Observation> evidence;  // what its active instance and hotspot links point at
+  bool scanned = false;               // a registered session's map has points in the place
+};
+
+struct HazardQuery {
+  std::string ship;
+  std::string compartment, deck;  // names; "" = any
+  std::optional<double> frame_lo, frame_hi;
+  std::vector<std::string> materials;  // keys, names or aliases; empty = any
+  std::vector<std::string> classes;    // surface classes; empty = any
+  std::optional<AxisAlignedBox> region_ship_m;
+  bool include_unresolved = false;  // items without a place (they match no place filter)
+};
+
+struct HazardAnswer {
+  ShipDefinition ship;
+  std::vector<ItemAnswer> items;
+  std::vector<Observation> unlisted;  // in the query's place: hazards seen that no item links
+  std::vector<storage::IhmDocumentRecord> documents;
+  std::vector<storage::RegistrationRecord> registrations;
+};
+
 // Loaded layers by key, most recent first; callers hold the cache's mutex.
 template <typename T>
 using Lru = std::list<std::pair<std::string, std::shared_ptr<const T>>>;
@@ -236,6 +305,31 @@ class Core {
                                           const CollisionOptions& options);
   Result<CutReport> CheckCut(const std::string& session_id, const CutPlan& plan);
 
+  // IHM linking (server/core_ihm.cpp). `by` names who asked (kept with links).
+  Status PutShip(const ShipDefinition& ship);
+  Result<ShipDefinition> GetShip(const std::string& ship);
+  Result<storage::RegistrationRecord> RegisterSession(const std::string& session_id,
+                                                      const RegisterOptions& options,
+                                                      const std::string& by);
+  // Names compartment `id` of the session's deck at floor_z_m (PlanningService
+  // Compartments) as a ship compartment standing on `deck`.
+  Result<ShipCompartment> NameCompartment(const std::string& session_id, double floor_z_m,
+                                          uint32_t id, const std::string& name,
+                                          const std::string& deck);
+  // format csv | json. all_or_nothing: any bad row and nothing is imported
+  // (INVALID_ARGUMENT naming the rows); else the good rows are.
+  Result<IhmImport> ImportIhm(const std::string& ship, const std::string& format,
+                              const std::string& name, const std::string& content,
+                              bool all_or_nothing, const std::string& by);
+  // Links every placed item to the observations in its place that its
+  // material's rules name; keeps existing links (and rejections). Returns how many are new.
+  Result<uint64_t> LinkByRules(const std::string& ship, const std::string& by);
+  // A hand link (replaces the same link's earlier state); returns its id.
+  Result<int64_t> LinkItem(const std::string& ship, storage::IhmLinkRecord link);
+  Status SetLinkState(int64_t link_id, const std::string& state, const std::string& by,
+                      const std::string& note);
+  Result<HazardAnswer> QueryHazards(const HazardQuery& query);
+
  private:
   explicit Core(const CoreOptions& options);
   Status RecoverAfterCrash();
@@ -249,6 +343,15 @@ class Core {
       const pipeline::GasLayer& layer, const std::string& session_id,
       const std::vector<std::string>& names) const;
   Result<std::shared_ptr<const StructureDistance>> OpenStructure(const std::string& session_id);
+  // Every observation of the ship's registered sessions, in the ship frame.
+  Result<std::vector<Observation>> Observations(
+      const ShipDefinition& ship, const std::vector<storage::RegistrationRecord>& regs);
+  Result<std::vector<storage::RegistrationRecord>> Registrations(const std::string& ship);
+  // Items with their places, links and evidence.
+  Result<std::vector<ItemAnswer>> Items(const ShipDefinition& ship,
+                                        const std::vector<Observation>& observations);
+  // A session's map points, one per voxel (map alignment).
+  Result<PointCloud> MapSample(const std::string& session_id, double voxel_m);
   // The session's walk: the refined trajectory, or the uploaded poses.
   Result<std::vector<StampedPose>> Walk(const std::string& session_id);
   std::shared_ptr<std::mutex> UploadLock(const std::string& upload_id);

@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <map>
 
+#include "processing/hazard_materials.h"
 #include "server/core.h"
 
 namespace hazmap::server {
@@ -21,10 +22,6 @@ std::string Xyz(const Eigen::Vector3d& p) {
   std::snprintf(buf, sizeof buf, "(%.2f, %.2f, %.2f)", p.x(), p.y(), p.z());
   return buf;
 }
-
-// Classes a cut should not meet unless the IHM says they are clean.
-const char* const kDefaultHazardClasses[] = {"insulation", "gasket_flange", "coating_area",
-                                             "cable_tray", "electrical_panel"};
 
 }  // namespace
 
@@ -193,7 +190,7 @@ Result<CutReport> Core::CheckCut(const std::string& session_id, const CutPlan& p
   } else {
     out.layer = *layer;
     if (plan.hazard_classes.empty()) {
-      for (const char* name : kDefaultHazardClasses)
+      for (const std::string& name : HazardSightingClasses())
         if (Result<uint16_t> id = ResolveClass(**layer, name); id.ok())
           out.hazard_labels.push_back(*id);
     } else {

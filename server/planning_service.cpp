@@ -276,18 +276,11 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
   }
 
  private:
-  // Authorises, then runs `work` on the pool and finishes the call with its status.
   template <typename Work>
   grpc::ServerUnaryReactor* Run(grpc::CallbackServerContext* ctx, const char* method, Role role,
                                 Work work) {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    if (auto a = Authorize(ctx, tokens_, role); !a.ok()) {
-      Done(reactor, method, start, a.status());
-      return reactor;
-    }
-    pool_.Submit([=] { Done(reactor, method, start, work()); });
-    return reactor;
+    return RunOnPool(ctx, method, role, tokens_, pool_,
+                     [work](const Principal&) { return work(); });
   }
 
   Core& core_;

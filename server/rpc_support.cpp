@@ -69,4 +69,19 @@ void ToProto(const LabelInstance& i, const LabelLayerView& layer, pb::LabelInsta
   out->set_mean_confidence(i.mean_confidence);
 }
 
+void ToProto(const ImageEvidence& e, const std::string& mask_name, pb::ImageEvidence* out) {
+  out->set_image(e.image);
+  out->set_path(e.image_path);
+  out->set_stamp_s(e.stamp_s);
+  out->set_u_min(uint32_t(e.u_min));
+  out->set_v_min(uint32_t(e.v_min));
+  out->set_u_max(uint32_t(e.u_max));
+  out->set_v_max(uint32_t(e.v_max));
+  out->set_voxels(e.voxels);
+  out->set_mask_label(e.mask_label);
+  out->set_mask_name(mask_name);
+  out->set_mask_share(e.mask_share);
+  out->set_mask_confidence(e.mask_confidence);
+}
+
 }  // namespace hazmap::server

@@ -13,6 +13,7 @@
 #include "processing/region.h"
 #include "server/auth.h"
 #include "server/core.h"
+#include "server/work_pool.h"
 
 namespace hazmap::server {
 
@@ -25,11 +26,28 @@ Result<Principal> Authorize(grpc::CallbackServerContext* ctx, const TokenStore& 
 void Done(grpc::ServerUnaryReactor* reactor, std::string_view method, Clock::time_point start,
           const Status& status);
 
+// Authorises, then runs `work(principal)` on the pool and finishes the call
+// with the Status it returns.
+template <typename Work>
+grpc::ServerUnaryReactor* RunOnPool(grpc::CallbackServerContext* ctx, const char* method, Role role,
+                                    const TokenStore& tokens, WorkPool& pool, Work work) {
+  auto* reactor = ctx->DefaultReactor();
+  const auto start = Clock::now();
+  Result<Principal> who = Authorize(ctx, tokens, role);
+  if (!who.ok()) {
+    Done(reactor, method, start, who.status());
+    return reactor;
+  }
+  pool.Submit([=, principal = *who] { Done(reactor, method, start, work(principal)); });
+  return reactor;
+}
+
 void ToProto(const Eigen::Vector3d& v, pb::Vec3* out);
 Eigen::Vector3d FromProto(const pb::Vec3& v);
 Result<Region> RegionFromProto(const pb::Region& r);
 uint32_t PackRgb(const std::array<uint8_t, 3>& c);
 void ToProto(const AxisAlignedBox& b, pb::AxisAlignedBox* out);
+void ToProto(const ImageEvidence& e, const std::string& mask_name, pb::ImageEvidence* out);
 void ToProto(const LabelInstance& i, const LabelLayerView& layer, pb::LabelInstance* out);
 
 }  // namespace hazmap::server

@@ -172,21 +172,8 @@ void ToProto(const EvidenceAnswer& a, pb::EvidenceResponse* resp) {
   const LabelLayerView& layer = *a.layer;
   const LabelMap& map = layer.index->map();
   for (uint32_t id : a.instances) ToProto(map.instances[id - 1], layer, resp->add_instances());
-  for (const ImageEvidence& e : a.images) {
-    pb::ImageEvidence* out = resp->add_images();
-    out->set_image(e.image);
-    out->set_path(e.image_path);
-    out->set_stamp_s(e.stamp_s);
-    out->set_u_min(uint32_t(e.u_min));
-    out->set_v_min(uint32_t(e.v_min));
-    out->set_u_max(uint32_t(e.u_max));
-    out->set_v_max(uint32_t(e.v_max));
-    out->set_voxels(e.voxels);
-    out->set_mask_label(e.mask_label);
-    out->set_mask_name(e.mask_label ? layer.ClassName(e.mask_label) : "");
-    out->set_mask_share(e.mask_share);
-    out->set_mask_confidence(e.mask_confidence);
-  }
+  for (const ImageEvidence& e : a.images)
+    ToProto(e, e.mask_label ? layer.ClassName(e.mask_label) : "", resp->add_images());
   resp->set_target_voxels(a.target_voxels);
 }
 
@@ -894,6 +881,7 @@ std::vector<std::unique_ptr<grpc::Service>> MakeServices(Core& core, const Token
   out.push_back(std::make_unique<JobServiceImpl>(core, tokens));
   out.push_back(std::make_unique<MapServiceImpl>(core, tokens, pool, options));
   out.push_back(MakePlanningService(core, tokens, pool));
+  out.push_back(MakeHazardService(core, tokens, pool));
   return out;
 }
 

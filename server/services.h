@@ -28,4 +28,8 @@ std::vector<std::unique_ptr<grpc::Service>> MakeServices(Core& core, const Token
 std::unique_ptr<grpc::Service> MakePlanningService(Core& core, const TokenStore& tokens,
                                                    WorkPool& pool);
 
+// HazardService (server/hazard_service.cpp); MakeServices includes it.
+std::unique_ptr<grpc::Service> MakeHazardService(Core& core, const TokenStore& tokens,
+                                                 WorkPool& pool);
+
 }  // namespace hazmap::server

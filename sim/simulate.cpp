@@ -17,6 +17,7 @@
 #include "ingest/session.h"
 #include "processing/voxel_key.h"
 #include "sim/gas.h"
+#include "sim/ihm_sample.h"
 #include "sim/rng.h"
 #include "sim/truth.h"
 #include "storage/files.h"
@@ -354,6 +355,14 @@ Result<SimulateSummary> Simulate(const SimulateOptions& o, const fs::path& out,
   }
   interrupter.progress(0.97, "hashing files for session.json");
   HAZMAP_RETURN_IF_ERROR(ingest::WriteSessionJson(out, m));
+  // The ship's documents come from elsewhere than the rig: not part of the session.
+  Truth truth;
+  truth.preset = o.preset;
+  truth.seed = o.seed;
+  truth.scene = scene;
+  truth.has_gas = o.gas;
+  truth.gas = gas;
+  HAZMAP_RETURN_IF_ERROR(WriteSampleIhm(truth, out));
   interrupter.progress(1.0, "done");
   return sum;
 }

@@ -171,13 +171,101 @@ CREATE TABLE deck_openings (
   PRIMARY KEY (session_id, floor_z, id)
 );
 )sql",
+    // 5: the ship's frame (frame spacing, decks, reference marks), its named
+    // compartments, sessions registered to it, and its IHM: documents, items
+    // and the links between items and what the scans observed.
+    R"sql(
+ALTER TABLE ships ADD COLUMN frame0_x_m REAL NOT NULL DEFAULT 0;
+ALTER TABLE ships ADD COLUMN top_deck_height_m REAL NOT NULL DEFAULT 3;
+CREATE TABLE ship_frame_spacing (
+  ship_id INTEGER NOT NULL REFERENCES ships (id) ON DELETE CASCADE,
+  first_frame INTEGER NOT NULL,
+  spacing_m REAL NOT NULL CHECK (spacing_m > 0),
+  PRIMARY KEY (ship_id, first_frame)
+);
+CREATE TABLE ship_decks (
+  ship_id INTEGER NOT NULL REFERENCES ships (id) ON DELETE CASCADE,
+  name TEXT NOT NULL,
+  aliases TEXT NOT NULL DEFAULT '',  -- separated by '|'
+  z_m REAL NOT NULL,
+  PRIMARY KEY (ship_id, name)
+);
+CREATE TABLE ship_reference_points (
+  ship_id INTEGER NOT NULL REFERENCES ships (id) ON DELETE CASCADE,
+  name TEXT NOT NULL,
+  x REAL NOT NULL, y REAL NOT NULL, z REAL NOT NULL,
+  PRIMARY KEY (ship_id, name)
+);
+CREATE TABLE ship_compartments (
+  id INTEGER PRIMARY KEY,
+  ship_id INTEGER NOT NULL REFERENCES ships (id) ON DELETE CASCADE,
+  name TEXT NOT NULL,
+  deck TEXT NOT NULL,
+  outline TEXT NOT NULL,  -- "x y;x y;..." in the ship frame, m
+  z_lo REAL NOT NULL, z_hi REAL NOT NULL,
+  source TEXT NOT NULL CHECK (source IN ('drawing', 'planning')),
+  UNIQUE (ship_id, name, deck)
+);
+CREATE TABLE session_registrations (
+  session_id TEXT PRIMARY KEY REFERENCES sessions (id) ON DELETE CASCADE,
+  t_ship_map TEXT NOT NULL,  -- the 3x4 matrix, row-major, 12 numbers
+  method TEXT NOT NULL CHECK (method IN ('points', 'map')),
+  reference_session TEXT NOT NULL DEFAULT '',
+  points INTEGER NOT NULL,
+  rms_m REAL NOT NULL, max_m REAL NOT NULL,
+  registered_by TEXT NOT NULL,
+  registered_at TEXT NOT NULL
+);
+CREATE TABLE ihm_documents (
+  id INTEGER PRIMARY KEY,
+  ship_id INTEGER NOT NULL REFERENCES ships (id) ON DELETE CASCADE,
+  name TEXT NOT NULL,
+  format TEXT NOT NULL CHECK (format IN ('csv', 'json')),
+  sha256 TEXT NOT NULL,
+  rows INTEGER NOT NULL,
+  imported_by TEXT NOT NULL,
+  imported_at TEXT NOT NULL
+);
+CREATE TABLE ihm_items (
+  id INTEGER PRIMARY KEY,
+  document_id INTEGER NOT NULL REFERENCES ihm_documents (id) ON DELETE CASCADE,
+  row INTEGER NOT NULL,
+  part TEXT NOT NULL,
+  number TEXT NOT NULL,
+  name TEXT NOT NULL,
+  location TEXT NOT NULL,
+  material_text TEXT NOT NULL,
+  material TEXT NOT NULL,
+  parts_where_used TEXT NOT NULL,
+  quantity REAL,
+  unit TEXT NOT NULL,
+  status TEXT NOT NULL CHECK (status IN ('contained', 'pchm', 'removed')),
+  source_document TEXT NOT NULL,
+  source_page TEXT NOT NULL,
+  remarks TEXT NOT NULL
+);
+CREATE INDEX ihm_items_by_document ON ihm_items (document_id);
+CREATE TABLE ihm_links (
+  id INTEGER PRIMARY KEY,
+  item_id INTEGER NOT NULL REFERENCES ihm_items (id) ON DELETE CASCADE,
+  kind TEXT NOT NULL CHECK (kind IN ('instance', 'hotspot', 'compartment', 'region')),
+  session_id TEXT NOT NULL DEFAULT '',
+  target INTEGER NOT NULL DEFAULT 0,  -- instance id, hotspot rank or compartment id
+  species TEXT NOT NULL DEFAULT '',   -- hotspots
+  min_x REAL NOT NULL DEFAULT 0, min_y REAL NOT NULL DEFAULT 0, min_z REAL NOT NULL DEFAULT 0,
+  max_x REAL NOT NULL DEFAULT 0, max_y REAL NOT NULL DEFAULT 0, max_z REAL NOT NULL DEFAULT 0,
+  method TEXT NOT NULL CHECK (method IN ('rule', 'hand')),
+  rule TEXT NOT NULL DEFAULT '',
+  state TEXT NOT NULL CHECK (state IN ('active', 'rejected')),
+  linked_by TEXT NOT NULL,
+  linked_at TEXT NOT NULL,
+  note TEXT NOT NULL DEFAULT '',
+  UNIQUE (item_id, kind, session_id, species, target, min_x, min_y, min_z, max_x, max_y, max_z)
+);
+CREATE INDEX ihm_links_by_session ON ihm_links (session_id);
+)sql",
 };
 static_assert(std::size(kMigrations) == Catalog::kSchemaVersion);
-
-#define HAZMAP_ASSIGN_STMT(var, expr)                   \
-  auto var##_result = (expr);                           \
-  if (!var##_result.ok()) return var##_result.status(); \
-  Statement& var = *var##_result
 
 JobRecord ReadJob(const Statement& s) {
   JobRecord j;
@@ -502,10 +590,15 @@ Status Catalog::SetSessionState(const std::string& id, const std::string& state)
 
 Status Catalog::DeleteSession(const std::string& id) {
   std::lock_guard lock(mu_);
+  sqlite::Transaction tx(*db_);
+  HAZMAP_RETURN_IF_ERROR(tx.begin_status());
   HAZMAP_ASSIGN_STMT(s, db_->Prepare("DELETE FROM sessions WHERE id = ?"));
   HAZMAP_RETURN_IF_ERROR(s.Bind(1, id).Run());
   if (db_->Changes() == 0) return NotFound("no session with id '" + id + "'");
-  return Status::Ok();
+  // IHM links name sessions without a foreign key (compartment links have none).
+  HAZMAP_ASSIGN_STMT(l, db_->Prepare("DELETE FROM ihm_links WHERE session_id = ?"));
+  HAZMAP_RETURN_IF_ERROR(l.Bind(1, id).Run());
+  return tx.Commit();
 }
 
 Result<std::vector<FrameRecord>> Catalog::ListFrames(const std::string& session_id) {

@@ -12,7 +12,9 @@
 
 #include "processing/compartments.h"
 #include "processing/gas_map.h"
+#include "processing/ihm_item.h"
 #include "processing/label_map.h"
+#include "processing/ship_frame.h"
 #include "processing/status.h"
 #include "processing/types.h"
 
@@ -94,6 +96,39 @@ struct MapRecord {
   std::string created_at;
 };
 
+// A session's map frame in its ship's frame, and how that was found.
+struct RegistrationRecord {
+  std::string session_id;
+  Eigen::Isometry3d T_ship_map = Eigen::Isometry3d::Identity();
+  std::string method;             // points | map
+  std::string reference_session;  // method map: the session aligned to
+  uint32_t points = 0;            // reference points, or matched map points
+  double rms_m = 0, max_m = 0;
+  std::string registered_by, registered_at;
+};
+
+struct IhmDocumentRecord {
+  int64_t id = 0;
+  std::string name, format, sha256;  // format csv | json
+  uint64_t rows = 0, items = 0;
+  std::string imported_by, imported_at;
+};
+
+// An IHM item tied to what was observed (instance, gas hotspot) or to a place
+// (compartment, region in the ship frame), by a rule or by hand.
+struct IhmLinkRecord {
+  int64_t id = 0, item_id = 0;
+  std::string kind;        // instance | hotspot | compartment | region
+  std::string session_id;  // instance, hotspot
+  int64_t target = 0;      // instance id, hotspot rank, compartment id
+  std::string species;     // hotspot
+  AxisAlignedBox region_ship_m{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
+  std::string method;            // rule | hand
+  std::string rule;              // the rule that made it: "asbestos~insulation"
+  std::string state = "active";  // active | rejected (a person said it is wrong)
+  std::string linked_by, linked_at, note;
+};
+
 bool IsTerminalJobState(const std::string& state);
 
 class Catalog {
@@ -101,7 +136,7 @@ class Catalog {
   // Opens or creates the catalog (":memory:" for tests) and migrates it to
   // kSchemaVersion. Fails on a catalog newer than this build.
   static Result<std::unique_ptr<Catalog>> Open(const std::string& path);
-  static constexpr int kSchemaVersion = 4;
+  static constexpr int kSchemaVersion = 5;
   ~Catalog();
 
   Result<int> SchemaVersion();
@@ -160,6 +195,30 @@ class Catalog {
   Status PutDeck(const std::string& session_id, double floor_z_m, const DeckCompartments& deck);
   // Every deck stored, by floor height.
   Result<std::vector<DeckRecord>> ListDecks(const std::string& session_id);
+  // Ship frames and the IHM (storage/catalog_ihm.cpp).
+  // Creates the ship if needed; replaces its frame spacing, decks, reference
+  // points and drawn compartments (compartments keep their ids by name and deck).
+  Status PutShipDefinition(const ShipDefinition& ship);
+  // nullopt when the ship is unknown or has no frame defined.
+  Result<std::optional<ShipDefinition>> GetShipDefinition(const std::string& ship);
+  // Adds or replaces (by name and deck) one compartment; returns it with its id.
+  Result<ShipCompartment> PutCompartment(const std::string& ship, ShipCompartment compartment);
+  Status PutRegistration(const RegistrationRecord& registration);
+  Result<std::optional<RegistrationRecord>> GetRegistration(const std::string& session_id);
+  // The document and its items in one transaction; returns the document id.
+  Result<int64_t> AddIhmDocument(const std::string& ship, const IhmDocumentRecord& document,
+                                 const std::vector<IhmItem>& items);
+  Result<std::vector<IhmDocumentRecord>> ListIhmDocuments(const std::string& ship);
+  // By document, then row.
+  Result<std::vector<IhmItem>> ListIhmItems(const std::string& ship);
+  // keep_existing: a link already there (even rejected) stays as it is, and 0
+  // is returned; otherwise it is replaced. Returns the link's id.
+  Result<int64_t> PutLink(const IhmLinkRecord& link, bool keep_existing);
+  Result<std::vector<IhmLinkRecord>> ListLinks(const std::string& ship);
+  // NOT_FOUND for an unknown link.
+  Status SetLinkState(int64_t link_id, const std::string& state, const std::string& by,
+                      const std::string& note);
+
   // Best first.
   Result<std::vector<ImageEvidence>> ListInstanceEvidence(const std::string& session_id,
                                                           uint32_t instance);

@@ -138,6 +138,8 @@ Result<Statement> Database::Prepare(std::string_view sql) {
   return Statement(db_, stmt);
 }
 
+int64_t Database::LastInsertRowId() const { return sqlite3_last_insert_rowid(db_); }
+
 int64_t Database::Changes() const { return sqlite3_changes64(db_); }
 
 Result<std::string> Database::QueryText(std::string_view sql) {

@@ -61,6 +61,7 @@ class Database {
   Status Exec(std::string_view sql);
   Result<Statement> Prepare(std::string_view sql);
   int64_t Changes() const;
+  int64_t LastInsertRowId() const;
 
   // Single-value helpers for schema checks and tests.
   Result<std::string> QueryText(std::string_view sql);
@@ -88,3 +89,9 @@ class Transaction {
 };
 
 }  // namespace hazmap::sqlite
+
+// Declares `var`, a Statement prepared by `expr`, or returns its error.
+#define HAZMAP_ASSIGN_STMT(var, expr)                   \
+  auto var##_result = (expr);                           \
+  if (!var##_result.ok()) return var##_result.status(); \
+  ::hazmap::sqlite::Statement& var = *var##_result

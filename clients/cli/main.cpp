@@ -9,6 +9,7 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 
+#include "clients/cli/ihm_commands.h"
 #include "clients/cli/label_queries.h"
 #include "clients/cli/map_export.h"
 #include "clients/cli/offline.h"
@@ -217,11 +218,13 @@ int main(int argc, char** argv) {
   const std::shared_ptr<OfflineCommands> offline = AddOfflineCommands(app, &copt);
   const std::shared_ptr<ExportCommand> export_command = AddExportCommand(app);
   const std::shared_ptr<PlanCommands> plan_commands = AddPlanCommands(app);
+  const std::shared_ptr<IhmCommands> ihm_commands = AddIhmCommands(app);
 
   CLI11_PARSE(app, argc, argv);
 
   if (std::optional<int> rc = RunOfflineCommand(*offline)) return *rc;
   if (std::optional<int> rc = RunExportCommand(*export_command)) return *rc;
+  if (std::optional<int> rc = RunIhmOfflineCommand(*ihm_commands)) return *rc;
 
   client::Client c(copt);
   if (*health) {
@@ -347,6 +350,7 @@ int main(int argc, char** argv) {
   }
   if (std::optional<int> rc = RunLabelCommand(*label_commands, c)) return *rc;
   if (std::optional<int> rc = RunPlanCommand(*plan_commands, c)) return *rc;
+  if (std::optional<int> rc = RunIhmCommand(*ihm_commands, c)) return *rc;
   if (*q_gas)
     return RunQueryGas(c, session_id, species, threshold_opt->count() > 0, gas_threshold,
                        min_volume_opt->count() > 0, gas_min_volume, sample_at);

@@ -63,6 +63,7 @@ Client::Client(const ClientOptions& options) : options_(options) {
   jobs_ = pb::JobService::NewStub(channel_);
   maps_ = pb::MapService::NewStub(channel_);
   planning_ = pb::PlanningService::NewStub(channel_);
+  hazards_ = pb::HazardService::NewStub(channel_);
 }
 
 void Client::Prepare(grpc::ClientContext& ctx) const {
@@ -87,7 +88,7 @@ Result<UploadResult> Client::Upload(const fs::path& dir, const UploadOptions& op
   for (auto it = fs::recursive_directory_iterator(dir, ec);
        it != fs::recursive_directory_iterator(); it.increment(ec)) {
     const std::string rel = fs::relative(it->path(), dir).generic_string();
-    if (it.depth() == 0 && rel == ingest::kTruthDirName) {  // simulator truth stays local
+    if (it.depth() == 0 && ingest::IsBesideSession(rel)) {  // truth and documents stay local
       it.disable_recursion_pending();
       continue;
     }
@@ -279,6 +280,58 @@ Result<pb::EvidenceResponse> Client::Evidence(const pb::EvidenceRequest& req) {
 Result<pb::SkeletonResponse> Client::Skeleton(const pb::SkeletonRequest& req) {
   return Unary<pb::SkeletonResponse>(
       [&](auto* ctx, auto* resp) { return planning_->Skeleton(ctx, req, resp); });
+}
+
+Result<pb::Ship> Client::PutShip(const pb::Ship& ship) {
+  return Unary<pb::Ship>([&](auto* ctx, auto* resp) { return hazards_->PutShip(ctx, ship, resp); });
+}
+
+Result<pb::Ship> Client::GetShip(const std::string& name) {
+  pb::GetShipRequest req;
+  req.set_name(name);
+  return Unary<pb::Ship>([&](auto* ctx, auto* resp) { return hazards_->GetShip(ctx, req, resp); });
+}
+
+Result<pb::Registration> Client::RegisterSession(const pb::RegisterSessionRequest& req) {
+  return Unary<pb::Registration>(
+      [&](auto* ctx, auto* resp) { return hazards_->RegisterSession(ctx, req, resp); });
+}
+
+Result<pb::ShipCompartment> Client::NameCompartment(const pb::NameCompartmentRequest& req) {
+  return Unary<pb::ShipCompartment>(
+      [&](auto* ctx, auto* resp) { return hazards_->NameCompartment(ctx, req, resp); });
+}
+
+Result<pb::ImportIhmResponse> Client::ImportIhm(const pb::ImportIhmRequest& req) {
+  return Unary<pb::ImportIhmResponse>(
+      [&](auto* ctx, auto* resp) { return hazards_->ImportIhm(ctx, req, resp); });
+}
+
+Result<pb::LinkByRulesResponse> Client::LinkByRules(const std::string& ship) {
+  pb::LinkByRulesRequest req;
+  req.set_ship(ship);
+  return Unary<pb::LinkByRulesResponse>(
+      [&](auto* ctx, auto* resp) { return hazards_->LinkByRules(ctx, req, resp); });
+}
+
+Result<pb::LinkResponse> Client::Link(const pb::LinkRequest& req) {
+  return Unary<pb::LinkResponse>(
+      [&](auto* ctx, auto* resp) { return hazards_->Link(ctx, req, resp); });
+}
+
+Status Client::SetLinkState(int64_t link_id, bool rejected, const std::string& note) {
+  pb::SetLinkStateRequest req;
+  req.set_link_id(link_id);
+  req.set_rejected(rejected);
+  req.set_note(note);
+  Result<pb::SetLinkStateResponse> r = Unary<pb::SetLinkStateResponse>(
+      [&](auto* ctx, auto* resp) { return hazards_->SetLinkState(ctx, req, resp); });
+  return r.status();
+}
+
+Result<pb::QueryHazardsResponse> Client::QueryHazards(const pb::QueryHazardsRequest& req) {
+  return Unary<pb::QueryHazardsResponse>(
+      [&](auto* ctx, auto* resp) { return hazards_->QueryHazards(ctx, req, resp); });
 }
 
 Result<pb::CompartmentsResponse> Client::Compartments(const pb::CompartmentsRequest& req) {

@@ -10,6 +10,7 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include "hazmap/v1/hazard.grpc.pb.h"
 #include "hazmap/v1/job.grpc.pb.h"
 #include "hazmap/v1/map.grpc.pb.h"
 #include "hazmap/v1/planning.grpc.pb.h"
@@ -89,6 +90,20 @@ class Client {
       const hazmap::v1::CheckTrajectoryRequest& request);
   Result<hazmap::v1::CheckCutResponse> CheckCut(const hazmap::v1::CheckCutRequest& request);
 
+  // HazardService.
+  Result<hazmap::v1::Ship> PutShip(const hazmap::v1::Ship& ship);
+  Result<hazmap::v1::Ship> GetShip(const std::string& name);
+  Result<hazmap::v1::Registration> RegisterSession(
+      const hazmap::v1::RegisterSessionRequest& request);
+  Result<hazmap::v1::ShipCompartment> NameCompartment(
+      const hazmap::v1::NameCompartmentRequest& request);
+  Result<hazmap::v1::ImportIhmResponse> ImportIhm(const hazmap::v1::ImportIhmRequest& request);
+  Result<hazmap::v1::LinkByRulesResponse> LinkByRules(const std::string& ship);
+  Result<hazmap::v1::LinkResponse> Link(const hazmap::v1::LinkRequest& request);
+  Status SetLinkState(int64_t link_id, bool rejected, const std::string& note);
+  Result<hazmap::v1::QueryHazardsResponse> QueryHazards(
+      const hazmap::v1::QueryHazardsRequest& request);
+
   std::shared_ptr<grpc::Channel> channel() const { return channel_; }
 
  private:
@@ -110,6 +125,7 @@ class Client {
   std::unique_ptr<hazmap::v1::JobService::Stub> jobs_;
   std::unique_ptr<hazmap::v1::MapService::Stub> maps_;
   std::unique_ptr<hazmap::v1::PlanningService::Stub> planning_;
+  std::unique_ptr<hazmap::v1::HazardService::Stub> hazards_;
 };
 
 }  // namespace hazmap::client

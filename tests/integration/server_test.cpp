@@ -8,6 +8,7 @@
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <thread>
 
 #include "clients/lib/client.h"
@@ -17,7 +18,9 @@
 #include "ingest/sha256.h"
 #include "pipeline/process_session.h"
 #include "pipeline/visible_points.h"
+#include "processing/hazard_materials.h"
 #include "processing/voxel_key.h"
+#include "sim/ihm_sample.h"
 #include "sim/truth.h"
 #include "tests/support/test_support.h"
 
@@ -779,6 +782,355 @@ TEST_F(ServerTest, PlanningFindsOpeningsPlansPathsAndChecksTrajectoriesAndCuts) 
             0)
       << out;
   EXPECT_GT(fs::file_size(png), 10000u);
+}
+
+// The simulator's sample IHM linked to the scan of its ship, judged by the
+// scene: every item placed or told why not, evidence of the right class in
+// the right compartment, queries by compartment, deck, frames and material,
+// the forgotten hazard reported, listed-but-absent items without evidence,
+// bad rows refused by row, hand links kept with who made them, the report.
+TEST_F(ServerTest, IhmLinksTheSampleInventoryToTheScanJudgedByTruth) {
+  const fs::path sim = tmp_.path() / "ihm";
+  std::string out;
+  const std::string cli = HAZMAP_CLI_PATH;
+  const std::string ship = "sim-tiny-3";
+  ASSERT_EQ(
+      test::RunCommand(
+          cli + " --json simulate --preset tiny --frames 400 --seed 3 --out " + sim.string(), &out),
+      0)
+      << out;
+  Result<sim::Truth> truth = sim::LoadTruth(sim);
+  ASSERT_TRUE(truth.ok()) << truth.status().ToString();
+  const nlohmann::json ihm_truth =
+      nlohmann::json::parse(test::ReadFile(sim / "truth" / "ihm.json"));
+  auto c = MakeClient();
+  const std::string id = UploadAndProcess(c, sim);
+  const std::string server = " --server " + server_->address() + " ";
+  // Protobuf's JSON writes 64-bit integers as strings.
+  auto num = [](const nlohmann::json& v) {
+    return v.is_string() ? std::stod(v.get<std::string>()) : v.get<double>();
+  };
+  auto run = [&](const std::string& args) {
+    out.clear();
+    return test::RunCommand(cli + server + args + " 2>&1", &out);
+  };
+
+  ASSERT_EQ(run("ihm ship " + (sim / "ihm" / "ship.json").string()), 0) << out;
+  // The drawings' marks picked in the map (for the simulator the map frame is
+  // the world's, up to the walk's drift).
+  const nlohmann::json ship_json = nlohmann::json::parse(test::ReadFile(sim / "ihm" / "ship.json"));
+  std::string points_csv, two_points;
+  for (const auto& m : ship_json["reference_points"]) {
+    const double wx = m["ship_m"][0].get<double>() - sim::kAftPerpendicularX_m,
+                 wy = m["ship_m"][1].get<double>(),
+                 wz = m["ship_m"][2].get<double>() - sim::kDoubleBottom_m;
+    char line[256];
+    std::snprintf(line, sizeof line, "%s,%.4f,%.4f,%.4f\n", m["name"].get<std::string>().c_str(),
+                  wx, wy, wz);
+    points_csv += line;
+    if (two_points.size() < 2 * 50 && std::count(two_points.begin(), two_points.end(), '\n') < 2)
+      two_points += line;
+  }
+  test::WriteFile(tmp_.path() / "two.csv", two_points);
+  EXPECT_EQ(run("ihm register --session " + id + " --points " + (tmp_.path() / "two.csv").string()),
+            1);
+  EXPECT_NE(out.find("3 or more"), std::string::npos) << out;
+  test::WriteFile(tmp_.path() / "marks.csv", points_csv);
+  ASSERT_EQ(run("--json ihm register --session " + id + " --points " +
+                (tmp_.path() / "marks.csv").string()),
+            0)
+      << out;
+  EXPECT_LT(num(nlohmann::json::parse(out)["rms_m"]), 1e-6) << "marks fit exactly";
+
+  // Bad rows: nothing imported, each named; then the good row alone.
+  const fs::path bad = tmp_.path() / "bad.csv";
+  test::WriteFile(bad,
+                  "Part,No.,Name,Location,Materials,Approximate quantity\n"
+                  "I-2,X.01,Gasket,\"Engine room, tank top\",Asbestos,2\n"
+                  "I-2,X.02,Cable,\"Engine room, tank top\",Kryptonite,1\n"
+                  "I-2,X.03,Panel,\"Engine room, tank top\",PCB,lots\n");
+  EXPECT_EQ(run("ihm import " + bad.string() + " --ship " + ship), 1);
+  EXPECT_NE(out.find("nothing imported"), std::string::npos) << out;
+  EXPECT_NE(out.find("row 3 (Materials)"), std::string::npos) << out;
+  EXPECT_NE(out.find("row 4 (Approximate quantity)"), std::string::npos) << out;
+  pb::QueryHazardsRequest all;
+  all.set_ship(ship);
+  all.set_include_unresolved(true);
+  ASSERT_EQ(c.QueryHazards(all)->items_size(), 0) << "nothing stored";
+  ASSERT_EQ(run("--json ihm import " + (sim / "ihm" / "ihm.csv").string() + " --ship " + ship), 0)
+      << out;
+  {
+    const nlohmann::json j = nlohmann::json::parse(out);
+    EXPECT_EQ(size_t(num(j["imported"])), ihm_truth["rows"].size());
+    EXPECT_EQ(j["unresolved"].get<int>(), 3);
+  }
+  ASSERT_EQ(run("--json ihm import " + bad.string() + " --ship " + ship + " --skip-bad-rows"), 0)
+      << out;
+  EXPECT_EQ(num(nlohmann::json::parse(out)["imported"]), 1);
+  EXPECT_EQ(nlohmann::json::parse(out)["errors"].size(), 2u);
+
+  Result<pb::LinkByRulesResponse> linked = c.LinkByRules(ship);
+  ASSERT_TRUE(linked.ok()) << linked.status().ToString();
+  EXPECT_GT(linked->links_added(), 5u);
+
+  Result<pb::QueryHazardsResponse> full = c.QueryHazards(all);
+  ASSERT_TRUE(full.ok()) << full.status().ToString();
+  ASSERT_EQ(size_t(full->items_size()), ihm_truth["rows"].size() + 1);
+  std::map<std::string, pb::HazardItem> by_number;
+  for (const pb::HazardItem& h : full->items()) by_number[h.item().number()] = h;
+  const sim::Scene& scene = truth->scene;
+  auto compartment = [&](const std::string& name) -> const sim::Compartment* {
+    for (const sim::Compartment& k : scene.compartments)
+      if (k.name == name) return &k;
+    return nullptr;
+  };
+  auto world = [](const pb::Vec3& p) {
+    return Eigen::Vector3d(p.x() - sim::kAftPerpendicularX_m, p.y(), p.z() - sim::kDoubleBottom_m);
+  };
+  auto vec = [](const nlohmann::json& a) {
+    return Eigen::Vector3d(a[0].get<double>(), a[1].get<double>(), a[2].get<double>());
+  };
+  auto inside = [](const Eigen::Vector3d& p, const Eigen::Vector3d& lo, const Eigen::Vector3d& hi,
+                   double margin) {
+    return ((p.array() >= lo.array() - margin) && (p.array() <= hi.array() + margin)).all();
+  };
+  int observed_with_evidence = 0;
+  for (const auto& row : ihm_truth["rows"]) {
+    const std::string number = row["number"], expect = row["expect"];
+    ASSERT_TRUE(by_number.count(number)) << number;
+    const pb::HazardItem& h = by_number[number];
+    if (expect == "unresolved") {
+      EXPECT_FALSE(h.location().resolved()) << number;
+      EXPECT_FALSE(h.location().reason().empty()) << number;
+      continue;
+    }
+    EXPECT_TRUE(h.location().resolved()) << number << ": " << h.location().reason();
+    const sim::Compartment* k = compartment(row["compartment"]);
+    ASSERT_NE(k, nullptr);
+    for (const pb::Observation& o : h.evidence()) {
+      // In the row's true compartment (walls are 5 cm; fittings sit on them).
+      EXPECT_TRUE(inside(world(o.position_ship_m()), k->lo_m, k->hi_m, 0.35))
+          << number << " evidence " << o.kind() << " " << o.instance() << " at " << o.where()
+          << " is not in " << k->name;
+      if (o.kind() == "instance") {
+        const HazardMaterial* m = MaterialByKey(h.item().material());
+        ASSERT_NE(m, nullptr);
+        EXPECT_NE(std::find(m->suspect_classes.begin(), m->suspect_classes.end(), o.class_name()),
+                  m->suspect_classes.end())
+            << number << ": " << o.class_name() << " is no sign of " << m->key;
+      }
+    }
+    if (expect == "observed" && h.evidence_size() > 0) ++observed_with_evidence;
+    if (expect == "absent") {
+      EXPECT_EQ(h.evidence_size(), 0) << number << " lists a hazard the scene does not have";
+    }
+    if (expect == "gas") {
+      bool hotspot = false;
+      for (const pb::Observation& o : h.evidence())
+        hotspot |=
+            o.kind() == "hotspot" && o.species().rfind(row["species"].get<std::string>(), 0) == 0;
+      EXPECT_TRUE(hotspot) << number << ": the gas source's hotspot is its evidence";
+    }
+  }
+  EXPECT_GE(observed_with_evidence, 4);
+  // The hazard the IHM forgot is reported; listed hazards that were seen are not.
+  const auto& omitted = ihm_truth["omitted"];
+  const Eigen::Vector3d om_lo = vec(omitted["lo_world_m"]), om_hi = vec(omitted["hi_world_m"]);
+  bool forgotten = false;
+  for (const pb::Observation& u : full->unlisted()) {
+    if (u.kind() != "instance") continue;
+    const Eigen::Vector3d p = world(u.position_ship_m());
+    forgotten |= u.class_name() == omitted["class"] && inside(p, om_lo, om_hi, 0.5);
+    for (const auto& row : ihm_truth["rows"]) {
+      if (row["expect"] != "observed" || row["class"] != u.class_name()) continue;
+      const Eigen::Vector3d lo = vec(row["lo_world_m"]), hi = vec(row["hi_world_m"]);
+      EXPECT_FALSE(inside(p, lo, hi, 0.1))
+          << u.class_name() << " #" << u.instance() << " is listed as " << row["number"];
+    }
+  }
+  EXPECT_TRUE(forgotten) << "the " << omitted["class"] << " in " << omitted["compartment"]
+                         << " is not in the IHM and must be reported";
+
+  // Queries, against the rows' true places.
+  auto numbers = [&](const pb::QueryHazardsRequest& q) {
+    Result<pb::QueryHazardsResponse> r = c.QueryHazards(q);
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    std::set<std::string> n;
+    if (r.ok())
+      for (const pb::HazardItem& h : r->items()) n.insert(h.item().number());
+    return n;
+  };
+  auto row_of = [&](const std::string& number) -> const nlohmann::json* {
+    for (const auto& row : ihm_truth["rows"])
+      if (row["number"] == number) return &row;
+    return nullptr;
+  };
+  {
+    pb::QueryHazardsRequest q;
+    q.set_ship(ship);
+    q.set_compartment("Engine room");
+    q.set_deck("tank top");
+    std::set<std::string> want;
+    for (const auto& row : ihm_truth["rows"])
+      if (row.value("compartment", "") == "deck1 engine room" && row["expect"] != "unresolved")
+        want.insert(row["number"]);
+    want.insert("X.01");
+    EXPECT_EQ(numbers(q), want);
+  }
+  {
+    pb::QueryHazardsRequest q;
+    q.set_ship(ship);
+    q.set_deck("2nd deck");
+    const std::set<std::string> got = numbers(q);
+    EXPECT_FALSE(got.empty());
+    for (const std::string& n : got) {
+      const nlohmann::json* row = row_of(n);
+      ASSERT_NE(row, nullptr) << n;
+      EXPECT_EQ((*row)["compartment"].get<std::string>().rfind("deck2", 0), 0u) << n;
+    }
+  }
+  {
+    pb::QueryHazardsRequest q;
+    q.set_ship(ship);
+    q.set_deck("tank top");
+    q.set_has_frames(true);
+    q.set_frame_lo(20);
+    q.set_frame_hi(22);
+    const std::set<std::string> got = numbers(q);
+    for (const auto& row : ihm_truth["rows"]) {
+      if (row["expect"] != "observed") continue;
+      const bool deck1 = row["compartment"].get<std::string>().rfind("deck1", 0) == 0;
+      const bool overlaps =
+          row["frames"][0].get<double>() < 22 && row["frames"][1].get<double>() > 20;
+      EXPECT_EQ(got.count(row["number"]) > 0, deck1 && overlaps)
+          << row["number"] << " " << row["location"];
+    }
+  }
+  {
+    pb::QueryHazardsRequest q;
+    q.set_ship(ship);
+    q.add_materials("asbestos");
+    q.set_include_unresolved(true);
+    size_t want = 0;
+    for (const pb::HazardItem& h : full->items()) want += h.item().material() == "asbestos";
+    const std::set<std::string> got = numbers(q);
+    EXPECT_EQ(got.size(), want);
+    for (const std::string& n : got) EXPECT_EQ(by_number[n].item().material(), "asbestos") << n;
+  }
+
+  // By hand: the unplaceable "Corridor" item into the tank top's corridor.
+  int64_t corridor = 0;
+  for (const pb::ShipCompartment& k : full->ship().compartments())
+    if (k.name() == "Corridor" && k.deck() == "tank top") corridor = k.id();
+  ASSERT_NE(corridor, 0);
+  const pb::HazardItem* penetrations = nullptr;
+  for (const pb::HazardItem& h : full->items())
+    if (h.item().location() == "Corridor") penetrations = &h;
+  ASSERT_NE(penetrations, nullptr);
+  ASSERT_EQ(run("ihm link --ship " + ship + " --item " + std::to_string(penetrations->item().id()) +
+                " --compartment " + std::to_string(corridor) + " --note \"seen on site\""),
+            0)
+      << out;
+  ASSERT_TRUE(c.LinkByRules(ship).ok());
+  // A rule link the expert rejects stays rejected when the rules run again.
+  const pb::HazardItem& first = by_number[ihm_truth["rows"][0]["number"]];
+  ASSERT_GT(first.links_size(), 0);
+  const int64_t rejected = first.links(0).id();
+  ASSERT_EQ(run("ihm link --ship " + ship + " --reject " + std::to_string(rejected) +
+                " --note \"mineral wool\""),
+            0)
+      << out;
+  Result<pb::LinkByRulesResponse> again = c.LinkByRules(ship);
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(again->links_added(), 0u);
+  Result<pb::QueryHazardsResponse> after = c.QueryHazards(all);
+  ASSERT_TRUE(after.ok());
+  for (const pb::HazardItem& h : after->items()) {
+    if (h.item().id() == penetrations->item().id()) {
+      EXPECT_TRUE(h.location().resolved());
+      EXPECT_EQ(h.location().compartment(), "Corridor");
+      bool hand = false;
+      for (const pb::IhmLink& l : h.links())
+        hand |= l.kind() == "compartment" && l.method() == "hand" && l.linked_by() == "anonymous" &&
+                l.note() == "seen on site";
+      EXPECT_TRUE(hand) << "who placed it, and why";
+    }
+    for (const pb::IhmLink& l : h.links())
+      if (l.id() == rejected) {
+        EXPECT_EQ(l.state(), "rejected");
+        EXPECT_EQ(l.note(), "mineral wool");
+      }
+  }
+  EXPECT_EQ(after->items(0).evidence_size() + 1, first.evidence_size());
+
+  // The report, with the deck pictures from the map.
+  const fs::path report = tmp_.path() / "report" / "ihm.html";
+  ASSERT_EQ(run("--json ihm report --ship " + ship + " --out " + report.string() + " --map-dir " +
+                (data_ / "sessions" / id / "map").string()),
+            0)
+      << out;
+  const nlohmann::json rep = nlohmann::json::parse(out);
+  EXPECT_EQ(rep["unresolved"].get<int>(), 2);
+  EXPECT_GE(rep["unlisted"].get<int>(), 1);
+  const std::string html = test::ReadFile(report);
+  EXPECT_NE(html.find("Observed hazards missing from the IHM"), std::string::npos);
+  EXPECT_NE(html.find("IHM items without supporting observation"), std::string::npos);
+  EXPECT_NE(html.find("Engine room (tank top)"), std::string::npos);
+  EXPECT_NE(html.find("<img src=\"ihm_tank_top.png\""), std::string::npos);
+  EXPECT_GT(fs::file_size(report.parent_path() / "ihm_tank_top.png"), 2000u);
+  ASSERT_EQ(run("ihm unresolved --ship " + ship), 0) << out;
+  EXPECT_NE(out.find("Various locations"), std::string::npos) << out;
+  EXPECT_NE(out.find("Pump room"), std::string::npos) << out;
+
+  // A compartment of the planning segmentation, named.
+  pb::CompartmentsRequest creq;
+  creq.set_session_id(id);
+  creq.mutable_deck()->set_floor_z_m(0.0);
+  Result<pb::CompartmentsResponse> rooms = c.Compartments(creq);
+  ASSERT_TRUE(rooms.ok()) << rooms.status().ToString();
+  ASSERT_GE(rooms->compartments_size(), 1);
+  ASSERT_EQ(run("--json ihm name-compartment --session " + id + " --floor 0 --id " +
+                std::to_string(rooms->compartments(0).id()) +
+                " --name \"Scanned space\" --deck \"tank top\""),
+            0)
+      << out;
+  Result<pb::Ship> named = c.GetShip(ship);
+  ASSERT_TRUE(named.ok());
+  bool found = false;
+  for (const pb::ShipCompartment& k : named->compartments())
+    found |= k.name() == "Scanned space" && k.source() == "planning" && k.z_lo_m() == 1.2;
+  EXPECT_TRUE(found);
+
+  // A second walk of the same ship, registered by aligning its map to the first's.
+  const fs::path sim2 = tmp_.path() / "ihm2";
+  ASSERT_EQ(test::RunCommand(
+                cli + " --json simulate --preset tiny --frames 150 --seed 3 --out " + sim2.string(),
+                &out),
+            0)
+      << out;
+  const std::string id2 = UploadAndProcess(c, sim2);
+  EXPECT_EQ(run("ihm register --session " + id2 + " --to-session " + id2), 1) << "not to itself";
+  ASSERT_EQ(run("--json ihm register --session " + id2 + " --to-session " + id), 0) << out;
+  {
+    const nlohmann::json j = nlohmann::json::parse(out);
+    EXPECT_EQ(j["method"], "map");
+    EXPECT_EQ(j["reference_session"], id);
+    // Both maps are the world up to drift: the ship frame is 3 m forward, 1.2 m up.
+    const auto& t = j["t_ship_map"];
+    EXPECT_NEAR(num(t[3]), sim::kAftPerpendicularX_m, 0.05);
+    EXPECT_NEAR(num(t[7]), 0.0, 0.05);
+    EXPECT_NEAR(num(t[11]), sim::kDoubleBottom_m, 0.05);
+    EXPECT_NEAR(num(t[0]), 1.0, 1e-3);
+  }
+
+  // Errors name what is wrong.
+  pb::QueryHazardsRequest wrong = all;
+  wrong.set_deck("poop deck");
+  EXPECT_EQ(c.QueryHazards(wrong).status().code(), StatusCode::kNotFound);
+  wrong = all;
+  wrong.set_ship("no such ship");
+  EXPECT_EQ(c.QueryHazards(wrong).status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(run("ihm import " + bad.string() + " --ship " + ship + " --format xml"), 1);
 }
 
 TEST_F(ServerTest, VisiblePointsStreamsWhatThePoseSaw) {

@@ -180,15 +180,22 @@ TEST(Catalog, AVersionOneCatalogMigratesAndKeepsItsRows) {
     ASSERT_TRUE(db->Exec("DROP TABLE instance_evidence").ok());
     ASSERT_TRUE(db->Exec("DROP TABLE deck_compartments").ok());
     ASSERT_TRUE(db->Exec("DROP TABLE deck_openings").ok());
+    for (const char* t :
+         {"ihm_links", "ihm_items", "ihm_documents", "session_registrations", "ship_compartments",
+          "ship_reference_points", "ship_decks", "ship_frame_spacing"})
+      ASSERT_TRUE(db->Exec(std::string("DROP TABLE ") + t).ok()) << t;
+    ASSERT_TRUE(db->Exec("ALTER TABLE ships DROP COLUMN frame0_x_m").ok());
+    ASSERT_TRUE(db->Exec("ALTER TABLE ships DROP COLUMN top_deck_height_m").ok());
     ASSERT_TRUE(db->Exec("UPDATE schema_version SET version = 1").ok());
   }
   auto c = Catalog::Open(path);
   ASSERT_TRUE(c.ok()) << c.status().ToString();
-  EXPECT_EQ(*(*c)->SchemaVersion(), 4);
+  EXPECT_EQ(*(*c)->SchemaVersion(), Catalog::kSchemaVersion);
   EXPECT_EQ((*c)->GetUpload("u7")->state, "open");
   EXPECT_TRUE((*c)->ListGasHotspots("none", "")->empty());
   EXPECT_TRUE((*c)->ListLabelInstances("none", 0)->empty());
   EXPECT_TRUE((*c)->ListDecks("none")->empty());
+  EXPECT_TRUE((*c)->ListIhmItems("none")->empty());
 }
 
 TEST(Catalog, DecksKeepTheirCompartmentsAndOpeningsPerFloor) {
@@ -220,6 +227,135 @@ TEST(Catalog, DecksKeepTheirCompartmentsAndOpeningsPerFloor) {
   EXPECT_EQ((*decks)[0].deck.openings[0].width_m, 0.8);
   EXPECT_EQ((*decks)[0].deck.openings[0].to, 2u);
   EXPECT_TRUE((*decks)[1].deck.openings.empty());
+}
+
+// The ship's frame, compartments, registrations, IHM items and links.
+TEST(Catalog, ShipFramesIhmItemsAndLinksPersist) {
+  TempDir dir;
+  const std::string path = (dir.path() / "catalog.sqlite").string();
+  {
+    auto c = Catalog::Open(path);
+    ASSERT_TRUE(c.ok());
+    ASSERT_TRUE((*c)->CreateUpload({"sess", "d", "open", "", "", {}}).ok());
+    JobRecord job;
+    job.id = "j1";
+    job.kind = "process";
+    job.options_json = "{}";
+    ASSERT_TRUE((*c)->CommitSession(Session("sess"), Frames(), job).ok());
+    EXPECT_FALSE((*c)->GetShipDefinition("MS Test")->has_value()) << "no frame defined yet";
+
+    ShipDefinition d;
+    d.name = "MS Test";
+    Result<ShipFrame> f = ShipFrame::Make(0, {{0, 0.6}, {20, 0.7}},
+                                          {{"tank top", {"TT"}, 1.2}, {"2nd deck", {}, 4.2}});
+    ASSERT_TRUE(f.ok());
+    d.frame = *f;
+    d.compartments = {
+        {0, "Engine room", "tank top", {{3, -5}, {8, -5}, {8, 5}, {3, 5}}, 1.2, 4.1, "drawing"},
+        {0, "Mess", "2nd deck", {{3, -5}, {8, -5}, {8, 5}}, 4.2, 7.1, "drawing"}};
+    ReferencePoint mark;
+    mark.name = "corner";
+    mark.ship_m = {3, 5, 1.2};
+    d.reference_points = {mark};
+    ASSERT_TRUE((*c)->PutShipDefinition(d).ok());
+    auto got = (*c)->GetShipDefinition("MS Test");
+    ASSERT_TRUE(got.ok() && got->has_value());
+    ASSERT_EQ((**got).compartments.size(), 2u);
+    const int64_t engine_room = (**got).compartments[0].id;
+    EXPECT_EQ((**got).compartments[1].xy_m[2], Eigen::Vector2d(8, 5));
+    EXPECT_NEAR((**got).frame.FrameX(25), 15.5, 1e-12);
+    EXPECT_EQ((**got).frame.decks()[0].aliases, std::vector<std::string>{"TT"});
+    // Drawn again without the mess: the engine room keeps its id, the mess goes.
+    d.compartments.pop_back();
+    ASSERT_TRUE((*c)->PutShipDefinition(d).ok());
+    got = (*c)->GetShipDefinition("MS Test");
+    ASSERT_EQ((**got).compartments.size(), 1u);
+    EXPECT_EQ((**got).compartments[0].id, engine_room);
+    ShipCompartment named = d.compartments[0];
+    named.name = "Pump room";
+    named.source = "planning";
+    Result<ShipCompartment> put = (*c)->PutCompartment("MS Test", named);
+    ASSERT_TRUE(put.ok()) << put.status().ToString();
+    EXPECT_GT(put->id, engine_room);
+
+    RegistrationRecord reg;
+    reg.session_id = "sess";
+    reg.T_ship_map =
+        Eigen::Translation3d(3, 0, 1.2) * Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitZ());
+    reg.method = "points";
+    reg.points = 4;
+    reg.rms_m = 0.01;
+    reg.registered_by = "tester";
+    ASSERT_TRUE((*c)->PutRegistration(reg).ok());
+
+    IhmItem item;
+    item.row = 2;
+    item.part = "I-2";
+    item.name = "Pipe insulation";
+    item.location = "Engine room";
+    item.material_text = "Asbestos";
+    item.material = "asbestos";
+    item.quantity = 3.5;
+    IhmItem other = item;
+    other.row = 3;
+    other.quantity.reset();
+    IhmDocumentRecord doc;
+    doc.name = "ihm.csv";
+    doc.format = "csv";
+    doc.rows = 2;
+    doc.imported_by = "tester";
+    Result<int64_t> doc_id = (*c)->AddIhmDocument("MS Test", doc, {item, other});
+    ASSERT_TRUE(doc_id.ok()) << doc_id.status().ToString();
+    Result<std::vector<IhmItem>> items = (*c)->ListIhmItems("MS Test");
+    ASSERT_TRUE(items.ok());
+    ASSERT_EQ(items->size(), 2u);
+    EXPECT_EQ((*items)[0].document_id, *doc_id);
+    EXPECT_EQ(*(*items)[0].quantity, 3.5);
+    EXPECT_FALSE((*items)[1].quantity.has_value());
+    EXPECT_EQ((*c)->ListIhmDocuments("MS Test")->at(0).items, 2u);
+
+    IhmLinkRecord link;
+    link.item_id = (*items)[0].id;
+    link.kind = "instance";
+    link.session_id = "sess";
+    link.target = 7;
+    link.method = "rule";
+    link.rule = "asbestos~insulation";
+    link.linked_by = "rule";
+    Result<int64_t> id = (*c)->PutLink(link, true);
+    ASSERT_TRUE(id.ok() && *id > 0) << id.status().ToString();
+    ASSERT_TRUE((*c)->SetLinkState(*id, "rejected", "expert", "it is mineral wool").ok());
+    EXPECT_EQ(*(*c)->PutLink(link, true), 0) << "a rule does not revive a rejected link";
+    EXPECT_EQ((*c)->SetLinkState(999, "active", "x", "").code(), StatusCode::kNotFound);
+    IhmLinkRecord place;
+    place.item_id = (*items)[1].id;
+    place.kind = "compartment";
+    place.target = engine_room;
+    place.method = "hand";
+    place.linked_by = "expert";
+    ASSERT_TRUE((*c)->PutLink(place, false).ok());
+  }
+  // Reopened: all there; deleting the session takes its registration and links.
+  auto c = Catalog::Open(path);
+  ASSERT_TRUE(c.ok());
+  Result<std::optional<RegistrationRecord>> reg = (*c)->GetRegistration("sess");
+  ASSERT_TRUE(reg.ok() && reg->has_value());
+  EXPECT_TRUE((**reg).T_ship_map.isApprox(Eigen::Translation3d(3, 0, 1.2) *
+                                          Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitZ())));
+  EXPECT_EQ((**reg).registered_by, "tester");
+  Result<std::vector<IhmLinkRecord>> links = (*c)->ListLinks("MS Test");
+  ASSERT_TRUE(links.ok());
+  ASSERT_EQ(links->size(), 2u);
+  EXPECT_EQ((*links)[0].state, "rejected");
+  EXPECT_EQ((*links)[0].method, "hand");
+  EXPECT_EQ((*links)[0].linked_by, "expert");
+  EXPECT_EQ((*links)[0].note, "it is mineral wool");
+  ASSERT_TRUE((*c)->DeleteSession("sess").ok());
+  EXPECT_FALSE((*c)->GetRegistration("sess")->has_value());
+  links = (*c)->ListLinks("MS Test");
+  ASSERT_EQ(links->size(), 1u) << "the compartment link has no session";
+  EXPECT_EQ((*links)[0].kind, "compartment");
+  EXPECT_EQ((*c)->ListIhmItems("MS Test")->size(), 2u) << "the IHM outlives the scans";
 }
 
 TEST(Sqlite, TransactionRollsBackUnlessCommitted) {
