@@ -39,9 +39,12 @@ bool PointInPolygon(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vecto
   return inside;
 }
 
-bool ShipPlace::Contains(const Eigen::Vector3d& p, double margin_m) const {
-  for (int k = 0; k < 3; ++k)
-    if (p[k] < lo_m[k] - margin_m || p[k] > hi_m[k] + margin_m) return false;
+bool ShipPlace::Contains(const Eigen::Vector3d& p, double margin_m, double margin_z_m) const {
+  for (int k = 0; k < 3; ++k) {
+    const bool z = k == 2 && margin_z_m >= 0;
+    if (p[k] < lo_m[k] - (z ? 0.0 : margin_m) || p[k] > hi_m[k] + (z ? margin_z_m : margin_m))
+      return false;
+  }
   if (xy_m.size() < 3) return true;
   const Eigen::Vector2d q = p.head<2>();
   if (PointInPolygon(xy_m, q)) return true;

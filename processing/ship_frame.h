@@ -46,9 +46,11 @@ struct ShipPlace {
   std::vector<Eigen::Vector2d> xy_m;  // empty: no outline
   Eigen::Vector3d lo_m = Eigen::Vector3d::Constant(-kUnbounded);
   Eigen::Vector3d hi_m = Eigen::Vector3d::Constant(kUnbounded);
-  // p within margin_m of the place (the outline's test is exact inside and
-  // within margin_m of an edge).
-  bool Contains(const Eigen::Vector3d& p_ship_m, double margin_m = 0) const;
+  // p within margin_m of the place across (the outline's test is exact
+  // inside and within margin_m of an edge) and in z; with margin_z_m >= 0, z
+  // may be that far above the top instead (fittings hang from a deckhead into
+  // its plating) and not below the bottom (nothing stands under a floor).
+  bool Contains(const Eigen::Vector3d& p_ship_m, double margin_m = 0, double margin_z_m = -1) const;
   // The bounded box of the place (the outline's box within the limits).
   AxisAlignedBox Bounds() const;
   bool Empty() const;  // a limit excludes everything

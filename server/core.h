@@ -46,6 +46,7 @@ struct CoreOptions {
   size_t map_cache_size = 4;                  // open session maps kept in memory
   double link_margin_m = 0.15;                // observations this near an item's place are in it
   double gas_link_margin_m = 0.5;             // the same for gas sources (their fit is looser)
+  uint64_t min_link_points = 30;              // smaller instances are label noise to the rules
   uint64_t min_unlisted_points = 200;         // smaller instances are not reported as unlisted
   uint64_t min_scanned_points = 200;          // a place with fewer map points was not scanned
   size_t queue_capacity = 64;                 // jobs waiting

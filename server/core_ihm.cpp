@@ -29,8 +29,11 @@ AxisAlignedBox TransformBox(const Eigen::Isometry3d& T, const AxisAlignedBox& b)
   return out;
 }
 
-// The compartment holding p, or the nearest within margin_m (walls are thin;
-// a fitting's centroid can sit in the bulkhead it is mounted on).
+// The compartment holding p, or the nearest across within margin_m (walls
+// are thin; a fitting's centroid can sit in the bulkhead it is mounted on).
+// In z it may reach kDeckPlating_m above the deckhead, never below the floor:
+// what hangs under a deck belongs to the space below.
+constexpr double kDeckPlating_m = 0.05;
 int AssignCompartment(const Eigen::Vector3d& p, const std::vector<ShipCompartment>& cs,
                       double margin_m) {
   const int inside = CompartmentAt(p, cs);
@@ -38,7 +41,7 @@ int AssignCompartment(const Eigen::Vector3d& p, const std::vector<ShipCompartmen
   int best = -1;
   double best_d = margin_m;
   for (size_t k = 0; k < cs.size(); ++k) {
-    if (p.z() < cs[k].z_lo_m - margin_m || p.z() > cs[k].z_hi_m + margin_m) continue;
+    if (p.z() < cs[k].z_lo_m || p.z() > cs[k].z_hi_m + kDeckPlating_m) continue;
     ShipPlace place;
     place.xy_m = cs[k].xy_m;
     for (double d = 0.01; d <= best_d; d += 0.01)
@@ -316,13 +319,15 @@ const char* RuleMatch(const HazardMaterial& m, const ResolvedLocation& loc, cons
     if (std::find(m.suspect_classes.begin(), m.suspect_classes.end(), o.class_name) ==
         m.suspect_classes.end())
       return nullptr;
-    return in_compartment && loc.place->Contains(o.position_ship_m, margin_m) ? "class" : nullptr;
+    return in_compartment && loc.place->Contains(o.position_ship_m, margin_m, kDeckPlating_m)
+               ? "class"
+               : nullptr;
   }
   // Sessions name gas columns with their unit ("CH4_ppm"); the rules name the gas.
   const std::string gas = o.species.substr(0, o.species.find('_'));
   if (std::find(m.gas_species.begin(), m.gas_species.end(), gas) == m.gas_species.end())
     return nullptr;
-  return loc.place->Contains(o.position_ship_m, gas_margin_m) ? "gas" : nullptr;
+  return loc.place->Contains(o.position_ship_m, gas_margin_m, kDeckPlating_m) ? "gas" : nullptr;
 }
 
 bool SameTarget(const storage::IhmLinkRecord& l, const Observation& o) {
@@ -393,6 +398,7 @@ Result<uint64_t> Core::LinkByRules(const std::string& ship_name, const std::stri
     const HazardMaterial* m = MaterialByKey(a.item.material);
     if (m == nullptr || !a.location.place || a.item.status == "removed") continue;
     for (const Observation& o : *obs) {
+      if (o.kind == "instance" && o.points < options_.min_link_points) continue;  // label noise
       const char* how =
           RuleMatch(*m, a.location, o, options_.link_margin_m, options_.gas_link_margin_m);
       if (how == nullptr) continue;

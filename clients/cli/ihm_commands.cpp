@@ -580,6 +580,7 @@ int RunReport(const IhmCommands& o, client::Client& c) {
         std::string stem = "ihm_" + d.name() + ".png";
         for (char& ch : stem)
           if (!std::isalnum(static_cast<unsigned char>(ch)) && ch != '.') ch = '_';
+        if (!g_json) std::fprintf(stderr, "drawing %s from the map ...\n", d.name().c_str());
         Result<pipeline::RenderResult> pic = pipeline::RenderMap(o.map_dir, pictures / stem, ro);
         if (pic.ok()) {
           w.Image(stem, d.name() + ": fused labels from above");

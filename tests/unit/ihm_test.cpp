@@ -102,6 +102,11 @@ TEST(IhmLocationTest, TheWaysIhmsWriteLocationsResolve) {
     EXPECT_FALSE(r.place->Contains({4.0, -2.0, 2.0})) << "starboard";
     EXPECT_FALSE(r.place->Contains({6.0, 2.0, 2.0})) << "forward of frame 9";
     EXPECT_FALSE(r.place->Contains({2.5, 2.0, 2.0})) << "aft of the engine room";
+    // Margins: across, and up into the deckhead's plating, never under the floor.
+    EXPECT_TRUE(r.place->Contains({2.9, 2.0, 2.0}, 0.15, 0.05));
+    EXPECT_TRUE(r.place->Contains({4.0, 2.0, 4.18}, 0.15, 0.05));
+    EXPECT_FALSE(r.place->Contains({4.0, 2.0, 1.15}, 0.15, 0.05));
+    EXPECT_TRUE(r.place->Contains({4.0, 2.0, 1.15}, 0.15));
   }
   {
     const ResolvedLocation r = ResolveLocation("E/R FR5-12 PS", f, cs);
