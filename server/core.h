@@ -177,6 +177,7 @@ struct RegisterOptions {
 struct IhmImport {
   int64_t document_id = 0;  // 0: nothing imported
   uint64_t rows = 0, imported = 0;
+  uint64_t unresolved = 0;  // imported items whose location has no place
   std::vector<ingest::IhmRowError> errors;
 };
 

@@ -250,6 +250,10 @@ Result<IhmImport> Core::ImportIhm(const std::string& ship, const std::string& fo
   if (!id.ok()) return id.status();
   out.document_id = *id;
   out.imported = doc->items.size();
+  Result<ShipDefinition> defined = GetShip(ship);
+  for (const IhmItem& item : doc->items)
+    out.unresolved += !defined.ok() ||
+                      !ResolveLocation(item.location, defined->frame, defined->compartments).place;
   return out;
 }
 

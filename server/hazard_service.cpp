@@ -246,6 +246,7 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
       resp->set_document_id(r->document_id);
       resp->set_rows(r->rows);
       resp->set_imported(r->imported);
+      resp->set_unresolved(r->unresolved);
       for (const ingest::IhmRowError& e : r->errors) {
         pb::IhmRowError* o = resp->add_errors();
         o->set_row(uint32_t(e.row));

@@ -259,18 +259,9 @@ int RunImport(const IhmCommands& o, client::Client& c) {
   req.set_skip_bad_rows(o.skip_bad_rows);
   Result<pb::ImportIhmResponse> r = c.ImportIhm(req);
   if (!r.ok()) return Fail(r.status());
-  pb::QueryHazardsRequest q;
-  q.set_ship(o.ship_name);
-  q.set_include_unresolved(true);
-  Result<pb::QueryHazardsResponse> items = c.QueryHazards(q);
-  int unresolved = 0;
-  if (items.ok())
-    for (const pb::HazardItem& h : items->items())
-      unresolved += h.item().document_id() == r->document_id() && !h.location().resolved();
+  const int unresolved = int(r->unresolved());
   if (g_json) {
-    nlohmann::json j = nlohmann::json::parse(Json(*r));
-    j["unresolved"] = unresolved;
-    std::cout << j.dump() << "\n";
+    std::cout << Json(*r) << "\n";
     return 0;
   }
   std::printf("imported %llu of %llu rows of %s as document %lld; %d locations unresolved",

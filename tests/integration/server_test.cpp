@@ -862,7 +862,7 @@ TEST_F(ServerTest, IhmLinksTheSampleInventoryToTheScanJudgedByTruth) {
   {
     const nlohmann::json j = nlohmann::json::parse(out);
     EXPECT_EQ(size_t(num(j["imported"])), ihm_truth["rows"].size());
-    EXPECT_EQ(j["unresolved"].get<int>(), 3);
+    EXPECT_EQ(num(j["unresolved"]), 3);
   }
   ASSERT_EQ(run("--json ihm import " + bad.string() + " --ship " + ship + " --skip-bad-rows"), 0)
       << out;
