@@ -39,6 +39,14 @@ bool PointInPolygon(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vecto
   return inside;
 }
 
+double OutlineDistance(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& p) {
+  if (PointInPolygon(poly, p)) return 0;
+  double d = INFINITY;
+  for (size_t i = 0, j = poly.size() - 1; i < poly.size(); j = i++)
+    d = std::min(d, SegmentDistance(p, poly[j], poly[i]));
+  return d;
+}
+
 bool ShipPlace::Contains(const Eigen::Vector3d& p, double margin_m, double margin_z_m) const {
   for (int k = 0; k < 3; ++k) {
     const bool z = k == 2 && margin_z_m >= 0;
@@ -46,12 +54,8 @@ bool ShipPlace::Contains(const Eigen::Vector3d& p, double margin_m, double margi
       return false;
   }
   if (xy_m.size() < 3) return true;
-  const Eigen::Vector2d q = p.head<2>();
-  if (PointInPolygon(xy_m, q)) return true;
-  if (margin_m <= 0) return false;
-  for (size_t i = 0, j = xy_m.size() - 1; i < xy_m.size(); j = i++)
-    if (SegmentDistance(q, xy_m[j], xy_m[i]) <= margin_m) return true;
-  return false;
+  const double d = OutlineDistance(xy_m, p.head<2>());
+  return d == 0 || d <= margin_m;
 }
 
 AxisAlignedBox ShipPlace::Bounds() const {

@@ -57,6 +57,8 @@ struct ShipPlace {
 };
 
 bool PointInPolygon(const std::vector<Eigen::Vector2d>& polygon, const Eigen::Vector2d& p);
+// Distance from p to the polygon: 0 inside, else to its nearest edge.
+double OutlineDistance(const std::vector<Eigen::Vector2d>& polygon, const Eigen::Vector2d& p);
 
 class ShipFrame {
  public:

@@ -42,14 +42,11 @@ int AssignCompartment(const Eigen::Vector3d& p, const std::vector<ShipCompartmen
   double best_d = margin_m;
   for (size_t k = 0; k < cs.size(); ++k) {
     if (p.z() < cs[k].z_lo_m || p.z() > cs[k].z_hi_m + kDeckPlating_m) continue;
-    ShipPlace place;
-    place.xy_m = cs[k].xy_m;
-    for (double d = 0.01; d <= best_d; d += 0.01)
-      if (place.Contains(p, d)) {
-        best = int(k);
-        best_d = d;
-        break;
-      }
+    const double d = OutlineDistance(cs[k].xy_m, p.head<2>());
+    if (d <= best_d) {
+      best = int(k);
+      best_d = d;
+    }
   }
   return best;
 }
