@@ -359,6 +359,11 @@ int main(int argc, char** argv) {
   planning->add_option("--path-clearance", planning_opt.path_clearance_m)->capture_default_str();
   planning->add_option("--trajectories", planning_opt.trajectories_per_deck, "per deck")
       ->capture_default_str();
+  planning->add_option("--seed", planning_opt.seed, "random points, paths and trajectories");
+  planning->add_option("--field-voxel-m", planning_opt.field.voxel_m,
+                       "distance field voxel (default 0.05)");
+  planning->add_option("--field-min-points", planning_opt.field.min_points_per_voxel,
+                       "map points a field voxel needs (default 3)");
   planning->add_option("--safe-distance", planning_opt.safe_distance_m)->capture_default_str();
   planning->add_option("--real-pcd", planning_opt.real_pcds,
                        "a real lidar frame (PCD): its horizontal band against CGAL (repeat)");

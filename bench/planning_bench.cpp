@@ -153,7 +153,7 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
   uint64_t truth_total = 0, found_total = 0, detected_total = 0, false_total = 0;
   uint64_t paths_total = 0, paths_violating = 0;
   uint64_t tp = 0, tn = 0, fp = 0, fn = 0;
-  std::vector<double> leads, contact_leads, check_ms;
+  std::vector<double> leads, contact_leads, check_ms, clearance_errors;
   json misjudged = json::array();
   for (size_t k = 0; k < o.sessions.size(); ++k) {
     Result<sim::Truth> truth = sim::LoadTruth(o.sessions[k]);
@@ -165,7 +165,7 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
         ingest::ReadTumTrajectory(std::filesystem::path(o.maps[k]) / pipeline::kRefinedTrajectory);
     if (!walk.ok()) return walk.status();
     say("structure distance field of " + o.maps[k]);
-    const StructureDistance field((*grid)->ReadAll(), {});
+    const StructureDistance field((*grid)->ReadAll(), o.field);
     // Compartments the walk entered: only openings between two of them can be
     // seen from both sides.
     std::vector<uint8_t> visited(truth->scene.compartments.size(), 0);
@@ -348,9 +348,16 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
             if (true_contact)
               contact_leads.push_back(*true_contact - check->warnings.front().warn_s);
           }
+          clearance_errors.push_back(check->min_clearance_m - true_min);
           if (truly != warned)
-            misjudged.push_back({{"true_min_clearance_m", true_min},
-                                 {"map_min_clearance_m", check->min_clearance_m}});
+            misjudged.push_back(
+                {{"true_min_clearance_m", true_min},
+                 {"map_min_clearance_m", check->min_clearance_m},
+                 // How far the map's nearest structure is from any true surface.
+                 {"map_nearest_off_true_surface_m",
+                  truth->scene.NearestSurface(check->samples[check->min_sample].nearest_m, 1.0)
+                      .value_or(sim::Scene::Nearest{1.0, 0})
+                      .distance_m}});
         }
       }
       uint64_t true_rooms = 0;
@@ -482,6 +489,12 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
       {"horizon_s", o.horizon_s},
       {"radius_m", o.trajectory_radius_m},
       {"speed_mps", o.trajectory_speed_mps},
+      // The map's least clearance of each pass less the true one: its bias
+      // and spread decide how many passes near the safe distance are misjudged.
+      {"clearance_error_m",
+       {{"median", Median(clearance_errors)},
+        {"p05", Quantile(clearance_errors, 0.05)},
+        {"p95", Quantile(clearance_errors, 0.95)}}},
       {"misjudged", misjudged}};
   return json{{"delaunay", delaunay}, {"decks", decks},           {"openings", openings},
               {"paths", paths},       {"collisions", collisions}, {"check_trajectory_rpc", rpc}};

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "bench/common.h"
+#include "processing/collision.h"
 #include "processing/status.h"
 
 namespace hazmap::bench {
@@ -34,6 +35,7 @@ struct PlanningBenchOptions {
   double trajectory_speed_mps = 0.5;
   double safe_distance_m = 0.4;
   double horizon_s = 3.0;
+  StructureDistanceOptions field;  // the map's distance field, as the server builds it
   // CheckTrajectory latency through gRPC: a running hazmapd and a session
   // with a map; random 100-sample trajectories inside the map's bounds.
   std::string server, token, session_id;

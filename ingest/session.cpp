@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "ingest/gas.h"
+#include "ingest/imu.h"
 #include "ingest/pcd.h"
 #include "ingest/sha256.h"
 #include "storage/files.h"
@@ -298,6 +299,13 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
     if (!gas.ok()) return gas.status();
     Result<GasLog> log = ParseGasCsv(*gas, "gas.csv", info.manifest.gas_columns);
     if (!log.ok()) return log.status();
+  }
+
+  if (present.count("imu.csv")) {
+    Result<std::string> imu = ReadText(dir / "imu.csv", "imu.csv");
+    if (!imu.ok()) return imu.status();
+    Result<std::vector<ImuSample>> samples = ParseImuCsv(*imu, "imu.csv");
+    if (!samples.ok()) return samples.status();
   }
 
   Result<std::string> traj_text = ReadText(dir / "trajectory.txt", "trajectory.txt");

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 
+#include "ingest/imu.h"
 #include "ingest/pcd.h"
 #include "ingest/session.h"
 #include "pipeline/label_layer.h"
@@ -89,8 +90,8 @@ std::string ProcessOptionsToJson(const ProcessOptions& options) {
   return j.dump();
 }
 
-Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text) {
-  ProcessOptions o;
+Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text, const ProcessOptions& base) {
+  ProcessOptions o = base;
   json j;
   try {
     j = json::parse(text);
@@ -157,6 +158,9 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   std::vector<StampedPose> poses;
   for (const storage::FrameRecord& f : frames) poses.push_back(f.pose);
   const TrajectoryInterpolator trajectory(poses);
+  // With an IMU, each frame moves as the IMU says (processing/deskew.h).
+  Result<std::optional<std::vector<ImuMotionSample>>> imu = ingest::ReadImuInLidarAxes(raw_dir);
+  if (!imu.ok()) return imu.status();
   std::vector<std::string> stages;
   if (options.deskew) stages.push_back("deskew");
   if (options.refine) stages.push_back("refine");
@@ -191,17 +195,34 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
       // input trajectory's frame-to-frame jitter would bend the frame.
       const PointCloud original = *cloud;
       Eigen::Isometry3d guess = correction * pose;
+      const double stamp_s = frames[i].pose.stamp_s;
+      // The frame's motion for deskewing. Without an IMU: constant velocity
+      // from the previous refined pose to this frame's guess, then to its fit
+      // in a second pass. With one: as the IMU says, at the velocity that
+      // carries the sensor over the refined poses of the last 0.4 s; the fit
+      // does not change that, so one pass.
+      std::optional<TrajectoryInterpolator> motion;
+      if (*imu && !refined.empty()) {
+        const StampedPose& a = refined[refined.size() - std::min<size_t>(refined.size(), 5)];
+        const StampedPose b = &a != &refined.back() ? refined.back() : StampedPose{stamp_s, guess};
+        const float duration_s = original.has_time()
+                                     ? *std::max_element(original.t_s.begin(), original.t_s.end())
+                                     : 0.0f;
+        motion = ImuFrameMotion(**imu, a, b, stamp_s, double(duration_s) + 1e-3);
+      }
+      auto deskew = [&] {
+        *cloud = original;
+        if (motion)
+          DeskewFrame(*cloud, stamp_s, *motion, options.deskew_options);
+        else if (refined.empty())
+          DeskewFrame(*cloud, stamp_s, trajectory, options.deskew_options);
+        else
+          DeskewFrame(*cloud, stamp_s, TrajectoryInterpolator({refined.back(), {stamp_s, guess}}),
+                      options.deskew_options);
+      };
       RefineResult fit;
-      for (int pass = 0; pass < (options.deskew ? 2 : 1); ++pass) {
-        if (options.deskew) {
-          *cloud = original;
-          if (refined.empty())
-            DeskewFrame(*cloud, frames[i].pose.stamp_s, trajectory, options.deskew_options);
-          else
-            DeskewFrame(*cloud, frames[i].pose.stamp_s,
-                        TrajectoryInterpolator({refined.back(), {frames[i].pose.stamp_s, guess}}),
-                        options.deskew_options);
-        }
+      for (int pass = 0; pass < (options.deskew && !motion ? 2 : 1); ++pass) {
+        if (options.deskew) deskew();
         fit = refiner.Refine(*cloud, guess);
         if (!fit.accepted) break;
         guess = fit.T_world_lidar;

@@ -54,9 +54,10 @@ struct ProcessOptions {
 };
 
 // The options as the JSON recorded with each job, and back. Unknown keys are
-// an error naming the key.
+// an error naming the key; keys not given keep their value in `base`.
 std::string ProcessOptionsToJson(const ProcessOptions& options);
-Result<ProcessOptions> ProcessOptionsFromJson(const std::string& json);
+Result<ProcessOptions> ProcessOptionsFromJson(const std::string& json,
+                                              const ProcessOptions& base = {});
 
 // Progress over the whole job: stage name, fraction of the job in [0, 1].
 struct JobProgress {

@@ -53,6 +53,7 @@ struct OfflineCommands {
   ingest::SampleSessionOptions sample_opt;
   std::string truth_dir, map_dir, session_id;
   pipeline::ProcessOptions process_opt;
+  std::string process_options_json;
   eval::EvalOptions eval_opt;
 };
 
@@ -124,10 +125,17 @@ int RunProcess(const OfflineCommands& c) {
     if (!g_json) bar.Update(f, std::string(stage) + ": " + std::string(msg));
   };
   const auto t0 = std::chrono::steady_clock::now();
+  pipeline::ProcessOptions options = c.process_opt;
+  if (!c.process_options_json.empty()) {
+    Result<pipeline::ProcessOptions> parsed =
+        pipeline::ProcessOptionsFromJson(c.process_options_json, options);
+    if (!parsed.ok()) return Fail(parsed.status());
+    options = *parsed;
+  }
   tbb::task_arena arena(c.threads > 0 ? c.threads : tbb::task_arena::automatic);
   Result<storage::MapRecord> map = Internal("not run");
   arena.execute(
-      [&] { map = pipeline::ProcessSession(c.src, frames, c.out_dir, c.process_opt, progress); });
+      [&] { map = pipeline::ProcessSession(c.src, frames, c.out_dir, options, progress); });
   bar.Done();
   if (!map.ok()) return Fail(map.status());
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -260,6 +268,9 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
                        "skip fusing image colours and labels (no label layer)");
   c->process->add_flag("!--no-evidence", c->process_opt.evidence,
                        "skip finding the images that show each instance");
+  c->process->add_option("--options", c->process_options_json,
+                         "processing options as JSON, the keys a job records in the catalog, "
+                         "e.g. '{\"refine_iterations\": 30}'; applied after the flags");
 
   c->eval = app.add_subcommand("eval", "score a map against the simulator's ground truth");
   c->eval->fallthrough();  // --server, --token from the top level

@@ -9,6 +9,7 @@
 
 #include "ingest/camera.h"
 #include "ingest/importers.h"
+#include "ingest/imu.h"
 #include "ingest/pcd.h"
 #include "ingest/session.h"
 #include "ingest/sha256.h"
@@ -216,6 +217,28 @@ TEST_F(SessionDir, MissingRequiredFile) {
   fs::remove(session_ / "trajectory.txt");
   test::ResealSession(session_);
   ExpectError(ValidateSessionDir(session_).status(), StatusCode::kNotFound, "trajectory.txt");
+}
+
+TEST(ImuCsv, ParsesAndNamesTheBadCell) {
+  Result<std::vector<ingest::ImuSample>> ok = ingest::ParseImuCsv(
+      "stamp,ax,ay,az,gx,gy,gz\n1.000,0,0,9.81,0.1,0,0\r\n1.005,0.5,0,9.8,0.1,0,-0.2\n", "imu.csv");
+  ASSERT_TRUE(ok.ok()) << ok.status().ToString();
+  ASSERT_EQ(ok->size(), 2u);
+  EXPECT_DOUBLE_EQ((*ok)[1].stamp_s, 1.005);
+  EXPECT_DOUBLE_EQ((*ok)[1].accel_mps2.x(), 0.5);
+  EXPECT_DOUBLE_EQ((*ok)[1].gyro_rad_s.z(), -0.2);
+  const std::pair<std::string, std::string> bad[] = {
+      {"stamp,ax,ay,az\n1,0,0,9.8\n", "line 1: the header must be"},
+      {"stamp,ax,ay,az,gx,gy,gz\n1,0,0,9.8,0,0,x\n", "line 2, column \"gz\": \"x\""},
+      {"stamp,ax,ay,az,gx,gy,gz\n1,0,0,9.8,0,0,0\n1,0,0,9.8,0,0,0\n", "line 3: stamp is not after"},
+      {"stamp,ax,ay,az,gx,gy,gz\n1,0,0,9.8,0,0\n", "line 2: 6 cells"},
+      {"stamp,ax,ay,az,gx,gy,gz\n1,0,0,nan,0,0,0\n", "column \"az\""}};
+  for (const auto& [text, says] : bad) {
+    Result<std::vector<ingest::ImuSample>> r = ingest::ParseImuCsv(text, "imu.csv");
+    ASSERT_FALSE(r.ok()) << text;
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(r.status().message().find(says), std::string::npos) << r.status().ToString();
+  }
 }
 
 TEST(Balm, ImportedRealRecordingValidates) {

@@ -72,6 +72,65 @@ TEST(DeskewTest, RemovesTheMotionDistortionOfSimulatedFrames) {
   EXPECT_GT(skewed, 3 * deskewed) << "skewed " << skewed << " deskewed " << deskewed;
 }
 
+// Deskewing from the IMU (noise and bias as the simulator gives them) and
+// two earlier poses with a few millimetres of jitter, as refined poses have:
+// the frames land on the surfaces, where a constant velocity between the
+// jittered poses bends them (a walker's velocity changes within a step).
+TEST(DeskewTest, ImuMotionDeskewsBetterThanJitteredPoses) {
+  const sim::ShipLayout layout = sim::GenerateShip({}, 4);
+  sim::WalkOptions wo;
+  wo.duration_s = 30;
+  wo.look_around_rad = 0.6;
+  const sim::Walk walk = sim::Walk::Plan(layout.tour, wo, 4);
+  sim::LidarModel m;
+  m.range_noise_m = 0.0;
+  m.outlier_share = 0.0;
+  m.mixed_pixel_share = 0.0;
+  std::vector<ImuMotionSample> imu;
+  for (const sim::ImuSample& s : sim::SimulateImu(walk, {}, 4))
+    imu.push_back({s.stamp_s, s.gyro_rad_s, s.accel_mps2});
+  sim::Rng rng(11);
+  auto jittered = [&](double t) {
+    Eigen::Isometry3d T = walk.PoseAt(t);
+    T.translation() += 0.003 * Vector3d(rng.Normal(), rng.Normal(), rng.Normal());
+    return StampedPose{t, T};
+  };
+  double by_imu = 0, by_poses = 0;
+  size_t n = 0;
+  for (int k = 20; k < 240; k += 20) {
+    const double t = walk.start_s() + 0.1 * k;
+    const sim::LidarFrame f = sim::ScanFrame(layout.scene, walk, m, k, t, 4);
+    const StampedPose a = jittered(t - 0.4), b = jittered(t - 0.1), guess = jittered(t);
+    std::optional<TrajectoryInterpolator> motion = ImuFrameMotion(imu, a, b, t, 0.101);
+    ASSERT_TRUE(motion.has_value()) << "the IMU covers frame " << k;
+    PointCloud with_imu = f.cloud, with_poses = f.cloud;
+    DeskewFrame(with_imu, t, *motion);
+    DeskewFrame(with_poses, t, TrajectoryInterpolator({b, guess}));
+    const Eigen::Isometry3d T = walk.PoseAt(t);
+    auto d = [&](const Vector3f& p) {
+      const auto s = layout.scene.NearestSurface(T * p.cast<double>(), 1.0);
+      return s ? s->distance_m : 1.0;
+    };
+    for (size_t i = 0; i < f.cloud.size(); i += 7, ++n) {
+      by_imu += d(with_imu.xyz_m[i]);
+      by_poses += d(with_poses.xyz_m[i]);
+    }
+  }
+  by_imu /= n;
+  by_poses /= n;
+  EXPECT_LT(by_imu, 0.002)
+      << "noise-free returns deskewed by the IMU: mean distance to the surface";
+  EXPECT_GT(by_poses, 2 * by_imu) << "poses " << by_poses << " IMU " << by_imu;
+  // Not covered: no motion, so the caller falls back to the trajectory.
+  EXPECT_FALSE(ImuFrameMotion(imu, jittered(walk.end_s() - 0.3), jittered(walk.end_s() - 0.2),
+                              walk.end_s(), 0.1)
+                   .has_value());
+  EXPECT_FALSE(ImuFrameMotion(imu, jittered(walk.start_s() + 2), jittered(walk.start_s() + 1),
+                              walk.start_s() + 3, 0.1)
+                   .has_value())
+      << "poses out of order";
+}
+
 // A simulated frame registered to the map made of its neighbours comes back to
 // its true pose from a perturbed guess; a wild guess is rejected.
 TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
