@@ -51,6 +51,7 @@ Keys KeysOf(ProcessOptions& o) {
            {"gas_relative_threshold", &o.gas_options.hotspots.relative_threshold},
            {"gas_min_volume_m3", &o.gas_options.hotspots.min_volume_m3}},
           {{"deskew", &o.deskew},
+           {"denoise_across_surface_only", &o.denoise_options.across_surface_only},
            {"refine", &o.refine},
            {"denoise", &o.denoise},
            {"outliers", &o.remove_outliers},

@@ -5,6 +5,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <Eigen/Eigenvalues>
 
 #include <algorithm>
 #include <atomic>
@@ -187,12 +188,37 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
         const Vector3d g((grid.Sample(p + Vector3d(h, 0, 0)) - grid.Sample(p - Vector3d(h, 0, 0))),
                          (grid.Sample(p + Vector3d(0, h, 0)) - grid.Sample(p - Vector3d(0, h, 0))),
                          (grid.Sample(p + Vector3d(0, 0, h)) - grid.Sample(p - Vector3d(0, 0, h))));
-        const double gn = g.norm();
+        // Across the surface only: on a ridge (a surface), the density's
+        // curvature is strongly negative across it and flat along it. The
+        // gradient's part along the surface comes from uneven sampling
+        // (returns pile up where frames overlap) and would clump points; off
+        // a ridge (edges, corners) the gradient pulls points together too.
+        Vector3d dir = g;
+        if (o.across_surface_only) {
+          Eigen::Matrix3d H;
+          auto at = [&](const Vector3d& d) { return double(grid.Sample(p + d)); };
+          const Vector3d e[3] = {Vector3d(h, 0, 0), Vector3d(0, h, 0), Vector3d(0, 0, h)};
+          for (int a = 0; a < 3; ++a) {
+            H(a, a) = at(e[a]) - 2 * rho + at(-e[a]);
+            for (int b = a + 1; b < 3; ++b)
+              H(a, b) = H(b, a) =
+                  0.25 * (at(e[a] + e[b]) - at(e[a] - e[b]) - at(e[b] - e[a]) + at(-e[a] - e[b]));
+          }
+          const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(H);
+          const Vector3d l = eig.eigenvalues();  // ascending
+          if (eig.info() == Eigen::Success && l(0) < 0 && -l(0) > 2 * std::abs(l(1))) {
+            const Vector3d n = eig.eigenvectors().col(0);
+            dir = n * n.dot(g);
+          } else {
+            dir = Vector3d::Zero();  // an edge, a corner, or no surface: left as it is
+          }
+        }
+        const double gn = dir.norm();
         for (int it = 0; it < o.max_iterations && gn > 1e-12; ++it) {
           if (rho * per_cm3 >= o.target_density_pts_cm3) break;
           const double step =
               std::min(o.max_step_m, o.step_scale_m / std::max(rho * inv_peak, 1e-3));
-          const Vector3d next = p + g / gn * step;
+          const Vector3d next = p + dir / gn * step;
           const double rho_next = grid.Sample(next);
           if (rho_next <= rho) break;  // past the ridge
           if ((next - start).norm() > o.max_shift_m) break;

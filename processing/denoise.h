@@ -27,6 +27,12 @@ struct DenoiseOptions {
   int max_iterations = 25;
   // A point never moves farther than this from where it was, m.
   double max_shift_m = 0.06;
+  // Move points only where the density is a ridge (a surface), and only
+  // across it, along the ridge's normal from the density's curvature; leave
+  // edges and corners as they are. The seed warns of clumping: the gradient
+  // along a surface only follows uneven sampling. false: the seed's plain
+  // gradient everywhere.
+  bool across_surface_only = true;
 };
 
 struct DenoiseStats {

@@ -220,6 +220,38 @@ TEST(DenoiseTest, PullsAPlanesNoiseInWithoutClumpingOrSeams) {
   EXPECT_LT(RmsZ(border, 0.73), 1.2 * RmsZ(inside, 0.73));
 }
 
+// Returns pile up where frames overlap: a plane whose left half holds points
+// of 10 returns each. Points move across the plane, not along it towards the
+// heavy half; the seed's plain gradient drags them along.
+TEST(DenoiseTest, UnevenSamplingDoesNotDragPointsAlongTheSurface) {
+  const PointCloud noisy = NoisyPlane(0.012, 3);
+  PointCloud weighted = noisy;
+  weighted.count.resize(weighted.size());
+  for (size_t i = 0; i < weighted.size(); ++i)
+    weighted.count[i] = weighted.xyz_m[i].x() < 1.15f ? 10 : 1;
+  auto along = [&](bool across_only) {
+    PointCloud c = weighted;
+    DenoiseOptions o;
+    o.across_surface_only = across_only;
+    EXPECT_TRUE(DenoiseByDensityGradient(c, o).ok());
+    // Mean shift towards the heavy half, of the light points within 5 cm of it.
+    double s = 0;
+    size_t n = 0;
+    for (size_t i = 0; i < c.size(); ++i)
+      if (noisy.xyz_m[i].x() >= 1.15f && noisy.xyz_m[i].x() < 1.20f) {
+        s += noisy.xyz_m[i].x() - c.xyz_m[i].x();
+        ++n;
+      }
+    return std::pair(s / double(n), RmsZ(c, 0.73));
+  };
+  const auto [across_m, across_rms] = along(true);
+  const auto [plain_m, plain_rms] = along(false);
+  EXPECT_LT(std::abs(across_m), 0.0015) << "drift towards the heavy half, across only";
+  EXPECT_GT(plain_m, 4 * std::abs(across_m))
+      << "the plain gradient drags them: " << plain_m << " m, across only " << across_m << " m";
+  EXPECT_LT(across_rms, 0.85 * RmsZ(noisy, 0.73)) << "the noise is still pulled in";
+}
+
 TEST(DenoiseTest, RefusesBadOptions) {
   PointCloud c = NoisyPlane(0.01, 2);
   DenoiseOptions o;
