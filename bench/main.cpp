@@ -363,7 +363,7 @@ int main(int argc, char** argv) {
   planning->add_option("--field-voxel-m", planning_opt.field.voxel_m,
                        "distance field voxel (default 0.05)");
   planning->add_option("--field-min-points", planning_opt.field.min_points_per_voxel,
-                       "map points a field voxel needs (default 3)");
+                       "map points a field voxel needs (default 6)");
   planning->add_option("--safe-distance", planning_opt.safe_distance_m)->capture_default_str();
   planning->add_option("--real-pcd", planning_opt.real_pcds,
                        "a real lidar frame (PCD): its horizontal band against CGAL (repeat)");

@@ -25,8 +25,11 @@ struct StructureDistanceOptions {
   // it bounds a query's cost in open space.
   double max_distance_m = 2.5;
   // Voxels with fewer map points are left out: stray returns (mixed pixels
-  // off edges, outliers the filters kept) are sparse, surfaces are not.
-  int min_points_per_voxel = 3;
+  // off edges, outliers the filters kept, the noise the denoiser leaves at
+  // edges) are sparse; a surface crossing a voxel holds ~10 points at the
+  // map's 1.5 cm spacing. 6 halved the false alarms of 3 on the small preset
+  // (BENCHMARKS, "Collision warnings"), with no true breach missed.
+  int min_points_per_voxel = 6;
 };
 
 // The distance to the nearest map structure: the map points' centroid in
