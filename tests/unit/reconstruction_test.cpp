@@ -34,31 +34,45 @@ TEST(DeskewTest, InterpolatesAndExtrapolatesSe3) {
   EXPECT_NEAR(Eigen::AngleAxisd(after.linear()).angle(), 0.6, 1e-9);
 }
 
+// A 30 s walk through a simulated ship, turning the head briskly (rotation
+// dominates the distortion), and a noise-free lidar.
+struct BriskWalk {
+  explicit BriskWalk(uint64_t seed)
+      : layout(sim::GenerateShip({}, seed)), walk(sim::Walk::Plan(layout.tour, Options(), seed)) {
+    lidar.range_noise_m = 0.0;
+    lidar.outlier_share = 0.0;
+    lidar.mixed_pixel_share = 0.0;
+  }
+  static sim::WalkOptions Options() {
+    sim::WalkOptions o;
+    o.duration_s = 30;
+    o.look_around_rad = 0.6;
+    return o;
+  }
+  sim::ShipLayout layout;
+  sim::Walk walk;
+  sim::LidarModel lidar;
+};
+
 // Frames of a walking rig: deskewed with the (true) trajectory they land on the
 // surfaces; left as they are, the motion smears them.
 TEST(DeskewTest, RemovesTheMotionDistortionOfSimulatedFrames) {
-  const sim::ShipLayout layout = sim::GenerateShip({}, 3);
-  sim::WalkOptions wo;
-  wo.duration_s = 30;
-  wo.look_around_rad = 0.6;  // turn the head briskly: rotation dominates the distortion
-  const sim::Walk walk = sim::Walk::Plan(layout.tour, wo, 3);
-  sim::LidarModel m;
-  m.range_noise_m = 0.0;
-  m.outlier_share = 0.0;
-  m.mixed_pixel_share = 0.0;
+  const BriskWalk w(3);
   std::vector<StampedPose> poses;
   for (int k = 0; k < 250; ++k)
-    poses.push_back({walk.start_s() + 0.1 * k, walk.PoseAt(walk.start_s() + 0.1 * k)});
+    poses.push_back({w.walk.start_s() + 0.1 * k, w.walk.PoseAt(w.walk.start_s() + 0.1 * k)});
   const TrajectoryInterpolator traj(poses);
   double skewed = 0, deskewed = 0;
   size_t n = 0;
   for (int k = 20; k < 240; k += 20) {
-    const sim::LidarFrame f = sim::ScanFrame(layout.scene, walk, m, k, poses[k].stamp_s, 3);
+    const sim::LidarFrame f =
+        sim::ScanFrame(w.layout.scene, w.walk, w.lidar, k, poses[k].stamp_s, 3);
     PointCloud cloud = f.cloud;
     DeskewFrame(cloud, poses[k].stamp_s, traj);
     for (size_t i = 0; i < cloud.size(); i += 7) {
       auto d = [&](const Vector3f& p) {
-        const auto s = layout.scene.NearestSurface(poses[k].T_world_lidar * p.cast<double>(), 1.0);
+        const auto s =
+            w.layout.scene.NearestSurface(poses[k].T_world_lidar * p.cast<double>(), 1.0);
         return s ? s->distance_m : 1.0;
       };
       skewed += d(f.cloud.xyz_m[i]);
@@ -77,38 +91,30 @@ TEST(DeskewTest, RemovesTheMotionDistortionOfSimulatedFrames) {
 // the frames land on the surfaces, where a constant velocity between the
 // jittered poses bends them (a walker's velocity changes within a step).
 TEST(DeskewTest, ImuMotionDeskewsBetterThanJitteredPoses) {
-  const sim::ShipLayout layout = sim::GenerateShip({}, 4);
-  sim::WalkOptions wo;
-  wo.duration_s = 30;
-  wo.look_around_rad = 0.6;
-  const sim::Walk walk = sim::Walk::Plan(layout.tour, wo, 4);
-  sim::LidarModel m;
-  m.range_noise_m = 0.0;
-  m.outlier_share = 0.0;
-  m.mixed_pixel_share = 0.0;
+  const BriskWalk w(4);
   std::vector<ImuMotionSample> imu;
-  for (const sim::ImuSample& s : sim::SimulateImu(walk, {}, 4))
+  for (const sim::ImuSample& s : sim::SimulateImu(w.walk, {}, 4))
     imu.push_back({s.stamp_s, s.gyro_rad_s, s.accel_mps2});
   sim::Rng rng(11);
   auto jittered = [&](double t) {
-    Eigen::Isometry3d T = walk.PoseAt(t);
+    Eigen::Isometry3d T = w.walk.PoseAt(t);
     T.translation() += 0.003 * Vector3d(rng.Normal(), rng.Normal(), rng.Normal());
     return StampedPose{t, T};
   };
   double by_imu = 0, by_poses = 0;
   size_t n = 0;
   for (int k = 20; k < 240; k += 20) {
-    const double t = walk.start_s() + 0.1 * k;
-    const sim::LidarFrame f = sim::ScanFrame(layout.scene, walk, m, k, t, 4);
+    const double t = w.walk.start_s() + 0.1 * k;
+    const sim::LidarFrame f = sim::ScanFrame(w.layout.scene, w.walk, w.lidar, k, t, 4);
     const StampedPose a = jittered(t - 0.4), b = jittered(t - 0.1), guess = jittered(t);
     std::optional<TrajectoryInterpolator> motion = ImuFrameMotion(imu, a, b, t, 0.101);
     ASSERT_TRUE(motion.has_value()) << "the IMU covers frame " << k;
     PointCloud with_imu = f.cloud, with_poses = f.cloud;
     DeskewFrame(with_imu, t, *motion);
     DeskewFrame(with_poses, t, TrajectoryInterpolator({b, guess}));
-    const Eigen::Isometry3d T = walk.PoseAt(t);
+    const Eigen::Isometry3d T = w.walk.PoseAt(t);
     auto d = [&](const Vector3f& p) {
-      const auto s = layout.scene.NearestSurface(T * p.cast<double>(), 1.0);
+      const auto s = w.layout.scene.NearestSurface(T * p.cast<double>(), 1.0);
       return s ? s->distance_m : 1.0;
     };
     for (size_t i = 0; i < f.cloud.size(); i += 7, ++n) {
@@ -122,11 +128,11 @@ TEST(DeskewTest, ImuMotionDeskewsBetterThanJitteredPoses) {
       << "noise-free returns deskewed by the IMU: mean distance to the surface";
   EXPECT_GT(by_poses, 2 * by_imu) << "poses " << by_poses << " IMU " << by_imu;
   // Not covered: no motion, so the caller falls back to the trajectory.
-  EXPECT_FALSE(ImuFrameMotion(imu, jittered(walk.end_s() - 0.3), jittered(walk.end_s() - 0.2),
-                              walk.end_s(), 0.1)
+  EXPECT_FALSE(ImuFrameMotion(imu, jittered(w.walk.end_s() - 0.3), jittered(w.walk.end_s() - 0.2),
+                              w.walk.end_s(), 0.1)
                    .has_value());
-  EXPECT_FALSE(ImuFrameMotion(imu, jittered(walk.start_s() + 2), jittered(walk.start_s() + 1),
-                              walk.start_s() + 3, 0.1)
+  EXPECT_FALSE(ImuFrameMotion(imu, jittered(w.walk.start_s() + 2), jittered(w.walk.start_s() + 1),
+                              w.walk.start_s() + 3, 0.1)
                    .has_value())
       << "poses out of order";
 }
