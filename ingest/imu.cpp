@@ -2,9 +2,10 @@
 
 #include <nlohmann/json.hpp>
 
+#include "ingest/session.h"
+
 #include <array>
 #include <cmath>
-#include <fstream>
 #include <sstream>
 
 namespace hazmap::ingest {
@@ -14,14 +15,6 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 constexpr std::array<const char*, 7> kColumns = {"stamp", "ax", "ay", "az", "gx", "gy", "gz"};
-
-Result<std::string> ReadWhole(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  if (!in) return NotFound(p.filename().string() + ": cannot be read");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 }  // namespace
 
@@ -72,12 +65,12 @@ Result<std::vector<ImuSample>> ParseImuCsv(const std::string& text, const std::s
 Result<std::optional<std::vector<ImuMotionSample>>> ReadImuInLidarAxes(const fs::path& dir) {
   std::error_code ec;
   if (!fs::exists(dir / "imu.csv", ec)) return std::optional<std::vector<ImuMotionSample>>();
-  Result<std::string> csv = ReadWhole(dir / "imu.csv");
+  Result<std::string> csv = ReadText(dir / "imu.csv", "imu.csv");
   if (!csv.ok()) return csv.status();
   Result<std::vector<ImuSample>> imu = ParseImuCsv(*csv, "imu.csv");
   if (!imu.ok()) return imu.status();
   Eigen::Matrix3d R_lidar_imu = Eigen::Matrix3d::Identity();
-  Result<std::string> calib = ReadWhole(dir / "calibration.json");
+  Result<std::string> calib = ReadText(dir / "calibration.json", "calibration.json");
   if (!calib.ok()) return calib.status();
   try {
     const json j = json::parse(*calib);

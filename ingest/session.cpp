@@ -21,14 +21,6 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-Result<std::string> ReadText(const fs::path& path, const std::string& name) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return NotFound(name + ": missing (required by " + kSessionFormat + ")");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
 Result<json> ParseJson(const std::string& text, const std::string& name) {
   try {
     return json::parse(text);
@@ -44,6 +36,14 @@ bool IsFrameName(const std::string& file) {
 }
 
 }  // namespace
+
+Result<std::string> ReadText(const fs::path& path, const std::string& name) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return NotFound(name + ": missing (required by " + kSessionFormat + ")");
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
 
 Status ValidateRelativePath(const std::string& path) {
   if (path.empty()) return InvalidArgument("empty file path");

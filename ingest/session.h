@@ -48,6 +48,9 @@ struct SessionInfo {
 // hidden components, no backslashes or NUL. Returns the path unchanged when valid.
 Status ValidateRelativePath(const std::string& path);
 
+// A session file's whole text; NOT_FOUND naming `name` when it cannot be read.
+Result<std::string> ReadText(const std::filesystem::path& path, const std::string& name);
+
 Result<SessionManifest> ParseSessionJson(const std::string& text, const std::string& name);
 Status ValidateCalibrationJson(const std::string& text, const std::string& name);
 // The lidar's field of view and range limits from calibration.json ("lidar":
