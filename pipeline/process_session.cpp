@@ -191,19 +191,17 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     points_read += cloud->size();
     Eigen::Isometry3d pose = frames[i].pose.T_world_lidar;
     if (options.refine && cloud->size() > 0) {
-      // Deskew with the motion the refined poses imply (constant velocity from
-      // the previous refined pose to this frame's guess, then to its fit): the
-      // input trajectory's frame-to-frame jitter would bend the frame.
       const PointCloud original = *cloud;
       Eigen::Isometry3d guess = correction * pose;
       const double stamp_s = frames[i].pose.stamp_s;
-      // The frame's motion for deskewing. Without an IMU: constant velocity
-      // from the previous refined pose to this frame's guess, then to its fit
-      // in a second pass. With one: as the IMU says, at the velocity that
+      // The frame's motion for deskewing (the input trajectory's frame-to-frame
+      // jitter would bend the frame). Without an IMU: constant velocity from
+      // the previous refined pose to this frame's guess, then to its fit in a
+      // second pass. With one: as the IMU says, at the velocity that
       // carries the sensor over the refined poses of the last 0.4 s; the fit
       // does not change that, so one pass.
       std::optional<TrajectoryInterpolator> motion;
-      if (*imu && !refined.empty()) {
+      if (options.deskew && *imu && !refined.empty()) {
         const StampedPose& a = refined[refined.size() - std::min<size_t>(refined.size(), 5)];
         const StampedPose b = &a != &refined.back() ? refined.back() : StampedPose{stamp_s, guess};
         const float duration_s = original.has_time()
