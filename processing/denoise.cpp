@@ -4,6 +4,7 @@
 #include "processing/voxel_key.h"
 
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 #include <Eigen/Eigenvalues>
 
@@ -19,81 +20,73 @@ using Eigen::Vector3d;
 using Eigen::Vector3f;
 
 // One outer voxel's density grid with its halo: D^3 cells of inner size.
+// Rows (fixed y, z) are contiguous; the grid keeps which rows hold anything,
+// so smoothing, clearing and the peak cost per occupied row, not per cell
+// (a surface fills a few percent of an outer voxel's rows).
 class DensityGrid {
  public:
   DensityGrid(int dim, double inner)
-      : d_(dim), inner_(inner), a_(size_t(dim) * dim * dim), b_(a_.size()) {}
+      : d_(dim),
+        inner_(inner),
+        a_(size_t(dim) * dim * dim, 0.0f),
+        b_(a_.size(), 0.0f),
+        live_(size_t(dim) * dim, 0),
+        next_(live_.size(), 0) {}
 
+  // Empties the grid (the rows the last smoothing wrote) and moves it.
   void Reset(const Vector3d& origin) {
     origin_ = origin;
-    std::fill(a_.begin(), a_.end(), 0.0f);
+    lo_ = origin.cast<float>() - Eigen::Vector3f::Constant(float(inner_));  // a margin for rounding
+    hi_ = (origin + Vector3d::Constant(d_ * inner_)).cast<float>() +
+          Eigen::Vector3f::Constant(float(inner_));
+    for (int row : rows_) ClearRow(a_, row);
+    rows_.clear();
+    std::fill(live_.begin(), live_.end(), 0);
   }
+  // Adds a return where p is; points outside the grid are ignored.
   void Add(const Vector3f& p, float weight) {
+    if ((p.array() < lo_.array()).any() || (p.array() >= hi_.array()).any()) return;
     const Vector3d c = (p.cast<double>() - origin_) / inner_;
     const int x = int(std::floor(c.x())), y = int(std::floor(c.y())), z = int(std::floor(c.z()));
     if (x < 0 || y < 0 || z < 0 || x >= d_ || y >= d_ || z >= d_) return;
     a_[Index(x, y, z)] += weight;
+    const int row = z * d_ + y;
+    if (!live_[size_t(row)]) live_[size_t(row)] = 1, rows_.push_back(row);
   }
-  // Separable Gaussian along x, y and z. Rows (fixed y, z) are contiguous, so
-  // every pass runs over whole rows (vectorisable) and skips rows that are zero.
+  // Separable Gaussian along x, y and z, each pass over the rows its input
+  // reaches. Every buffer is zero outside the rows listed for it.
   void Smooth(const std::vector<float>& w) {
     const int r = int(w.size() / 2), d = d_;
-    std::vector<uint8_t> live(size_t(d) * d), next(size_t(d) * d);  // per (z, y) row
-    for (int z = 0; z < d; ++z)
-      for (int y = 0; y < d; ++y) {
-        const float* row = &a_[Index(0, y, z)];
-        live[size_t(z) * d + y] = std::any_of(row, row + d, [](float v) { return v != 0.0f; });
+    // x: within each live row, a_ -> b_.
+    for (int row : rows_) {
+      const float* in = &a_[size_t(row) * d];
+      float* out = &b_[size_t(row) * d];
+      for (int k = -r; k <= r; ++k) {
+        const float wk = w[size_t(k + r)];
+        const int x0 = std::max(0, -k), x1 = std::min(d, d - k);
+        for (int x = x0; x < x1; ++x) out[x] += wk * in[x + k];
       }
-    // x: within each live row.
-    std::fill(b_.begin(), b_.end(), 0.0f);
-    for (int z = 0; z < d; ++z)
-      for (int y = 0; y < d; ++y) {
-        if (!live[size_t(z) * d + y]) continue;
-        const float* in = &a_[Index(0, y, z)];
-        float* out = &b_[Index(0, y, z)];
-        for (int k = -r; k <= r; ++k) {
-          const float wk = w[k + r];
-          const int x0 = std::max(0, -k), x1 = std::min(d, d - k);
-          for (int x = x0; x < x1; ++x) out[x] += wk * in[x + k];
-        }
-      }
-    // y: row y gathers rows y-r..y+r of the same z.
-    std::fill(a_.begin(), a_.end(), 0.0f);
-    for (int z = 0; z < d; ++z)
-      for (int y = 0; y < d; ++y) {
-        bool any = false;
-        float* out = &a_[Index(0, y, z)];
-        for (int k = -r; k <= r; ++k) {
-          const int q = y + k;
-          if (q < 0 || q >= d || !live[size_t(z) * d + q]) continue;
-          any = true;
-          const float wk = w[k + r];
-          const float* in = &b_[Index(0, q, z)];
-          for (int x = 0; x < d; ++x) out[x] += wk * in[x];
-        }
-        next[size_t(z) * d + y] = any;
-      }
-    live.swap(next);
-    // z: row (y, z) gathers rows of planes z-r..z+r.
-    std::fill(b_.begin(), b_.end(), 0.0f);
-    for (int z = 0; z < d; ++z)
-      for (int y = 0; y < d; ++y) {
-        float* out = &b_[Index(0, y, z)];
-        for (int k = -r; k <= r; ++k) {
-          const int q = z + k;
-          if (q < 0 || q >= d || !live[size_t(q) * d + y]) continue;
-          const float wk = w[k + r];
-          const float* in = &a_[Index(0, y, q)];
-          for (int x = 0; x < d; ++x) out[x] += wk * in[x];
-        }
-      }
+    }
+    for (int row : rows_) ClearRow(a_, row);
+    // y: row (y, z) gathers rows y-r..y+r of the same z, b_ -> a_.
+    Pass(w, 1, b_, a_);
+    // z: row (y, z) gathers rows of planes z-r..z+r, a_ -> b_.
+    Pass(w, d, a_, b_);
     a_.swap(b_);
   }
+  // The highest density in the cube [lo, hi)^3 of cells.
   float Max(int lo, int hi) const {
-    float m = 0;
-    for (int z = lo; z < hi; ++z)
-      for (int y = lo; y < hi; ++y)
-        for (int x = lo; x < hi; ++x) m = std::max(m, a_[Index(x, y, z)]);
+    float m = 0, lanes[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+    for (int row : rows_) {
+      const int z = row / d_, y = row % d_;
+      if (z < lo || z >= hi || y < lo || y >= hi) continue;
+      const float* v = &a_[size_t(row) * d_];
+      int x = lo;
+      for (; x + 8 <= hi; x += 8)  // eight lanes: the compiler vectorises this
+        for (int j = 0; j < 8; ++j) lanes[j] = v[x + j] > lanes[j] ? v[x + j] : lanes[j];
+      for (; x < hi; ++x) m = v[x] > m ? v[x] : m;
+    }
+    for (float l : lanes) m = l > m ? l : m;
     return m;
   }
   // Trilinear sample at a world position (cell centres at +0.5).
@@ -112,10 +105,40 @@ class DensityGrid {
 
  private:
   size_t Index(int x, int y, int z) const { return (size_t(z) * d_ + y) * d_ + x; }
+  void ClearRow(std::vector<float>& g, int row) const {
+    std::fill_n(g.begin() + ptrdiff_t(row) * d_, d_, 0.0f);
+  }
+  // One separable pass along the axis whose neighbouring rows are `stride`
+  // rows apart: the live rows of `in` spread into `out`; then `in` is cleared
+  // and the rows written become the live ones.
+  void Pass(const std::vector<float>& w, int stride, std::vector<float>& in,
+            std::vector<float>& out) {
+    const int r = int(w.size() / 2), d = d_;
+    next_rows_.clear();
+    for (int row : rows_)
+      for (int k = -r; k <= r; ++k) {
+        // Row `row` feeds the output rows `row - k * stride` within the grid.
+        const int along = stride == 1 ? row % d : row / d;
+        if (along - k < 0 || along - k >= d) continue;
+        const int target = row - k * stride;
+        if (!next_[size_t(target)]) next_[size_t(target)] = 1, next_rows_.push_back(target);
+        const float wk = w[size_t(k + r)];
+        const float* src = &in[size_t(row) * d];
+        float* dst = &out[size_t(target) * d];
+        for (int x = 0; x < d; ++x) dst[x] += wk * src[x];
+      }
+    for (int row : rows_) ClearRow(in, row);
+    for (int row : next_rows_) next_[size_t(row)] = 0;
+    rows_.swap(next_rows_);
+  }
+
   int d_;
   double inner_;
   Vector3d origin_ = Vector3d::Zero();
+  Vector3f lo_, hi_;  // a box a little larger than the grid, for a quick test in Add
   std::vector<float> a_, b_;
+  std::vector<uint8_t> live_, next_;  // per row (y, z): listed in rows_ (by Add) / next_rows_
+  std::vector<int> rows_, next_rows_;
 };
 
 }  // namespace
@@ -136,8 +159,8 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   stats.points = cloud.size();
   if (cloud.size() == 0) return stats;
 
-  const PointBuckets outer(cloud, o.outer_voxel_m);
-  stats.outer_voxels = outer.keys.size();
+  const CellIndex outer(cloud.xyz_m, o.outer_voxel_m);
+  stats.outer_voxels = outer.cells();
   const int halo = o.gaussian_window / 2;
   const int dim = cells + 2 * halo;
   std::vector<float> kernel(o.gaussian_window);
@@ -149,7 +172,11 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   }
   for (float& w : kernel) w /= sum;
 
-  auto weight = [&](uint32_t j) { return cloud.count.empty() ? 1.0f : float(cloud.count[j]); };
+  // The returns each point stands for, in the outer voxels' order.
+  std::vector<float> weight_sorted(cloud.size(), 1.0f);
+  if (!cloud.count.empty())
+    for (size_t s = 0; s < cloud.size(); ++s)
+      weight_sorted[s] = float(cloud.count[outer.index()[s]]);
   // Density cells hold returns per cell; per cm^3 at the inner voxel size.
   const double per_cm3 = 1e-6 / std::pow(o.inner_voxel_m, 3);
   std::vector<Vector3f> out = cloud.xyz_m;
@@ -158,28 +185,32 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   std::atomic<size_t> done{0};
   std::mutex progress_mutex;
   const double h = 0.5 * o.inner_voxel_m;  // gradient by central differences
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, outer.keys.size(), 8), [&](const auto& range) {
+  // One grid per thread, reused: a fresh one is 2 MB of zeroed pages.
+  tbb::enumerable_thread_specific<DensityGrid> grids(dim, o.inner_voxel_m);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, outer.cells(), 8), [&](const auto& range) {
     if (cancelled || interrupter.cancelled()) {
       cancelled = true;
       return;
     }
-    DensityGrid grid(dim, o.inner_voxel_m);
+    DensityGrid& grid = grids.local();
     for (size_t r = range.begin(); r != range.end(); ++r) {
       int64_t kx, ky, kz;
-      UnpackVoxelKey(outer.keys[r], &kx, &ky, &kz);
+      UnpackVoxelKey(outer.key(r), &kx, &ky, &kz);
       const Vector3d origin = Vector3d(double(kx), double(ky), double(kz)) * o.outer_voxel_m -
                               Vector3d::Constant(halo * o.inner_voxel_m);
       grid.Reset(origin);
       for (int dz = -1; dz <= 1; ++dz)
         for (int dy = -1; dy <= 1; ++dy)
           for (int dx = -1; dx <= 1; ++dx)
-            if (const auto* pts = outer.Find(kx + dx, ky + dy, kz + dz))
-              for (uint32_t j : *pts) grid.Add(cloud.xyz_m[j], weight(j));
+            if (const int64_t c = outer.Find(PackVoxelKey(kx + dx, ky + dy, kz + dz)); c >= 0)
+              for (uint32_t s = outer.begin(size_t(c)); s != outer.end(size_t(c)); ++s)
+                grid.Add(Vector3f(outer.x()[s], outer.y()[s], outer.z()[s]), weight_sorted[s]);
       grid.Smooth(kernel);
       const float peak = grid.Max(halo, halo + cells);
       if (!(peak > 0)) continue;
       const float inv_peak = 1.0f / peak;
-      for (uint32_t i : outer.cells.at(outer.keys[r])) {
+      for (uint32_t s = outer.begin(r); s != outer.end(r); ++s) {
+        const uint32_t i = outer.index()[s];
         const Vector3d start = cloud.xyz_m[i].cast<double>();
         Vector3d p = start;
         // The gradient where the point starts gives its path: a line search
@@ -204,7 +235,8 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
               H(a, b) = H(b, a) =
                   0.25 * (at(e[a] + e[b]) - at(e[a] - e[b]) - at(e[b] - e[a]) + at(-e[a] - e[b]));
           }
-          const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(H);
+          Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+          eig.computeDirect(H);                  // closed form for 3x3
           const Vector3d l = eig.eigenvalues();  // ascending
           if (eig.info() == Eigen::Success && l(0) < 0 && -l(0) > 2 * std::abs(l(1))) {
             const Vector3d n = eig.eigenvectors().col(0);
@@ -231,7 +263,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     }
     const size_t n = done += range.size();
     std::lock_guard<std::mutex> lock(progress_mutex);
-    interrupter.progress(double(n) / outer.keys.size(), std::to_string(n) + " voxels");
+    interrupter.progress(double(n) / double(outer.cells()), std::to_string(n) + " voxels");
   });
   if (cancelled) return Cancelled("denoising cancelled");
   double total = 0;

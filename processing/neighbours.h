@@ -25,6 +25,41 @@ struct PointBuckets {
   double cell_m;
 };
 
+// Points sorted by cubic cell, for the hot neighbour loops: a cell's points
+// are contiguous and their coordinates held as separate x, y, z arrays (the
+// distance loops vectorise); cells are found by key in an open-addressing
+// table. Built in parallel; the order (by key, then index) is deterministic.
+class CellIndex {
+ public:
+  CellIndex(std::span<const Eigen::Vector3f> xyz_m, double cell_m);
+
+  double cell_m() const { return cell_m_; }
+  size_t cells() const { return keys_.size(); }
+  uint64_t key(size_t c) const { return keys_[c]; }
+  uint64_t KeyOf(const Eigen::Vector3f& p) const;
+  int64_t Find(uint64_t key) const;  // the cell with this key, or -1
+  // Cell c's points are the slots [begin(c), end(c)) of the arrays below.
+  uint32_t begin(size_t c) const { return start_[c]; }
+  uint32_t end(size_t c) const { return start_[c + 1]; }
+  const float* x() const { return x_.data(); }
+  const float* y() const { return y_.data(); }
+  const float* z() const { return z_.data(); }
+  const uint32_t* index() const { return index_.data(); }  // the slot's point in the cloud
+
+ private:
+  double cell_m_;
+  std::vector<uint64_t> keys_;
+  std::vector<uint32_t> start_;
+  std::vector<float> x_, y_, z_;
+  std::vector<uint32_t> index_;
+  struct Slot {
+    uint64_t key;
+    int64_t cell;  // -1: empty
+  };
+  std::vector<Slot> table_;
+  int table_shift_ = 64;
+};
+
 // Finite points whose cells at `cell_m` fit the voxel key; else the error.
 Status CheckVoxelKeyRange(const PointCloud& cloud, double cell_m, const char* what);
 

@@ -1,12 +1,15 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <random>
 #include <tuple>
 
 #include "processing/accumulate.h"
+#include "processing/neighbours.h"
 #include "processing/region.h"
+#include "processing/voxel_key.h"
 
 namespace hazmap {
 namespace {
@@ -108,6 +111,38 @@ TEST(VoxelAccumulator, PointOutsideKeyRangeIsAnError) {
   f.xyz_m = {{5000.f, 0, 0}};  // 5e6 voxels > 2^20
   const Status s = acc.Add(f, Eigen::Isometry3d::Identity());
   EXPECT_EQ(s.code(), StatusCode::kOutOfRange);
+}
+
+// Every point sits in the cell of its key, once; cells are in key order and
+// each is found by its key, absent ones are not.
+TEST(CellIndex, HoldsEveryPointOnceInItsCellAndFindsCellsByKey) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> u(-1.3f, 2.1f);
+  std::vector<Eigen::Vector3f> pts(5000);
+  for (auto& p : pts) p = {u(rng), u(rng), 0.1f * u(rng)};
+  pts.push_back(pts[7]);  // a duplicate
+  const double cell = 0.15;
+  const CellIndex grid(pts, cell);
+  std::vector<int> seen(pts.size(), 0);
+  for (size_t c = 0; c < grid.cells(); ++c) {
+    if (c > 0) {
+      EXPECT_LT(grid.key(c - 1), grid.key(c));
+    }
+    EXPECT_EQ(grid.Find(grid.key(c)), int64_t(c));
+    ASSERT_LT(grid.begin(c), grid.end(c));
+    for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) {
+      const uint32_t i = grid.index()[s];
+      ++seen[i];
+      EXPECT_EQ(VoxelKeyOf(pts[i], cell), grid.key(c));
+      EXPECT_EQ(Eigen::Vector3f(grid.x()[s], grid.y()[s], grid.z()[s]), pts[i]);
+      if (s > grid.begin(c)) {
+        EXPECT_LT(grid.index()[s - 1], i) << "a cell's points in index order";
+      }
+    }
+  }
+  EXPECT_TRUE(std::all_of(seen.begin(), seen.end(), [](int n) { return n == 1; }));
+  EXPECT_EQ(grid.Find(PackVoxelKey(100, 100, 100)), -1);
+  EXPECT_EQ(CellIndex({}, cell).cells(), 0u);
 }
 
 }  // namespace
