@@ -81,30 +81,41 @@ Eigen::Isometry3d Perturbation(int j, double m, double deg) {
 
 struct PoseError {
   double m = 0, deg = 0;
+  double along_m = 0;  // signed, along the direction of travel: < 0 lags behind
 };
-PoseError ErrorOf(const Eigen::Isometry3d& est, const Eigen::Isometry3d& truth) {
+PoseError ErrorOf(const Eigen::Isometry3d& est, const Eigen::Isometry3d& truth,
+                  const Eigen::Vector3d& travel = Eigen::Vector3d::Zero()) {
   const Eigen::Isometry3d d = truth.inverse() * est;
-  return {d.translation().norm(), Eigen::AngleAxisd(d.rotation()).angle() * 180 / M_PI};
+  return {d.translation().norm(), Eigen::AngleAxisd(d.rotation()).angle() * 180 / M_PI,
+          (est.translation() - truth.translation()).dot(travel)};
 }
 
 json Summary(const std::vector<double>& secs, const std::vector<PoseError>& errs) {
   std::vector<double> m, deg;
-  for (const auto& e : errs) m.push_back(e.m), deg.push_back(e.deg);
-  return {{"median_ms", 1e3 * Quantile(secs, 0.5)}, {"p90_ms", 1e3 * Quantile(secs, 0.9)},
-          {"median_error_m", Quantile(m, 0.5)},     {"p90_error_m", Quantile(m, 0.9)},
-          {"median_error_deg", Quantile(deg, 0.5)}, {"p90_error_deg", Quantile(deg, 0.9)}};
+  double along = 0;
+  for (const auto& e : errs) m.push_back(e.m), deg.push_back(e.deg), along += e.along_m;
+  return {{"median_ms", 1e3 * Quantile(secs, 0.5)},
+          {"p90_ms", 1e3 * Quantile(secs, 0.9)},
+          {"median_error_m", Quantile(m, 0.5)},
+          {"p90_error_m", Quantile(m, 0.9)},
+          {"median_error_deg", Quantile(deg, 0.5)},
+          {"p90_error_deg", Quantile(deg, 0.9)},
+          // A bias here accumulates frame after frame in the pipeline.
+          {"mean_along_track_error_m", errs.empty() ? 0.0 : along / double(errs.size())}};
 }
 
 Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const Progress& say) {
   const TrajectoryInterpolator truth(s.true_poses);
   const size_t n = s.frame_paths.size();
   const size_t first = o.first_frame >= 0 ? static_cast<size_t>(o.first_frame) : n / 2;
+  if (o.map_frames < 1) return InvalidArgument("reconstruction bench: --map-frames must be >= 1");
   if (first < static_cast<size_t>(o.map_frames) || first + o.gicp_frames > n)
     return InvalidArgument("reconstruction bench: frames " + std::to_string(first) + " + " +
                            std::to_string(o.gicp_frames) + " do not fit the session's " +
                            std::to_string(n) + " frames with " + std::to_string(o.map_frames) +
                            " map frames before them");
-  const RefineOptions ro;
+  RefineOptions ro;
+  ro.map_window_frames = o.map_frames;  // the same target frames as PCL's
   LocalMapRefiner ours(ro);
   std::deque<std::vector<Eigen::Vector3f>> recent;  // the target frames, world frame
   auto add_to_maps = [&](size_t k, const PointCloud& f) {
@@ -129,6 +140,10 @@ Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const P
     Result<PointCloud> f = TrueFrame(o.session_dir, s, truth, k);
     if (!f.ok()) return f.status();
     const Eigen::Isometry3d& T_true = s.true_poses[k].T_world_lidar;
+    const Eigen::Vector3d travel =
+        (s.true_poses[std::min(n - 1, k + 1)].T_world_lidar.translation() -
+         s.true_poses[k - 1].T_world_lidar.translation())
+            .normalized();
     const Eigen::Isometry3d guess = T_true * Perturbation(j, o.perturb_m, o.perturb_deg);
     guess_e.push_back(ErrorOf(guess, T_true));
 
@@ -136,7 +151,7 @@ Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const P
     const RefineResult fit = ours.Refine(*f, guess);
     ours_s.push_back(Seconds(t0));
     ours_rejected += !fit.accepted;
-    ours_e.push_back(ErrorOf(fit.T_world_lidar, T_true));
+    ours_e.push_back(ErrorOf(fit.T_world_lidar, T_true, travel));
 
     // PCL: the same source voxel size as ours, the target at 5 cm.
     std::vector<Eigen::Vector3f> target_pts;
@@ -156,7 +171,7 @@ Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const P
     pcl_unconverged += !gicp.hasConverged();
     Eigen::Isometry3d T_pcl;
     T_pcl.matrix() = gicp.getFinalTransformation().cast<double>();
-    pcl_e.push_back(ErrorOf(T_pcl, T_true));
+    pcl_e.push_back(ErrorOf(T_pcl, T_true, travel));
     if (j % 10 == 0)
       say("gicp: frame " + std::to_string(k) + ": ours " + std::to_string(1e3 * ours_s.back()) +
           " ms, " + std::to_string(ours_e.back().m) + " m; PCL " +

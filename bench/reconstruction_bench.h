@@ -17,7 +17,8 @@ struct ReconstructionBenchOptions {
   bool gicp = true, sor = true;       // which parts to run
   int first_frame = -1;               // -1 = the session's middle
   // GICP: frames registered by both from the true pose moved by a fixed
-  // perturbation; the target is the `map_frames` frames before, at true poses.
+  // perturbation; the target is the `map_frames` frames before, at true poses
+  // (ours: its map window set to as many).
   int gicp_frames = 50;
   int map_frames = 20;
   double perturb_m = 0.10, perturb_deg = 2.0;

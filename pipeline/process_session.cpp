@@ -65,7 +65,8 @@ Keys KeysOf(ProcessOptions& o) {
            {"denoise_iterations", &o.denoise_options.max_iterations},
            {"outlier_k", &o.outliers.k},
            {"normal_k", &o.normal_options.k},
-           {"refine_iterations", &o.refine_options.max_iterations}}};
+           {"refine_iterations", &o.refine_options.max_iterations},
+           {"refine_map_window_frames", &o.refine_options.map_window_frames}}};
 }
 
 Eigen::Vector3d Lo(const PointCloud& c) {

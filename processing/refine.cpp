@@ -5,6 +5,7 @@
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
+#include <deque>
 #include <unordered_map>
 #include <vector>
 
@@ -36,6 +37,8 @@ struct Distribution {
 struct LocalMapRefiner::Impl {
   RefineOptions o;
   std::unordered_map<uint64_t, VoxelSum> voxels;
+  // Each frame's part of `voxels`, oldest first, when the map is a window.
+  std::deque<std::vector<std::pair<uint64_t, VoxelSum>>> history;
   // Mean and covariance per voxel with enough points, refreshed after inserts.
   // Inverse covariances (information) are cached; inserts mark their voxels.
   mutable std::unordered_map<uint64_t, Distribution> cache;
@@ -46,8 +49,12 @@ struct LocalMapRefiner::Impl {
     touched.erase(std::unique(touched.begin(), touched.end()), touched.end());
     const Matrix3d floor = Matrix3d::Identity() * o.covariance_floor_m * o.covariance_floor_m;
     for (uint64_t k : touched) {
-      const VoxelSum& v = voxels.at(k);
-      if (v.count < uint32_t(o.min_points_per_voxel)) continue;
+      auto it = voxels.find(k);
+      if (it == voxels.end() || it->second.count < uint32_t(o.min_points_per_voxel)) {
+        cache.erase(k);
+        continue;
+      }
+      const VoxelSum& v = it->second;
       const Vector3d mean = v.sum / v.count;
       const Matrix3d cov = v.outer / v.count - mean * mean.transpose() + floor;
       cache[k] = Distribution{mean, cov.inverse()};
@@ -66,15 +73,32 @@ LocalMapRefiner& LocalMapRefiner::operator=(LocalMapRefiner&&) noexcept = defaul
 size_t LocalMapRefiner::voxel_count() const { return impl_->voxels.size(); }
 
 void LocalMapRefiner::Insert(const PointCloud& frame, const Eigen::Isometry3d& T) {
+  Impl& m = *impl_;
+  std::unordered_map<uint64_t, VoxelSum> part;
   for (const Eigen::Vector3f& pf : frame.xyz_m) {
     if (!pf.allFinite()) continue;
     const Vector3d p = T * pf.cast<double>();
-    const uint64_t k = VoxelKeyOf(p, impl_->o.map_voxel_m);
-    VoxelSum& v = impl_->voxels[k];
-    impl_->touched.push_back(k);
+    VoxelSum& v = part[VoxelKeyOf(p, m.o.map_voxel_m)];
     ++v.count;
     v.sum += p;
     v.outer += p * p.transpose();
+  }
+  for (const auto& [k, add] : part) {
+    VoxelSum& v = m.voxels[k];
+    v.count += add.count, v.sum += add.sum, v.outer += add.outer;
+    m.touched.push_back(k);
+  }
+  if (m.o.map_window_frames <= 0) return;
+  m.history.emplace_back(part.begin(), part.end());
+  while (m.history.size() > size_t(m.o.map_window_frames)) {
+    for (const auto& [k, old] : m.history.front()) {
+      auto it = m.voxels.find(k);
+      VoxelSum& v = it->second;
+      v.count -= old.count, v.sum -= old.sum, v.outer -= old.outer;
+      if (v.count == 0) m.voxels.erase(it);
+      m.touched.push_back(k);
+    }
+    m.history.pop_front();
   }
 }
 
@@ -88,7 +112,7 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
     result.accepted = true;
     return result;
   }
-  // Source: one point per source voxel (the first), with its voxel's covariance.
+  // Source: the mean of each source voxel.
   std::unordered_map<uint64_t, VoxelSum> src;
   for (const Eigen::Vector3f& pf : frame.xyz_m) {
     if (!pf.allFinite()) continue;

@@ -1,6 +1,6 @@
-// Refinement of each frame's pose against the map built so far: a
-// distribution-to-distribution GICP (voxelised target as in VGICP) with a
-// rejection rule, run frame by frame as the map grows.
+// Refinement of each frame's pose against the map of the last frames: a
+// point-to-distribution GICP (voxelised target as in VGICP) with a rejection
+// rule, run frame by frame as the map moves along.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -14,9 +14,14 @@
 namespace hazmap {
 
 struct RefineOptions {
-  double map_voxel_m = 0.25;         // target voxels: mean and covariance of the points in each
-  double source_voxel_m = 0.08;      // the frame is downsampled to this before matching
-  int min_points_per_voxel = 6;      // target voxels with fewer points are not matched
+  double map_voxel_m = 0.25;     // target voxels: mean and covariance of the points in each
+  double source_voxel_m = 0.08;  // the frame is downsampled to this before matching
+  int min_points_per_voxel = 6;  // target voxels with fewer points are not matched
+  // The map holds the last this many inserted frames (0: all of them). Voxels
+  // filled from many viewpoints mix the faces each one saw, and pull a frame
+  // back along its path: against a map of true poses, fits of the `small`
+  // walk lagged 1.7 mm a frame with the whole history, 0.3 mm with 10 frames.
+  int map_window_frames = 30;
   int max_iterations = 20;           // Gauss-Newton iterations (bounded)
   double max_residual_m = 0.3;       // correspondences farther than this are ignored
   double covariance_floor_m = 0.01;  // added to every covariance's diagonal (sigma, m)

@@ -175,6 +175,42 @@ TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
   EXPECT_TRUE(bad.T_world_lidar.isApprox(wild)) << "a rejected fit returns the guess";
 }
 
+// A map of the last 2 frames, after 4 were inserted, is the map of those 2:
+// the same voxels and the same fit; the whole history gives another fit.
+TEST(RefineTest, AWindowedMapForgetsItsOldestFrames) {
+  const sim::ShipLayout layout = sim::GenerateShip({}, 5);
+  sim::WalkOptions wo;
+  wo.duration_s = 20;
+  const sim::Walk walk = sim::Walk::Plan(layout.tour, wo, 5);
+  sim::LidarModel m;
+  auto frame = [&](int k) {
+    const double t = walk.start_s() + 0.1 * k;
+    return std::make_pair(sim::ScanFrame(layout.scene, walk, m, k, t, 5).cloud, walk.PoseAt(t));
+  };
+  RefineOptions windowed;
+  windowed.map_window_frames = 2;
+  RefineOptions all = windowed;
+  all.map_window_frames = 0;
+  LocalMapRefiner slid(windowed), last_two(windowed), whole(all);
+  for (int k : {10, 20, 30, 40}) {
+    auto [cloud, pose] = frame(k);
+    slid.Insert(cloud, pose);
+    whole.Insert(cloud, pose);
+    if (k >= 30) last_two.Insert(cloud, pose);
+  }
+  EXPECT_EQ(slid.voxel_count(), last_two.voxel_count());
+  EXPECT_LT(slid.voxel_count(), whole.voxel_count());
+  auto [cloud, truth] = frame(35);
+  Eigen::Isometry3d guess = truth;
+  guess.pretranslate(Vector3d(0.05, 0.03, -0.02));
+  const RefineResult a = slid.Refine(cloud, guess), b = last_two.Refine(cloud, guess),
+                     c = whole.Refine(cloud, guess);
+  ASSERT_TRUE(a.accepted && b.accepted && c.accepted);
+  EXPECT_LT((a.T_world_lidar.translation() - b.T_world_lidar.translation()).norm(), 1e-6);
+  EXPECT_EQ(a.iterations, b.iterations);
+  EXPECT_GT((a.T_world_lidar.translation() - c.T_world_lidar.translation()).norm(), 1e-6);
+}
+
 // A noisy plane crossing outer-voxel borders.
 PointCloud NoisyPlane(double sigma, uint64_t seed, double spacing = 0.02) {
   sim::Rng rng(seed);
