@@ -364,6 +364,8 @@ int main(int argc, char** argv) {
                        "distance field voxel (default 0.05)");
   planning->add_option("--field-min-points", planning_opt.field.min_points_per_voxel,
                        "map points a field voxel needs (default 6)");
+  planning->add_option("--field-min-share", planning_opt.field.min_share_of_densest_neighbour,
+                       "structure voxels need this share of their densest neighbour's points");
   planning->add_option("--safe-distance", planning_opt.safe_distance_m)->capture_default_str();
   planning->add_option("--real-pcd", planning_opt.real_pcds,
                        "a real lidar frame (PCD): its horizontal band against CGAL (repeat)");

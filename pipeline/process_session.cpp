@@ -37,6 +37,7 @@ Keys KeysOf(ProcessOptions& o) {
            {"denoise_sigma_cells", &o.denoise_options.gaussian_sigma_cells},
            {"denoise_target_density_pts_cm3", &o.denoise_options.target_density_pts_cm3},
            {"denoise_max_shift_m", &o.denoise_options.max_shift_m},
+           {"denoise_ridge_ratio", &o.denoise_options.ridge_ratio},
            {"outlier_std_ratio", &o.outliers.std_ratio},
            {"outlier_search_radius_m", &o.outliers.search_radius_m},
            {"refine_map_voxel_m", &o.refine_options.map_voxel_m},

@@ -35,6 +35,16 @@ StructureDistance::StructureDistance(const PointCloud& points, const StructureDi
     if (s.n < uint32_t(std::max(1, o.min_points_per_voxel))) continue;
     int64_t vx, vy, vz;
     UnpackVoxelKey(key, &vx, &vy, &vz);
+    if (o.min_share_of_densest_neighbour > 0) {
+      uint32_t densest = 0;
+      for (int64_t dz = -1; dz <= 1; ++dz)
+        for (int64_t dy = -1; dy <= 1; ++dy)
+          for (int64_t dx = -1; dx <= 1; ++dx) {
+            const auto it = voxels.find(PackVoxelKey(vx + dx, vy + dy, vz + dz));
+            if (it != voxels.end()) densest = std::max(densest, it->second.n);
+          }
+      if (double(s.n) < o.min_share_of_densest_neighbour * double(densest)) continue;
+    }
     blocks_[PackVoxelKey(vx >> 3, vy >> 3, vz >> 3)].push_back((s.xyz / s.n).cast<float>());
     ++voxels_;
   }

@@ -27,9 +27,14 @@ struct StructureDistanceOptions {
   // Voxels with fewer map points are left out: stray returns (mixed pixels
   // off edges, outliers the filters kept, the noise the denoiser leaves at
   // edges) are sparse; a surface crossing a voxel holds ~10 points at the
-  // map's 1.5 cm spacing. 6 halved the false alarms of 3 on the small preset
-  // (BENCHMARKS, "Collision warnings"), with no true breach missed.
+  // map's 1.5 cm spacing (BENCHMARKS, "Collision warnings").
   int min_points_per_voxel = 6;
+  // Voxels beside a denser one are left out too unless they hold this share
+  // of its points: the range noise's tails off a densely seen surface gather
+  // more than min_points_per_voxel in the voxels next to it, and the sharper
+  // maps of the windowed refinement put false alarms at 5.4 % without this,
+  // 2.5 % with it (1,260 passes, small preset).
+  double min_share_of_densest_neighbour = 0.5;
 };
 
 // The distance to the nearest map structure: the map points' centroid in

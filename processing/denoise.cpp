@@ -154,6 +154,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   if (!(o.target_density_pts_cm3 > 0) || o.max_iterations < 1 || !(o.step_scale_m > 0) ||
       !(o.max_step_m > 0) || !(o.max_shift_m > 0))
     return InvalidArgument("denoise: positive target density, steps and iterations");
+  if (!(o.ridge_ratio >= 1)) return InvalidArgument("denoise: ridge_ratio must be >= 1");
   HAZMAP_RETURN_IF_ERROR(CheckVoxelKeyRange(cloud, o.outer_voxel_m, "denoise"));
   DenoiseStats stats;
   stats.points = cloud.size();
@@ -238,7 +239,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
           Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
           eig.computeDirect(H);                  // closed form for 3x3
           const Vector3d l = eig.eigenvalues();  // ascending
-          if (eig.info() == Eigen::Success && l(0) < 0 && -l(0) > 2 * std::abs(l(1))) {
+          if (eig.info() == Eigen::Success && l(0) < 0 && -l(0) > o.ridge_ratio * std::abs(l(1))) {
             const Vector3d n = eig.eigenvectors().col(0);
             dir = n * n.dot(g);
           } else {

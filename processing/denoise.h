@@ -33,6 +33,11 @@ struct DenoiseOptions {
   // along a surface only follows uneven sampling. false: the seed's plain
   // gradient everywhere.
   bool across_surface_only = true;
+  // A ridge: the density's curvature across it is more than this many times
+  // its largest curvature along it (with across_surface_only). At 2, points
+  // on curved and thin parts moved too and the `small` maps lost 2.4-2.9
+  // points of completeness; at 4, 1.2-1.7.
+  double ridge_ratio = 4.0;
 };
 
 struct DenoiseStats {

@@ -16,6 +16,7 @@ TEST(Collision, DistanceMatchesBruteForceWithinAVoxel) {
   for (int i = 0; i < 3000; ++i) c.xyz_m.emplace_back(u(rng), u(rng), 0.2f * u(rng));
   StructureDistanceOptions every;  // a sparse cloud: every point is structure
   every.min_points_per_voxel = 1;
+  every.min_share_of_densest_neighbour = 0;
   const StructureDistance field(c, every);
   const double diag = std::sqrt(3.0) * 0.05;
   std::uniform_real_distribution<double> q(-5, 5);
@@ -28,6 +29,27 @@ TEST(Collision, DistanceMatchesBruteForceWithinAVoxel) {
     // The nearest centroid and the nearest point share a voxel or are nearer.
     EXPECT_NEAR(d, best, diag) << "at " << p.transpose();
   }
+}
+
+// A dense wall at x = 0 with a thinner layer of noise 5-10 cm in front of
+// it, and an isolated sparse strut far away: the layer is not structure, the
+// strut is.
+TEST(Collision, NoiseBesideADenseSurfaceIsNotStructureButASparseStrutIs) {
+  PointCloud c;
+  for (float y = 0.0025f; y < 1; y += 0.005f)
+    for (float z = 0.0025f; z < 1; z += 0.005f) c.xyz_m.emplace_back(0.01f, y, z);  // 100 / voxel
+  for (float y = 0.005f; y < 1; y += 0.0125f)
+    for (float z = 0.005f; z < 1; z += 0.0125f) c.xyz_m.emplace_back(0.07f, y, z);    // 16 / voxel
+  for (float z = 0.005f; z < 1; z += 0.0125f) c.xyz_m.emplace_back(2.02f, 0.52f, z);  // 4 / voxel
+  for (float z = 0.005f; z < 1; z += 0.0125f) c.xyz_m.emplace_back(2.03f, 0.53f, z);
+  StructureDistanceOptions o;
+  o.min_points_per_voxel = 6;
+  const StructureDistance field(c, o);
+  EXPECT_NEAR(field.Distance({0.5, 0.5, 0.5}), 0.49, 0.03) << "the wall, not the layer at 0.07";
+  EXPECT_NEAR(field.Distance({2.5, 0.525, 0.5}), 0.475, 0.03) << "the strut is kept";
+  o.min_share_of_densest_neighbour = 0;
+  EXPECT_NEAR(StructureDistance(c, o).Distance({0.5, 0.5, 0.5}), 0.43, 0.03)
+      << "without the rule the layer counts";
 }
 
 // A wall at x = 5 (points every 2 cm); a sphere of 0.3 m moving along +x at 1 m/s.
