@@ -139,26 +139,36 @@ TEST(DeskewTest, ImuMotionDeskewsBetterThanJitteredPoses) {
 
 // A simulated frame registered to the map made of its neighbours comes back to
 // its true pose from a perturbed guess; a wild guess is rejected.
-TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
-  const sim::ShipLayout layout = sim::GenerateShip({}, 5);
-  sim::WalkOptions wo;
-  wo.duration_s = 20;
-  const sim::Walk walk = sim::Walk::Plan(layout.tour, wo, 5);
-  sim::LidarModel m;
-  LocalMapRefiner refiner({});
-  auto frame = [&](int k) {  // deskewed with the true motion: GICP alone is scored
+// Frames of a 20 s simulated walk with their true poses, deskewed with the
+// true motion: GICP alone is scored.
+struct RefineWalk {
+  RefineWalk()
+      : layout(sim::GenerateShip({}, 5)), walk(sim::Walk::Plan(layout.tour, Options(), 5)) {}
+  static sim::WalkOptions Options() {
+    sim::WalkOptions o;
+    o.duration_s = 20;
+    return o;
+  }
+  std::pair<PointCloud, Eigen::Isometry3d> Frame(int k) const {
     const double t = walk.start_s() + 0.1 * k;
     std::vector<StampedPose> around;
     for (int j = -2; j <= 12; ++j) around.push_back({t + 0.01 * j, walk.PoseAt(t + 0.01 * j)});
-    PointCloud cloud = sim::ScanFrame(layout.scene, walk, m, k, t, 5).cloud;
+    PointCloud cloud = sim::ScanFrame(layout.scene, walk, sim::LidarModel{}, k, t, 5).cloud;
     DeskewFrame(cloud, t, TrajectoryInterpolator(around));
-    return std::make_pair(cloud, walk.PoseAt(t));
-  };
+    return {cloud, walk.PoseAt(t)};
+  }
+  sim::ShipLayout layout;
+  sim::Walk walk;
+};
+
+TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
+  const RefineWalk w;
+  LocalMapRefiner refiner({});
   for (int k : {10, 20, 30, 40}) {  // the map: frames around it at their true poses
-    auto [cloud, pose] = frame(k);
+    auto [cloud, pose] = w.Frame(k);
     refiner.Insert(cloud, pose);
   }
-  auto [cloud, truth] = frame(25);
+  auto [cloud, truth] = w.Frame(25);
   Eigen::Isometry3d guess = truth;
   guess.pretranslate(Vector3d(0.06, -0.04, 0.03));
   guess.rotate(Eigen::AngleAxisd(0.02, Vector3d(0.3, 0.2, 1).normalized()));
@@ -178,29 +188,21 @@ TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
 // A map of the last 2 frames, after 4 were inserted, is the map of those 2:
 // the same voxels and the same fit; the whole history gives another fit.
 TEST(RefineTest, AWindowedMapForgetsItsOldestFrames) {
-  const sim::ShipLayout layout = sim::GenerateShip({}, 5);
-  sim::WalkOptions wo;
-  wo.duration_s = 20;
-  const sim::Walk walk = sim::Walk::Plan(layout.tour, wo, 5);
-  sim::LidarModel m;
-  auto frame = [&](int k) {
-    const double t = walk.start_s() + 0.1 * k;
-    return std::make_pair(sim::ScanFrame(layout.scene, walk, m, k, t, 5).cloud, walk.PoseAt(t));
-  };
+  const RefineWalk w;
   RefineOptions windowed;
   windowed.map_window_frames = 2;
   RefineOptions all = windowed;
   all.map_window_frames = 0;
   LocalMapRefiner slid(windowed), last_two(windowed), whole(all);
   for (int k : {10, 20, 30, 40}) {
-    auto [cloud, pose] = frame(k);
+    auto [cloud, pose] = w.Frame(k);
     slid.Insert(cloud, pose);
     whole.Insert(cloud, pose);
     if (k >= 30) last_two.Insert(cloud, pose);
   }
   EXPECT_EQ(slid.voxel_count(), last_two.voxel_count());
   EXPECT_LT(slid.voxel_count(), whole.voxel_count());
-  auto [cloud, truth] = frame(35);
+  auto [cloud, truth] = w.Frame(35);
   Eigen::Isometry3d guess = truth;
   guess.pretranslate(Vector3d(0.05, 0.03, -0.02));
   const RefineResult a = slid.Refine(cloud, guess), b = last_two.Refine(cloud, guess),
