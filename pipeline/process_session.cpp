@@ -173,6 +173,8 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   Eigen::Isometry3d correction = Eigen::Isometry3d::Identity();
   std::vector<StampedPose> refined;
   uint64_t rejected = 0;
+  int rejected_in_a_row = 0;
+  constexpr int kRejectedBeforeMapFollowsInput = 10;  // 1 s at 10 Hz
 
   VoxelAccumulator acc(options.accumulate);
   uint64_t points_read = 0;
@@ -238,7 +240,12 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
           DeskewFrame(*cloud, frames[i].pose.stamp_s, trajectory, options.deskew_options);
         }
       }
-      refiner.Insert(*cloud, pose);
+      // A rejected frame stays out of the registration map (at its input pose
+      // it would misplace part of the window, and the fits after it),
+      // unless fits keep failing: then the map follows the input poses again.
+      rejected_in_a_row = fit.accepted ? 0 : rejected_in_a_row + 1;
+      if (fit.accepted || rejected_in_a_row >= kRejectedBeforeMapFollowsInput)
+        refiner.Insert(*cloud, pose);
     } else if (options.deskew) {
       DeskewFrame(*cloud, frames[i].pose.stamp_s, trajectory, options.deskew_options);
     }

@@ -21,7 +21,9 @@ struct RefineOptions {
   // filled from many viewpoints mix the faces each one saw, and pull a frame
   // back along its path: against a map of true poses, fits of the `small`
   // walk lagged 1.7 mm a frame with the whole history, 0.3 mm with 10 frames.
-  int map_window_frames = 30;
+  // Too short a window loses overlap where the view changes fast: 30 frames
+  // gave the `ship` walk 0.58 m of ATE, 100 frames 0.32 m (BENCHMARKS).
+  int map_window_frames = 100;
   int max_iterations = 20;           // Gauss-Newton iterations (bounded)
   double max_residual_m = 0.3;       // correspondences farther than this are ignored
   double covariance_floor_m = 0.01;  // added to every covariance's diagonal (sigma, m)
