@@ -30,8 +30,7 @@ class DensityGrid {
         inner_(inner),
         a_(size_t(dim) * dim * dim, 0.0f),
         b_(a_.size(), 0.0f),
-        live_(size_t(dim) * dim, 0),
-        next_(live_.size(), 0) {}
+        listed_(size_t(dim) * dim, 0) {}
 
   // Empties the grid (the rows the last smoothing wrote) and moves it.
   void Reset(const Vector3d& origin) {
@@ -39,9 +38,8 @@ class DensityGrid {
     lo_ = origin.cast<float>() - Eigen::Vector3f::Constant(float(inner_));  // a margin for rounding
     hi_ = (origin + Vector3d::Constant(d_ * inner_)).cast<float>() +
           Eigen::Vector3f::Constant(float(inner_));
-    for (int row : rows_) ClearRow(a_, row);
+    for (int row : rows_) ClearRow(a_, row), listed_[size_t(row)] = 0;
     rows_.clear();
-    std::fill(live_.begin(), live_.end(), 0);
   }
   // Adds a return where p is; points outside the grid are ignored.
   void Add(const Vector3f& p, float weight) {
@@ -51,12 +49,13 @@ class DensityGrid {
     if (x < 0 || y < 0 || z < 0 || x >= d_ || y >= d_ || z >= d_) return;
     a_[Index(x, y, z)] += weight;
     const int row = z * d_ + y;
-    if (!live_[size_t(row)]) live_[size_t(row)] = 1, rows_.push_back(row);
+    if (!listed_[size_t(row)]) listed_[size_t(row)] = 1, rows_.push_back(row);
   }
   // Separable Gaussian along x, y and z, each pass over the rows its input
   // reaches. Every buffer is zero outside the rows listed for it.
   void Smooth(const std::vector<float>& w) {
     const int r = int(w.size() / 2), d = d_;
+    for (int row : rows_) listed_[size_t(row)] = 0;
     // x: within each live row, a_ -> b_.
     for (int row : rows_) {
       const float* in = &a_[size_t(row) * d];
@@ -121,14 +120,14 @@ class DensityGrid {
         const int along = stride == 1 ? row % d : row / d;
         if (along - k < 0 || along - k >= d) continue;
         const int target = row - k * stride;
-        if (!next_[size_t(target)]) next_[size_t(target)] = 1, next_rows_.push_back(target);
+        if (!listed_[size_t(target)]) listed_[size_t(target)] = 1, next_rows_.push_back(target);
         const float wk = w[size_t(k + r)];
         const float* src = &in[size_t(row) * d];
         float* dst = &out[size_t(target) * d];
         for (int x = 0; x < d; ++x) dst[x] += wk * src[x];
       }
     for (int row : rows_) ClearRow(in, row);
-    for (int row : next_rows_) next_[size_t(row)] = 0;
+    for (int row : next_rows_) listed_[size_t(row)] = 0;
     rows_.swap(next_rows_);
   }
 
@@ -137,7 +136,9 @@ class DensityGrid {
   Vector3d origin_ = Vector3d::Zero();
   Vector3f lo_, hi_;  // a box a little larger than the grid, for a quick test in Add
   std::vector<float> a_, b_;
-  std::vector<uint8_t> live_, next_;  // per row (y, z): listed in rows_ (by Add) / next_rows_
+  // Per row (y, z): already in the list being built (rows_ by Add, next_rows_
+  // by Pass); all zero between those.
+  std::vector<uint8_t> listed_;
   std::vector<int> rows_, next_rows_;
 };
 

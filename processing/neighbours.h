@@ -33,7 +33,6 @@ class CellIndex {
  public:
   CellIndex(std::span<const Eigen::Vector3f> xyz_m, double cell_m);
 
-  double cell_m() const { return cell_m_; }
   size_t cells() const { return keys_.size(); }
   uint64_t key(size_t c) const { return keys_[c]; }
   uint64_t KeyOf(const Eigen::Vector3f& p) const;
