@@ -6,141 +6,167 @@
 #include <tbb/blocked_range.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstring>
 #include <mutex>
 
 namespace hazmap {
 namespace {
 
+using Eigen::Matrix3d;
 using Eigen::Vector3d;
 using Eigen::Vector3f;
 
-// One outer voxel's density grid with its halo: D^3 cells of inner size.
-// Rows (fixed y, z) are contiguous; the grid keeps which rows hold anything,
-// so smoothing, clearing and the peak cost per occupied row, not per cell
-// (a surface fills a few percent of an outer voxel's rows).
-class DensityGrid {
- public:
-  DensityGrid(int dim, double inner)
-      : d_(dim),
-        inner_(inner),
-        a_(size_t(dim) * dim * dim, 0.0f),
-        b_(a_.size(), 0.0f),
-        listed_(size_t(dim) * dim, 0) {}
+// The distance loops run over blocks of this many candidates with one
+// accumulator per lane, so that they vectorise without reassociating sums.
+constexpr int kLanes = 8;
 
-  // Empties the grid (the rows the last smoothing wrote) and moves it.
-  void Reset(const Vector3d& origin) {
-    origin_ = origin;
-    lo_ = origin.cast<float>() - Eigen::Vector3f::Constant(float(inner_));  // a margin for rounding
-    hi_ = (origin + Vector3d::Constant(d_ * inner_)).cast<float>() +
-          Eigen::Vector3f::Constant(float(inner_));
-    for (int row : rows_) ClearRow(a_, row), listed_[size_t(row)] = 0;
-    rows_.clear();
-  }
-  // Adds a return where p is; points outside the grid are ignored.
-  void Add(const Vector3f& p, float weight) {
-    if ((p.array() < lo_.array()).any() || (p.array() >= hi_.array()).any()) return;
-    const Vector3d c = (p.cast<double>() - origin_) / inner_;
-    const int x = int(std::floor(c.x())), y = int(std::floor(c.y())), z = int(std::floor(c.z()));
-    if (x < 0 || y < 0 || z < 0 || x >= d_ || y >= d_ || z >= d_) return;
-    a_[Index(x, y, z)] += weight;
-    const int row = z * d_ + y;
-    if (!listed_[size_t(row)]) listed_[size_t(row)] = 1, rows_.push_back(row);
-  }
-  // Separable Gaussian along x, y and z, each pass over the rows its input
-  // reaches. Every buffer is zero outside the rows listed for it.
-  void Smooth(const std::vector<float>& w) {
-    const int r = int(w.size() / 2), d = d_;
-    for (int row : rows_) listed_[size_t(row)] = 0;
-    // x: within each live row, a_ -> b_.
-    for (int row : rows_) {
-      const float* in = &a_[size_t(row) * d];
-      float* out = &b_[size_t(row) * d];
-      for (int k = -r; k <= r; ++k) {
-        const float wk = w[size_t(k + r)];
-        const int x0 = std::max(0, -k), x1 = std::min(d, d - k);
-        for (int x = x0; x < x1; ++x) out[x] += wk * in[x + k];
-      }
-    }
-    for (int row : rows_) ClearRow(a_, row);
-    // y: row (y, z) gathers rows y-r..y+r of the same z, b_ -> a_.
-    Pass(w, 1, b_, a_);
-    // z: row (y, z) gathers rows of planes z-r..z+r, a_ -> b_.
-    Pass(w, d, a_, b_);
-    a_.swap(b_);
-  }
-  // The highest density in the cube [lo, hi)^3 of cells.
-  float Max(int lo, int hi) const {
-    float m = 0, lanes[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-    for (int row : rows_) {
-      const int z = row / d_, y = row % d_;
-      if (z < lo || z >= hi || y < lo || y >= hi) continue;
-      const float* v = &a_[size_t(row) * d_];
-      int x = lo;
-      for (; x + 8 <= hi; x += 8)  // eight lanes: the compiler vectorises this
-        for (int j = 0; j < 8; ++j) lanes[j] = v[x + j] > lanes[j] ? v[x + j] : lanes[j];
-      for (; x < hi; ++x) m = v[x] > m ? v[x] : m;
-    }
-    for (float l : lanes) m = l > m ? l : m;
-    return m;
-  }
-  // Trilinear sample at a world position (cell centres at +0.5).
-  float Sample(const Vector3d& p) const {
-    const Vector3d c = (p - origin_) / inner_ - Vector3d::Constant(0.5);
-    const int x = int(std::floor(c.x())), y = int(std::floor(c.y())), z = int(std::floor(c.z()));
-    if (x < 0 || y < 0 || z < 0 || x + 1 >= d_ || y + 1 >= d_ || z + 1 >= d_) return 0.0f;
-    const float fx = float(c.x() - x), fy = float(c.y() - y), fz = float(c.z() - z);
-    auto v = [&](int dx, int dy, int dz) { return a_[Index(x + dx, y + dy, z + dz)]; };
-    const float c00 = v(0, 0, 0) * (1 - fx) + v(1, 0, 0) * fx;
-    const float c10 = v(0, 1, 0) * (1 - fx) + v(1, 1, 0) * fx;
-    const float c01 = v(0, 0, 1) * (1 - fx) + v(1, 0, 1) * fx;
-    const float c11 = v(0, 1, 1) * (1 - fx) + v(1, 1, 1) * fx;
-    return (c00 * (1 - fy) + c10 * fy) * (1 - fz) + (c01 * (1 - fy) + c11 * fy) * fz;
-  }
+// e^-a for 0 <= a < 87, to 4e-6 relative: 2^(integer) by the exponent bits
+// times 2^f, |f| <= 0.5, by its Taylor series. Inline and branch-free, so the
+// loops that call it vectorise (std::exp does not).
+inline float ExpNegative(float a) {
+  const float t = a * -1.44269504f;               // log2(e^-a)
+  const int i = int(t - 0.5f);                    // round to nearest (t <= 0)
+  const float x = (t - float(i)) * 0.693147181f;  // |x| <= ln(2) / 2
+  const float e = 1 + x * (1 + x * (0.5f + x * (1 / 6.0f + x * (1 / 24.0f + x * (1 / 120.0f)))));
+  const uint32_t bits = uint32_t(i + 127) << 23;
+  float scale;
+  std::memcpy(&scale, &bits, sizeof scale);
+  return e * scale;
+}
 
- private:
-  size_t Index(int x, int y, int z) const { return (size_t(z) * d_ + y) * d_ + x; }
-  void ClearRow(std::vector<float>& g, int row) const {
-    std::fill_n(g.begin() + ptrdiff_t(row) * d_, d_, 0.0f);
-  }
-  // One separable pass along the axis whose neighbouring rows are `stride`
-  // rows apart: the live rows of `in` spread into `out`; then `in` is cleared
-  // and the rows written become the live ones.
-  void Pass(const std::vector<float>& w, int stride, std::vector<float>& in,
-            std::vector<float>& out) {
-    const int r = int(w.size() / 2), d = d_;
-    next_rows_.clear();
-    for (int row : rows_)
-      for (int k = -r; k <= r; ++k) {
-        // Row `row` feeds the output rows `row - k * stride` within the grid.
-        const int along = stride == 1 ? row % d : row / d;
-        if (along - k < 0 || along - k >= d) continue;
-        const int target = row - k * stride;
-        if (!listed_[size_t(target)]) listed_[size_t(target)] = 1, next_rows_.push_back(target);
-        const float wk = w[size_t(k + r)];
-        const float* src = &in[size_t(row) * d];
-        float* dst = &out[size_t(target) * d];
-        for (int x = 0; x < d; ++x) dst[x] += wk * src[x];
-      }
-    for (int row : rows_) ClearRow(in, row);
-    for (int row : next_rows_) listed_[size_t(row)] = 0;
-    rows_.swap(next_rows_);
-  }
-
-  int d_;
-  double inner_;
-  Vector3d origin_ = Vector3d::Zero();
-  Vector3f lo_, hi_;  // a box a little larger than the grid, for a quick test in Add
-  std::vector<float> a_, b_;
-  // Per row (y, z): already in the list being built (rows_ by Add, next_rows_
-  // by Pass); all zero between those.
-  std::vector<uint8_t> listed_;
-  std::vector<int> rows_, next_rows_;
+// The seed's density field: returns (PointCloud::count) per inner voxel,
+// smoothed by a Gaussian of sigma cells truncated to a window of `window`
+// cells. Accumulation keeps at most one point per 2 cm voxel, so the inner
+// voxels' counts are the points' own counts; the field is summed over the
+// points at their exact positions, and only where it is read: at the points
+// and along their paths, not on dense grids.
+struct Kernel {
+  float inv_2s2;  // 1 / (2 sigma^2), m^-2
+  float half_m;   // the window's half width: points beyond it do not count
+  double inv_s2;  // 1 / sigma^2
+  double norm;    // reads returns per inner voxel: 1 / (sum of the discrete kernel)^3
 };
+
+// The points (coordinates and weights) of the 27 bricks around one, padded
+// with weightless points far away to a whole number of lane blocks.
+struct Near {
+  std::vector<float> x, y, z, w;
+  Vector3f lo, hi;  // the box they cover
+
+  void Gather(const CellIndex& bricks, const std::vector<float>& weight, double brick_m, int64_t bx,
+              int64_t by, int64_t bz) {
+    x.clear(), y.clear(), z.clear(), w.clear();
+    bricks.ForEachRunAround(bx, by, bz, [&](uint32_t b, uint32_t e) {
+      x.insert(x.end(), bricks.x() + b, bricks.x() + e);
+      y.insert(y.end(), bricks.y() + b, bricks.y() + e);
+      z.insert(z.end(), bricks.z() + b, bricks.z() + e);
+      w.insert(w.end(), weight.begin() + b, weight.begin() + e);
+    });
+    lo = Vector3f(float(bx - 1), float(by - 1), float(bz - 1)) * float(brick_m);
+    hi = lo + Vector3f::Constant(float(3 * brick_m));
+    const Vector3f pad = lo - Vector3f::Constant(10.0f);  // outside every window read here
+    while (x.size() % kLanes)
+      x.push_back(pad.x()), y.push_back(pad.y()), z.push_back(pad.z()), w.push_back(0);
+  }
+  // Whether every point within the window around p is here.
+  bool Covers(const Vector3f& p, float half_m) const {
+    return ((p.array() - half_m) >= lo.array()).all() && ((p.array() + half_m) < hi.array()).all();
+  }
+};
+
+// 1 where the offset lies in the window, else 0. A float, not a bool: a
+// select would be a branch to the vectoriser.
+inline float InWindow(float dx, float dy, float dz, float half) {
+  return float(std::max(std::max(std::abs(dx), std::abs(dy)), std::abs(dz)) <= half);
+}
+
+// The field at p: value, gradient and Hessian, in returns per inner voxel
+// (and per m, per m^2).
+struct Field {
+  double rho;
+  Vector3d grad;
+  Matrix3d hess;
+};
+
+// The two loops below run most of the denoiser's time: a clone for AVX2 and
+// FMA (8 lanes) is picked at load time where the CPU has them.
+#define HAZMAP_AVX2_CLONE __attribute__((target_clones("arch=x86-64-v3", "default")))
+
+HAZMAP_AVX2_CLONE Field FieldAt(const Near& n, const Vector3f& p, const Kernel& k) {
+  // Sums over the points q of e = w exp(-|d|^2 / 2 s^2), d = q - p: e, e d, e d d^T.
+  float s0[kLanes] = {}, s1[3][kLanes] = {}, s2[6][kLanes] = {};
+  const float px = p.x(), py = p.y(), pz = p.z(), half = k.half_m, c = k.inv_2s2;
+  const size_t m = n.x.size();
+  for (size_t j = 0; j < m; j += kLanes)
+    for (int l = 0; l < kLanes; ++l) {
+      const float dx = n.x[j + l] - px, dy = n.y[j + l] - py, dz = n.z[j + l] - pz;
+      // Outside the window the exponent is 0, within it below 87 (checked).
+      const float in = InWindow(dx, dy, dz, half);
+      const float e = in * n.w[j + l] * ExpNegative((dx * dx + dy * dy + dz * dz) * c * in);
+      const float ex = e * dx, ey = e * dy, ez = e * dz;
+      s0[l] += e;
+      s1[0][l] += ex, s1[1][l] += ey, s1[2][l] += ez;
+      s2[0][l] += ex * dx, s2[1][l] += ex * dy, s2[2][l] += ex * dz;
+      s2[3][l] += ey * dy, s2[4][l] += ey * dz, s2[5][l] += ez * dz;
+    }
+  auto total = [](const float* v) {
+    double s = 0;
+    for (int l = 0; l < kLanes; ++l) s += v[l];
+    return s;
+  };
+  const double e = total(s0);
+  Field f;
+  f.rho = e * k.norm;
+  f.grad = Vector3d(total(s1[0]), total(s1[1]), total(s1[2])) * (k.inv_s2 * k.norm);
+  const double xx = total(s2[0]), xy = total(s2[1]), xz = total(s2[2]), yy = total(s2[3]),
+               yz = total(s2[4]), zz = total(s2[5]);
+  f.hess << xx, xy, xz, xy, yy, yz, xz, yz, zz;
+  f.hess = (f.hess * k.inv_s2 - Matrix3d::Identity() * e) * (k.inv_s2 * k.norm);
+  return f;
+}
+
+HAZMAP_AVX2_CLONE double DensityAt(const Near& n, const Vector3f& p, const Kernel& k) {
+  float s0[kLanes] = {};
+  const float px = p.x(), py = p.y(), pz = p.z(), half = k.half_m, c = k.inv_2s2;
+  const size_t m = n.x.size();
+  for (size_t j = 0; j < m; j += kLanes)
+    for (int l = 0; l < kLanes; ++l) {
+      const float dx = n.x[j + l] - px, dy = n.y[j + l] - py, dz = n.z[j + l] - pz;
+      const float in = InWindow(dx, dy, dz, half);
+      s0[l] += in * n.w[j + l] * ExpNegative((dx * dx + dy * dy + dz * dz) * c * in);
+    }
+  double s = 0;
+  for (float v : s0) s += v;
+  return s * k.norm;
+}
+
+// Across the surface only: on a ridge (a surface) the density's curvature is
+// strongly negative across it and flat along it. The gradient's part along
+// the surface comes from uneven sampling (returns pile up where frames
+// overlap) and would clump points; off a ridge (edges, corners) the gradient
+// pulls points together too. Returns the unit direction to move in, or zero.
+Vector3f PathDirection(const Field& f, const DenoiseOptions& o) {
+  Vector3d dir = f.grad;
+  if (o.across_surface_only) {
+    Eigen::SelfAdjointEigenSolver<Matrix3d> eig;
+    eig.computeDirect(f.hess);             // closed form for 3x3
+    const Vector3d l = eig.eigenvalues();  // ascending
+    if (eig.info() != Eigen::Success || !(l(0) < 0) || !(-l(0) > o.ridge_ratio * std::abs(l(1))))
+      return Vector3f::Zero();  // an edge, a corner, or no surface: left as it is
+    const Vector3d n = eig.eigenvectors().col(0);
+    dir = n * n.dot(f.grad);
+  }
+  const double norm = dir.norm();
+  return norm > 1e-12 ? Vector3f((dir / norm).cast<float>()) : Vector3f::Zero();
+}
+
+int64_t FloorDiv(int64_t a, int64_t b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
 
 }  // namespace
 
@@ -152,120 +178,147 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     return InvalidArgument("denoise: outer_voxel_m must be a multiple (>= 4) of inner_voxel_m");
   if (o.gaussian_window < 3 || o.gaussian_window % 2 == 0 || !(o.gaussian_sigma_cells > 0))
     return InvalidArgument("denoise: gaussian_window must be odd and >= 3, sigma > 0");
+  const int halo = o.gaussian_window / 2;
+  // The exponent at the window's corners stays within ExpNegative's range.
+  if ((halo + 0.5) / o.gaussian_sigma_cells > 7)
+    return InvalidArgument("denoise: gaussian_window must be at most 14 sigma wide");
+  if (o.gaussian_window > cells)
+    return InvalidArgument("denoise: gaussian_window must not exceed the outer voxel's cells");
   if (!(o.target_density_pts_cm3 > 0) || o.max_iterations < 1 || !(o.step_scale_m > 0) ||
       !(o.max_step_m > 0) || !(o.max_shift_m > 0))
     return InvalidArgument("denoise: positive target density, steps and iterations");
   if (!(o.ridge_ratio >= 1)) return InvalidArgument("denoise: ridge_ratio must be >= 1");
-  HAZMAP_RETURN_IF_ERROR(CheckVoxelKeyRange(cloud, o.outer_voxel_m, "denoise"));
+  HAZMAP_RETURN_IF_ERROR(CheckVoxelKeyRange(cloud, o.inner_voxel_m, "denoise"));
   DenoiseStats stats;
   stats.points = cloud.size();
   if (cloud.size() == 0) return stats;
 
-  const CellIndex outer(cloud.xyz_m, o.outer_voxel_m);
-  stats.outer_voxels = outer.cells();
-  const int halo = o.gaussian_window / 2;
-  const int dim = cells + 2 * halo;
-  std::vector<float> kernel(o.gaussian_window);
-  float sum = 0;
-  for (int k = 0; k < o.gaussian_window; ++k) {
-    const double x = k - halo;
-    kernel[k] = float(std::exp(-0.5 * x * x / (o.gaussian_sigma_cells * o.gaussian_sigma_cells)));
-    sum += kernel[k];
-  }
-  for (float& w : kernel) w /= sum;
-
-  // The returns each point stands for, in the outer voxels' order.
-  std::vector<float> weight_sorted(cloud.size(), 1.0f);
+  Kernel kernel;
+  const double sigma_m = o.gaussian_sigma_cells * o.inner_voxel_m;
+  kernel.inv_2s2 = float(0.5 / (sigma_m * sigma_m));
+  kernel.inv_s2 = 1.0 / (sigma_m * sigma_m);
+  kernel.half_m = float((halo + 0.5) * o.inner_voxel_m);
+  double sum = 0;
+  for (int k = -halo; k <= halo; ++k)
+    sum += std::exp(-0.5 * k * k / (o.gaussian_sigma_cells * o.gaussian_sigma_cells));
+  kernel.norm = 1.0 / (sum * sum * sum);
+  // Bricks at least as wide as the window's half, a whole number to an outer
+  // voxel: the 27 around a point's brick hold its window.
+  const int64_t per_outer = int64_t(std::floor(o.outer_voxel_m / kernel.half_m));
+  const double brick_m = o.outer_voxel_m / double(per_outer);
+  const CellIndex bricks(cloud.xyz_m, brick_m);
+  const size_t n = cloud.size(), nb = bricks.cells();
+  // The returns each point stands for, in the bricks' order.
+  std::vector<float> weight(n, 1.0f);
   if (!cloud.count.empty())
-    for (size_t s = 0; s < cloud.size(); ++s)
-      weight_sorted[s] = float(cloud.count[outer.index()[s]]);
-  // Density cells hold returns per cell; per cm^3 at the inner voxel size.
-  const double per_cm3 = 1e-6 / std::pow(o.inner_voxel_m, 3);
+    for (size_t s = 0; s < n; ++s) weight[s] = float(cloud.count[bricks.index()[s]]);
+
+  // Bricks grouped by outer voxel, the unit of work and of normalisation.
+  std::vector<std::pair<uint64_t, uint32_t>> by_outer(nb);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1 << 12), [&](const auto& r) {
+    for (size_t b = r.begin(); b != r.end(); ++b) {
+      int64_t bx, by, bz;
+      UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
+      by_outer[b] = {
+          PackVoxelKey(FloorDiv(bx, per_outer), FloorDiv(by, per_outer), FloorDiv(bz, per_outer)),
+          uint32_t(b)};
+    }
+  });
+  tbb::parallel_sort(by_outer.begin(), by_outer.end());
+  std::vector<uint32_t> group_start;
+  for (size_t g = 0; g < nb; ++g)
+    if (g == 0 || by_outer[g].first != by_outer[g - 1].first) group_start.push_back(uint32_t(g));
+  group_start.push_back(uint32_t(nb));
+  const size_t groups = group_start.size() - 1;
+  stats.outer_voxels = groups;
+
+  // Per thread: the gathers of one outer voxel's bricks (read by both steps)
+  // and the field where its points start.
+  struct Work {
+    std::vector<Near> nears;
+    Near far;
+    std::vector<float> rho0;
+    std::vector<Vector3f> dir;
+  };
+  tbb::enumerable_thread_specific<Work> works;
+  const double per_cm3 =
+      1e-6 / std::pow(o.inner_voxel_m, 3);  // returns per inner voxel -> per cm^3
   std::vector<Vector3f> out = cloud.xyz_m;
-  std::vector<float> shift(cloud.size(), 0.0f);
+  std::vector<float> shift(n, 0.0f);
   std::atomic<bool> cancelled{false};
   std::atomic<size_t> done{0};
   std::mutex progress_mutex;
-  const double h = 0.5 * o.inner_voxel_m;  // gradient by central differences
-  // One grid per thread, reused: a fresh one is 2 MB of zeroed pages.
-  tbb::enumerable_thread_specific<DensityGrid> grids(dim, o.inner_voxel_m);
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, outer.cells(), 8), [&](const auto& range) {
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, groups, 4), [&](const auto& range) {
     if (cancelled || interrupter.cancelled()) {
       cancelled = true;
       return;
     }
-    DensityGrid& grid = grids.local();
-    for (size_t r = range.begin(); r != range.end(); ++r) {
-      int64_t kx, ky, kz;
-      UnpackVoxelKey(outer.key(r), &kx, &ky, &kz);
-      const Vector3d origin = Vector3d(double(kx), double(ky), double(kz)) * o.outer_voxel_m -
-                              Vector3d::Constant(halo * o.inner_voxel_m);
-      grid.Reset(origin);
-      for (int dz = -1; dz <= 1; ++dz)
-        for (int dy = -1; dy <= 1; ++dy)
-          for (int dx = -1; dx <= 1; ++dx)
-            if (const int64_t c = outer.Find(PackVoxelKey(kx + dx, ky + dy, kz + dz)); c >= 0)
-              for (uint32_t s = outer.begin(size_t(c)); s != outer.end(size_t(c)); ++s)
-                grid.Add(Vector3f(outer.x()[s], outer.y()[s], outer.z()[s]), weight_sorted[s]);
-      grid.Smooth(kernel);
-      const float peak = grid.Max(halo, halo + cells);
+    Work& w = works.local();
+    for (size_t g = range.begin(); g != range.end(); ++g) {
+      const uint32_t g0 = group_start[g], g1 = group_start[g + 1];
+      if (w.nears.size() < g1 - g0) w.nears.resize(g1 - g0);
+      // 1. The field where each point starts: its density and its path's
+      // direction; the outer voxel's peak density.
+      w.rho0.clear(), w.dir.clear();
+      float peak = 0;
+      for (uint32_t j = g0; j < g1; ++j) {
+        const size_t b = by_outer[j].second;
+        Near& near = w.nears[j - g0];
+        int64_t bx, by, bz;
+        UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
+        near.Gather(bricks, weight, brick_m, bx, by, bz);
+        for (uint32_t s = bricks.begin(b); s != bricks.end(b); ++s) {
+          const Field f =
+              FieldAt(near, Vector3f(bricks.x()[s], bricks.y()[s], bricks.z()[s]), kernel);
+          // Points already dense enough stay where they are.
+          w.dir.push_back(f.rho * per_cm3 >= o.target_density_pts_cm3 ? Vector3f::Zero()
+                                                                      : PathDirection(f, o));
+          w.rho0.push_back(float(f.rho));
+          peak = std::max(peak, w.rho0.back());
+        }
+      }
       if (!(peak > 0)) continue;
-      const float inv_peak = 1.0f / peak;
-      for (uint32_t s = outer.begin(r); s != outer.end(r); ++s) {
-        const uint32_t i = outer.index()[s];
-        const Vector3d start = cloud.xyz_m[i].cast<double>();
-        Vector3d p = start;
-        // The gradient where the point starts gives its path: a line search
-        // along it, so points move across the surface, not along it (clumping).
-        double rho = grid.Sample(p);
-        const Vector3d g((grid.Sample(p + Vector3d(h, 0, 0)) - grid.Sample(p - Vector3d(h, 0, 0))),
-                         (grid.Sample(p + Vector3d(0, h, 0)) - grid.Sample(p - Vector3d(0, h, 0))),
-                         (grid.Sample(p + Vector3d(0, 0, h)) - grid.Sample(p - Vector3d(0, 0, h))));
-        // Across the surface only: on a ridge (a surface), the density's
-        // curvature is strongly negative across it and flat along it. The
-        // gradient's part along the surface comes from uneven sampling
-        // (returns pile up where frames overlap) and would clump points; off
-        // a ridge (edges, corners) the gradient pulls points together too.
-        Vector3d dir = g;
-        if (o.across_surface_only) {
-          Eigen::Matrix3d H;
-          auto at = [&](const Vector3d& d) { return double(grid.Sample(p + d)); };
-          const Vector3d e[3] = {Vector3d(h, 0, 0), Vector3d(0, h, 0), Vector3d(0, 0, h)};
-          for (int a = 0; a < 3; ++a) {
-            H(a, a) = at(e[a]) - 2 * rho + at(-e[a]);
-            for (int b = a + 1; b < 3; ++b)
-              H(a, b) = H(b, a) =
-                  0.25 * (at(e[a] + e[b]) - at(e[a] - e[b]) - at(e[b] - e[a]) + at(-e[a] - e[b]));
+      // 2. Each point on a ridge climbs along its direction, with steps
+      // inversely proportional to the normalised density, until the density
+      // is high enough or stops rising.
+      const double inv_peak = 1.0 / peak;
+      size_t q = 0;  // the point's place in rho0 and dir
+      for (uint32_t j = g0; j < g1; ++j) {
+        const size_t b = by_outer[j].second;
+        const Near& near = w.nears[j - g0];
+        for (uint32_t s = bricks.begin(b); s != bricks.end(b); ++s, ++q) {
+          const Vector3f& dir = w.dir[q];
+          if (dir.isZero()) continue;
+          const Vector3f start(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
+          Vector3f p = start;
+          double rho = w.rho0[q];
+          for (int it = 0; it < o.max_iterations; ++it) {
+            if (rho * per_cm3 >= o.target_density_pts_cm3) break;
+            const double step =
+                std::min(o.max_step_m, o.step_scale_m / std::max(rho * inv_peak, 1e-3));
+            const Vector3f next = p + dir * float(step);
+            if ((next - start).norm() > o.max_shift_m) break;
+            const Near* at = &near;
+            if (!near.Covers(next, kernel.half_m)) {  // left the bricks gathered
+              int64_t nx, ny, nz;
+              UnpackVoxelKey(bricks.KeyOf(next), &nx, &ny, &nz);
+              w.far.Gather(bricks, weight, brick_m, nx, ny, nz);
+              at = &w.far;
+            }
+            const double rho_next = DensityAt(*at, next, kernel);
+            if (rho_next <= rho) break;  // past the ridge
+            p = next;
+            rho = rho_next;
           }
-          Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
-          eig.computeDirect(H);                  // closed form for 3x3
-          const Vector3d l = eig.eigenvalues();  // ascending
-          if (eig.info() == Eigen::Success && l(0) < 0 && -l(0) > o.ridge_ratio * std::abs(l(1))) {
-            const Vector3d n = eig.eigenvectors().col(0);
-            dir = n * n.dot(g);
-          } else {
-            dir = Vector3d::Zero();  // an edge, a corner, or no surface: left as it is
-          }
+          const uint32_t i = bricks.index()[s];
+          out[i] = p;
+          shift[i] = (p - start).norm();
         }
-        const double gn = dir.norm();
-        for (int it = 0; it < o.max_iterations && gn > 1e-12; ++it) {
-          if (rho * per_cm3 >= o.target_density_pts_cm3) break;
-          const double step =
-              std::min(o.max_step_m, o.step_scale_m / std::max(rho * inv_peak, 1e-3));
-          const Vector3d next = p + dir / gn * step;
-          const double rho_next = grid.Sample(next);
-          if (rho_next <= rho) break;  // past the ridge
-          if ((next - start).norm() > o.max_shift_m) break;
-          p = next;
-          rho = rho_next;
-        }
-        out[i] = p.cast<float>();
-        shift[i] = float((p - start).norm());
       }
     }
-    const size_t n = done += range.size();
+    const size_t sofar = done += range.size();
     std::lock_guard<std::mutex> lock(progress_mutex);
-    interrupter.progress(double(n) / double(outer.cells()), std::to_string(n) + " voxels");
+    interrupter.progress(double(sofar) / double(groups), std::to_string(sofar) + " voxels");
   });
   if (cancelled) return Cancelled("denoising cancelled");
   double total = 0;
@@ -273,7 +326,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     total += s;
     stats.moved += s > 0;
   }
-  stats.mean_shift_m = total / cloud.size();
+  stats.mean_shift_m = total / double(n);
   cloud.xyz_m = std::move(out);
   return stats;
 }

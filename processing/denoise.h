@@ -12,8 +12,8 @@ namespace hazmap {
 
 struct DenoiseOptions {
   double outer_voxel_m = 0.5;   // the unit of work and of density normalisation
-  double inner_voxel_m = 0.01;  // density cells
-  int gaussian_window = 13;     // smoothing kernel width, cells (odd)
+  double inner_voxel_m = 0.01;  // density cells: the unit of the kernel and of the density
+  int gaussian_window = 13;     // smoothing kernel width, cells (odd; at most 14 sigma)
   double gaussian_sigma_cells = 2.0;
   // A point stops once the smoothed density of raw returns where it is reaches
   // this, pts/cm^3 (the seed's threshold), or where the density stops rising
@@ -47,9 +47,10 @@ struct DenoiseStats {
 };
 
 // Nudges every point of `cloud` along the gradient of the smoothed density
-// until it reaches a dense region. The density of each outer voxel is built
-// with a halo of half the kernel from its neighbours, so outer-voxel borders
-// leave no seams.
+// until it reaches a dense region. The density (with its gradient and
+// curvature) is the Gaussian-smoothed count of returns, summed over every
+// point within the window whatever its outer voxel, so outer-voxel borders
+// leave no seams; it is evaluated at the points and along their paths only.
 Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& options,
                                               const Interrupter& interrupter = {});
 

@@ -94,36 +94,22 @@ Status CheckVoxelKeyRange(const PointCloud& cloud, double cell, const char* what
 
 namespace {
 
-// The candidates gathered around a cell, as separate coordinate arrays.
+// The candidates around a cell: runs of the grid's slots, read in place.
 struct Candidates {
-  std::vector<float> x, y, z;
-  std::vector<uint32_t> index;
-  size_t centre = 0;  // where the points of the middle cell begin
+  struct Run {
+    uint32_t first, last;
+  };
+  Run runs[9];
+  int count = 0;
+  size_t size = 0;
 
-  void Clear() { x.clear(), y.clear(), z.clear(), index.clear(); }
-  // The points of the 27 cells around cell (cx, cy, cz) of `grid`. Cells are
-  // sorted by z, y, x: a row's cells along x follow each other, so the next
-  // cell of a row is checked in place before it is looked up.
+  // The points of the 27 cells around cell (cx, cy, cz) of `grid`.
   void Gather(const CellIndex& grid, int64_t cx, int64_t cy, int64_t cz) {
-    Clear();
-    for (int64_t dz = -1; dz <= 1; ++dz)
-      for (int64_t dy = -1; dy <= 1; ++dy) {
-        int64_t c = -1;
-        for (int64_t dx = -1; dx <= 1; ++dx) {
-          if (dx == 0 && dy == 0 && dz == 0) centre = x.size();
-          const uint64_t key = PackVoxelKey(cx + dx, cy + dy, cz + dz);
-          if (c >= 0 && size_t(c + 1) < grid.cells() && grid.key(size_t(c + 1)) == key)
-            ++c;
-          else
-            c = grid.Find(key);
-          if (c < 0) continue;
-          const uint32_t b = grid.begin(size_t(c)), e = grid.end(size_t(c));
-          x.insert(x.end(), grid.x() + b, grid.x() + e);
-          y.insert(y.end(), grid.y() + b, grid.y() + e);
-          z.insert(z.end(), grid.z() + b, grid.z() + e);
-          index.insert(index.end(), grid.index() + b, grid.index() + e);
-        }
-      }
+    count = 0, size = 0;
+    grid.ForEachRunAround(cx, cy, cz, [&](uint32_t first, uint32_t last) {
+      runs[count++] = {first, last};
+      size += last - first;
+    });
   }
 };
 
@@ -133,27 +119,37 @@ struct Scratch {
   std::vector<Neighbour> picked;
 };
 
-size_t CountWithin(const float* d2, size_t m, float r2) {
-  size_t n = 0;
+inline size_t CountWithin(const float* d2, size_t m, float r2) {
+  uint32_t n = 0;  // 32-bit lanes: twice as many per vector as size_t
   for (size_t j = 0; j < m; ++j) n += d2[j] <= r2;
   return n;
 }
 
-// The k nearest of p among `c` within sqrt(r2), in no particular order, or
-// all there are within it when fewer than k. p itself is candidate `self`.
-std::span<const Neighbour> KNearestWithin(const Candidates& c, const Vector3f& p, size_t self,
-                                          float r2, size_t k, Scratch& s) {
-  const size_t m = c.x.size();
+// The k nearest of p among the candidates `c` of `grid` within sqrt(r2), in
+// no particular order, or all there are within it when fewer than k. p itself
+// is the grid's slot `self`, among them.
+// The distance and counting passes vectorise: a clone for AVX2 (8 lanes) is
+// picked at load time where the CPU has it.
+__attribute__((target_clones("arch=x86-64-v3", "default"))) std::span<const Neighbour>
+KNearestWithin(const CellIndex& grid, const Candidates& c, const Vector3f& p, uint32_t self,
+               float r2, size_t k, Scratch& s) {
+  const size_t m = c.size;
   if (s.d2.size() < m) s.d2.resize(m), s.picked.resize(m);
   float* d2 = s.d2.data();
   const float px = p.x(), py = p.y(), pz = p.z();
-  const float *cx = c.x.data(), *cy = c.y.data(), *cz = c.z.data();
-  const uint32_t* ci = c.index.data();
-  for (size_t j = 0; j < m; ++j) {
-    const float dx = cx[j] - px, dy = cy[j] - py, dz = cz[j] - pz;
-    d2[j] = dx * dx + dy * dy + dz * dz;
+  const float *gx = grid.x(), *gy = grid.y(), *gz = grid.z();
+  size_t at = 0;
+  for (int r = 0; r < c.count; ++r) {
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    const float *x = gx + first, *y = gy + first, *z = gz + first;
+    float* out = d2 + at;
+    for (uint32_t j = 0; j < len; ++j) {
+      const float dx = x[j] - px, dy = y[j] - py, dz = z[j] - pz;
+      out[j] = dx * dx + dy * dy + dz * dz;
+    }
+    if (self - first < len) out[self - first] = std::numeric_limits<float>::infinity();
+    at += len;
   }
-  d2[self] = std::numeric_limits<float>::infinity();
   // Shrink the radius while k still lie within it, until the exact selection
   // below has at most 2 k to sort out: counting is a vectorised pass, the
   // selection is not. On a surface the count grows with the squared radius.
@@ -168,11 +164,25 @@ std::span<const Neighbour> KNearestWithin(const Candidates& c, const Vector3f& p
       r2 = t, n = nt;
     }
   }
+  // Gather those within: blocks of 8 with none (most, the candidates being in
+  // cell order) are passed over after one vectorised test.
   Neighbour* out = s.picked.data();
+  const uint32_t* gi = grid.index();
   size_t w = 0;
-  for (size_t j = 0; j < m; ++j) {
-    out[w] = {d2[j], ci[j]};
-    w += d2[j] <= r2;
+  at = 0;
+  for (int r = 0; r < c.count; ++r) {
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    const float* dr = d2 + at;
+    const uint32_t* ir = gi + first;
+    for (uint32_t j0 = 0; j0 < len; j0 += 8) {
+      const uint32_t j1 = std::min(len, j0 + 8);
+      if (CountWithin(dr + j0, j1 - j0, r2) == 0) continue;
+      for (uint32_t j = j0; j < j1; ++j) {
+        out[w] = {dr[j], ir[j]};
+        w += dr[j] <= r2;
+      }
+    }
+    at += len;
   }
   if (w > k) {
     std::nth_element(out, out + (k - 1), out + w,
@@ -232,13 +242,16 @@ Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
         const float reach =
             std::min(float(cell) + std::max(0.0f, to_face), float(o.search_radius_m));
         std::span<const Neighbour> found =
-            KNearestWithin(near, p, near.centre + (s - grid.begin(c)), reach * reach, k, scratch);
+            KNearestWithin(grid, near, p, s, reach * reach, k, scratch);
         if (found.size() < k && reach * reach < r2_max) {  // sparse surroundings
           int64_t qx, qy, qz;
           UnpackVoxelKey(coarse.KeyOf(p), &qx, &qy, &qz);
           far.Gather(coarse, qx, qy, qz);
-          const auto self = std::find(far.index.begin(), far.index.end(), i) - far.index.begin();
-          found = KNearestWithin(far, p, size_t(self), r2_max, k, scratch);
+          uint32_t self = 0;
+          for (int r = 0; r < far.count; ++r)
+            for (uint32_t j = far.runs[r].first; j < far.runs[r].last; ++j)
+              if (coarse.index()[j] == i) self = j;
+          found = KNearestWithin(coarse, far, p, self, r2_max, k, scratch);
         }
         visit(i, found);
       }

@@ -11,6 +11,7 @@
 
 #include "processing/status.h"
 #include "processing/types.h"
+#include "processing/voxel_key.h"
 
 namespace hazmap {
 
@@ -44,6 +45,12 @@ class CellIndex {
   const float* y() const { return y_.data(); }
   const float* z() const { return z_.data(); }
   const uint32_t* index() const { return index_.data(); }  // the slot's point in the cloud
+  // Calls f(first, last) with the slots of the 27 cells around cell (cx, cy,
+  // cz): one run per row along x (at most 9), since a row's cells have
+  // consecutive keys and so consecutive slots. The next cell of a row is
+  // checked in place before it is looked up.
+  template <typename F>
+  void ForEachRunAround(int64_t cx, int64_t cy, int64_t cz, F&& f) const;
 
  private:
   double cell_m_;
@@ -58,6 +65,23 @@ class CellIndex {
   std::vector<Slot> table_;
   int table_shift_ = 64;
 };
+
+template <typename F>
+void CellIndex::ForEachRunAround(int64_t cx, int64_t cy, int64_t cz, F&& f) const {
+  for (int64_t dz = -1; dz <= 1; ++dz)
+    for (int64_t dy = -1; dy <= 1; ++dy) {
+      int64_t c = -1, first = -1;
+      for (int64_t dx = -1; dx <= 1; ++dx) {
+        const uint64_t key = PackVoxelKey(cx + dx, cy + dy, cz + dz);
+        const int64_t at =
+            c >= 0 && size_t(c + 1) < cells() && keys_[size_t(c + 1)] == key ? c + 1 : Find(key);
+        if (at < 0) continue;
+        c = at;
+        if (first < 0) first = at;
+      }
+      if (first >= 0) f(start_[size_t(first)], start_[size_t(c) + 1]);
+    }
+}
 
 // Finite points whose cells at `cell_m` fit the voxel key; else the error.
 Status CheckVoxelKeyRange(const PointCloud& cloud, double cell_m, const char* what);

@@ -251,7 +251,7 @@ TEST(DenoiseTest, PullsAPlanesNoiseInWithoutClumpingOrSeams) {
   ASSERT_TRUE(s.ok()) << s.status().message();
   EXPECT_EQ(s->outer_voxels, 20u);  // 2.3 x 1.8 m in 0.5 m voxels
   const double after = RmsZ(c, 0.73);
-  // 17 % less noise (measured): points where the sampled density's curvature
+  // 15 % less noise (measured): points where the density's curvature
   // along the plane reaches a quarter of that across it stay put (ridge_ratio).
   EXPECT_LT(after, 0.87 * before) << "before " << before << " after " << after;
   // Spacing: the target is within 25 % of the raw spacing; this guards
@@ -295,7 +295,7 @@ TEST(DenoiseTest, UnevenSamplingDoesNotDragPointsAlongTheSurface) {
   EXPECT_LT(std::abs(across_m), 0.0015) << "drift towards the heavy half, across only";
   EXPECT_GT(plain_m, 4 * std::abs(across_m))
       << "the plain gradient drags them: " << plain_m << " m, across only " << across_m << " m";
-  EXPECT_LT(across_rms, 0.9 * RmsZ(noisy, 0.73)) << "the noise is still pulled in (0.86 measured)";
+  EXPECT_LT(across_rms, 0.9 * RmsZ(noisy, 0.73)) << "the noise is still pulled in (0.89 measured)";
 }
 
 TEST(DenoiseTest, RefusesBadOptions) {
