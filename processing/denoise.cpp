@@ -1,5 +1,6 @@
 #include "processing/denoise.h"
 
+#include "processing/huge_pages.h"
 #include "processing/neighbours.h"
 #include "processing/voxel_key.h"
 
@@ -59,14 +60,14 @@ struct Near {
   std::vector<float> x, y, z, w;
   Vector3f lo, hi;  // the box they cover
 
-  void Gather(const CellIndex& bricks, const std::vector<float>& weight, double brick_m, int64_t bx,
-              int64_t by, int64_t bz) {
+  void Gather(const CellIndex& bricks, const float* weight, double brick_m, int64_t bx, int64_t by,
+              int64_t bz) {
     x.clear(), y.clear(), z.clear(), w.clear();
     bricks.ForEachRunAround(bx, by, bz, [&](uint32_t b, uint32_t e) {
       x.insert(x.end(), bricks.x() + b, bricks.x() + e);
       y.insert(y.end(), bricks.y() + b, bricks.y() + e);
       z.insert(z.end(), bricks.z() + b, bricks.z() + e);
-      w.insert(w.end(), weight.begin() + b, weight.begin() + e);
+      w.insert(w.end(), weight + b, weight + e);
     });
     lo = Vector3f(float(bx - 1), float(by - 1), float(bz - 1)) * float(brick_m);
     hi = lo + Vector3f::Constant(float(3 * brick_m));
@@ -209,12 +210,12 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   const CellIndex bricks(cloud.xyz_m, brick_m);
   const size_t n = cloud.size(), nb = bricks.cells();
   // The returns each point stands for, in the bricks' order.
-  std::vector<float> weight(n, 1.0f);
+  HugePageVector<float> weight(n, 1.0f);
   if (!cloud.count.empty())
     for (size_t s = 0; s < n; ++s) weight[s] = float(cloud.count[bricks.index()[s]]);
 
   // Bricks grouped by outer voxel, the unit of work and of normalisation.
-  std::vector<std::pair<uint64_t, uint32_t>> by_outer(nb);
+  HugePageVector<std::pair<uint64_t, uint32_t>> by_outer(nb);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1 << 12), [&](const auto& r) {
     for (size_t b = r.begin(); b != r.end(); ++b) {
       int64_t bx, by, bz;
@@ -239,12 +240,12 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     Near far;
     std::vector<float> rho0;
     std::vector<Vector3f> dir;
+    std::vector<std::pair<uint32_t, Vector3f>> moved;  // applied once every voxel is done
+    uint64_t shift_um = 0;  // summed in whole micrometres: the same in any order
   };
   tbb::enumerable_thread_specific<Work> works;
   const double per_cm3 =
       1e-6 / std::pow(o.inner_voxel_m, 3);  // returns per inner voxel -> per cm^3
-  std::vector<Vector3f> out = cloud.xyz_m;
-  std::vector<float> shift(n, 0.0f);
   std::atomic<bool> cancelled{false};
   std::atomic<size_t> done{0};
   std::mutex progress_mutex;
@@ -266,7 +267,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
         Near& near = w.nears[j - g0];
         int64_t bx, by, bz;
         UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
-        near.Gather(bricks, weight, brick_m, bx, by, bz);
+        near.Gather(bricks, weight.data(), brick_m, bx, by, bz);
         for (uint32_t s = bricks.begin(b); s != bricks.end(b); ++s) {
           const Field f =
               FieldAt(near, Vector3f(bricks.x()[s], bricks.y()[s], bricks.z()[s]), kernel);
@@ -302,7 +303,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
             if (!near.Covers(next, kernel.half_m)) {  // left the bricks gathered
               int64_t nx, ny, nz;
               UnpackVoxelKey(bricks.KeyOf(next), &nx, &ny, &nz);
-              w.far.Gather(bricks, weight, brick_m, nx, ny, nz);
+              w.far.Gather(bricks, weight.data(), brick_m, nx, ny, nz);
               at = &w.far;
             }
             const double rho_next = DensityAt(*at, next, kernel);
@@ -310,9 +311,9 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
             p = next;
             rho = rho_next;
           }
-          const uint32_t i = bricks.index()[s];
-          out[i] = p;
-          shift[i] = (p - start).norm();
+          if (p == start) continue;
+          w.moved.emplace_back(bricks.index()[s], p);
+          w.shift_um += uint64_t(std::llround(1e6 * double((p - start).norm())));
         }
       }
     }
@@ -320,14 +321,14 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     std::lock_guard<std::mutex> lock(progress_mutex);
     interrupter.progress(double(sofar) / double(groups), std::to_string(sofar) + " voxels");
   });
-  if (cancelled) return Cancelled("denoising cancelled");
-  double total = 0;
-  for (float s : shift) {
-    total += s;
-    stats.moved += s > 0;
+  if (cancelled) return Cancelled("denoising cancelled");  // the cloud is as it was
+  uint64_t shift_um = 0;
+  for (const Work& w : works) {
+    for (const auto& [i, p] : w.moved) cloud.xyz_m[i] = p;
+    stats.moved += w.moved.size();
+    shift_um += w.shift_um;
   }
-  stats.mean_shift_m = total / double(n);
-  cloud.xyz_m = std::move(out);
+  stats.mean_shift_m = 1e-6 * double(shift_um) / double(n);
   return stats;
 }
 
@@ -339,7 +340,7 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
   stats.points = cloud.size();
   if (cloud.size() < 2) return stats;
   // Mean distance to the k nearest, the missing ones counted at the radius.
-  std::vector<float> mean_dist(cloud.size());
+  HugePageVector<float> mean_dist(cloud.size());
   HAZMAP_RETURN_IF_ERROR(VisitKNearest(cloud, {o.k, o.search_radius_m}, interrupter,
                                        [&](uint32_t i, std::span<const Neighbour> nearest) {
                                          double s =
@@ -352,20 +353,20 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
   const double mean = sum / cloud.size();
   const double sd = std::sqrt(std::max(0.0, sum2 / cloud.size() - mean * mean));
   stats.threshold_m = mean + o.std_ratio * sd;
-  PointCloud kept;
-  const bool with_i = cloud.has_intensity(), with_t = cloud.has_time(),
-             with_n = !cloud.count.empty();
-  for (size_t i = 0; i < cloud.size(); ++i) {
-    if (mean_dist[i] > stats.threshold_m) {
-      ++stats.removed;
-      continue;
-    }
-    kept.xyz_m.push_back(cloud.xyz_m[i]);
-    if (with_i) kept.intensity.push_back(cloud.intensity[i]);
-    if (with_t) kept.t_s.push_back(cloud.t_s[i]);
-    if (with_n) kept.count.push_back(cloud.count[i]);
-  }
-  cloud = std::move(kept);
+  // Kept points move down in place, with every attribute the cloud has (no
+  // second cloud to allocate).
+  const size_t n = cloud.size();
+  auto compact = [&](auto& attribute) {
+    if (attribute.size() != n) return;
+    size_t w = 0;
+    for (size_t i = 0; i < n; ++i)
+      if (!(mean_dist[i] > stats.threshold_m)) attribute[w++] = attribute[i];
+    attribute.resize(w);
+  };
+  compact(cloud.intensity), compact(cloud.t_s), compact(cloud.count), compact(cloud.normal);
+  compact(cloud.rgb), compact(cloud.label), compact(cloud.label_confidence);
+  compact(cloud.xyz_m);
+  stats.removed = n - cloud.size();
   interrupter.progress(1.0, std::to_string(stats.removed) + " outliers removed");
   return stats;
 }

@@ -43,7 +43,7 @@ const std::vector<uint32_t>* PointBuckets::Find(int64_t x, int64_t y, int64_t z)
 
 CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell) {
   const size_t n = xyz.size();
-  std::vector<std::pair<uint64_t, uint32_t>> order(n);
+  HugePageVector<std::pair<uint64_t, uint32_t>> order(n);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
     for (size_t i = r.begin(); i != r.end(); ++i) order[i] = {KeyOf(xyz[i]), uint32_t(i)};
   });
@@ -132,7 +132,7 @@ inline size_t CountWithin(const float* d2, size_t m, float r2) {
 // picked at load time where the CPU has it.
 __attribute__((target_clones("arch=x86-64-v3", "default"))) std::span<const Neighbour>
 KNearestWithin(const CellIndex& grid, const Candidates& c, const Vector3f& p, uint32_t self,
-               float r2, size_t k, Scratch& s) {
+               float r2, float guess_r2, size_t k, Scratch& s) {
   const size_t m = c.size;
   if (s.d2.size() < m) s.d2.resize(m), s.picked.resize(m);
   float* d2 = s.d2.data();
@@ -150,12 +150,21 @@ KNearestWithin(const CellIndex& grid, const Candidates& c, const Vector3f& p, ui
     if (self - first < len) out[self - first] = std::numeric_limits<float>::infinity();
     at += len;
   }
-  // Shrink the radius while k still lie within it, until the exact selection
-  // below has at most 2 k to sort out: counting is a vectorised pass, the
-  // selection is not. On a surface the count grows with the squared radius.
+  // Shrink the radius while k still lie within it, until at most 1.5 k are
+  // left to choose from: counting is a vectorised pass, choosing is not. On a
+  // surface the count grows with the squared radius. The caller's guess (the
+  // previous point's k-th distance) usually gets there in one pass.
   size_t n = CountWithin(d2, m, r2);
   float lo = 0;
-  for (int step = 0; step < 8 && n > 2 * k; ++step) {
+  const size_t enough = k + k / 2;
+  if (guess_r2 > 0 && guess_r2 < r2 && n > enough) {
+    const size_t ng = CountWithin(d2, m, guess_r2);
+    if (ng < k)
+      lo = guess_r2;
+    else
+      r2 = guess_r2, n = ng;
+  }
+  for (int step = 0; step < 8 && n > enough; ++step) {
     float t = std::max(r2 * float(1.25 * double(k) / double(n)), lo + 0.25f * (r2 - lo));
     const size_t nt = CountWithin(d2, m, t);
     if (nt < k) {
@@ -164,8 +173,7 @@ KNearestWithin(const CellIndex& grid, const Candidates& c, const Vector3f& p, ui
       r2 = t, n = nt;
     }
   }
-  // Gather those within: blocks of 8 with none (most, the candidates being in
-  // cell order) are passed over after one vectorised test.
+  // Gather those within, without branches.
   Neighbour* out = s.picked.data();
   const uint32_t* gi = grid.index();
   size_t w = 0;
@@ -174,20 +182,18 @@ KNearestWithin(const CellIndex& grid, const Candidates& c, const Vector3f& p, ui
     const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
     const float* dr = d2 + at;
     const uint32_t* ir = gi + first;
-    for (uint32_t j0 = 0; j0 < len; j0 += 8) {
-      const uint32_t j1 = std::min(len, j0 + 8);
-      if (CountWithin(dr + j0, j1 - j0, r2) == 0) continue;
-      for (uint32_t j = j0; j < j1; ++j) {
-        out[w] = {dr[j], ir[j]};
-        w += dr[j] <= r2;
-      }
+    for (uint32_t j = 0; j < len; ++j) {
+      out[w] = {dr[j], ir[j]};
+      w += dr[j] <= r2;
     }
     at += len;
   }
-  if (w > k) {
-    std::nth_element(out, out + (k - 1), out + w,
-                     [](const Neighbour& a, const Neighbour& b) { return a.d2_m2 < b.d2_m2; });
-    w = k;
+  // Drop the farthest until k remain: usually a few, cheaper than a
+  // selection's unpredictable branches.
+  while (w > k) {
+    size_t far = 0;
+    for (size_t j = 1; j < w; ++j) far = out[j].d2_m2 > out[far].d2_m2 ? j : far;
+    out[far] = out[--w];
   }
   return {out, w};
 }
@@ -233,6 +239,7 @@ Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
       UnpackVoxelKey(grid.key(c), &cx, &cy, &cz);
       near.Gather(grid, cx, cy, cz);
       const Vector3f lo = Vector3f(float(cx), float(cy), float(cz)) * float(cell);
+      float guess = 0;
       for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) {
         const Vector3f p(grid.x()[s], grid.y()[s], grid.z()[s]);
         const uint32_t i = grid.index()[s];
@@ -242,7 +249,7 @@ Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
         const float reach =
             std::min(float(cell) + std::max(0.0f, to_face), float(o.search_radius_m));
         std::span<const Neighbour> found =
-            KNearestWithin(grid, near, p, s, reach * reach, k, scratch);
+            KNearestWithin(grid, near, p, s, reach * reach, guess, k, scratch);
         if (found.size() < k && reach * reach < r2_max) {  // sparse surroundings
           int64_t qx, qy, qz;
           UnpackVoxelKey(coarse.KeyOf(p), &qx, &qy, &qz);
@@ -251,7 +258,12 @@ Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
           for (int r = 0; r < far.count; ++r)
             for (uint32_t j = far.runs[r].first; j < far.runs[r].last; ++j)
               if (coarse.index()[j] == i) self = j;
-          found = KNearestWithin(coarse, far, p, self, r2_max, k, scratch);
+          found = KNearestWithin(coarse, far, p, self, r2_max, 0, k, scratch);
+        }
+        if (found.size() == k) {  // the next point's k-th neighbour lies about as far
+          float kth = 0;
+          for (const Neighbour& f : found) kth = std::max(kth, f.d2_m2);
+          guess = 1.2f * kth;
         }
         visit(i, found);
       }

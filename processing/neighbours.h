@@ -9,6 +9,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "processing/huge_pages.h"
 #include "processing/status.h"
 #include "processing/types.h"
 #include "processing/voxel_key.h"
@@ -54,15 +55,15 @@ class CellIndex {
 
  private:
   double cell_m_;
-  std::vector<uint64_t> keys_;
-  std::vector<uint32_t> start_;
-  std::vector<float> x_, y_, z_;
-  std::vector<uint32_t> index_;
+  HugePageVector<uint64_t> keys_;
+  HugePageVector<uint32_t> start_;
+  HugePageVector<float> x_, y_, z_;
+  HugePageVector<uint32_t> index_;
   struct Slot {
     uint64_t key;
     int64_t cell;  // -1: empty
   };
-  std::vector<Slot> table_;
+  HugePageVector<Slot> table_;
   int table_shift_ = 64;
 };
 
