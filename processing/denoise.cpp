@@ -95,13 +95,13 @@ struct Field {
   Matrix3d hess;
 };
 
-// The two loops below run most of the denoiser's time: a clone for AVX2 and
-// FMA (8 lanes) is picked at load time where the CPU has them.
-#define HAZMAP_AVX2_CLONE __attribute__((target_clones("arch=x86-64-v3", "default")))
-
-HAZMAP_AVX2_CLONE Field FieldAt(const Near& n, const Vector3f& p, const Kernel& k) {
-  // Sums over the points q of e = w exp(-|d|^2 / 2 s^2), d = q - p: e, e d, e d d^T.
-  float s0[kLanes] = {}, s1[3][kLanes] = {}, s2[6][kLanes] = {};
+// Sums over the points q of the window around p of e = w exp(-|d|^2 / 2 s^2),
+// d = q - p, one per lane: e in sums[0]; with kDerivatives also e d (1-3)
+// and e d d^T (4-9: xx, xy, xz, yy, yz, zz).
+template <bool kDerivatives>
+__attribute__((always_inline)) inline void SumOverWindow(const Near& n, const Vector3f& p,
+                                                         const Kernel& k,
+                                                         float (&sums)[10][kLanes]) {
   const float px = p.x(), py = p.y(), pz = p.z(), half = k.half_m, c = k.inv_2s2;
   const size_t m = n.x.size();
   for (size_t j = 0; j < m; j += kLanes)
@@ -110,41 +110,43 @@ HAZMAP_AVX2_CLONE Field FieldAt(const Near& n, const Vector3f& p, const Kernel& 
       // Outside the window the exponent is 0, within it below 87 (checked).
       const float in = InWindow(dx, dy, dz, half);
       const float e = in * n.w[j + l] * ExpNegative((dx * dx + dy * dy + dz * dz) * c * in);
-      const float ex = e * dx, ey = e * dy, ez = e * dz;
-      s0[l] += e;
-      s1[0][l] += ex, s1[1][l] += ey, s1[2][l] += ez;
-      s2[0][l] += ex * dx, s2[1][l] += ex * dy, s2[2][l] += ex * dz;
-      s2[3][l] += ey * dy, s2[4][l] += ey * dz, s2[5][l] += ez * dz;
+      sums[0][l] += e;
+      if constexpr (kDerivatives) {
+        const float ex = e * dx, ey = e * dy, ez = e * dz;
+        sums[1][l] += ex, sums[2][l] += ey, sums[3][l] += ez;
+        sums[4][l] += ex * dx, sums[5][l] += ex * dy, sums[6][l] += ex * dz;
+        sums[7][l] += ey * dy, sums[8][l] += ey * dz, sums[9][l] += ez * dz;
+      }
     }
-  auto total = [](const float* v) {
-    double s = 0;
-    for (int l = 0; l < kLanes; ++l) s += v[l];
-    return s;
-  };
-  const double e = total(s0);
+}
+
+double LaneTotal(const float (&v)[kLanes]) {
+  double s = 0;
+  for (float x : v) s += x;
+  return s;
+}
+
+// The two functions below run most of the denoiser's time: a clone for AVX2
+// and FMA (8 lanes) is picked at load time where the CPU has them.
+#define HAZMAP_AVX2_CLONE __attribute__((target_clones("arch=x86-64-v3", "default")))
+
+HAZMAP_AVX2_CLONE Field FieldAt(const Near& n, const Vector3f& p, const Kernel& k) {
+  float sums[10][kLanes] = {};
+  SumOverWindow<true>(n, p, k, sums);
+  double t[10];
+  for (int i = 0; i < 10; ++i) t[i] = LaneTotal(sums[i]);
   Field f;
-  f.rho = e * k.norm;
-  f.grad = Vector3d(total(s1[0]), total(s1[1]), total(s1[2])) * (k.inv_s2 * k.norm);
-  const double xx = total(s2[0]), xy = total(s2[1]), xz = total(s2[2]), yy = total(s2[3]),
-               yz = total(s2[4]), zz = total(s2[5]);
-  f.hess << xx, xy, xz, xy, yy, yz, xz, yz, zz;
-  f.hess = (f.hess * k.inv_s2 - Matrix3d::Identity() * e) * (k.inv_s2 * k.norm);
+  f.rho = t[0] * k.norm;
+  f.grad = Vector3d(t[1], t[2], t[3]) * (k.inv_s2 * k.norm);
+  f.hess << t[4], t[5], t[6], t[5], t[7], t[8], t[6], t[8], t[9];
+  f.hess = (f.hess * k.inv_s2 - Matrix3d::Identity() * t[0]) * (k.inv_s2 * k.norm);
   return f;
 }
 
 HAZMAP_AVX2_CLONE double DensityAt(const Near& n, const Vector3f& p, const Kernel& k) {
-  float s0[kLanes] = {};
-  const float px = p.x(), py = p.y(), pz = p.z(), half = k.half_m, c = k.inv_2s2;
-  const size_t m = n.x.size();
-  for (size_t j = 0; j < m; j += kLanes)
-    for (int l = 0; l < kLanes; ++l) {
-      const float dx = n.x[j + l] - px, dy = n.y[j + l] - py, dz = n.z[j + l] - pz;
-      const float in = InWindow(dx, dy, dz, half);
-      s0[l] += in * n.w[j + l] * ExpNegative((dx * dx + dy * dy + dz * dz) * c * in);
-    }
-  double s = 0;
-  for (float v : s0) s += v;
-  return s * k.norm;
+  float sums[10][kLanes] = {};
+  SumOverWindow<false>(n, p, k, sums);
+  return LaneTotal(sums[0]) * k.norm;
 }
 
 // Across the surface only: on a ridge (a surface) the density's curvature is
