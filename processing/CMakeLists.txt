@@ -6,5 +6,6 @@ add_library(hazmap::processing ALIAS hazmap_processing)
 target_include_directories(hazmap_processing PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hazmap_processing PUBLIC Eigen3::Eigen PRIVATE TBB::tbb Qhull::qhull_r)
 hazmap_target_warnings(hazmap_processing)
-# The denoiser's convolutions and the neighbour search's distance loops vectorise at -O3.
-set_source_files_properties(denoise.cpp neighbours.cpp PROPERTIES COMPILE_OPTIONS "-O3")
+# The denoiser's convolutions and the neighbour search's distance loops vectorise at -O3;
+# square roots only without errno (never read here).
+set_source_files_properties(denoise.cpp neighbours.cpp PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno")

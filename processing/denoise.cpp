@@ -2,6 +2,7 @@
 
 #include "processing/huge_pages.h"
 #include "processing/neighbours.h"
+#include "processing/simd_clones.h"
 #include "processing/voxel_key.h"
 
 #include <tbb/blocked_range.h>
@@ -25,7 +26,7 @@ using Eigen::Vector3f;
 
 // The distance loops run over blocks of this many candidates with one
 // accumulator per lane, so that they vectorise without reassociating sums.
-constexpr int kLanes = 8;
+constexpr int kLanes = 16;
 
 // e^-a for 0 <= a < 87, to 4e-6 relative: 2^(integer) by the exponent bits
 // times 2^f, |f| <= 0.5, by its Taylor series. Inline and branch-free, so the
@@ -126,11 +127,9 @@ double LaneTotal(const float (&v)[kLanes]) {
   return s;
 }
 
-// The two functions below run most of the denoiser's time: a clone for AVX2
-// and FMA (8 lanes) is picked at load time where the CPU has them.
-#define HAZMAP_AVX2_CLONE __attribute__((target_clones("arch=x86-64-v3", "default")))
+// The two functions below run most of the denoiser's time.
 
-HAZMAP_AVX2_CLONE Field FieldAt(const Near& n, const Vector3f& p, const Kernel& k) {
+HAZMAP_SIMD_CLONES Field FieldAt(const Near& n, const Vector3f& p, const Kernel& k) {
   float sums[10][kLanes] = {};
   SumOverWindow<true>(n, p, k, sums);
   double t[10];
@@ -143,7 +142,7 @@ HAZMAP_AVX2_CLONE Field FieldAt(const Near& n, const Vector3f& p, const Kernel& 
   return f;
 }
 
-HAZMAP_AVX2_CLONE double DensityAt(const Near& n, const Vector3f& p, const Kernel& k) {
+HAZMAP_SIMD_CLONES double DensityAt(const Near& n, const Vector3f& p, const Kernel& k) {
   float sums[10][kLanes] = {};
   SumOverWindow<false>(n, p, k, sums);
   return LaneTotal(sums[0]) * k.norm;
@@ -343,13 +342,8 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
   if (cloud.size() < 2) return stats;
   // Mean distance to the k nearest, the missing ones counted at the radius.
   HugePageVector<float> mean_dist(cloud.size());
-  HAZMAP_RETURN_IF_ERROR(VisitKNearest(cloud, {o.k, o.search_radius_m}, interrupter,
-                                       [&](uint32_t i, std::span<const Neighbour> nearest) {
-                                         double s =
-                                             double(o.k - int(nearest.size())) * o.search_radius_m;
-                                         for (const Neighbour& n : nearest) s += std::sqrt(n.d2_m2);
-                                         mean_dist[i] = float(s / o.k);
-                                       }));
+  HAZMAP_RETURN_IF_ERROR(
+      MeanKNearestDistances(cloud, {o.k, o.search_radius_m}, interrupter, mean_dist));
   double sum = 0, sum2 = 0;
   for (float m : mean_dist) sum += m, sum2 += double(m) * m;
   const double mean = sum / cloud.size();

@@ -2,6 +2,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 #include <tbb/parallel_sort.h>
 
 #include <algorithm>
@@ -10,7 +11,9 @@
 #include <limits>
 #include <optional>
 #include <string>
+#include <utility>
 
+#include "processing/simd_clones.h"
 #include "processing/voxel_key.h"
 
 namespace hazmap {
@@ -41,26 +44,98 @@ const std::vector<uint32_t>* PointBuckets::Find(int64_t x, int64_t y, int64_t z)
   return it == cells.end() ? nullptr : &it->second;
 }
 
+namespace {
+
+// Sorts the values by their bits [32, 32 + bits), keeping the order of equal
+// ones: a least-significant-digit radix sort, a few streaming passes where a
+// comparison sort of a million would take several times as long.
+void RadixSortHigh(HugePageVector<uint64_t>& values, int bits) {
+  HugePageVector<uint64_t> other(values.size());
+  const int passes = (bits + 10) / 11;
+  const int digit = passes > 0 ? (bits + passes - 1) / passes : 0;
+  std::vector<uint32_t> offset(size_t{1} << digit);
+  for (int pass = 0, low = 32; pass < passes; ++pass, low += digit) {
+    const uint64_t mask = (uint64_t{1} << digit) - 1;
+    std::fill(offset.begin(), offset.end(), 0);
+    for (uint64_t v : values) ++offset[(v >> low) & mask];
+    uint32_t sum = 0;
+    for (uint32_t& o : offset) sum += std::exchange(o, sum);
+    for (uint64_t v : values) other[offset[(v >> low) & mask]++] = v;
+    values.swap(other);
+  }
+}
+
+}  // namespace
+
 CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell) {
   const size_t n = xyz.size();
-  HugePageVector<std::pair<uint64_t, uint32_t>> order(n);
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
-    for (size_t i = r.begin(); i != r.end(); ++i) order[i] = {KeyOf(xyz[i]), uint32_t(i)};
-  });
-  tbb::parallel_sort(order.begin(), order.end());
-  x_.resize(n), y_.resize(n), z_.resize(n), index_.resize(n);
+  // Cells numbered densely within the cloud's box in the keys' order (z, y,
+  // x), next to each point's index in one 64-bit value: sorting those sorts
+  // by key, then index.
+  struct Box {
+    int64_t lo[3] = {INT64_MAX, INT64_MAX, INT64_MAX}, hi[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
+  };
+  auto cell_of = [&](const Vector3f& p, int64_t c[3]) {
+    UnpackVoxelKey(KeyOf(p), &c[0], &c[1], &c[2]);
+  };
+  const Box box = tbb::parallel_reduce(
+      tbb::blocked_range<size_t>(0, n, 1 << 14), Box{},
+      [&](const auto& r, Box b) {
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+          int64_t c[3];
+          cell_of(xyz[i], c);
+          for (int a = 0; a < 3; ++a)
+            b.lo[a] = std::min(b.lo[a], c[a]), b.hi[a] = std::max(b.hi[a], c[a]);
+        }
+        return b;
+      },
+      [](Box a, const Box& b) {
+        for (int i = 0; i < 3; ++i)
+          a.lo[i] = std::min(a.lo[i], b.lo[i]), a.hi[i] = std::max(a.hi[i], b.hi[i]);
+        return a;
+      });
+  double span = 1;  // cells in the box
+  for (int a = 0; a < 3; ++a) span *= n ? double(box.hi[a] - box.lo[a] + 1) : 1.0;
+  index_.resize(n);
+  if (span < 0x1p32 && n < (size_t{1} << 32)) {
+    const uint64_t nx = uint64_t(box.hi[0] - box.lo[0] + 1);
+    const uint64_t ny = uint64_t(box.hi[1] - box.lo[1] + 1);
+    HugePageVector<uint64_t> order(n);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
+      for (size_t i = r.begin(); i != r.end(); ++i) {
+        int64_t c[3];
+        cell_of(xyz[i], c);
+        const uint64_t dense = (uint64_t(c[2] - box.lo[2]) * ny + uint64_t(c[1] - box.lo[1])) * nx +
+                               uint64_t(c[0] - box.lo[0]);
+        order[i] = dense << 32 | i;
+      }
+    });
+    int bits = 0;
+    while (bits < 32 && std::ldexp(1.0, bits) < span) ++bits;
+    RadixSortHigh(order, bits);
+    for (size_t s = 0; s < n; ++s) {
+      index_[s] = uint32_t(order[s]);
+      if (s == 0 || order[s] >> 32 != order[s - 1] >> 32)
+        keys_.push_back(KeyOf(xyz[index_[s]])), start_.push_back(uint32_t(s));
+    }
+  } else {  // a box too large to number densely
+    HugePageVector<std::pair<uint64_t, uint32_t>> order(n);
+    for (size_t i = 0; i < n; ++i) order[i] = {KeyOf(xyz[i]), uint32_t(i)};
+    tbb::parallel_sort(order.begin(), order.end());
+    for (size_t s = 0; s < n; ++s) {
+      index_[s] = order[s].second;
+      if (s == 0 || order[s].first != order[s - 1].first)
+        keys_.push_back(order[s].first), start_.push_back(uint32_t(s));
+    }
+  }
+  start_.push_back(uint32_t(n));
+  x_.resize(n), y_.resize(n), z_.resize(n);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
     for (size_t s = r.begin(); s != r.end(); ++s) {
-      const Vector3f& p = xyz[order[s].second];
-      x_[s] = p.x(), y_[s] = p.y(), z_[s] = p.z(), index_[s] = order[s].second;
+      const Vector3f& p = xyz[index_[s]];
+      x_[s] = p.x(), y_[s] = p.y(), z_[s] = p.z();
     }
   });
-  for (size_t s = 0; s < n; ++s)
-    if (s == 0 || order[s].first != order[s - 1].first) {
-      keys_.push_back(order[s].first);
-      start_.push_back(uint32_t(s));
-    }
-  start_.push_back(uint32_t(n));
   int bits = 4;
   while ((size_t{1} << bits) < 2 * keys_.size()) ++bits;
   table_shift_ = 64 - bits;
@@ -94,6 +169,10 @@ Status CheckVoxelKeyRange(const PointCloud& cloud, double cell, const char* what
 
 namespace {
 
+// The selection loops run over blocks of this many candidates, one
+// accumulator per lane, so that they vectorise without reassociating sums.
+constexpr size_t kLanes = 16;
+
 // The candidates around a cell: runs of the grid's slots, read in place.
 struct Candidates {
   struct Run {
@@ -113,32 +192,35 @@ struct Candidates {
   }
 };
 
-// Per-thread buffers of the selection below.
+// Per-thread buffers of the selections below.
 struct Scratch {
   std::vector<float> d2;
   std::vector<Neighbour> picked;
 };
 
-inline size_t CountWithin(const float* d2, size_t m, float r2) {
-  uint32_t n = 0;  // 32-bit lanes: twice as many per vector as size_t
-  for (size_t j = 0; j < m; ++j) n += d2[j] <= r2;
-  return n;
-}
+// What a selection found around one point: at most k, all within the radius.
+struct Found {
+  size_t count = 0;
+  float kth_d2_m2 = 0;                 // the squared radius they lie within and no other does
+  std::span<const Neighbour> nearest;  // KNearestWithin only
+  double distance_sum_m = 0;           // KNearestDistanceSum only
+};
 
-// The k nearest of p among the candidates `c` of `grid` within sqrt(r2), in
-// no particular order, or all there are within it when fewer than k. p itself
-// is the grid's slot `self`, among them.
-// The distance and counting passes vectorise: a clone for AVX2 (8 lanes) is
-// picked at load time where the CPU has it.
-__attribute__((target_clones("arch=x86-64-v3", "default"))) std::span<const Neighbour>
-KNearestWithin(const CellIndex& grid, const Candidates& c, const Vector3f& p, uint32_t self,
-               float r2, float guess_r2, size_t k, Scratch& s) {
-  const size_t m = c.size;
+// Squared distances from p to the candidates `c` of `grid`, in their order,
+// into s.d2; p itself (slot `self`) and the padding to whole lane blocks at
+// infinity. Returns the padded count, and in *within how many lie within r2.
+__attribute__((always_inline)) inline size_t SquaredDistances(const CellIndex& grid,
+                                                              const Candidates& c,
+                                                              const Vector3f& p, uint32_t self,
+                                                              float r2, Scratch& s,
+                                                              size_t* within) {
+  const size_t m = (c.size + kLanes - 1) / kLanes * kLanes;
   if (s.d2.size() < m) s.d2.resize(m), s.picked.resize(m);
   float* d2 = s.d2.data();
   const float px = p.x(), py = p.y(), pz = p.z();
   const float *gx = grid.x(), *gy = grid.y(), *gz = grid.z();
   size_t at = 0;
+  uint32_t n = 0;  // 32-bit lanes: twice as many per vector as size_t
   for (int r = 0; r < c.count; ++r) {
     const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
     const float *x = gx + first, *y = gy + first, *z = gz + first;
@@ -146,15 +228,47 @@ KNearestWithin(const CellIndex& grid, const Candidates& c, const Vector3f& p, ui
     for (uint32_t j = 0; j < len; ++j) {
       const float dx = x[j] - px, dy = y[j] - py, dz = z[j] - pz;
       out[j] = dx * dx + dy * dy + dz * dz;
+      n += out[j] <= r2;
     }
-    if (self - first < len) out[self - first] = std::numeric_limits<float>::infinity();
+    if (self - first < len) out[self - first] = std::numeric_limits<float>::infinity(), --n;
     at += len;
   }
+  for (; at < m; ++at) d2[at] = std::numeric_limits<float>::infinity();
+  *within = n;
+  return m;
+}
+
+// Over the m (a whole number of lane blocks) squared distances: how many lie
+// within r2, and the sum of their roots.
+__attribute__((always_inline)) inline size_t CountWithin(const float* d2, size_t m, float r2) {
+  uint32_t n = 0;  // 32-bit lanes: twice as many per vector as size_t
+  for (size_t j = 0; j < m; ++j) n += d2[j] <= r2;
+  return n;
+}
+
+__attribute__((always_inline)) inline double RootSumWithin(const float* d2, size_t m, float r2) {
+  float lane[kLanes] = {};
+  for (size_t j = 0; j < m; j += kLanes)
+    for (size_t l = 0; l < kLanes; ++l)  // the min keeps the root finite, to be multiplied by 0
+      lane[l] += std::sqrt(std::min(d2[j + l], r2)) * float(d2[j + l] <= r2);
+  double s = 0;
+  for (float v : lane) s += v;
+  return s;
+}
+
+// The k nearest of p among the candidates `c` of `grid` within sqrt(r2), in
+// no particular order, or all there are within it when fewer than k. p itself
+// is the grid's slot `self`, among them.
+HAZMAP_SIMD_CLONES Found KNearestWithin(const CellIndex& grid, const Candidates& c,
+                                        const Vector3f& p, uint32_t self, float r2, float guess_r2,
+                                        size_t k, Scratch& s) {
+  size_t n;
+  const size_t m = SquaredDistances(grid, c, p, self, r2, s, &n);
+  const float* d2 = s.d2.data();
   // Shrink the radius while k still lie within it, until at most 1.5 k are
   // left to choose from: counting is a vectorised pass, choosing is not. On a
   // surface the count grows with the squared radius. The caller's guess (the
   // previous point's k-th distance) usually gets there in one pass.
-  size_t n = CountWithin(d2, m, r2);
   float lo = 0;
   const size_t enough = k + k / 2;
   if (guess_r2 > 0 && guess_r2 < r2 && n > enough) {
@@ -176,8 +290,7 @@ KNearestWithin(const CellIndex& grid, const Candidates& c, const Vector3f& p, ui
   // Gather those within, without branches.
   Neighbour* out = s.picked.data();
   const uint32_t* gi = grid.index();
-  size_t w = 0;
-  at = 0;
+  size_t w = 0, at = 0;
   for (int r = 0; r < c.count; ++r) {
     const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
     const float* dr = d2 + at;
@@ -195,14 +308,67 @@ KNearestWithin(const CellIndex& grid, const Candidates& c, const Vector3f& p, ui
     for (size_t j = 1; j < w; ++j) far = out[j].d2_m2 > out[far].d2_m2 ? j : far;
     out[far] = out[--w];
   }
-  return {out, w};
+  Found f;
+  f.count = w;
+  for (size_t j = 0; j < w; ++j) f.kth_d2_m2 = std::max(f.kth_d2_m2, out[j].d2_m2);
+  f.nearest = {out, w};
+  return f;
 }
 
-}  // namespace
+// The sum of the distances from p to its k nearest as above, without
+// choosing them: a squared radius within which exactly k lie is found by
+// counting passes alone (regula falsi: on a surface the count grows about
+// linearly with the squared radius), then their roots are summed in one.
+HAZMAP_SIMD_CLONES Found KNearestDistanceSum(const CellIndex& grid, const Candidates& c,
+                                             const Vector3f& p, uint32_t self, float r2,
+                                             float guess_r2, size_t k, Scratch& s) {
+  // The first count is at the guess where it is within reach.
+  const bool guessed = guess_r2 > 0 && guess_r2 < r2;
+  size_t n_first;
+  const size_t m = SquaredDistances(grid, c, p, self, guessed ? guess_r2 : r2, s, &n_first);
+  float* d2 = s.d2.data();
+  Found f;
+  float lo = 0, hi = r2;  // fewer than k within lo, at least k within hi
+  size_t n_lo = 0, n_hi = guessed ? 0 : n_first;
+  if (guessed) {
+    if (n_first >= k)
+      hi = guess_r2, n_hi = n_first;
+    else
+      lo = guess_r2, n_lo = n_first, n_hi = CountWithin(d2, m, r2);
+  }
+  if (n_hi <= k) {  // all there are within reach
+    f.count = n_hi, f.kth_d2_m2 = hi, f.distance_sum_m = RootSumWithin(d2, m, hi);
+    return f;
+  }
+  for (int step = 0; step < 32 && n_hi > k; ++step) {
+    // Aim between the k-th and the next; halve where that makes no progress.
+    float t = lo + (hi - lo) * ((float(k - n_lo) + 0.5f) / float(n_hi - n_lo));
+    if (step >= 3 || !(t > lo && t < hi)) t = lo + 0.5f * (hi - lo);
+    if (!(t > lo && t < hi)) break;  // no float between: ties at the k-th
+    const size_t nt = CountWithin(d2, m, t);
+    (nt < k ? lo : hi) = t, (nt < k ? n_lo : n_hi) = nt;
+  }
+  f.count = k, f.kth_d2_m2 = hi;
+  if (n_hi == k) {
+    f.distance_sum_m = RootSumWithin(d2, m, hi);
+    return f;
+  }
+  // Ties: all within lo, then the nearest of those between lo and hi.
+  f.distance_sum_m = RootSumWithin(d2, m, lo);
+  size_t r = 0;
+  for (size_t j = 0; j < m; ++j)
+    if (d2[j] > lo && d2[j] <= hi) d2[r++] = d2[j];  // in place: r <= j
+  std::sort(d2, d2 + r);
+  for (size_t j = 0; j < k - n_lo; ++j) f.distance_sum_m += std::sqrt(d2[j]);
+  return f;
+}
 
-Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
-                     const Interrupter& interrupter,
-                     const std::function<void(uint32_t, std::span<const Neighbour>)>& visit) {
+// Calls select(grid, candidates, p, self, r2, guess_r2, k, scratch) -> Found
+// for every point p, then emit(i, found), from TBB workers: the search both
+// neighbour functions share.
+template <typename Select, typename Emit>
+Status ForEachPointsNearest(const PointCloud& cloud, const KNearestOptions& o,
+                            const Interrupter& interrupter, Select&& select, Emit&& emit) {
   if (o.k < 1 || o.k > 256 || !(o.search_radius_m > 0))
     return InvalidArgument("neighbours: k in [1, 256] and search_radius_m > 0");
   HAZMAP_RETURN_IF_ERROR(CheckVoxelKeyRange(cloud, kMinCell, "neighbours"));
@@ -248,9 +414,8 @@ Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
             std::min((p - lo).minCoeff(), (lo + Vector3f::Constant(float(cell)) - p).minCoeff());
         const float reach =
             std::min(float(cell) + std::max(0.0f, to_face), float(o.search_radius_m));
-        std::span<const Neighbour> found =
-            KNearestWithin(grid, near, p, s, reach * reach, guess, k, scratch);
-        if (found.size() < k && reach * reach < r2_max) {  // sparse surroundings
+        Found found = select(grid, near, p, s, reach * reach, guess, k, scratch);
+        if (found.count < k && reach * reach < r2_max) {  // sparse surroundings
           int64_t qx, qy, qz;
           UnpackVoxelKey(coarse.KeyOf(p), &qx, &qy, &qz);
           far.Gather(coarse, qx, qy, qz);
@@ -258,19 +423,36 @@ Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
           for (int r = 0; r < far.count; ++r)
             for (uint32_t j = far.runs[r].first; j < far.runs[r].last; ++j)
               if (coarse.index()[j] == i) self = j;
-          found = KNearestWithin(coarse, far, p, self, r2_max, 0, k, scratch);
+          found = select(coarse, far, p, self, r2_max, 0, k, scratch);
         }
-        if (found.size() == k) {  // the next point's k-th neighbour lies about as far
-          float kth = 0;
-          for (const Neighbour& f : found) kth = std::max(kth, f.d2_m2);
-          guess = 1.2f * kth;
-        }
-        visit(i, found);
+        // The next point's k-th neighbour lies about as far.
+        if (found.count == k) guess = 1.2f * found.kth_d2_m2;
+        emit(i, found);
       }
     }
   });
   if (cancelled) return Cancelled("neighbour search cancelled");
   return Status::Ok();
+}
+
+}  // namespace
+
+Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
+                     const Interrupter& interrupter,
+                     const std::function<void(uint32_t, std::span<const Neighbour>)>& visit) {
+  return ForEachPointsNearest(cloud, o, interrupter, KNearestWithin,
+                              [&](uint32_t i, const Found& f) { visit(i, f.nearest); });
+}
+
+Status MeanKNearestDistances(const PointCloud& cloud, const KNearestOptions& o,
+                             const Interrupter& interrupter, std::span<float> mean_m) {
+  if (mean_m.size() != cloud.size())
+    return InvalidArgument("neighbours: one mean distance per point");
+  return ForEachPointsNearest(
+      cloud, o, interrupter, KNearestDistanceSum, [&](uint32_t i, const Found& f) {
+        mean_m[i] =
+            float((f.distance_sum_m + double(o.k - int(f.count)) * o.search_radius_m) / o.k);
+      });
 }
 
 }  // namespace hazmap

@@ -105,4 +105,11 @@ Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& options,
                      const Interrupter& interrupter,
                      const std::function<void(uint32_t i, std::span<const Neighbour>)>& visit);
 
+// The mean distance of every point to its k nearest within the radius, those
+// missing counted at the radius (the statistical outlier removal's measure);
+// faster than VisitKNearest, as the neighbours are never chosen one by one.
+// mean_m has one entry per point.
+Status MeanKNearestDistances(const PointCloud& cloud, const KNearestOptions& options,
+                             const Interrupter& interrupter, std::span<float> mean_m);
+
 }  // namespace hazmap

@@ -115,13 +115,7 @@ TEST(VoxelAccumulator, PointOutsideKeyRangeIsAnError) {
 
 // Every point sits in the cell of its key, once; cells are in key order and
 // each is found by its key, absent ones are not.
-TEST(CellIndex, HoldsEveryPointOnceInItsCellAndFindsCellsByKey) {
-  std::mt19937 rng(5);
-  std::uniform_real_distribution<float> u(-1.3f, 2.1f);
-  std::vector<Eigen::Vector3f> pts(5000);
-  for (auto& p : pts) p = {u(rng), u(rng), 0.1f * u(rng)};
-  pts.push_back(pts[7]);  // a duplicate
-  const double cell = 0.15;
+void ExpectIndexHoldsEveryPoint(const std::vector<Eigen::Vector3f>& pts, double cell) {
   const CellIndex grid(pts, cell);
   std::vector<int> seen(pts.size(), 0);
   for (size_t c = 0; c < grid.cells(); ++c) {
@@ -141,8 +135,63 @@ TEST(CellIndex, HoldsEveryPointOnceInItsCellAndFindsCellsByKey) {
     }
   }
   EXPECT_TRUE(std::all_of(seen.begin(), seen.end(), [](int n) { return n == 1; }));
-  EXPECT_EQ(grid.Find(PackVoxelKey(100, 100, 100)), -1);
-  EXPECT_EQ(CellIndex({}, cell).cells(), 0u);
+  EXPECT_EQ(grid.Find(PackVoxelKey(100000, 100000, 100000)), -1);
+}
+
+std::vector<Eigen::Vector3f> RandomSlab(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(-1.3f, 2.1f);
+  std::vector<Eigen::Vector3f> pts(static_cast<size_t>(n));
+  for (auto& p : pts) p = {u(rng), u(rng), 0.1f * u(rng)};
+  pts.push_back(pts[7]);  // a duplicate
+  return pts;
+}
+
+TEST(CellIndex, HoldsEveryPointOnceInItsCellAndFindsCellsByKey) {
+  ExpectIndexHoldsEveryPoint(RandomSlab(5000, 5), 0.15);
+  EXPECT_EQ(CellIndex({}, 0.15).cells(), 0u);
+}
+
+// Cells numbered densely within the cloud's box are sorted by a radix sort;
+// a box of more than 2^32 cells takes the comparison sort instead.
+TEST(CellIndex, CloudsSpreadOverKilometresAreIndexedToo) {
+  std::vector<Eigen::Vector3f> pts = RandomSlab(3000, 6);
+  for (float x : {-3000.f, 2999.f})
+    for (float y : {-2500.f, 2000.f}) pts.emplace_back(x, y, 310.f), pts.emplace_back(x, y, -290.f);
+  ExpectIndexHoldsEveryPoint(pts, 0.15);
+}
+
+// The mean distance to the k nearest, against brute force: on a lattice of
+// binary fractions, where many neighbours lie at exactly the same distance,
+// and on random points with gaps that leave some with fewer than k in reach.
+void ExpectBruteForceMeans(const PointCloud& cloud, const KNearestOptions& o) {
+  std::vector<float> mean(cloud.size());
+  ASSERT_TRUE(MeanKNearestDistances(cloud, o, {}, mean).ok());
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    std::vector<double> d;
+    for (size_t j = 0; j < cloud.size(); ++j) {
+      const double v = (cloud.xyz_m[j] - cloud.xyz_m[i]).cast<double>().norm();
+      if (j != i && v <= o.search_radius_m) d.push_back(v);
+    }
+    std::sort(d.begin(), d.end());
+    double s = 0;
+    for (int k = 0; k < o.k; ++k) s += k < int(d.size()) ? d[size_t(k)] : o.search_radius_m;
+    ASSERT_NEAR(mean[i], s / o.k, 2e-6) << "point " << i;
+  }
+}
+
+TEST(MeanKNearestDistances, MatchesBruteForceWithTiesAndGaps) {
+  PointCloud lattice;
+  for (int x = 0; x < 40; ++x)
+    for (int y = 0; y < 30; ++y)
+      if ((x * 7 + y * 3) % 11 != 0) lattice.xyz_m.emplace_back(x / 64.f, y / 64.f, (x % 3) / 64.f);
+  ExpectBruteForceMeans(lattice, {16, 0.25});
+  ExpectBruteForceMeans(lattice, {40, 0.1});
+  PointCloud sparse;
+  for (const Eigen::Vector3f& p : RandomSlab(1500, 8)) sparse.xyz_m.push_back(p * 0.6f);
+  ExpectBruteForceMeans(sparse, {16, 0.25});
+  std::vector<float> wrong(3);
+  EXPECT_EQ(MeanKNearestDistances(sparse, {}, {}, wrong).code(), StatusCode::kInvalidArgument);
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 
 #include "processing/denoise.h"
@@ -306,6 +307,24 @@ TEST(DenoiseTest, RefusesBadOptions) {
   o = {};
   o.gaussian_window = 12;
   EXPECT_EQ(DenoiseByDensityGradient(c, o).status().code(), StatusCode::kInvalidArgument);
+}
+
+// A cancel part way through returns CANCELLED and leaves the cloud as it was:
+// the denoiser applies its moves, and the outlier removal its removals, only
+// once every point is done.
+TEST(DenoiseTest, CancelledPartWayLeavesTheCloudAsItWas) {
+  const PointCloud before = NoisyPlane(0.01, 4);
+  std::atomic<int> checks{0};  // asked from TBB's workers
+  const Interrupter cancel_soon{.is_cancelled = [&] { return ++checks > 3; }, .on_progress = {}};
+  PointCloud c = before;
+  EXPECT_EQ(DenoiseByDensityGradient(c, {}, cancel_soon).status().code(), StatusCode::kCancelled);
+  EXPECT_GT(checks, 3) << "work began before the cancel";
+  EXPECT_EQ(c.xyz_m, before.xyz_m);
+  checks = 0;
+  EXPECT_EQ(RemoveStatisticalOutliers(c, {}, cancel_soon).status().code(), StatusCode::kCancelled);
+  EXPECT_EQ(c.xyz_m, before.xyz_m);
+  ASSERT_TRUE(DenoiseByDensityGradient(c, {}).ok());  // and the same cloud still denoises
+  EXPECT_NE(c.xyz_m, before.xyz_m);
 }
 
 // Checks RemoveStatisticalOutliers on `c` against brute-force kNN; every
