@@ -94,10 +94,10 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
           a.lo[i] = std::min(a.lo[i], b.lo[i]), a.hi[i] = std::max(a.hi[i], b.hi[i]);
         return a;
       });
-  double span = 1;  // cells in the box
-  for (int a = 0; a < 3; ++a) span *= n ? double(box.hi[a] - box.lo[a] + 1) : 1.0;
+  double span = 1;  // cells in the box (none without points)
+  for (int a = 0; a < 3 && n > 0; ++a) span *= double(box.hi[a] - box.lo[a] + 1);
   index_.resize(n);
-  if (span < 0x1p32 && n < (size_t{1} << 32)) {
+  if (n > 0 && span < 0x1p32 && n < (size_t{1} << 32)) {
     const uint64_t nx = uint64_t(box.hi[0] - box.lo[0] + 1);
     const uint64_t ny = uint64_t(box.hi[1] - box.lo[1] + 1);
     HugePageVector<uint64_t> order(n);
