@@ -215,7 +215,7 @@ __attribute__((always_inline)) inline size_t SquaredDistances(const CellIndex& g
                                                               float r2, Scratch& s,
                                                               size_t* within) {
   const size_t m = (c.size + kLanes - 1) / kLanes * kLanes;
-  if (s.d2.size() < m) s.d2.resize(m), s.picked.resize(m);
+  if (s.d2.size() < m) s.d2.resize(m);
   float* d2 = s.d2.data();
   const float px = p.x(), py = p.y(), pz = p.z();
   const float *gx = grid.x(), *gy = grid.y(), *gz = grid.z();
@@ -288,6 +288,7 @@ HAZMAP_SIMD_CLONES Found KNearestWithin(const CellIndex& grid, const Candidates&
     }
   }
   // Gather those within, without branches.
+  if (s.picked.size() < m) s.picked.resize(m);
   Neighbour* out = s.picked.data();
   const uint32_t* gi = grid.index();
   size_t w = 0, at = 0;
