@@ -65,6 +65,17 @@ void RadixSortHigh(HugePageVector<uint64_t>& values, int bits) {
   }
 }
 
+// The bounds of the cells that hold points, per axis (none when empty).
+struct CellBox {
+  int64_t lo[3] = {INT64_MAX, INT64_MAX, INT64_MAX}, hi[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
+
+  void Add(const int64_t c[3]) { Merge(c, c); }
+  void Merge(const int64_t other_lo[3], const int64_t other_hi[3]) {
+    for (int a = 0; a < 3; ++a)
+      lo[a] = std::min(lo[a], other_lo[a]), hi[a] = std::max(hi[a], other_hi[a]);
+  }
+};
+
 }  // namespace
 
 CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell) {
@@ -72,32 +83,27 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
   // Cells numbered densely within the cloud's box in the keys' order (z, y,
   // x), next to each point's index in one 64-bit value: sorting those sorts
   // by key, then index.
-  struct Box {
-    int64_t lo[3] = {INT64_MAX, INT64_MAX, INT64_MAX}, hi[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
-  };
   auto cell_of = [&](const Vector3f& p, int64_t c[3]) {
     UnpackVoxelKey(KeyOf(p), &c[0], &c[1], &c[2]);
   };
-  const Box box = tbb::parallel_reduce(
-      tbb::blocked_range<size_t>(0, n, 1 << 14), Box{},
-      [&](const auto& r, Box b) {
+  const CellBox box = tbb::parallel_reduce(
+      tbb::blocked_range<size_t>(0, n, 1 << 14), CellBox{},
+      [&](const auto& r, CellBox b) {
         for (size_t i = r.begin(); i != r.end(); ++i) {
           int64_t c[3];
           cell_of(xyz[i], c);
-          for (int a = 0; a < 3; ++a)
-            b.lo[a] = std::min(b.lo[a], c[a]), b.hi[a] = std::max(b.hi[a], c[a]);
+          b.Add(c);
         }
         return b;
       },
-      [](Box a, const Box& b) {
-        for (int i = 0; i < 3; ++i)
-          a.lo[i] = std::min(a.lo[i], b.lo[i]), a.hi[i] = std::max(a.hi[i], b.hi[i]);
+      [](CellBox a, const CellBox& b) {
+        a.Merge(b.lo, b.hi);
         return a;
       });
   double span = 1;  // cells in the box (none without points)
   for (int a = 0; a < 3 && n > 0; ++a) span *= double(box.hi[a] - box.lo[a] + 1);
   index_.resize(n);
-  if (n > 0 && span < 0x1p32 && n < (size_t{1} << 32)) {
+  if (n > 0 && span < 0x1p32) {
     const uint64_t nx = uint64_t(box.hi[0] - box.lo[0] + 1);
     const uint64_t ny = uint64_t(box.hi[1] - box.lo[1] + 1);
     HugePageVector<uint64_t> order(n);
@@ -201,7 +207,7 @@ struct Scratch {
 // What a selection found around one point: at most k, all within the radius.
 struct Found {
   size_t count = 0;
-  float kth_d2_m2 = 0;                 // the squared radius they lie within and no other does
+  float kth_d2_m2 = 0;                 // a squared radius that holds them: the next point's guess
   std::span<const Neighbour> nearest;  // KNearestWithin only
   double distance_sum_m = 0;           // KNearestDistanceSum only
 };
