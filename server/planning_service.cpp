@@ -279,8 +279,7 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
   template <typename Work>
   grpc::ServerUnaryReactor* Run(grpc::CallbackServerContext* ctx, const char* method, Role role,
                                 Work work) {
-    return RunOnPool(ctx, method, role, tokens_, pool_,
-                     [work](const Principal&) { return work(); });
+    return RunOnPool(ctx, method, role, tokens_, pool_, work);
   }
 
   Core& core_;

@@ -5,6 +5,7 @@
 #include <array>
 #include <chrono>
 #include <string_view>
+#include <type_traits>
 
 #include <grpcpp/grpcpp.h>
 
@@ -26,8 +27,17 @@ Result<Principal> Authorize(grpc::CallbackServerContext* ctx, const TokenStore& 
 void Done(grpc::ServerUnaryReactor* reactor, std::string_view method, Clock::time_point start,
           const Status& status);
 
-// Authorises, then runs `work(principal)` on the pool and finishes the call
-// with the Status it returns.
+// work(principal), or work() for handlers that need not know who calls.
+template <typename Work>
+Status CallWork(Work& work, const Principal& who) {
+  if constexpr (std::is_invocable_v<Work&, const Principal&>)
+    return work(who);
+  else
+    return work();
+}
+
+// Authorises, then runs `work` (see CallWork) on the pool and finishes the
+// call with the Status it returns.
 template <typename Work>
 grpc::ServerUnaryReactor* RunOnPool(grpc::CallbackServerContext* ctx, const char* method, Role role,
                                     const TokenStore& tokens, WorkPool& pool, Work work) {
@@ -38,7 +48,21 @@ grpc::ServerUnaryReactor* RunOnPool(grpc::CallbackServerContext* ctx, const char
     Done(reactor, method, start, who.status());
     return reactor;
   }
-  pool.Submit([=, principal = *who] { Done(reactor, method, start, work(principal)); });
+  pool.Submit(
+      [=, principal = *who]() mutable { Done(reactor, method, start, CallWork(work, principal)); });
+  return reactor;
+}
+
+// As RunOnPool, but runs `work` at once on gRPC's thread: only for quick
+// reads of the catalog's state (a job, an upload, a session), which should
+// not wait behind queries on the pool.
+template <typename Work>
+grpc::ServerUnaryReactor* RunHere(grpc::CallbackServerContext* ctx, const char* method, Role role,
+                                  const TokenStore& tokens, Work work) {
+  auto* reactor = ctx->DefaultReactor();
+  const auto start = Clock::now();
+  Result<Principal> who = Authorize(ctx, tokens, role);
+  Done(reactor, method, start, who.ok() ? CallWork(work, *who) : who.status());
   return reactor;
 }
 

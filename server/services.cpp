@@ -246,40 +246,27 @@ class SessionServiceImpl final : public pb::SessionService::CallbackService {
   grpc::ServerUnaryReactor* StartUpload(grpc::CallbackServerContext* ctx,
                                         const pb::StartUploadRequest* req,
                                         pb::StartUploadResponse* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    if (auto a = Authorize(ctx, tokens_, Role::kUploader); !a.ok()) {
-      Done(reactor, "StartUpload", start, a.status());
-      return reactor;
-    }
-    std::vector<storage::UploadFileRecord> manifest;
-    for (const auto& f : req->files())
-      manifest.push_back({f.path(), f.size_bytes(), f.sha256(), false});
-    pool_.Submit([=, this, manifest = std::move(manifest)] {
+    return RunOnPool(ctx, "StartUpload", Role::kUploader, tokens_, pool_, [=, this]() -> Status {
+      std::vector<storage::UploadFileRecord> manifest;
+      for (const auto& f : req->files())
+        manifest.push_back({f.path(), f.size_bytes(), f.sha256(), false});
       Result<UploadState> state = core_.StartUpload(manifest);
-      if (state.ok()) {
-        resp->set_upload_id(state->record.id);
-        resp->set_resumed(state->resumed);
-        ToProto(*state, resp->mutable_status());
-      }
-      Done(reactor, "StartUpload", start, state.status());
+      if (!state.ok()) return state.status();
+      resp->set_upload_id(state->record.id);
+      resp->set_resumed(state->resumed);
+      ToProto(*state, resp->mutable_status());
+      return Status::Ok();
     });
-    return reactor;
   }
 
   grpc::ServerUnaryReactor* GetUploadStatus(grpc::CallbackServerContext* ctx,
                                             const pb::GetUploadStatusRequest* req,
                                             pb::UploadStatus* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    Status s = Authorize(ctx, tokens_, Role::kUploader).status();
-    if (s.ok()) {
+    return RunHere(ctx, "GetUploadStatus", Role::kUploader, tokens_, [=, this]() -> Status {
       Result<UploadState> state = core_.GetUploadStatus(req->upload_id());
       if (state.ok()) ToProto(*state, resp);
-      s = state.status();
-    }
-    Done(reactor, "GetUploadStatus", start, s);
-    return reactor;
+      return state.status();
+    });
   }
 
   grpc::ServerReadReactor<pb::UploadChunk>* UploadFiles(grpc::CallbackServerContext* ctx,
@@ -291,69 +278,42 @@ class SessionServiceImpl final : public pb::SessionService::CallbackService {
   grpc::ServerUnaryReactor* CommitUpload(grpc::CallbackServerContext* ctx,
                                          const pb::CommitUploadRequest* req,
                                          pb::CommitUploadResponse* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    if (auto a = Authorize(ctx, tokens_, Role::kUploader); !a.ok()) {
-      Done(reactor, "CommitUpload", start, a.status());
-      return reactor;
-    }
-    pool_.Submit([=, this] {
+    return RunOnPool(ctx, "CommitUpload", Role::kUploader, tokens_, pool_, [=, this]() -> Status {
       Result<CommitResult> r = core_.CommitUpload(req->upload_id());
-      if (r.ok()) {
-        resp->set_session_id(r->session_id);
-        resp->set_job_id(r->job_id);
-        Log(LogLevel::kInfo, "session.committed", {{"session", r->session_id}, {"job", r->job_id}});
-      }
-      Done(reactor, "CommitUpload", start, r.status());
+      if (!r.ok()) return r.status();
+      resp->set_session_id(r->session_id);
+      resp->set_job_id(r->job_id);
+      Log(LogLevel::kInfo, "session.committed", {{"session", r->session_id}, {"job", r->job_id}});
+      return Status::Ok();
     });
-    return reactor;
   }
 
   grpc::ServerUnaryReactor* ListSessions(grpc::CallbackServerContext* ctx,
                                          const pb::ListSessionsRequest* req,
                                          pb::ListSessionsResponse* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    Status s = Authorize(ctx, tokens_, Role::kReader).status();
-    if (s.ok()) {
+    return RunHere(ctx, "ListSessions", Role::kReader, tokens_, [=, this]() -> Status {
       Result<std::vector<SessionView>> list = core_.ListSessions(req->ship());
-      if (list.ok()) {
+      if (list.ok())
         for (const auto& v : *list) ToProto(v, resp->add_sessions());
-      }
-      s = list.status();
-    }
-    Done(reactor, "ListSessions", start, s);
-    return reactor;
+      return list.status();
+    });
   }
 
   grpc::ServerUnaryReactor* GetSession(grpc::CallbackServerContext* ctx,
                                        const pb::GetSessionRequest* req,
                                        pb::Session* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    Status s = Authorize(ctx, tokens_, Role::kReader).status();
-    if (s.ok()) {
+    return RunHere(ctx, "GetSession", Role::kReader, tokens_, [=, this]() -> Status {
       Result<SessionView> v = core_.GetSession(req->session_id());
       if (v.ok()) ToProto(*v, resp);
-      s = v.status();
-    }
-    Done(reactor, "GetSession", start, s);
-    return reactor;
+      return v.status();
+    });
   }
 
   grpc::ServerUnaryReactor* DeleteSession(grpc::CallbackServerContext* ctx,
                                           const pb::DeleteSessionRequest* req,
                                           pb::DeleteSessionResponse*) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    if (auto a = Authorize(ctx, tokens_, Role::kAdmin); !a.ok()) {
-      Done(reactor, "DeleteSession", start, a.status());
-      return reactor;
-    }
-    pool_.Submit([=, this] {
-      Done(reactor, "DeleteSession", start, core_.DeleteSession(req->session_id()));
-    });
-    return reactor;
+    return RunOnPool(ctx, "DeleteSession", Role::kAdmin, tokens_, pool_,
+                     [=, this] { return core_.DeleteSession(req->session_id()); });
   }
 
  private:
@@ -447,16 +407,11 @@ class JobServiceImpl final : public pb::JobService::CallbackService {
 
   grpc::ServerUnaryReactor* GetJob(grpc::CallbackServerContext* ctx, const pb::GetJobRequest* req,
                                    pb::Job* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    Status s = Authorize(ctx, tokens_, Role::kReader).status();
-    if (s.ok()) {
+    return RunHere(ctx, "GetJob", Role::kReader, tokens_, [=, this]() -> Status {
       Result<storage::JobRecord> job = core_.jobs().Get(req->job_id());
       if (job.ok()) ToProto(*job, resp);
-      s = job.status();
-    }
-    Done(reactor, "GetJob", start, s);
-    return reactor;
+      return job.status();
+    });
   }
 
   grpc::ServerWriteReactor<pb::Job>* WatchJob(grpc::CallbackServerContext* ctx,
@@ -467,16 +422,11 @@ class JobServiceImpl final : public pb::JobService::CallbackService {
 
   grpc::ServerUnaryReactor* CancelJob(grpc::CallbackServerContext* ctx,
                                       const pb::CancelJobRequest* req, pb::Job* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    Status s = Authorize(ctx, tokens_, Role::kUploader).status();
-    if (s.ok()) {
+    return RunHere(ctx, "CancelJob", Role::kUploader, tokens_, [=, this]() -> Status {
       Result<storage::JobRecord> job = core_.jobs().Cancel(req->job_id());
       if (job.ok()) ToProto(*job, resp);
-      s = job.status();
-    }
-    Done(reactor, "CancelJob", start, s);
-    return reactor;
+      return job.status();
+    });
   }
 
  private:
@@ -724,89 +674,62 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
   grpc::ServerUnaryReactor* GasHotspots(grpc::CallbackServerContext* ctx,
                                         const pb::GasHotspotsRequest* req,
                                         pb::GasHotspotsResponse* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    if (auto a = Authorize(ctx, tokens_, Role::kReader); !a.ok()) {
-      Done(reactor, "GasHotspots", start, a.status());
-      return reactor;
-    }
-    pool_.Submit([=, this] {
+    return RunOnPool(ctx, "GasHotspots", Role::kReader, tokens_, pool_, [=, this]() -> Status {
       Result<GasQuery> q = core_.GasHotspots(
           req->session_id(), req->species(),
           req->has_threshold() ? std::optional(req->threshold()) : std::nullopt,
           req->has_min_volume_m3() ? std::optional(req->min_volume_m3()) : std::nullopt);
       if (q.ok()) ToProto(*q, resp);
-      Done(reactor, "GasHotspots", start, q.status());
+      return q.status();
     });
-    return reactor;
   }
 
   grpc::ServerUnaryReactor* SampleGas(grpc::CallbackServerContext* ctx,
                                       const pb::SampleGasRequest* req,
                                       pb::SampleGasResponse* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    if (auto a = Authorize(ctx, tokens_, Role::kReader); !a.ok()) {
-      Done(reactor, "SampleGas", start, a.status());
-      return reactor;
-    }
-    pool_.Submit([=, this] {
+    return RunOnPool(ctx, "SampleGas", Role::kReader, tokens_, pool_, [=, this]() -> Status {
       std::vector<Eigen::Vector3d> points;
       points.reserve(size_t(req->points_m_size()));
       for (const pb::Vec3& p : req->points_m()) points.push_back(FromProto(p));
       Result<std::vector<GasSamples>> r = core_.SampleGas(
           req->session_id(), {req->species().begin(), req->species().end()}, points);
-      if (r.ok())
-        for (const GasSamples& g : *r) {
-          pb::GasSamples* out = resp->add_samples();
-          out->set_species(g.species);
-          out->set_unit(g.unit);
-          *out->mutable_mean() = {g.mean.begin(), g.mean.end()};
-          *out->mutable_variance() = {g.variance.begin(), g.variance.end()};
-          *out->mutable_confidence() = {g.confidence.begin(), g.confidence.end()};
-        }
-      Done(reactor, "SampleGas", start, r.status());
+      if (!r.ok()) return r.status();
+      for (const GasSamples& g : *r) {
+        pb::GasSamples* out = resp->add_samples();
+        out->set_species(g.species);
+        out->set_unit(g.unit);
+        *out->mutable_mean() = {g.mean.begin(), g.mean.end()};
+        *out->mutable_variance() = {g.variance.begin(), g.variance.end()};
+        *out->mutable_confidence() = {g.confidence.begin(), g.confidence.end()};
+      }
+      return Status::Ok();
     });
-    return reactor;
   }
 
   grpc::ServerUnaryReactor* LabelsInRegion(grpc::CallbackServerContext* ctx,
                                            const pb::LabelsInRegionRequest* req,
                                            pb::LabelsInRegionResponse* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    if (auto a = Authorize(ctx, tokens_, Role::kReader); !a.ok()) {
-      Done(reactor, "LabelsInRegion", start, a.status());
-      return reactor;
-    }
-    pool_.Submit([=, this] {
+    return RunOnPool(ctx, "LabelsInRegion", Role::kReader, tokens_, pool_, [=, this]() -> Status {
       Result<Region> region = RegionFromProto(req->region());
-      if (!region.ok()) return Done(reactor, "LabelsInRegion", start, region.status());
+      if (!region.ok()) return region.status();
       Result<LabelsAnswer> a =
           core_.LabelsInRegion(req->session_id(), *region,
                                {req->classes().begin(), req->classes().end()}, req->max_voxels());
       if (a.ok()) ToProto(*a, req->instances(), resp);
-      Done(reactor, "LabelsInRegion", start, a.status());
+      return a.status();
     });
-    return reactor;
   }
 
   grpc::ServerUnaryReactor* ClassSummary(grpc::CallbackServerContext* ctx,
                                          const pb::ClassSummaryRequest* req,
                                          pb::ClassSummaryResponse* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    if (auto a = Authorize(ctx, tokens_, Role::kReader); !a.ok()) {
-      Done(reactor, "ClassSummary", start, a.status());
-      return reactor;
-    }
-    pool_.Submit([=, this] {
+    return RunOnPool(ctx, "ClassSummary", Role::kReader, tokens_, pool_, [=, this]() -> Status {
       Result<std::shared_ptr<const LabelLayerView>> layer = core_.ClassSummary(req->session_id());
-      if (!layer.ok()) return Done(reactor, "ClassSummary", start, layer.status());
+      if (!layer.ok()) return layer.status();
       uint16_t only = 0;
       if (!req->instance_class().empty()) {
         Result<uint16_t> id = core_.ResolveClass(**layer, req->instance_class());
-        if (!id.ok()) return Done(reactor, "ClassSummary", start, id.status());
+        if (!id.ok()) return id.status();
         only = *id;
       }
       const LabelMap& map = (*layer)->index->map();
@@ -822,21 +745,14 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
       if (req->instances())
         for (const LabelInstance& i : map.instances)
           if (only == 0 || i.label == only) ToProto(i, **layer, resp->add_instances());
-      Done(reactor, "ClassSummary", start, Status::Ok());
+      return Status::Ok();
     });
-    return reactor;
   }
 
   grpc::ServerUnaryReactor* Evidence(grpc::CallbackServerContext* ctx,
                                      const pb::EvidenceRequest* req,
                                      pb::EvidenceResponse* resp) override {
-    auto* reactor = ctx->DefaultReactor();
-    const auto start = Clock::now();
-    if (auto a = Authorize(ctx, tokens_, Role::kReader); !a.ok()) {
-      Done(reactor, "Evidence", start, a.status());
-      return reactor;
-    }
-    pool_.Submit([=, this] {
+    return RunOnPool(ctx, "Evidence", Role::kReader, tokens_, pool_, [=, this]() -> Status {
       EvidenceTarget target;
       switch (req->target_case()) {
         case pb::EvidenceRequest::kInstance:
@@ -848,20 +764,18 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
           break;
         case pb::EvidenceRequest::kRegion: {
           Result<Region> region = RegionFromProto(req->region());
-          if (!region.ok()) return Done(reactor, "Evidence", start, region.status());
+          if (!region.ok()) return region.status();
           target.region = *region;
           break;
         }
         default:
-          return Done(reactor, "Evidence", start,
-                      InvalidArgument("evidence needs a target: instance, point_m or region"));
+          return InvalidArgument("evidence needs a target: instance, point_m or region");
       }
       Result<EvidenceAnswer> a =
           core_.Evidence(req->session_id(), target, req->max_images() ? req->max_images() : 8);
       if (a.ok()) ToProto(*a, resp);
-      Done(reactor, "Evidence", start, a.status());
+      return a.status();
     });
-    return reactor;
   }
 
  private:
