@@ -522,7 +522,7 @@ void AddPoints(const PointCloud& c, pb::PointChunk* out) {
   for (const auto& n : c.normal) normal->Add(n.x()), normal->Add(n.y()), normal->Add(n.z());
   auto* rgb = out->mutable_rgb();
   rgb->Reserve(static_cast<int>(c.rgb.size()));
-  for (const auto& v : c.rgb) rgb->Add(uint32_t(v[0]) << 16 | uint32_t(v[1]) << 8 | v[2]);
+  for (const auto& v : c.rgb) rgb->Add(PackRgb(v));
   out->mutable_label()->Add(c.label.begin(), c.label.end());
   out->mutable_label_confidence()->Add(c.label_confidence.begin(), c.label_confidence.end());
 }
