@@ -87,6 +87,11 @@ GasScore ScoreGas(const sim::Scene& scene, const sim::GasField& field,
 }
 
 Result<MapProducts> LoadMapDir(const fs::path& map_dir) {
+  if (!fs::exists(map_dir / "points.vdb"))
+    return NotFound(map_dir.string() +
+                    " holds no map (no points.vdb): write one with `hazmap process SESSION_DIR "
+                    "--out " +
+                    map_dir.string() + "`");
   MapProducts m;
   Result<std::shared_ptr<const storage::PointGrid>> grid =
       storage::PointGrid::Open(map_dir / "points.vdb");

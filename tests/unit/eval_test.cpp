@@ -180,5 +180,14 @@ TEST_F(EvaluateTest, ProcessedMapFromTheSessionIsScored) {
   EXPECT_TRUE((*r)["gas"].contains("false_hotspots"));
 }
 
+TEST(LoadMapDirTest, ADirectoryWithoutAMapIsNotFoundAndSaysHowToWriteOne) {
+  test::TempDir dir;
+  Result<MapProducts> map = LoadMapDir(dir.path());
+  ASSERT_FALSE(map.ok());
+  EXPECT_EQ(map.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(map.status().message().find("points.vdb"), std::string::npos);
+  EXPECT_NE(map.status().message().find("hazmap process"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace hazmap::eval
