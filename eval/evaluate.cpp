@@ -9,6 +9,7 @@
 
 #include "eval/metrics.h"
 #include "ingest/session.h"
+#include "pipeline/process_session.h"
 #include "sim/truth.h"
 #include "storage/point_grid.h"
 
@@ -87,14 +88,8 @@ GasScore ScoreGas(const sim::Scene& scene, const sim::GasField& field,
 }
 
 Result<MapProducts> LoadMapDir(const fs::path& map_dir) {
-  if (!fs::exists(map_dir / "points.vdb"))
-    return NotFound(map_dir.string() +
-                    " holds no map (no points.vdb): write one with `hazmap process SESSION_DIR "
-                    "--out " +
-                    map_dir.string() + "`");
   MapProducts m;
-  Result<std::shared_ptr<const storage::PointGrid>> grid =
-      storage::PointGrid::Open(map_dir / "points.vdb");
+  Result<std::shared_ptr<const storage::PointGrid>> grid = pipeline::OpenMapPoints(map_dir);
   if (!grid.ok()) return grid.status();
   m.points_m = (*grid)->ReadAll().xyz_m;
   if (Result<std::string> manifest = ReadText(map_dir / "map.json"); manifest.ok()) {

@@ -90,8 +90,7 @@ Result<RenderResult> RenderSkeleton(const std::filesystem::path& map_dir,
     return InvalidArgument("render: the skeleton layer needs the deck's floor height (--floor Z)");
   if (!o.path_ends_m.empty() && o.path_ends_m.size() != 2)
     return InvalidArgument("render: a path needs a start and a goal");
-  Result<std::shared_ptr<const storage::PointGrid>> grid =
-      storage::PointGrid::Open(map_dir / kPointsGrid);
+  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMapPoints(map_dir);
   if (!grid.ok()) return grid.status();
   Result<std::vector<StampedPose>> walk = ingest::ReadTumTrajectory(map_dir / kRefinedTrajectory);
   if (!walk.ok()) return walk.status();
@@ -132,6 +131,9 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
     return InvalidArgument("render: pixels_per_m must be > 0 and max_side_px >= 100");
   if (std::isfinite(o.slab_lo_m) && std::isfinite(o.slab_hi_m) && !(o.slab_lo_m < o.slab_hi_m))
     return InvalidArgument("render: the slab's low end must be below its high end");
+  // The points first: a directory without a map has no layers either.
+  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMapPoints(map_dir);
+  if (!grid.ok()) return grid.status();
   std::optional<GasLayer> gas;
   const SpeciesLayer* species = nullptr;
   if (o.layer == "gas") {
@@ -166,10 +168,6 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
     if (!m.ok()) return m.status();
     labels = std::move(m).value();
   }
-  Result<std::shared_ptr<const storage::PointGrid>> grid =
-      storage::PointGrid::Open(map_dir / kPointsGrid);
-  if (!grid.ok()) return grid.status();
-
   Frame f;
   if (o.view == RenderView::kSection) f.u_axis = 0, f.v_axis = 2, f.slab_axis = 1;
   Eigen::Vector3d lo = Eigen::Vector3d::Constant(-1e7), hi = Eigen::Vector3d::Constant(1e7);

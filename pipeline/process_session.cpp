@@ -439,4 +439,14 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   return map;
 }
 
+Result<std::shared_ptr<const storage::PointGrid>> OpenMapPoints(
+    const std::filesystem::path& map_dir) {
+  std::error_code ec;
+  if (!std::filesystem::exists(map_dir / kPointsGrid, ec))
+    return NotFound(map_dir.string() + " holds no map (no " + kPointsGrid +
+                    "): write one with `hazmap process SESSION_DIR --out " + map_dir.string() +
+                    "`");
+  return storage::PointGrid::Open(map_dir / kPointsGrid);
+}
+
 }  // namespace hazmap::pipeline

@@ -74,6 +74,11 @@ inline constexpr const char* kRefinedTrajectory = "trajectory_refined.txt";
 // The points grid as the catalog records it, relative to the session directory.
 inline constexpr const char* kPointsGridFile = "map/points.vdb";
 
+// The map directory's points grid. NOT_FOUND, saying how to write one, when
+// the directory holds no map.
+Result<std::shared_ptr<const storage::PointGrid>> OpenMapPoints(
+    const std::filesystem::path& map_dir);
+
 // Reads every frame under `raw_dir`, deskews and accumulates the posed frames,
 // denoises and removes outliers, and writes `map_dir/points.vdb` (the final
 // points), `points_raw.vdb` (before denoising), the gas layer (gas.vdb,

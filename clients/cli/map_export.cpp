@@ -62,8 +62,7 @@ std::optional<int> RunExportCommand(const ExportCommand& c) {
   if (c.by != "colour" && c.by != "label" && c.by != "confidence")
     return Fail(InvalidArgument("export: --by is colour, label or confidence, not '" + c.by + "'"));
   const std::filesystem::path map_dir = c.map_dir;
-  Result<std::shared_ptr<const storage::PointGrid>> grid =
-      storage::PointGrid::Open(map_dir / pipeline::kPointsGrid);
+  Result<std::shared_ptr<const storage::PointGrid>> grid = pipeline::OpenMapPoints(map_dir);
   if (!grid.ok()) return Fail(grid.status());
   const std::vector<std::string> attrs = (*grid)->attributes();
   auto has = [&](const char* a) { return std::find(attrs.begin(), attrs.end(), a) != attrs.end(); };

@@ -312,6 +312,12 @@ TEST(GasFilesTest, TheLayerRoundTripsThroughGasVdbAndGasJson) {
   ASSERT_TRUE(none.ok());
   EXPECT_FALSE(none->has_value());
 
+  // Without its points the directory holds no map, gas layer or not.
+  Result<pipeline::RenderResult> no_map =
+      pipeline::RenderMap(dir.path(), dir.path() / "gas.png", {});
+  EXPECT_EQ(no_map.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(no_map.status().message().find("hazmap process"), std::string::npos);
+
   // The picture: the heat map over the structure, hottest near the source.
   ASSERT_TRUE(storage::WritePointGrid(dir.path() / pipeline::kPointsGrid, walls, {}).ok());
   pipeline::RenderOptions ro;
