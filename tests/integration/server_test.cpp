@@ -99,6 +99,27 @@ class ServerTest : public ::testing::Test {
     EXPECT_EQ(job->state(), "succeeded") << job->error();
     return r->commit.session_id();
   }
+  // `hazmap simulate --preset tiny` into `dir`, with `flags` added.
+  static void SimulateTiny(const fs::path& dir, int frames, int seed,
+                           const std::string& flags = "") {
+    std::string out;
+    ASSERT_EQ(
+        test::RunCommand(std::string(HAZMAP_CLI_PATH) + " --json simulate --preset tiny --frames " +
+                             std::to_string(frames) + " --seed " + std::to_string(seed) + " " +
+                             flags + " --out " + dir.string(),
+                         &out),
+        0)
+        << out;
+  }
+  // `hazmap process session --out map`: the same pipeline without a server.
+  static void ProcessOffline(const fs::path& session, const fs::path& map) {
+    std::string out;
+    ASSERT_EQ(test::RunCommand(std::string(HAZMAP_CLI_PATH) + " --json process " +
+                                   session.string() + " --out " + map.string(),
+                               &out),
+              0)
+        << out;
+  }
   size_t SessionCount(client::Client& c) {
     auto list = c.ListSessions("");
     return list.ok() ? static_cast<size_t>(list->sessions_size()) : 9999;
@@ -263,18 +284,9 @@ TEST_F(ServerTest, EveryRealRecordingConvertsAndIngests) {
 // scores the same pipeline run offline.
 TEST_F(ServerTest, EvalOfAStoredSessionMatchesTheOfflineMap) {
   const fs::path sim = tmp_.path() / "sim";
-  std::string out;
   const std::string cli = HAZMAP_CLI_PATH;
-  ASSERT_EQ(
-      test::RunCommand(
-          cli + " --json simulate --preset tiny --frames 30 --seed 4 --out " + sim.string(), &out),
-      0)
-      << out;
-  ASSERT_EQ(test::RunCommand(cli + " --json process " + sim.string() + " --out " +
-                                 (tmp_.path() / "map").string(),
-                             &out),
-            0)
-      << out;
+  ASSERT_NO_FATAL_FAILURE(SimulateTiny(sim, 30, 4));
+  ASSERT_NO_FATAL_FAILURE(ProcessOffline(sim, tmp_.path() / "map"));
   auto c = MakeClient();
   const std::string id = UploadAndProcess(c, sim);
   std::string offline, online;
@@ -304,16 +316,8 @@ TEST_F(ServerTest, GasHotspotsAndSamplesServeTheStoredGasLayer) {
   const fs::path sim = tmp_.path() / "gas", map = tmp_.path() / "gas_map";
   std::string out;
   const std::string cli = HAZMAP_CLI_PATH;
-  ASSERT_EQ(test::RunCommand(cli +
-                                 " --json simulate --preset tiny --frames 200 --seed 2 "
-                                 "--no-camera --out " +
-                                 sim.string(),
-                             &out),
-            0)
-      << out;
-  ASSERT_EQ(
-      test::RunCommand(cli + " --json process " + sim.string() + " --out " + map.string(), &out), 0)
-      << out;
+  ASSERT_NO_FATAL_FAILURE(SimulateTiny(sim, 200, 2, "--no-camera"));
+  ASSERT_NO_FATAL_FAILURE(ProcessOffline(sim, map));
   Result<std::optional<pipeline::GasLayer>> offline = pipeline::ReadGasLayer(map);
   ASSERT_TRUE(offline.ok() && offline->has_value()) << offline.status().ToString();
   const pipeline::SpeciesLayer* h2 = (*offline)->Find("H2");
@@ -407,11 +411,7 @@ TEST_F(ServerTest, LabelQueriesAgreeWithTheFusedPointsAndShowEvidence) {
   const fs::path sim = tmp_.path() / "cam";
   std::string out;
   const std::string cli = HAZMAP_CLI_PATH;
-  ASSERT_EQ(
-      test::RunCommand(
-          cli + " --json simulate --preset tiny --frames 200 --seed 2 --out " + sim.string(), &out),
-      0)
-      << out;
+  ASSERT_NO_FATAL_FAILURE(SimulateTiny(sim, 200, 2));
   auto c = MakeClient();
   const std::string id = UploadAndProcess(c, sim);
 
@@ -584,11 +584,7 @@ TEST_F(ServerTest, PlanningFindsOpeningsPlansPathsAndChecksTrajectoriesAndCuts) 
   const fs::path sim = tmp_.path() / "plan";
   std::string out;
   const std::string cli = HAZMAP_CLI_PATH;
-  ASSERT_EQ(
-      test::RunCommand(
-          cli + " --json simulate --preset tiny --frames 400 --seed 3 --out " + sim.string(), &out),
-      0)
-      << out;
+  ASSERT_NO_FATAL_FAILURE(SimulateTiny(sim, 400, 3));
   Result<sim::Truth> truth = sim::LoadTruth(sim);
   ASSERT_TRUE(truth.ok()) << truth.status().ToString();
   auto c = MakeClient();
@@ -794,11 +790,7 @@ TEST_F(ServerTest, IhmLinksTheSampleInventoryToTheScanJudgedByTruth) {
   std::string out;
   const std::string cli = HAZMAP_CLI_PATH;
   const std::string ship = "sim-tiny-3";
-  ASSERT_EQ(
-      test::RunCommand(
-          cli + " --json simulate --preset tiny --frames 400 --seed 3 --out " + sim.string(), &out),
-      0)
-      << out;
+  ASSERT_NO_FATAL_FAILURE(SimulateTiny(sim, 400, 3));
   Result<sim::Truth> truth = sim::LoadTruth(sim);
   ASSERT_TRUE(truth.ok()) << truth.status().ToString();
   const nlohmann::json ihm_truth =
@@ -1103,11 +1095,7 @@ TEST_F(ServerTest, IhmLinksTheSampleInventoryToTheScanJudgedByTruth) {
 
   // A second walk of the same ship, registered by aligning its map to the first's.
   const fs::path sim2 = tmp_.path() / "ihm2";
-  ASSERT_EQ(test::RunCommand(
-                cli + " --json simulate --preset tiny --frames 150 --seed 3 --out " + sim2.string(),
-                &out),
-            0)
-      << out;
+  ASSERT_NO_FATAL_FAILURE(SimulateTiny(sim2, 150, 3));
   const std::string id2 = UploadAndProcess(c, sim2);
   EXPECT_EQ(run("ihm register --session " + id2 + " --to-session " + id2), 1) << "not to itself";
   ASSERT_EQ(run("--json ihm register --session " + id2 + " --to-session " + id), 0) << out;
@@ -1137,14 +1125,8 @@ TEST_F(ServerTest, VisiblePointsStreamsWhatThePoseSaw) {
   const fs::path sim = tmp_.path() / "sim", map = tmp_.path() / "map";
   std::string out;
   const std::string cli = HAZMAP_CLI_PATH;
-  ASSERT_EQ(
-      test::RunCommand(
-          cli + " --json simulate --preset tiny --frames 30 --seed 6 --out " + sim.string(), &out),
-      0)
-      << out;
-  ASSERT_EQ(
-      test::RunCommand(cli + " --json process " + sim.string() + " --out " + map.string(), &out), 0)
-      << out;
+  ASSERT_NO_FATAL_FAILURE(SimulateTiny(sim, 30, 6));
+  ASSERT_NO_FATAL_FAILURE(ProcessOffline(sim, map));
   auto c = MakeClient();
   const std::string id = UploadAndProcess(c, sim);
 
