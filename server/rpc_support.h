@@ -54,8 +54,8 @@ grpc::ServerUnaryReactor* RunOnPool(grpc::CallbackServerContext* ctx, const char
 }
 
 // As RunOnPool, but runs `work` at once on gRPC's thread: only for quick
-// reads of the catalog's state (a job, an upload, a session), which should
-// not wait behind queries on the pool.
+// calls on the catalog's state (reading a job, an upload or the sessions;
+// cancelling a job), which should not wait behind queries on the pool.
 template <typename Work>
 grpc::ServerUnaryReactor* RunHere(grpc::CallbackServerContext* ctx, const char* method, Role role,
                                   const TokenStore& tokens, Work work) {
