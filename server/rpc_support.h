@@ -29,8 +29,8 @@ void Done(grpc::ServerUnaryReactor* reactor, std::string_view method, Clock::tim
 
 // work(principal), or work() for handlers that need not know who calls.
 template <typename Work>
-Status CallWork(Work& work, const Principal& who) {
-  if constexpr (std::is_invocable_v<Work&, const Principal&>)
+Status CallWork(const Work& work, const Principal& who) {
+  if constexpr (std::is_invocable_v<const Work&, const Principal&>)
     return work(who);
   else
     return work();
@@ -48,8 +48,7 @@ grpc::ServerUnaryReactor* RunOnPool(grpc::CallbackServerContext* ctx, const char
     Done(reactor, method, start, who.status());
     return reactor;
   }
-  pool.Submit(
-      [=, principal = *who]() mutable { Done(reactor, method, start, CallWork(work, principal)); });
+  pool.Submit([=, principal = *who] { Done(reactor, method, start, CallWork(work, principal)); });
   return reactor;
 }
 
