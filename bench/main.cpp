@@ -2,7 +2,9 @@
 // side in the same run. Prints a summary, or everything with --json.
 #include <CLI/CLI.hpp>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
+#include <string>
 #include <thread>
 
 #include "bench/fusion_bench.h"
@@ -15,8 +17,35 @@
 
 namespace {
 
-void PrintMachine(nlohmann::json& out) {
-  out["machine"] = {{"hardware_threads", std::thread::hardware_concurrency()}};
+// The value after "key :" on the first line of a /proc file that starts with
+// key, or "" when there is none.
+std::string ProcField(const char* file, const std::string& key) {
+  std::ifstream in(file);
+  for (std::string line; std::getline(in, line);) {
+    if (line.compare(0, key.size(), key) != 0) continue;
+    const size_t colon = line.find(':');
+    if (colon == std::string::npos) continue;
+    const size_t first = line.find_first_not_of(" \t", colon + 1);
+    return first == std::string::npos ? "" : line.substr(first);
+  }
+  return "";
+}
+
+// The machine the figures were measured on, in every result: ratios to the
+// baselines depend on it (Open3D ran 1.2-1.6x faster on a 2-vCPU Xeon than on
+// a 2-vCPU EPYC, docs/BENCHMARKS.md).
+nlohmann::json Machine() {
+  const std::string flags = " " + ProcField("/proc/cpuinfo", "flags") + " ";
+  const auto has = [&](const char* f) {
+    return flags.find(std::string(" ") + f + " ") != std::string::npos;
+  };
+  const std::string mem_kb = ProcField("/proc/meminfo", "MemTotal");
+  return {{"hardware_threads", std::thread::hardware_concurrency()},
+          {"cpu_model", ProcField("/proc/cpuinfo", "model name")},
+          {"memory_gib", mem_kb.empty() ? 0.0 : std::stod(mem_kb) / (1024.0 * 1024.0)},
+          {"vector_isa", has("avx512f") ? "avx512"
+                         : has("avx2")  ? "avx2"
+                                        : "sse"}};
 }
 
 void PrintVisibility(const nlohmann::json& r) {
@@ -236,11 +265,16 @@ int Report(hazmap::Result<nlohmann::json> r, bool json, void (*summary)(const nl
     std::cerr << "hazmap-bench: " << r.status().message() << "\n";
     return 1;
   }
-  PrintMachine(*r);
-  if (json)
+  (*r)["machine"] = Machine();
+  if (json) {
     std::cout << r->dump(2) << "\n";
-  else
-    summary(*r);
+    return 0;
+  }
+  const nlohmann::json& m = (*r)["machine"];
+  std::printf("machine: %s, %u threads, %.1f GiB, %s\n", m["cpu_model"].get<std::string>().c_str(),
+              m["hardware_threads"].get<unsigned>(), m["memory_gib"].get<double>(),
+              m["vector_isa"].get<std::string>().c_str());
+  summary(*r);
   return 0;
 }
 
