@@ -121,8 +121,13 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
     RadixSortHigh(order, bits);
     for (size_t s = 0; s < n; ++s) {
       index_[s] = uint32_t(order[s]);
-      if (s == 0 || order[s] >> 32 != order[s - 1] >> 32)
-        keys_.push_back(KeyOf(xyz[index_[s]])), start_.push_back(uint32_t(s));
+      const uint64_t dense = order[s] >> 32;
+      if (s > 0 && dense == order[s - 1] >> 32) continue;
+      // The cell's key from its number, not from the point again.
+      keys_.push_back(PackVoxelKey(int64_t(dense % nx) + box.lo[0],
+                                   int64_t(dense / nx % ny) + box.lo[1],
+                                   int64_t(dense / (nx * ny)) + box.lo[2]));
+      start_.push_back(uint32_t(s));
     }
   } else {  // a box too large to number densely
     HugePageVector<std::pair<uint64_t, uint32_t>> order(n);
