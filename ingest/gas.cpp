@@ -43,7 +43,7 @@ Result<GasCalibration> ParseGasCalibration(const std::string& text, const std::s
   json j;
   try {
     j = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, or out_of_range for 1e999
     return InvalidArgument(name + ": invalid JSON: " + e.what());
   }
   if (!j.contains("gas")) return c;

@@ -24,7 +24,7 @@ using nlohmann::json;
 Result<json> ParseJson(const std::string& text, const std::string& name) {
   try {
     return json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, or out_of_range for 1e999
     // e.what() carries "line L, column C".
     return InvalidArgument(name + ": invalid JSON: " + std::string(e.what()));
   }

@@ -98,7 +98,7 @@ Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text, const Pro
   json j;
   try {
     j = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, or out_of_range for 1e999
     return InvalidArgument(std::string("processing options: ") + e.what());
   }
   if (!j.is_object()) return InvalidArgument("processing options must be a JSON object");

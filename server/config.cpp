@@ -12,7 +12,7 @@ Status ApplyConfigFile(const std::string& path, ServerConfig& c) {
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(in);
-  } catch (const nlohmann::json::parse_error& e) {
+  } catch (const nlohmann::json::exception& e) {  // parse_error, or out_of_range for 1e999
     return InvalidArgument(path + ": " + e.what());
   }
   if (!j.is_object()) return InvalidArgument(path + ": must hold a JSON object");

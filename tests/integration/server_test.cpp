@@ -1365,6 +1365,13 @@ TEST_F(ServerTest, BadUploadsGetTheirCodesAndChangeNothing) {
          test::WriteFile(d / "trajectory.txt", "5 0 0 1 0 0 0 1\n4 1 0 1 0 0 0 1\n");
        },
        "trajectory.txt line 2: stamp"},
+      {"a number past a double's range",  // nlohmann throws out_of_range, not parse_error
+       [](const fs::path& d) {
+         std::string t = test::ReadFile(d / "calibration.json");
+         t.replace(t.find("360"), 3, "1e999");
+         test::WriteFile(d / "calibration.json", t);
+       },
+       "calibration.json: invalid JSON"},
       {"frames without poses",
        [](const fs::path& d) { test::WriteFile(d / "trajectory.txt", "5 0 0 1 0 0 0 1\n"); },
        "lidar/000001.pcd: frame has no pose"},

@@ -252,6 +252,7 @@ TEST(GasCsvTest, BadRowsAreNamedByLineAndColumn) {
   EXPECT_NE(error("time,CH4_ppm,temperature_C\n").find("stamp"), std::string::npos);
   EXPECT_FALSE(ingest::ParseGasCalibration(R"({"gas":{"t90_s":-3}})", "c").ok());
   EXPECT_FALSE(ingest::ParseGasCalibration(R"({"gas":{"inlet_position_m":[0,1]}})", "c").ok());
+  EXPECT_FALSE(ingest::ParseGasCalibration(R"({"gas":{"t90_s":1e999}})", "c").ok()) << "overflow";
   Result<ingest::GasCalibration> calib =
       ingest::ParseGasCalibration(R"({"gas":{"t90_s":12,"inlet_position_m":[0,0.1,-0.2]}})", "c");
   ASSERT_TRUE(calib.ok());

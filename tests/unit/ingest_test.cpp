@@ -85,6 +85,21 @@ TEST(Calibration, LidarFieldOfViewAndItsErrors) {
       StatusCode::kInvalidArgument, "lidar.range_m needs 0 <= min < max");
 }
 
+// A number no double holds makes the JSON parser throw out_of_range rather
+// than parse_error; found by fuzzing, once an abort of the server's commit.
+TEST(Calibration, NumbersPastADoublesRangeAreInvalidArgument) {
+  const std::string calib = R"({"lidar": {"fov_deg": {"horizontal": 1e999}}})";
+  ExpectError(ValidateCalibrationJson(calib, "calibration.json"), StatusCode::kInvalidArgument,
+              "calibration.json: invalid JSON");
+  ExpectError(ParseLidarFov(calib, "calibration.json").status(), StatusCode::kInvalidArgument,
+              "number overflow");
+  ExpectError(ParseCameraModel(calib, "calibration.json").status(), StatusCode::kInvalidArgument,
+              "calibration.json: invalid JSON");
+  ExpectError(
+      ParseSessionJson(R"({"format": "hazmap-session/1", "x": -2e400})", "session.json").status(),
+      StatusCode::kInvalidArgument, "session.json: invalid JSON");
+}
+
 TEST(Calibration, CameraModelAndItsErrors) {
   const std::string lidar = R"("lidar": {"model": "x"})";
   const std::string camera =
