@@ -3,6 +3,7 @@
 #include <pcl/PCLPointCloud2.h>
 #include <pcl/io/pcd_io.h>
 
+#include <charconv>
 #include <cstring>
 #include <fstream>
 #include <limits>
@@ -25,10 +26,10 @@ double Load(const uint8_t* p) {
   return static_cast<double>(v);
 }
 
+// Digits only, within uint64 (from_chars: 21 digits are false, not an exception).
 bool ParseUint(const std::string& s, uint64_t& out) {
   if (s.empty() || s.find_first_not_of("0123456789") != std::string::npos) return false;
-  out = std::stoull(s);
-  return true;
+  return std::from_chars(s.data(), s.data() + s.size(), out).ec == std::errc();
 }
 
 }  // namespace
@@ -75,8 +76,9 @@ Result<PcdHeader> ReadPcdHeader(const std::filesystem::path& path, const std::st
       have_type = true;
     } else if (key == "WIDTH" || key == "HEIGHT" || key == "POINTS") {
       uint64_t n = 0;
-      if (values.size() != 1 || !ParseUint(values[0], n)) {
-        return Bad(name, line_no, key + " needs one non-negative integer");
+      // PCL holds them in 32 bits; below that, WIDTH*HEIGHT cannot wrap.
+      if (values.size() != 1 || !ParseUint(values[0], n) || n > UINT32_MAX) {
+        return Bad(name, line_no, key + " needs one integer in [0, 2^32)");
       }
       if (key == "WIDTH") h.width = n, have_width = true;
       if (key == "HEIGHT") h.height = n, have_height = true;

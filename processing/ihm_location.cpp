@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <regex>
@@ -82,8 +83,16 @@ ResolvedLocation ResolveLocation(std::string_view text, const ShipFrame& ship,
     return r;
   }
   if (std::regex_search(t, m, kFrames)) {
-    const double a = std::stod(m[1].str());
-    const double b = m[2].matched ? std::stod(m[2].str()) : a;
+    // from_chars, not stod: a frame of 400 digits is out of range, not an exception.
+    double a = 0, b = 0;
+    const auto number = [](const std::ssub_match& d, double& out) {
+      return std::from_chars(&*d.first, &*d.first + d.length(), out).ec == std::errc();
+    };
+    if (!number(m[1], a) || !(m[2].matched ? number(m[2], b) : (b = a, true)) ||
+        std::abs(a) > 1e6 || std::abs(b) > 1e6) {
+      r.reason = "frame number in '" + std::string(text) + "' is out of range";
+      return r;
+    }
     p.frame_lo = std::min(a, b);
     p.frame_hi = std::max(a, b);
     t = m.prefix().str() + " " + m.suffix().str();

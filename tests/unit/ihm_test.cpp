@@ -86,6 +86,12 @@ TEST(IhmLocationTest, TheWaysIhmsWriteLocationsResolve) {
   const ShipFrame f = TwoDeckFrame();
   const std::vector<ShipCompartment> cs = Compartments();
   {
+    // 400 digits: no double holds it (std::stod threw here once).
+    const ResolvedLocation r = ResolveLocation("Engine room, Fr. 1" + std::string(400, '0'), f, cs);
+    EXPECT_FALSE(r.place);
+    EXPECT_NE(r.reason.find("out of range"), std::string::npos) << r.reason;
+  }
+  {
     const ResolvedLocation r = ResolveLocation(
         "Engine room, tank top, Fr. 5\xe2\x80\x93"
         "9, port side",

@@ -185,6 +185,13 @@ TEST(Pcd, TruncatedBodyAndFieldCountAreNamed) {
               "field 'z' has TYPE F with SIZE 2");
   test::WriteFile(p, "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F X\n");
   ExpectError(ReadPcdHeader(p, "f.pcd").status(), StatusCode::kInvalidArgument, "f.pcd line 4");
+  // Past uint64 (once an uncaught std::stoull), and past PCL's 32 bits.
+  for (const char* width : {"123456789012345678901234", "4294967296"}) {
+    test::WriteFile(p, std::string("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH ") +
+                           width + "\nHEIGHT 1\nDATA binary\n");
+    ExpectError(ReadPcdHeader(p, "f.pcd").status(), StatusCode::kInvalidArgument,
+                "f.pcd line 5: WIDTH needs one integer in [0, 2^32)");
+  }
 }
 
 class SessionDir : public ::testing::Test {
