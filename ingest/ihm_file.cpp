@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cstdint>
 #include <map>
 #include <nlohmann/json.hpp>
 
@@ -20,6 +21,30 @@ std::string Trim(std::string_view s) {
   return std::string(s.substr(a, b - a));
 }
 
+// Where `text` stops being UTF-8 (a byte offset), or npos. Overlong forms,
+// surrogates and code points past U+10FFFF count as invalid, as in RFC 3629.
+size_t FirstNonUtf8(std::string_view text) {
+  for (size_t i = 0; i < text.size();) {
+    const auto b = [&](size_t k) { return static_cast<unsigned char>(text[k]); };
+    const unsigned char c = b(i);
+    const size_t len = c < 0x80           ? 1
+                       : (c >> 5) == 0x6  ? 2
+                       : (c >> 4) == 0xE  ? 3
+                       : (c >> 3) == 0x1E ? 4
+                                          : 0;
+    if (len == 0 || i + len > text.size()) return i;
+    uint32_t cp = len == 1 ? c : c & (0x7F >> len);
+    for (size_t k = 1; k < len; ++k) {
+      if ((b(i + k) & 0xC0) != 0x80) return i;
+      cp = (cp << 6) | (b(i + k) & 0x3F);
+    }
+    const uint32_t min_cp[] = {0, 0, 0x80, 0x800, 0x10000};
+    if (cp < min_cp[len] || cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF)) return i;
+    i += len;
+  }
+  return std::string_view::npos;
+}
+
 // RFC 4180 records with the line each starts on.
 struct CsvRecord {
   size_t line = 0;
@@ -27,6 +52,14 @@ struct CsvRecord {
 };
 Result<std::vector<CsvRecord>> ReadCsv(std::string_view text) {
   if (text.substr(0, 3) == "\xef\xbb\xbf") text.remove_prefix(3);
+  // Names and locations go out in protobuf strings and JSON, which must be
+  // UTF-8: a file saved as Latin-1 or Windows-1252 is refused, not mangled.
+  if (const size_t bad = FirstNonUtf8(text); bad != std::string_view::npos)
+    return InvalidArgument("line " +
+                           std::to_string(1 + std::count(text.begin(), text.begin() + bad, '\n')) +
+                           ": the IHM file is not UTF-8 text; save it as \"CSV UTF-8\" or convert "
+                           "it, e.g. iconv -f WINDOWS-1252 "
+                           "-t UTF-8");
   std::vector<CsvRecord> out;
   CsvRecord rec{1, {}};
   std::string field;

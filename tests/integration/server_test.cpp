@@ -845,6 +845,15 @@ TEST_F(ServerTest, IhmLinksTheSampleInventoryToTheScanJudgedByTruth) {
   EXPECT_NE(out.find("nothing imported"), std::string::npos) << out;
   EXPECT_NE(out.find("row 3 (Materials)"), std::string::npos) << out;
   EXPECT_NE(out.find("row 4 (Approximate quantity)"), std::string::npos) << out;
+  // Saved as Windows-1252 ("ü" one byte): refused by line, as its names could
+  // not go out in protobuf strings or JSON.
+  const fs::path latin = tmp_.path() / "latin.csv";
+  test::WriteFile(latin,
+                  "No.,Name,Location,Materials\n"
+                  "X.04,Dichtung,\"Maschinenraum, Fr. 8, R\xfc"
+                  "ckseite\",Asbestos\n");
+  EXPECT_EQ(run("ihm import " + latin.string() + " --ship " + ship), 1);
+  EXPECT_NE(out.find("line 2: the IHM file is not UTF-8"), std::string::npos) << out;
   pb::QueryHazardsRequest all;
   all.set_ship(ship);
   all.set_include_unresolved(true);

@@ -334,6 +334,31 @@ TEST(IhmFileTest, CsvRowsAreReadAndBadRowsNamed) {
   EXPECT_FALSE(ingest::ParseIhmCsv("").ok());
 }
 
+TEST(IhmFileTest, CsvMustBeUtf8) {
+  // Excel's "CSV UTF-8" starts with a byte order mark; its names keep their letters.
+  Result<ingest::IhmDocument> utf8 = ingest::ParseIhmCsv(
+      "\xef\xbb\xbfNo.,Name,Location,Materials\n"
+      "1,Dichtung,\"Maschinenraum, R\xc3\xbc"
+      "ckseite\",Asbestos\n");
+  ASSERT_TRUE(utf8.ok()) << utf8.status().ToString();
+  ASSERT_EQ(utf8->items.size(), 1u);
+  EXPECT_EQ(utf8->items[0].location,
+            "Maschinenraum, R\xc3\xbc"
+            "ckseite");
+  // Windows-1252, a stray continuation byte, an overlong '/', a surrogate, a
+  // sequence cut short: each refused with its line.
+  for (const std::string bad : {"R\xfc"
+                                "ck",
+                                "\x80", "\xc0\xaf", "\xed\xa0\x80", "\xe2\x82"}) {
+    Result<ingest::IhmDocument> d =
+        ingest::ParseIhmCsv("No.,Name,Location,Materials\n1,x,Deck,PCB\n2,x," + bad + ",PCB\n");
+    ASSERT_FALSE(d.ok()) << bad;
+    EXPECT_EQ(d.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(d.status().message().find("line 3: the IHM file is not UTF-8"), std::string::npos)
+        << d.status().message();
+  }
+}
+
 TEST(IhmFileTest, JsonItemsAndShipDefinitionsRoundTrip) {
   Result<ingest::IhmDocument> d = ingest::ParseIhmJson(
       R"({"items": [{"name": "Cable", "location": "Corridor, tank top", "material": "PCB",
