@@ -23,9 +23,15 @@ spdlog::logger& Logger() {
   return *logger;
 }
 
+// A log line must never throw: bytes that are not UTF-8 (a file name from an
+// upload, say) become U+FFFD instead of ending the server.
+std::string Dump(const nlohmann::json& j) {
+  return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
 std::string Quote(const std::string& v) {
   if (!v.empty() && v.find_first_of(" \t\"=") == std::string::npos) return v;
-  return nlohmann::json(v).dump();
+  return Dump(nlohmann::json(v));
 }
 
 }  // namespace
@@ -47,7 +53,7 @@ void Log(LogLevel level, std::string_view event,
                         {"level", spdlog::level::to_string_view(spd).data()},
                         {"event", std::string(event)}};
     for (const auto& [k, v] : fields) j[std::string(k)] = v;
-    line = j.dump();
+    line = Dump(j);
   } else {
     line = "event=" + std::string(event);
     for (const auto& [k, v] : fields) line += " " + std::string(k) + "=" + Quote(v);

@@ -299,7 +299,7 @@ int RunUnresolved(const IhmCommands& o, client::Client& c) {
                   h.location().reason().c_str());
   }
   if (g_json) {
-    std::cout << nlohmann::json{{"unresolved", j}}.dump() << "\n";
+    std::cout << JsonLine({{"unresolved", j}}) << "\n";
   } else {
     std::printf(n ? "%d unresolved; place them with hazmap ihm link --item ID --compartment ID | "
                     "--region ...\n"

@@ -332,12 +332,11 @@ int main(int argc, char** argv) {
     if (!s.ok()) return Fail(s);
     if (Status w = client::WritePly(out_path, points); !w.ok()) return Fail(w);
     if (g_json) {
-      std::cout << nlohmann::json{{"points", points.size()},
-                                  {"total_points", total},
-                                  {"truncated", truncated},
-                                  {"attributes", attributes},
-                                  {"out", out_path}}
-                       .dump()
+      std::cout << JsonLine({{"points", points.size()},
+                             {"total_points", total},
+                             {"truncated", truncated},
+                             {"attributes", attributes},
+                             {"out", out_path}})
                 << "\n";
     } else {
       std::cout << "wrote " << points.size() << " points to " << out_path

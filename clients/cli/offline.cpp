@@ -216,7 +216,7 @@ int RunEval(const OfflineCommands& c) {
   Result<nlohmann::json> report = eval::Evaluate(c.truth_dir, *map, c.eval_opt);
   if (!report.ok()) return Fail(report.status());
   if (g_json) {
-    std::cout << report->dump() << "\n";
+    std::cout << JsonLine(*report) << "\n";
     return 0;
   }
   std::cout << "eval of " << (c.map_dir.empty() ? "session " + c.session_id : c.map_dir)

@@ -14,11 +14,16 @@ namespace hazmap::cli {
 
 inline bool g_json = false;
 
+// One line of JSON. Never throws: bytes that are not UTF-8 (a path the user
+// typed, say) are written as U+FFFD.
+inline std::string JsonLine(const nlohmann::json& j) {
+  return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
 inline int Fail(const Status& s) {
   if (g_json) {
-    std::cout << nlohmann::json{{"error",
-                                 {{"code", StatusCodeName(s.code())}, {"message", s.message()}}}}
-                     .dump()
+    std::cout << JsonLine(
+                     {{"error", {{"code", StatusCodeName(s.code())}, {"message", s.message()}}}})
               << "\n";
   } else {
     std::cerr << "hazmap: " << StatusCodeName(s.code()) << ": " << s.message() << "\n";
@@ -33,7 +38,7 @@ inline int Fail(const Status& s) {
 
 // One result: JSON with --json, a line of text otherwise.
 inline void Say(const nlohmann::json& json, const std::string& text) {
-  std::cout << (g_json ? json.dump() : text) << "\n";
+  std::cout << (g_json ? JsonLine(json) : text) << "\n";
 }
 
 inline std::string Bytes(uint64_t n) {
