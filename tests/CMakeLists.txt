@@ -35,6 +35,17 @@ add_test(NAME python_client
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/integration/python_client_test.py
     --hazmapd $<TARGET_FILE:hazmapd> --hazmap $<TARGET_FILE:hazmap> --stubs ${CMAKE_BINARY_DIR}/python)
 set_tests_properties(python_client PROPERTIES TIMEOUT 300)
+# And from Node.js: clients/js with @grpc/grpc-js from npm (deploy/setup.sh runs npm ci).
+find_program(NODE_EXECUTABLE NAMES node nodejs)
+if(NODE_EXECUTABLE)
+  add_test(NAME js_client
+    COMMAND ${NODE_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/integration/js_client_test.js
+      --hazmapd $<TARGET_FILE:hazmapd> --hazmap $<TARGET_FILE:hazmap>
+      --client-dir ${PROJECT_SOURCE_DIR}/clients/js)
+  set_tests_properties(js_client PROPERTIES TIMEOUT 300)
+else()
+  message(WARNING "js_client test left out: no node on PATH (deploy/setup.sh installs nodejs)")
+endif()
 
 hazmap_test(sim_test unit/sim_test.cpp)
 target_link_libraries(sim_test PRIVATE hazmap::sim)
