@@ -24,11 +24,19 @@ Result<std::optional<CameraModel>> ParseCameraModel(const std::string& text,
   if (!j.contains("camera")) return std::optional<CameraModel>();
   const json& c = j["camera"];
   CameraModel m;
-  m.width = c["width"].get<int>();
-  m.height = c["height"].get<int>();
+  for (const char* k : {"width", "height"}) {
+    const double v = c[k].get<double>();  // a positive number (validated above)
+    if (v != std::floor(v) || v > 65536)
+      return InvalidArgument(name + ": camera." + k + " must be a whole number of pixels <= 65536");
+  }
+  m.width = int(c["width"].get<double>());
+  m.height = int(c["height"].get<double>());
   m.fx = c["fx"], m.fy = c["fy"], m.cx = c["cx"], m.cy = c["cy"];
   if (c.contains("distortion")) {
     const json& d = c["distortion"];
+    if (!d.is_object() || (d.contains("model") && !d["model"].is_string()))
+      return InvalidArgument(name +
+                             ": camera.distortion must be {\"model\": NAME, \"coeffs\": [...]}");
     const std::string model = d.value("model", "none");
     const json coeffs = d.value("coeffs", json::array());
     if (model == "radtan" || model == "plumb_bob") {

@@ -9,6 +9,7 @@
 #include <iomanip>
 #include <sstream>
 
+#include "ingest/camera.h"
 #include "ingest/gas.h"
 #include "ingest/imu.h"
 #include "ingest/pcd.h"
@@ -291,7 +292,10 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
 
   Result<std::string> calib = ReadText(dir / "calibration.json", "calibration.json");
   if (!calib.ok()) return calib.status();
-  HAZMAP_RETURN_IF_ERROR(ValidateCalibrationJson(*calib, "calibration.json"));
+  // The parts processing reads later are checked now, so a bad one fails the
+  // commit with its reason rather than the job.
+  HAZMAP_RETURN_IF_ERROR(ParseLidarFov(*calib, "calibration.json").status());
+  HAZMAP_RETURN_IF_ERROR(ParseCameraModel(*calib, "calibration.json").status());
   if (present.count("gas.csv")) {
     Result<GasCalibration> gas_calib = ParseGasCalibration(*calib, "calibration.json");
     if (!gas_calib.ok()) return gas_calib.status();

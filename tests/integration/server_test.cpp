@@ -1381,6 +1381,14 @@ TEST_F(ServerTest, BadUploadsGetTheirCodesAndChangeNothing) {
          test::WriteFile(d / "calibration.json", t);
        },
        "calibration.json: invalid JSON"},
+      {"a camera's distortion that is not an object",  // once thrown in the processing job
+       [](const fs::path& d) {
+         std::string t = test::ReadFile(d / "calibration.json");
+         t.insert(t.rfind('}'), R"(, "camera": {"width": 640, "height": 400, "fx": 300,
+                                   "fy": 300, "cx": 320, "cy": 200, "distortion": 5})");
+         test::WriteFile(d / "calibration.json", t);
+       },
+       "calibration.json: camera.distortion must be"},
       {"frames without poses",
        [](const fs::path& d) { test::WriteFile(d / "trajectory.txt", "5 0 0 1 0 0 0 1\n"); },
        "lidar/000001.pcd: frame has no pose"},

@@ -6,6 +6,7 @@
 #include <fstream>
 #include <iomanip>
 #include <sstream>
+#include <tuple>
 
 #include "ingest/camera.h"
 #include "ingest/importers.h"
@@ -129,6 +130,19 @@ TEST(Calibration, CameraModelAndItsErrors) {
   std::string skew = mount;
   skew.replace(skew.find("[0, 0, 1"), 8, "[0, 0, 2");
   EXPECT_FALSE(ingest::ParseCameraModel("{" + lidar + "," + camera + "," + skew + "}", "c").ok());
+  // Found by fuzzing: each once an uncaught nlohmann exception or an int overflow.
+  for (const auto& [from, to, needle] :
+       {std::tuple{"\"width\": 640", "\"width\": 1e12", "camera.width must be a whole number"},
+        std::tuple{"\"height\": 400", "\"height\": 400.5", "camera.height must be a whole number"},
+        std::tuple{"{\"model\": \"radtan\", \"coeffs\": [-0.06, 0.012, 0.0005, -0.0003]}", "5",
+                   "camera.distortion must be"},
+        std::tuple{"\"model\": \"radtan\"", "\"model\": 3", "camera.distortion must be"}}) {
+    std::string spoilt = camera;
+    spoilt.replace(spoilt.find(from), std::string(from).size(), to);
+    ExpectError(
+        ingest::ParseCameraModel("{" + lidar + "," + spoilt + "}", "calibration.json").status(),
+        StatusCode::kInvalidArgument, needle);
+  }
 
   test::TempDir dir;
   std::filesystem::create_directories(dir.path() / "camera");
