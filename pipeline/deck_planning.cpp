@@ -11,12 +11,14 @@ double Since(std::chrono::steady_clock::time_point t0) {
 
 }  // namespace
 
-PointCloud ReadDeckPoints(const storage::PointGrid& points, const DeckSliceOptions& slice) {
+Result<PointCloud> ReadDeckPoints(const storage::PointGrid& points, const DeckSliceOptions& slice) {
+  HAZMAP_RETURN_IF_ERROR(CheckDeckSliceOptions(slice));
   double z_lo, z_hi;
   DeckSliceZRange(slice, &z_lo, &z_hi);
-  const Region band = *Region::FromAxisAligned({{-1e7, -1e7, z_lo}, {1e7, 1e7, z_hi}});
+  Result<Region> band = Region::FromAxisAligned({{-1e7, -1e7, z_lo}, {1e7, 1e7, z_hi}});
+  if (!band.ok()) return band.status();
   PointCloud out;
-  points.VisitRegion(band, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
+  points.VisitRegion(*band, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
     out.xyz_m.insert(out.xyz_m.end(), chunk.xyz_m.begin(), chunk.xyz_m.end());
     return true;
   });
@@ -27,7 +29,9 @@ Result<DeckPlan> PlanDeck(const storage::PointGrid& points, const std::vector<St
                           const DeckPlanOptions& o, const Interrupter& interrupter) {
   DeckPlan plan;
   auto t0 = std::chrono::steady_clock::now();
-  const PointCloud deck = ReadDeckPoints(points, o.slice);
+  Result<PointCloud> deck_points = ReadDeckPoints(points, o.slice);
+  if (!deck_points.ok()) return deck_points.status();
+  const PointCloud& deck = *deck_points;
   plan.points_read = deck.size();
   plan.read_s = Since(t0);
   t0 = std::chrono::steady_clock::now();

@@ -27,8 +27,8 @@ struct DeckPlan {
   double read_s = 0, slice_s = 0, skeleton_s = 0, compartments_s = 0;
 };
 
-// The map points in the deck's z band.
-PointCloud ReadDeckPoints(const storage::PointGrid& points, const DeckSliceOptions& slice);
+// The map points in the deck's z band; INVALID_ARGUMENT for bad slice options.
+Result<PointCloud> ReadDeckPoints(const storage::PointGrid& points, const DeckSliceOptions& slice);
 
 // `walk` is the session's (refined) trajectory; its poses on this deck seed
 // the free space (SliceDeck).

@@ -20,6 +20,21 @@ uint8_t DeckGrid::StateAt(const Eigen::Vector2d& p_m) const {
   return Inside(c.x(), c.y()) ? at(c.x(), c.y()) : uint8_t(kUnknown);
 }
 
+Status CheckDeckSliceOptions(const DeckSliceOptions& o) {
+  if (!std::isfinite(o.floor_z_m))
+    return InvalidArgument("deck slice: floor_z_m must be a finite height in metres");
+  if (!(o.cell_m >= 0.005 && o.cell_m <= 2))
+    return InvalidArgument("deck slice: cell_m must be in [0.005, 2] m");
+  if (!(o.floor_band_m > 0) || !(o.floor_fill_m >= 0) ||
+      !(o.slice_max_above_floor_m > o.slice_min_above_floor_m) ||
+      !(o.slice_min_above_floor_m > o.floor_band_m) ||
+      !(o.slice_max_above_floor_m < 1e3 && o.overhead_max_above_floor_m < 1e3))
+    return InvalidArgument(
+        "deck slice: need floor_band_m > 0, floor_fill_m >= 0 and floor_band_m < "
+        "slice_min_above_floor_m < slice_max_above_floor_m < 1000");
+  return Status::Ok();
+}
+
 void DeckSliceZRange(const DeckSliceOptions& o, double* z_min_m, double* z_max_m) {
   *z_min_m = o.floor_z_m - o.floor_band_m;
   *z_max_m = o.floor_z_m + std::max(o.slice_max_above_floor_m, o.overhead_max_above_floor_m);
@@ -27,12 +42,7 @@ void DeckSliceZRange(const DeckSliceOptions& o, double* z_min_m, double* z_max_m
 
 Result<DeckGrid> SliceDeck(const PointCloud& points, const std::vector<Eigen::Vector2d>& walk_xy_m,
                            const DeckSliceOptions& o) {
-  if (!(o.cell_m > 0) || !(o.floor_band_m > 0) || !(o.floor_fill_m >= 0) ||
-      !(o.slice_max_above_floor_m > o.slice_min_above_floor_m) ||
-      !(o.slice_min_above_floor_m > o.floor_band_m) || !std::isfinite(o.floor_z_m))
-    return InvalidArgument(
-        "deck slice: need cell_m > 0, floor_band_m > 0, floor_fill_m >= 0 and floor_band_m < "
-        "slice_min_above_floor_m < slice_max_above_floor_m");
+  HAZMAP_RETURN_IF_ERROR(CheckDeckSliceOptions(o));
   DeckGrid g;
   g.cell_m = o.cell_m;
   g.floor_z_m = o.floor_z_m;
@@ -55,11 +65,12 @@ Result<DeckGrid> SliceDeck(const PointCloud& points, const std::vector<Eigen::Ve
                            std::to_string(o.floor_z_m) + " m); give the deck's floor height");
   // One unknown cell of margin all round, so the free space is always closed.
   g.origin_m = lo - Eigen::Vector2d::Constant(2 * o.cell_m);
-  g.width = int(std::ceil((hi.x() - g.origin_m.x()) / o.cell_m)) + 2;
-  g.height = int(std::ceil((hi.y() - g.origin_m.y()) / o.cell_m)) + 2;
-  if (double(g.width) * double(g.height) > 4e8)
-    return InvalidArgument("deck slice: " + std::to_string(g.width) + " x " +
-                           std::to_string(g.height) + " cells is too many; use a coarser cell_m");
+  const double width = std::ceil((hi.x() - g.origin_m.x()) / o.cell_m) + 2,
+               height = std::ceil((hi.y() - g.origin_m.y()) / o.cell_m) + 2;
+  if (width * height > 4e8)  // before the conversion to int, which could overflow
+    return InvalidArgument("deck slice: " + std::to_string(width) + " x " + std::to_string(height) +
+                           " cells is too many; use a coarser cell_m");
+  g.width = int(width), g.height = int(height);
   const size_t n = size_t(g.width) * size_t(g.height);
   std::vector<uint16_t> hits(n, 0);
   std::vector<uint8_t> inside(n, 0);  // the column lies inside the ship

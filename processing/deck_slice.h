@@ -54,6 +54,10 @@ struct DeckGrid {
   uint8_t StateAt(const Eigen::Vector2d& p_m) const;
 };
 
+// INVALID_ARGUMENT naming what is wrong: a floor height that is not finite,
+// cell_m outside [0.005, 2] m, or the bands out of order.
+Status CheckDeckSliceOptions(const DeckSliceOptions& options);
+
 // The z-range of map points SliceDeck needs for these options.
 void DeckSliceZRange(const DeckSliceOptions& options, double* z_min_m, double* z_max_m);
 

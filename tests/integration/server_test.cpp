@@ -652,6 +652,15 @@ TEST_F(ServerTest, PlanningFindsOpeningsPlansPathsAndChecksTrajectoriesAndCuts) 
   pb::CompartmentsRequest nowhere = creq;
   nowhere.mutable_deck()->set_floor_z_m(40);
   EXPECT_NE(c.Compartments(nowhere).status().message().find("floor height"), std::string::npos);
+  // A floor that is not a number: refused before the map is read (it once
+  // ended hazmapd there), as is a cell so fine the grid would not fit.
+  nowhere.mutable_deck()->set_floor_z_m(NAN);
+  EXPECT_NE(c.Compartments(nowhere).status().message().find("floor_z_m must be a finite"),
+            std::string::npos);
+  nowhere = creq;
+  nowhere.mutable_deck()->set_cell_m(1e-300);
+  EXPECT_EQ(c.Compartments(nowhere).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_TRUE(*c.Health());
 
   // A sphere driven at 0.5 m/s from a room's centre along +x: it breaches
   // where the scene says, within a sample and the map's error.

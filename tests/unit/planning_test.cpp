@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <tuple>
 
 #include "processing/compartments.h"
 #include "processing/deck_slice.h"
@@ -206,6 +207,18 @@ TEST(Planning, BadSlicesAreNamed) {
   Result<DeckGrid> none = SliceDeck(Deck(), Walk(), o);
   ASSERT_FALSE(none.ok());
   EXPECT_NE(none.status().message().find("floor height"), std::string::npos);
+  for (const auto& [floor_z, cell, needle] :
+       {std::tuple{double(NAN), 0.05, "floor_z_m must be a finite"},
+        std::tuple{double(INFINITY), 0.05, "floor_z_m must be a finite"},
+        std::tuple{0.0, 1e-300, "cell_m must be in"}, std::tuple{0.0, 1e300, "cell_m must be in"},
+        std::tuple{0.0, double(NAN), "cell_m must be in"}}) {
+    o = {};
+    o.floor_z_m = floor_z, o.cell_m = cell;
+    const Status s = CheckDeckSliceOptions(o);
+    EXPECT_EQ(s.code(), StatusCode::kInvalidArgument) << floor_z << " " << cell;
+    EXPECT_NE(s.message().find(needle), std::string::npos) << s.message();
+    EXPECT_EQ(SliceDeck(Deck(), Walk(), o).status().message(), s.message());
+  }
 }
 
 }  // namespace
