@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "server/call_guard.h"
+
 namespace hazmap::server {
 
 JobQueue::JobQueue(storage::Catalog& catalog, size_t capacity, int workers, Runner runner)
@@ -163,7 +165,7 @@ void JobQueue::WorkerLoop() {
       (void)catalog_.UpdateJob(job);
       Publish(job);
     };
-    const Status result = runner_(job, progress);
+    const Status result = StatusOfCall([&] { return runner_(job, progress); });
 
     bool requeue = false;
     {

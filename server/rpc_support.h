@@ -13,6 +13,7 @@
 #include "hazmap/v1/map.pb.h"
 #include "processing/region.h"
 #include "server/auth.h"
+#include "server/call_guard.h"
 #include "server/core.h"
 #include "server/work_pool.h"
 
@@ -27,13 +28,16 @@ Result<Principal> Authorize(grpc::CallbackServerContext* ctx, const TokenStore& 
 void Done(grpc::ServerUnaryReactor* reactor, std::string_view method, Clock::time_point start,
           const Status& status);
 
-// work(principal), or work() for handlers that need not know who calls.
+// work(principal), or work() for handlers that need not know who calls; an
+// exception it lets out is INTERNAL (StatusOfCall).
 template <typename Work>
 Status CallWork(const Work& work, const Principal& who) {
-  if constexpr (std::is_invocable_v<const Work&, const Principal&>)
-    return work(who);
-  else
-    return work();
+  return StatusOfCall([&] {
+    if constexpr (std::is_invocable_v<const Work&, const Principal&>)
+      return work(who);
+    else
+      return work();
+  });
 }
 
 // Authorises, then runs `work` (see CallWork) on the pool and finishes the

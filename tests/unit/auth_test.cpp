@@ -1,7 +1,10 @@
 #include <gtest/gtest.h>
 
+#include <stdexcept>
+
 #include "ingest/sha256.h"
 #include "server/auth.h"
+#include "server/call_guard.h"
 #include "server/config.h"
 
 namespace hazmap::server {
@@ -48,6 +51,15 @@ TEST(Config, InsecureOnlyOnLoopback) {
   c.tokens_file = "t";
   c.tls_cert = "cert.pem";
   EXPECT_EQ(ValidateConfig(c).code(), StatusCode::kInvalidArgument);  // cert without key
+}
+
+TEST(CallGuard, AnExceptionFailsTheCallAsInternal) {
+  EXPECT_TRUE(StatusOfCall([] { return Status::Ok(); }).ok());
+  EXPECT_EQ(StatusOfCall([] { return NotFound("x"); }).code(), StatusCode::kNotFound);
+  const Status thrown = StatusOfCall([]() -> Status { throw std::out_of_range("vector::at"); });
+  EXPECT_EQ(thrown.code(), StatusCode::kInternal);
+  EXPECT_NE(thrown.message().find("vector::at"), std::string::npos) << thrown.message();
+  EXPECT_EQ(StatusOfCall([]() -> Status { throw 7; }).code(), StatusCode::kInternal);
 }
 
 }  // namespace
