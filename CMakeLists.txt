@@ -3,6 +3,7 @@ project(hazmap VERSION 0.1.0 LANGUAGES CXX)
 
 option(HAZMAP_BUILD_TESTS "Build the test suite" ON)
 option(HAZMAP_BUILD_BENCH "Build the benchmark executables" OFF)
+option(HAZMAP_BUILD_FUZZ "Build the libFuzzer targets (clang only; tests/fuzz)" OFF)
 set(HAZMAP_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared/data"
     CACHE PATH "Real recordings used by tests and benchmarks (read-only)")
 
@@ -62,4 +63,7 @@ endif()
 if(HAZMAP_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(HAZMAP_BUILD_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()
