@@ -350,6 +350,12 @@ TEST(GasFilesTest, TheLayerRoundTripsThroughGasVdbAndGasJson) {
                                      return bad;
                                    }())
                    .ok());
+  pipeline::RenderOptions upside_down;  // --slab 3 1
+  upside_down.slab_lo_m = 3, upside_down.slab_hi_m = 1;
+  Result<pipeline::RenderResult> flipped =
+      pipeline::RenderMap(dir.path(), dir.path() / "x.png", upside_down);
+  EXPECT_EQ(flipped.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(flipped.status().message().find("slab's low end must be below"), std::string::npos);
 }
 
 }  // namespace
