@@ -194,9 +194,11 @@ class UploadReactor : public grpc::ServerReadReactor<pb::UploadChunk> {
     if (!ok) {  // the client closed its side (or went away)
       pool_.Submit([this] {
         if (upload_id_.empty()) return End(InvalidArgument("the upload stream carried no chunk"));
-        Result<UploadState> state = core_.GetUploadStatus(upload_id_);
-        if (state.ok()) ToProto(*state, reply_);
-        End(state.status());
+        End(StatusOfCall([this] {
+          Result<UploadState> state = core_.GetUploadStatus(upload_id_);
+          if (state.ok()) ToProto(*state, reply_);
+          return state.status();
+        }));
       });
       return;
     }
@@ -210,7 +212,9 @@ class UploadReactor : public grpc::ServerReadReactor<pb::UploadChunk> {
                                  " after " + upload_id_));
     }
     pool_.Submit([this] {
-      const Status s = core_.WriteChunk(upload_id_, chunk_.path(), chunk_.offset(), chunk_.data());
+      const Status s = StatusOfCall([this] {
+        return core_.WriteChunk(upload_id_, chunk_.path(), chunk_.offset(), chunk_.data());
+      });
       bytes_ += chunk_.data().size();
       if (!s.ok()) return End(s);
       StartRead(&chunk_);
@@ -459,10 +463,17 @@ class StreamReactor : public grpc::ServerWriteReactor<Message> {
 
  protected:
   // Called last by the derived constructor: refuses an unauthorised call, or
-  // runs Produce on a pool thread (never inside a gRPC reaction).
+  // runs Produce on a pool thread (never inside a gRPC reaction). An exception
+  // out of Produce ends the call as INTERNAL (StatusOfCall), not the server.
   void Start(WorkPool& pool, const Status& auth) {
     if (!auth.ok()) return End(auth);
-    pool.Submit([this] { Produce(); });
+    pool.Submit([this] {
+      const Status s = StatusOfCall([this] {
+        Produce();
+        return Status::Ok();
+      });
+      if (!s.ok() && !ended_) End(s);
+    });
   }
   virtual void Produce() = 0;
 
@@ -486,6 +497,7 @@ class StreamReactor : public grpc::ServerWriteReactor<Message> {
   // Waits for the last write and finishes with `s`, or CANCELLED when the
   // client went away; logs the call.
   void End(Status s, uint64_t points = 0) {
+    ended_ = true;  // End runs once: in Start, or later on the producer's thread
     {
       std::unique_lock lock(mu_);
       cv_.wait(lock, [&] { return !writing_ || cancelled_; });
@@ -510,6 +522,7 @@ class StreamReactor : public grpc::ServerWriteReactor<Message> {
   Message message_;
   bool writing_ = false;
   bool cancelled_ = false;
+  bool ended_ = false;
 };
 
 void AddPoints(const PointCloud& c, pb::PointChunk* out) {
