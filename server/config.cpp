@@ -92,6 +92,17 @@ Status ValidateConfig(const ServerConfig& c) {
   if (c.max_message_bytes < (1u << 16)) {
     return InvalidArgument("--max-message-bytes must be at least 65536");
   }
+  if (c.processing_threads < 0) {
+    return InvalidArgument("--processing-threads must be >= 0 (0: all cores)");
+  }
+  if (c.core.queue_capacity < 1 || c.core.map_cache_size < 1 || c.core.max_upload_bytes < 1 ||
+      c.core.max_result_points < 1) {
+    return InvalidArgument(
+        "--queue-capacity, --map-cache, --max-upload-bytes and --max-result-points must be >= 1");
+  }
+  if (!(c.shutdown_grace_s >= 0 && c.shutdown_grace_s <= 3600)) {
+    return InvalidArgument("shutdown_grace_s must be in [0, 3600] seconds");
+  }
   return Status::Ok();
 }
 

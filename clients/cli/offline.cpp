@@ -244,7 +244,8 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
   c->simulate->add_option("--seed", c->seed)->capture_default_str();
   c->simulate->add_option("--out", c->out_dir, "new directory")->required();
   c->simulate->add_option("--frames", c->frames, "lidar frames (default: the preset's)");
-  c->simulate->add_option("--threads", c->threads, "worker threads (0 = all cores)");
+  c->simulate->add_option("--threads", c->threads, "worker threads (0 = all cores)")
+      ->check(CLI::Range(0, 1024));
   c->simulate->add_flag("--no-camera", c->no_camera, "no images or label masks");
   c->simulate->add_flag("--no-gas", c->no_gas, "no gas sensor");
   c->simulate
@@ -258,7 +259,8 @@ std::shared_ptr<OfflineCommands> AddOfflineCommands(CLI::App& app,
   c->process->add_option("--out", c->out_dir, "map directory to write")->required();
   c->process->add_option("--voxel-size-m", c->process_opt.accumulate.voxel_size_m)
       ->capture_default_str();
-  c->process->add_option("--threads", c->threads, "worker threads (0 = all cores)");
+  c->process->add_option("--threads", c->threads, "worker threads (0 = all cores)")
+      ->check(CLI::Range(0, 1024));
   c->process->add_flag("!--no-deskew", c->process_opt.deskew, "skip motion compensation");
   c->process->add_flag("!--no-denoise", c->process_opt.denoise, "skip density-gradient denoising");
   c->process->add_flag("!--no-outliers", c->process_opt.remove_outliers,

@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <stdexcept>
+#include <vector>
 
 #include "ingest/sha256.h"
 #include "server/auth.h"
@@ -51,6 +53,23 @@ TEST(Config, InsecureOnlyOnLoopback) {
   c.tokens_file = "t";
   c.tls_cert = "cert.pem";
   EXPECT_EQ(ValidateConfig(c).code(), StatusCode::kInvalidArgument);  // cert without key
+}
+
+TEST(Config, CountsAndLimitsMustBePositive) {
+  ServerConfig good;
+  good.core.data_dir = "/tmp/x";
+  good.insecure_no_auth = true;
+  ASSERT_TRUE(ValidateConfig(good).ok());
+  for (auto spoil :
+       std::vector<void (*)(ServerConfig&)>{[](ServerConfig& c) { c.processing_threads = -2; },
+                                            [](ServerConfig& c) { c.core.queue_capacity = 0; },
+                                            [](ServerConfig& c) { c.core.map_cache_size = 0; },
+                                            [](ServerConfig& c) { c.core.max_result_points = 0; },
+                                            [](ServerConfig& c) { c.shutdown_grace_s = NAN; }}) {
+    ServerConfig c = good;
+    spoil(c);
+    EXPECT_EQ(ValidateConfig(c).code(), StatusCode::kInvalidArgument);
+  }
 }
 
 TEST(CallGuard, AnExceptionFailsTheCallAsInternal) {
