@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <fstream>
+#include <map>
 #include <string>
 
 #include "ingest/camera.h"
@@ -44,20 +45,42 @@ const ShipDefinition& Ship() {
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (size < 1) return 0;
   const std::string text(reinterpret_cast<const char*>(data + 1), size - 1);
-  const std::map<std::string, std::string> gas_columns = {
+  static const std::map<std::string, std::string> gas_columns = {
       {"CH4_ppm", "ppm"}, {"H2_ppm", "ppm"}, {"temperature_C", "C"}, {"humidity_pct", "%"}};
   switch (data[0] % 14) {
-    case 0: (void)ParseSessionJson(text, "session.json"); break;
-    case 1: (void)ValidateCalibrationJson(text, "calibration.json"); break;
-    case 2: (void)ParseLidarFov(text, "calibration.json"); break;
-    case 3: (void)ParseTumTrajectory(text, "trajectory.txt"); break;
-    case 4: (void)ParseImuCsv(text, "imu.csv"); break;
-    case 5: (void)ParseGasCsv(text, "gas.csv", gas_columns); break;
-    case 6: (void)ParseGasCalibration(text, "calibration.json"); break;
-    case 7: (void)ParseCameraModel(text, "calibration.json"); break;
-    case 8: (void)ParseIhmCsv(text); break;
-    case 9: (void)ParseIhmJson(text); break;
-    case 10: (void)ParseShipDefinition(text); break;
+    case 0:
+      (void)ParseSessionJson(text, "session.json");
+      break;
+    case 1:
+      (void)ValidateCalibrationJson(text, "calibration.json");
+      break;
+    case 2:
+      (void)ParseLidarFov(text, "calibration.json");
+      break;
+    case 3:
+      (void)ParseTumTrajectory(text, "trajectory.txt");
+      break;
+    case 4:
+      (void)ParseImuCsv(text, "imu.csv");
+      break;
+    case 5:
+      (void)ParseGasCsv(text, "gas.csv", gas_columns);
+      break;
+    case 6:
+      (void)ParseGasCalibration(text, "calibration.json");
+      break;
+    case 7:
+      (void)ParseCameraModel(text, "calibration.json");
+      break;
+    case 8:
+      (void)ParseIhmCsv(text);
+      break;
+    case 9:
+      (void)ParseIhmJson(text);
+      break;
+    case 10:
+      (void)ParseShipDefinition(text);
+      break;
     case 11: {  // PCD goes through PCL's reader, which wants a file
       static const std::string path = "/tmp/hazmap_fuzz_" + std::to_string(getpid()) + ".pcd";
       std::ofstream(path, std::ios::binary) << text;
@@ -67,7 +90,9 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     case 12:
       (void)ResolveLocation(text, Ship().frame, Ship().compartments);
       break;
-    case 13: (void)ValidateRelativePath(text); break;
+    case 13:
+      (void)ValidateRelativePath(text);
+      break;
   }
   return 0;
 }
