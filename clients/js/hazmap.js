@@ -87,13 +87,15 @@ function manifest(dir) {
 
 class Hazmap {
   // address: 'host:port'. options.token: the bearer token; options.tlsCaPem:
-  // the CA certificate (PEM) when hazmapd serves TLS.
+  // the CA certificate (PEM) when hazmapd serves TLS; options.tlsServerName:
+  // the name its certificate carries, when the address is an IP.
   constructor(address, options = {}) {
     const pkg = loadServices();
     const v1 = pkg.hazmap.v1;
     const creds = options.tlsCaPem ? grpc.credentials.createSsl(Buffer.from(options.tlsCaPem)) :
                                      grpc.credentials.createInsecure();
     const grpcOptions = {'grpc.max_receive_message_length': 64 << 20};
+    if (options.tlsServerName) grpcOptions['grpc.ssl_target_name_override'] = options.tlsServerName;
     this.sessions = new v1.SessionService(address, creds, grpcOptions);
     this.jobs = new v1.JobService(address, creds, grpcOptions);
     this.map = new v1.MapService(address, creds, grpcOptions);

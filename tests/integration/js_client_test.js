@@ -1,7 +1,7 @@
 'use strict';
 // Drives hazmapd from Node.js (@grpc/grpc-js from npm, through clients/js):
 // health, token refusal, a resumed upload, job watching, a region query that
-// must return every map point, error codes, and hazmap-report.js --json.
+// must return every map point, error codes, hazmap-report.js --json, and TLS.
 //
 //   node js_client_test.js --hazmapd PATH --hazmap PATH --client-dir clients/js
 const assert = require('assert');
@@ -48,6 +48,31 @@ async function expectCode(code, promise) {
   assert.fail(`expected ${code}, the call succeeded`);
 }
 
+// hazmapd on a free loopback port, with its own data directory and log.
+async function startServer(tmp, name, extraArgs) {
+  const portFile = path.join(tmp, `${name}.port`);
+  const proc = childProcess.spawn(
+      args.hazmapd,
+      [
+        '--data-dir',
+        path.join(tmp, `${name}-data`),
+        '--listen',
+        '127.0.0.1:0',
+        '--port-file',
+        portFile,
+        '--log-format',
+        'json',
+        ...extraArgs,
+      ],
+      {stdio: ['ignore', 'ignore', fs.openSync(path.join(tmp, `${name}.log`), 'w')]});
+  for (let i = 0; i < 500 && !fs.existsSync(portFile); ++i)
+    await new Promise((r) => setTimeout(r, 20));
+  if (!fs.existsSync(portFile))
+    throw new Error(
+        `hazmapd (${name}) did not start: ${fs.readFileSync(path.join(tmp, `${name}.log`))}`);
+  return {proc, address: `127.0.0.1:${fs.readFileSync(portFile, 'utf8').trim()}`};
+}
+
 async function main() {
   const tmp = fs.mkdtempSync(path.join(os.tmpdir(), 'hazmap-js-'));
   const session = path.join(tmp, 's');
@@ -56,26 +81,10 @@ async function main() {
   fs.writeFileSync(
       path.join(tmp, 'tokens'),
       `uploader ${crypto.createHash('sha256').update(token).digest('hex')} node\n`);
-  const portFile = path.join(tmp, 'port');
-  const server = childProcess.spawn(
-      args.hazmapd,
-      [
-        '--data-dir',
-        path.join(tmp, 'data'),
-        '--listen',
-        '127.0.0.1:0',
-        '--port-file',
-        portFile,
-        '--tokens-file',
-        path.join(tmp, 'tokens'),
-        '--log-format',
-        'json',
-      ],
-      {stdio: ['ignore', 'ignore', fs.openSync(path.join(tmp, 'log'), 'w')]});
+  const server = await startServer(tmp, 'plain', ['--tokens-file', path.join(tmp, 'tokens')]);
+  let tlsServer;
   try {
-    for (let i = 0; i < 500 && !fs.existsSync(portFile); ++i)
-      await new Promise((r) => setTimeout(r, 20));
-    const address = `127.0.0.1:${fs.readFileSync(portFile, 'utf8').trim()}`;
+    const address = server.address;
     const client = new Hazmap(address, {token});
     const anonymous = new Hazmap(address);
 
@@ -189,9 +198,48 @@ async function main() {
     });
     client.close();
     anonymous.close();
+
+    await check('TLS: a client given the CA is served; a plaintext one is not', async () => {
+      const cert = path.join(tmp, 'cert.pem'), key = path.join(tmp, 'key.pem');
+      childProcess.execFileSync(
+          'openssl',
+          [
+            'req',
+            '-x509',
+            '-newkey',
+            'rsa:2048',
+            '-nodes',
+            '-days',
+            '1',
+            '-subj',
+            '/CN=localhost',
+            '-addext',
+            'subjectAltName=IP:127.0.0.1,DNS:localhost',
+            '-keyout',
+            key,
+            '-out',
+            cert,
+          ],
+          {stdio: 'ignore'});
+      tlsServer = await startServer(
+          tmp, 'tls', ['--insecure-no-auth', '--tls-cert', cert, '--tls-key', key]);
+      const secure = new Hazmap(
+          tlsServer.address, {tlsCaPem: fs.readFileSync(cert), tlsServerName: 'localhost'});
+      const plain = new Hazmap(tlsServer.address, {timeoutS: 3});
+      try {
+        assert.strictEqual(await secure.health(), true);
+        assert.deepStrictEqual(await secure.listSessions(), []);
+        await expectCode('UNAVAILABLE', plain.listSessions());
+      } finally {
+        secure.close();
+        plain.close();
+      }
+    });
   } finally {
-    server.kill('SIGTERM');
-    await new Promise((r) => server.on('exit', r));
+    for (const s of [server, tlsServer].filter(Boolean)) {
+      s.proc.kill('SIGTERM');
+      await new Promise((r) => s.proc.on('exit', r));
+    }
     fs.rmSync(tmp, {recursive: true, force: true});
   }
   console.log(failures ? `${failures} failed` : 'node client: all checks passed');
