@@ -57,9 +57,8 @@ Result<std::vector<CsvRecord>> ReadCsv(std::string_view text) {
   if (const size_t bad = FirstNonUtf8(text); bad != std::string_view::npos)
     return InvalidArgument("line " +
                            std::to_string(1 + std::count(text.begin(), text.begin() + bad, '\n')) +
-                           ": the IHM file is not UTF-8 text; save it as \"CSV UTF-8\" or convert "
-                           "it, e.g. iconv -f WINDOWS-1252 "
-                           "-t UTF-8");
+                           ": the IHM file is not UTF-8 text; save it as \"CSV UTF-8\" or "
+                           "convert it (iconv -f WINDOWS-1252 -t UTF-8)");
   std::vector<CsvRecord> out;
   CsvRecord rec{1, {}};
   std::string field;
