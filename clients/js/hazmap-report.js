@@ -1,7 +1,8 @@
 #!/usr/bin/env node
 'use strict';
-// What a planner asks of one session: its map, the classes its images found
-// and the gas hotspots, as text or one JSON object (--json). With --upload DIR
+// What a planner asks of one session: its map, the classes its images found,
+// the gas hotspots, and its ship's inventory (IHM) against what was seen, as
+// text or one JSON object (--json). With --upload DIR
 // it first uploads a session directory and follows its processing job.
 //
 //   hazmap-report.js [--server HOST:PORT] [--token T] [--tls-ca FILE] [--json]
@@ -58,6 +59,20 @@ const fmt = (v) => v.toFixed(2);
 const pct = (f) => `${(100 * f).toFixed(0)}%`;
 const vec = (v) => `(${fmt(v.x)}, ${fmt(v.y)}, ${fmt(v.z)})`;
 
+// The ship's IHM in a few numbers: items, those with evidence, those whose
+// place is unknown, and the hazards seen that no item lists.
+function summariseIhm(answer) {
+  const items = answer.items;
+  return {
+    items: items.length,
+    with_evidence: items.filter((h) => h.evidence.length > 0).length,
+    unresolved: items.filter((h) => !h.location.resolved).length,
+    unlisted: answer.unlisted.map(
+        (o) => (
+            {kind: o.kind, what: o.kind === 'hotspot' ? o.species : o.class_name, where: o.where})),
+  };
+}
+
 function printText(r) {
   const s = r.session, m = s.map;
   console.log(
@@ -90,6 +105,15 @@ function printText(r) {
           `${vec(h.peak_cell_m)}, source ${vec(h.source_m)} +- ` +
           `${fmt(h.source_uncertainty_m)} m, confidence ${fmt(h.confidence)}`);
     }
+  }
+  if (r.ihm.absent) {
+    console.log(`  IHM: none (${r.ihm.absent})`);
+  } else {
+    const i = r.ihm;
+    console.log(
+        `  IHM of ship ${s.ship}: ${i.items} items, ${i.with_evidence} with evidence, ` +
+        `${i.unresolved} not placed, ${i.unlisted.length} hazards seen that it does not list`);
+    for (const u of i.unlisted) console.log(`    unlisted ${u.kind} ${u.what}: ${u.where}`);
   }
 }
 
@@ -131,6 +155,8 @@ async function main() {
       session,
       classes: await optional(client.classSummary(sessionId)),
       gas: await optional(client.gasHotspots(sessionId)),
+      ihm: await optional(
+          client.queryHazards({ship: session.ship, include_unresolved: true}).then(summariseIhm)),
     };
     if (args.json)
       console.log(JSON.stringify(report));

@@ -190,6 +190,7 @@ async function main() {
       assert.strictEqual(r.session.map.point_count, session_reply.map.point_count);
       assert.match(r.classes.absent, /no label layer/);
       assert.match(r.gas.absent, /no gas layer/);
+      assert.match(r.ihm.absent, /has no frame defined/);
       const bad = childProcess.spawnSync(
           process.execPath,
           [path.join(clientDir, 'hazmap-report.js'), '--server', address, '--json', 'x']);
