@@ -139,9 +139,22 @@ Result<PcdHeader> ReadPcdHeader(const std::filesystem::path& path, const std::st
   }
   const uint64_t file_bytes = std::filesystem::file_size(path);
   const uint64_t body = file_bytes - h.header_bytes;
-  if (h.data == "binary") {
-    uint64_t step = 0;
-    for (size_t i = 0; i < h.fields.size(); ++i) step += uint64_t(h.sizes[i]) * h.counts[i];
+  uint64_t step = 0, values = 0;  // bytes and values a point
+  for (size_t i = 0; i < h.fields.size(); ++i) {
+    step += uint64_t(h.sizes[i]) * h.counts[i];
+    values += uint64_t(h.counts[i]);
+  }
+  // PCL sizes its buffer by POINTS before it reads the body, so the body must
+  // be able to hold them: else a small file claiming 4e9 points would take
+  // gigabytes (found by a 12-byte ascii body).
+  if (h.data == "ascii") {
+    const uint64_t need = 2 * values * h.points;  // a digit and a separator a value at least
+    if (body < need) {
+      return Bad(name, 0,
+                 "truncated body: " + std::to_string(h.points) + " ascii points need at least " +
+                     std::to_string(need) + " bytes, the file has " + std::to_string(body));
+    }
+  } else if (h.data == "binary") {
     const uint64_t need = step * h.points;
     if (body < need) {
       return Bad(name, 0,
@@ -158,6 +171,14 @@ Result<PcdHeader> ReadPcdHeader(const std::filesystem::path& path, const std::st
       return Bad(name, 0,
                  "truncated body: compressed data of " + std::to_string(sizes[0]) +
                      " bytes, the file has " + std::to_string(body - sizeof sizes));
+    }
+    // LZF expands at most 88-fold (264 bytes from a 3-byte back reference).
+    if (uint64_t(sizes[1]) != step * h.points ||
+        uint64_t(sizes[1]) > 88 * uint64_t(sizes[0]) + 64) {
+      return Bad(name, 0,
+                 "compressed body: " + std::to_string(sizes[0]) + " bytes that expand to " +
+                     std::to_string(sizes[1]) + ", but " + std::to_string(h.points) +
+                     " points need " + std::to_string(step * h.points));
     }
   }
   return h;

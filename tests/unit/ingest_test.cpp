@@ -199,6 +199,19 @@ TEST(Pcd, TruncatedBodyAndFieldCountAreNamed) {
               "field 'z' has TYPE F with SIZE 2");
   test::WriteFile(p, "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F X\n");
   ExpectError(ReadPcdHeader(p, "f.pcd").status(), StatusCode::kInvalidArgument, "f.pcd line 4");
+  // A tiny body that claims billions of points: PCL would size its buffer
+  // by the claim (std::bad_alloc from a 12-byte ascii body).
+  const std::string head =
+      "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 4000000000\nHEIGHT 1\n";
+  test::WriteFile(p, head + "DATA ascii\n1 2 3\n4 5 6\n");
+  ExpectError(ReadPcdHeader(p, "f.pcd").status(), StatusCode::kInvalidArgument,
+              "4000000000 ascii points need at least 24000000000 bytes, the file has 12");
+  const uint32_t sizes[2] = {8, 4000000000u};  // 8 compressed bytes said to expand to 4 GB
+  test::WriteFile(p, head + "DATA binary_compressed\n" +
+                         std::string(reinterpret_cast<const char*>(sizes), sizeof sizes) +
+                         std::string(8, '\0'));
+  ExpectError(ReadPcdHeader(p, "f.pcd").status(), StatusCode::kInvalidArgument,
+              "compressed body: 8 bytes that expand to 4000000000");
   // Past uint64 (once an uncaught std::stoull), and past PCL's 32 bits.
   for (const char* width : {"123456789012345678901234", "4294967296"}) {
     test::WriteFile(p, std::string("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH ") +
