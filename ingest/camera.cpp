@@ -26,8 +26,8 @@ Result<std::optional<CameraModel>> ParseCameraModel(const std::string& text,
   CameraModel m;
   for (const char* k : {"width", "height"}) {
     const double v = c[k].get<double>();  // a positive number (validated above)
-    if (v != std::floor(v) || v > 65536)
-      return InvalidArgument(name + ": camera." + k + " must be a whole number of pixels <= 65536");
+    if (v != std::floor(v) || v > 16384)
+      return InvalidArgument(name + ": camera." + k + " must be a whole number of pixels <= 16384");
   }
   m.width = int(c["width"].get<double>());
   m.height = int(c["height"].get<double>());
@@ -105,6 +105,64 @@ Result<std::vector<CameraFrame>> ReadCameraFrames(const fs::path& dir) {
     out.push_back(f);
   }
   return out;
+}
+
+Result<ImageSize> ReadImageSize(const fs::path& path, const std::string& name) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return NotFound(name + ": cannot open");
+  std::string head(1 << 16, '\0');  // a JPEG's frame header sits behind its tables
+  in.read(head.data(), std::streamsize(head.size()));
+  head.resize(size_t(in.gcount()));
+  const auto byte = [&](size_t i) { return i < head.size() ? uint8_t(head[i]) : 0u; };
+  const auto be16 = [&](size_t i) { return (unsigned(byte(i)) << 8) | byte(i + 1); };
+  if (head.size() >= 24 && head.compare(0, 8, "\x89PNG\r\n\x1a\n") == 0 &&
+      head.compare(12, 4, "IHDR") == 0) {
+    const uint64_t w = (uint64_t(be16(16)) << 16) | be16(18),
+                   h = (uint64_t(be16(20)) << 16) | be16(22);
+    if (w == 0 || h == 0 || w > (1u << 30) || h > (1u << 30))
+      return InvalidArgument(name + ": PNG header gives " + std::to_string(w) + " x " +
+                             std::to_string(h));
+    return ImageSize{int(w), int(h)};
+  }
+  if (byte(0) == 0xFF && byte(1) == 0xD8) {  // JPEG: walk the markers to the frame header
+    for (size_t i = 2; i + 9 < head.size();) {
+      if (byte(i) != 0xFF) return InvalidArgument(name + ": corrupt JPEG header");
+      const unsigned marker = byte(i + 1);
+      if (marker == 0xFF) {  // fill byte
+        ++i;
+        continue;
+      }
+      if (marker == 0xD8 || marker == 0x01 || (marker >= 0xD0 && marker <= 0xD7)) {
+        i += 2;
+        continue;
+      }
+      const bool frame =
+          marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 && marker != 0xCC;
+      if (frame) return ImageSize{int(be16(i + 7)), int(be16(i + 5))};
+      if (marker == 0xDA || marker == 0xD9) break;  // scan or end before any frame header
+      i += 2 + be16(i + 2);
+    }
+    return InvalidArgument(name + ": JPEG without a frame header in its first 64 KiB");
+  }
+  return InvalidArgument(name + ": not a PNG or JPEG image");
+}
+
+Status ValidateCameraFiles(const fs::path& dir, const CameraModel& camera) {
+  Result<std::vector<CameraFrame>> frames = ReadCameraFrames(dir);
+  if (!frames.ok()) return frames.status();
+  for (const CameraFrame& f : *frames)
+    for (const std::string* file : {&f.image, &f.label, &f.confidence}) {
+      if (file->empty()) continue;
+      Result<ImageSize> size = ReadImageSize(dir / *file, *file);
+      if (!size.ok()) return size.status();
+      if (size->width != camera.width || size->height != camera.height)
+        return InvalidArgument(
+            *file + ": " + std::to_string(size->width) + " x " + std::to_string(size->height) +
+            " pixels, but calibration.json's "
+            "camera is " +
+            std::to_string(camera.width) + " x " + std::to_string(camera.height));
+    }
+  return ReadSurfaceClasses(dir).status();
 }
 
 Result<std::vector<SurfaceClass>> ReadSurfaceClasses(const fs::path& dir) {

@@ -33,6 +33,18 @@ struct CameraFrame {
 // for each index; an image missing for a listed index is an error.
 Result<std::vector<CameraFrame>> ReadCameraFrames(const std::filesystem::path& session_dir);
 
+// An image's width and height from its PNG or JPEG header, without decoding
+// it: INVALID_ARGUMENT naming `name` for another format or a cut header.
+struct ImageSize {
+  int width = 0, height = 0;
+};
+Result<ImageSize> ReadImageSize(const std::filesystem::path& path, const std::string& name);
+
+// The camera's images and masks as processing will read them: every listed
+// image (and mask) of the calibration's size, checked from the headers only;
+// classes.json readable. For the commit, so a bad one is refused there.
+Status ValidateCameraFiles(const std::filesystem::path& session_dir, const CameraModel& camera);
+
 // classes.json: [{"id": 1.., "name", "color": [r, g, b]}]. Empty when the
 // session has none; ids must be unique and in 1..65535, names non-empty.
 struct SurfaceClass {

@@ -295,7 +295,15 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
   // The parts processing reads later are checked now, so a bad one fails the
   // commit with its reason rather than the job.
   HAZMAP_RETURN_IF_ERROR(ParseLidarFov(*calib, "calibration.json").status());
-  HAZMAP_RETURN_IF_ERROR(ParseCameraModel(*calib, "calibration.json").status());
+  Result<std::optional<CameraModel>> camera = ParseCameraModel(*calib, "calibration.json");
+  if (!camera.ok()) return camera.status();
+  if (present.count("camera/stamps.csv")) {
+    if (!*camera)
+      return InvalidArgument(
+          "camera/stamps.csv: the session has images but calibration.json "
+          "has no \"camera\"");
+    HAZMAP_RETURN_IF_ERROR(ValidateCameraFiles(dir, **camera));
+  }
   if (present.count("gas.csv")) {
     Result<GasCalibration> gas_calib = ParseGasCalibration(*calib, "calibration.json");
     if (!gas_calib.ok()) return gas_calib.status();

@@ -14,6 +14,7 @@
 #include "clients/lib/client.h"
 #include "ingest/importers.h"
 #include "ingest/pcd.h"
+#include "ingest/png.h"
 #include "ingest/session.h"
 #include "ingest/sha256.h"
 #include "pipeline/process_session.h"
@@ -1398,6 +1399,20 @@ TEST_F(ServerTest, BadUploadsGetTheirCodesAndChangeNothing) {
          test::WriteFile(d / "calibration.json", t);
        },
        "calibration.json: camera.distortion must be"},
+      {"an image of another size than the calibration's camera",  // once found only by the job
+       [](const fs::path& d) {
+         std::string t = test::ReadFile(d / "calibration.json");
+         t.insert(t.rfind('}'), R"(, "camera": {"width": 64, "height": 48, "fx": 60,
+                                   "fy": 60, "cx": 32, "cy": 24})");
+         test::WriteFile(d / "calibration.json", t);
+         fs::create_directories(d / "camera");
+         test::WriteFile(d / "camera/stamps.csv", "index,stamp\n0,1700000000.05\n");
+         const std::vector<uint8_t> grey(32 * 24, 100);
+         ASSERT_TRUE(ingest::WritePng(d / "camera/000000.png", 32, 24, ingest::PngPixels::kGray8,
+                                      grey.data())
+                         .ok());
+       },
+       "camera/000000.png: 32 x 24 pixels, but calibration.json's camera is 64 x 48"},
       {"frames without poses",
        [](const fs::path& d) { test::WriteFile(d / "trajectory.txt", "5 0 0 1 0 0 0 1\n"); },
        "lidar/000001.pcd: frame has no pose"},

@@ -12,6 +12,7 @@
 #include "ingest/importers.h"
 #include "ingest/imu.h"
 #include "ingest/pcd.h"
+#include "ingest/png.h"
 #include "ingest/session.h"
 #include "ingest/sha256.h"
 #include "tests/support/test_support.h"
@@ -158,6 +159,39 @@ TEST(Calibration, CameraModelAndItsErrors) {
   EXPECT_EQ((*frames)[1].image, "camera/000001.jpg");
   EXPECT_EQ((*frames)[1].stamp_s, 11.0);
   EXPECT_TRUE((*frames)[0].label.empty());
+}
+
+TEST(Calibration, ImageSizesComeFromTheHeadersAlone) {
+  // A real JPEG (the fountain recording's 640 x 480 frames), a PNG of ours.
+  const fs::path jpeg = fs::path(HAZMAP_DATA_DIR) / "fountain_rgbd/image/0000412-000056120680.jpg";
+  Result<ingest::ImageSize> j = ingest::ReadImageSize(jpeg, "image.jpg");
+  ASSERT_TRUE(j.ok()) << j.status().ToString();
+  EXPECT_EQ(j->width, 640);
+  EXPECT_EQ(j->height, 480);
+  TempDir dir;
+  const std::vector<uint16_t> labels(7 * 3, 2);
+  ASSERT_TRUE(
+      ingest::WritePng(dir.path() / "l.png", 7, 3, ingest::PngPixels::kGray16, labels.data()).ok());
+  Result<ingest::ImageSize> p = ingest::ReadImageSize(dir.path() / "l.png", "l.png");
+  ASSERT_TRUE(p.ok()) << p.status().ToString();
+  EXPECT_EQ(p->width, 7);
+  EXPECT_EQ(p->height, 3);
+  // A progressive frame header (C2) behind an APP0 segment and fill bytes.
+  const unsigned char header[] = {0xFF, 0xD8, 0xFF, 0xE0, 0x00, 0x04, 'a',  'b',  0xFF, 0xFF,
+                                  0xC2, 0x00, 0x11, 0x08, 0x01, 0x90, 0x03, 0x20, 0x03, 0x01};
+  const std::string progressive =
+      std::string(reinterpret_cast<const char*>(header), sizeof header) + std::string(12, '\0');
+  test::WriteFile(dir.path() / "p.jpg", progressive);
+  Result<ingest::ImageSize> g = ingest::ReadImageSize(dir.path() / "p.jpg", "p.jpg");
+  ASSERT_TRUE(g.ok()) << g.status().ToString();
+  EXPECT_EQ(g->width, 800);
+  EXPECT_EQ(g->height, 400);
+  test::WriteFile(dir.path() / "x.jpg", "GIF89a");
+  ExpectError(ingest::ReadImageSize(dir.path() / "x.jpg", "camera/000001.jpg").status(),
+              StatusCode::kInvalidArgument, "camera/000001.jpg: not a PNG or JPEG image");
+  test::WriteFile(dir.path() / "cut.jpg", progressive.substr(0, 12));
+  EXPECT_EQ(ingest::ReadImageSize(dir.path() / "cut.jpg", "c").status().code(),
+            StatusCode::kInvalidArgument);
 }
 
 TEST(Pcd, RoundTripThroughPcl) {
