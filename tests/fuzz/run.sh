@@ -37,6 +37,8 @@ for loc in "Engine room, tank top, Fr. 8-11, PS" "Cabin P2, 2nd deck, Fr. 21, po
   printf "\x0c$loc" >"$work/corpus/seed-12-$((n++))"
 done
 printf '\x0dlidar/000000.pcd' >"$work/corpus/seed-13-path"
+seed 14 "$s/camera/000000.png"
+seed 14 "$s/labels/000000.png"
 
 cd "$work"
 exec "$fuzzer" -max_total_time="$seconds" -max_len=8192 -timeout=10 -rss_limit_mb=4096 \

@@ -40,6 +40,11 @@ const ShipDefinition& Ship() {
   return ship;
 }
 
+// A file of this process's for the readers that want one.
+std::string ScratchFile(const char* extension) {
+  return "/tmp/hazmap_fuzz_" + std::to_string(getpid()) + extension;
+}
+
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
@@ -47,7 +52,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string text(reinterpret_cast<const char*>(data + 1), size - 1);
   static const std::map<std::string, std::string> gas_columns = {
       {"CH4_ppm", "ppm"}, {"H2_ppm", "ppm"}, {"temperature_C", "C"}, {"humidity_pct", "%"}};
-  switch (data[0] % 14) {
+  switch (data[0] % 15) {
     case 0:
       (void)ParseSessionJson(text, "session.json");
       break;
@@ -82,9 +87,15 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       (void)ParseShipDefinition(text);
       break;
     case 11: {  // PCD goes through PCL's reader, which wants a file
-      static const std::string path = "/tmp/hazmap_fuzz_" + std::to_string(getpid()) + ".pcd";
+      const std::string path = ScratchFile(".pcd");
       std::ofstream(path, std::ios::binary) << text;
       if (ReadPcdHeader(path, "lidar/000000.pcd").ok()) (void)ReadPcd(path, "lidar/000000.pcd");
+      break;
+    }
+    case 14: {  // PNG and JPEG headers
+      const std::string path = ScratchFile(".img");
+      std::ofstream(path, std::ios::binary) << text;
+      (void)ReadImageSize(path, "camera/000000.png");
       break;
     }
     case 12:
