@@ -1280,6 +1280,13 @@ Status SendChunks(client::Client& c, const std::vector<pb::UploadChunk>& chunks)
   return client::FromGrpc(w->Finish());
 }
 
+// Gives a sample session's calibration.json a "camera" with these members.
+void AddCamera(const fs::path& session_dir, const std::string& members) {
+  std::string t = test::ReadFile(session_dir / "calibration.json");
+  t.insert(t.rfind('}'), ", \"camera\": {" + members + "}");
+  test::WriteFile(session_dir / "calibration.json", t);
+}
+
 TEST_F(ServerTest, BadUploadsGetTheirCodesAndChangeNothing) {
   auto c = MakeClient();
   const fs::path good = tmp_.path() / "good";
@@ -1393,18 +1400,13 @@ TEST_F(ServerTest, BadUploadsGetTheirCodesAndChangeNothing) {
        "calibration.json: invalid JSON"},
       {"a camera's distortion that is not an object",  // once thrown in the processing job
        [](const fs::path& d) {
-         std::string t = test::ReadFile(d / "calibration.json");
-         t.insert(t.rfind('}'), R"(, "camera": {"width": 640, "height": 400, "fx": 300,
-                                   "fy": 300, "cx": 320, "cy": 200, "distortion": 5})");
-         test::WriteFile(d / "calibration.json", t);
+         AddCamera(d, R"("width": 640, "height": 400, "fx": 300, "fy": 300, "cx": 320, "cy": 200,
+                         "distortion": 5)");
        },
        "calibration.json: camera.distortion must be"},
       {"an image of another size than the calibration's camera",  // once found only by the job
        [](const fs::path& d) {
-         std::string t = test::ReadFile(d / "calibration.json");
-         t.insert(t.rfind('}'), R"(, "camera": {"width": 64, "height": 48, "fx": 60,
-                                   "fy": 60, "cx": 32, "cy": 24})");
-         test::WriteFile(d / "calibration.json", t);
+         AddCamera(d, R"("width": 64, "height": 48, "fx": 60, "fy": 60, "cx": 32, "cy": 24)");
          fs::create_directories(d / "camera");
          test::WriteFile(d / "camera/stamps.csv", "index,stamp\n0,1700000000.05\n");
          const std::vector<uint8_t> grey(32 * 24, 100);
