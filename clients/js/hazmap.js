@@ -42,7 +42,7 @@ function loadServices() {
   return grpc.loadPackageDefinition(def);
 }
 
-// A box in the world frame, in metres: {min: [x, y, z], max: [x, y, z]}.
+// An axis-aligned world box from its corners [x, y, z], metres.
 function boxRegion(min, max) {
   const v = (a) => ({x: a[0], y: a[1], z: a[2]});
   return {aabb: {min_m: v(min), max_m: v(max)}};
@@ -61,6 +61,10 @@ function sha256File(file) {
   return hash.digest('hex');
 }
 
+// Top-level directories beside a session, never uploaded: the simulator's
+// truth and the ship's documents (ingest/session.h, IsBesideSession).
+const BESIDE_SESSION = new Set(['truth', 'ihm']);
+
 // Files of a session directory, as the upload manifest wants them.
 function manifest(dir) {
   const out = [];
@@ -70,6 +74,7 @@ function manifest(dir) {
     for (const e of entries) {
       const p = path.join(d, e.name);
       if (e.isDirectory()) {
+        if (d === dir && BESIDE_SESSION.has(e.name)) continue;
         walk(p);
       } else if (e.isFile()) {
         out.push({

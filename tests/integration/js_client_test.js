@@ -132,11 +132,16 @@ async function main() {
         call.end();
       });
       const total = manifest.reduce((n, f) => n + f.size_bytes, 0);
+      // The simulator's truth and the ship's documents stay on this machine.
+      for (const beside of ['truth', 'ihm']) {
+        fs.mkdirSync(path.join(session, beside));
+        fs.writeFileSync(path.join(session, beside, 'x.bin'), Buffer.alloc(1 << 20));
+      }
       const reports = [];
       committed = await client.upload(session, (sent) => reports.push(sent));
       assert.ok(committed.session_id && committed.job_id, JSON.stringify(committed));
       assert.strictEqual(reports[0], first.length, 'the first chunk completes the held file');
-      assert.strictEqual(reports[reports.length - 1], total);
+      assert.strictEqual(reports[reports.length - 1], total, 'truth/ and ihm/ are not sent');
     });
 
     let session_reply;
