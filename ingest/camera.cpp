@@ -110,9 +110,18 @@ Result<std::vector<CameraFrame>> ReadCameraFrames(const fs::path& dir) {
 Result<ImageSize> ReadImageSize(const fs::path& path, const std::string& name) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return NotFound(name + ": cannot open");
-  std::string head(1 << 16, '\0');  // a JPEG's frame header sits behind its tables
-  in.read(head.data(), std::streamsize(head.size()));
-  head.resize(size_t(in.gcount()));
+  // 4 KiB hold a PNG's header and most JPEGs' frame headers; the marker walk
+  // reads on, to 64 KiB, when tables (an EXIF thumbnail) come first.
+  constexpr size_t kFirst = 4096, kMost = 1 << 16;
+  std::string head;
+  const auto read_to = [&](size_t size) {
+    const size_t had = head.size();
+    head.resize(size);
+    in.read(head.data() + had, std::streamsize(size - had));
+    head.resize(had + size_t(in.gcount()));
+    return head.size() > had;
+  };
+  read_to(kFirst);
   const auto byte = [&](size_t i) { return i < head.size() ? uint8_t(head[i]) : 0u; };
   const auto be16 = [&](size_t i) { return (unsigned(byte(i)) << 8) | byte(i + 1); };
   if (head.size() >= 24 && head.compare(0, 8, "\x89PNG\r\n\x1a\n") == 0 &&
@@ -125,7 +134,8 @@ Result<ImageSize> ReadImageSize(const fs::path& path, const std::string& name) {
     return ImageSize{int(w), int(h)};
   }
   if (byte(0) == 0xFF && byte(1) == 0xD8) {  // JPEG: walk the markers to the frame header
-    for (size_t i = 2; i + 9 < head.size();) {
+    for (size_t i = 2;;) {
+      if (i + 9 >= head.size() && (head.size() >= kMost || !read_to(kMost))) break;
       if (byte(i) != 0xFF) return InvalidArgument(name + ": corrupt JPEG header");
       const unsigned marker = byte(i + 1);
       if (marker == 0xFF) {  // fill byte
@@ -158,9 +168,8 @@ Status ValidateCameraFiles(const fs::path& dir, const CameraModel& camera) {
       if (size->width != camera.width || size->height != camera.height)
         return InvalidArgument(
             *file + ": " + std::to_string(size->width) + " x " + std::to_string(size->height) +
-            " pixels, but calibration.json's "
-            "camera is " +
-            std::to_string(camera.width) + " x " + std::to_string(camera.height));
+            " pixels, but calibration.json's camera is " + std::to_string(camera.width) + " x " +
+            std::to_string(camera.height));
     }
   return ReadSurfaceClasses(dir).status();
 }

@@ -186,6 +186,17 @@ TEST(Calibration, ImageSizesComeFromTheHeadersAlone) {
   ASSERT_TRUE(g.ok()) << g.status().ToString();
   EXPECT_EQ(g->width, 800);
   EXPECT_EQ(g->height, 400);
+  // Its frame header behind 10 kB of EXIF: past the first 4 KiB read.
+  const unsigned char app1[] = {0xFF, 0xD8, 0xFF, 0xE1, 0x27, 0x12};  // a 10,002-byte segment
+  const unsigned char sof0[] = {0xFF, 0xC0, 0x00, 0x11, 0x08, 0x00, 0x30, 0x00, 0x40, 0x03};
+  test::WriteFile(
+      dir.path() / "e.jpg",
+      std::string(reinterpret_cast<const char*>(app1), sizeof app1) + std::string(10000, 'x') +
+          std::string(reinterpret_cast<const char*>(sof0), sizeof sof0) + std::string(12, '\0'));
+  Result<ingest::ImageSize> e = ingest::ReadImageSize(dir.path() / "e.jpg", "e.jpg");
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  EXPECT_EQ(e->width, 64);
+  EXPECT_EQ(e->height, 48);
   test::WriteFile(dir.path() / "x.jpg", "GIF89a");
   ExpectError(ingest::ReadImageSize(dir.path() / "x.jpg", "camera/000001.jpg").status(),
               StatusCode::kInvalidArgument, "camera/000001.jpg: not a PNG or JPEG image");
