@@ -2,13 +2,13 @@
 'use strict';
 // What a planner asks of one session: its map, the classes its images found,
 // the gas hotspots, and its ship's inventory (IHM) against what was seen, as
-// text or one JSON object (--json). With --upload DIR
-// it first uploads a session directory and follows its processing job.
-//
-//   hazmap-report.js [--server HOST:PORT] [--token T] [--tls-ca FILE] [--json]
-//                    (SESSION_ID | --upload DIR)
+// text or one JSON object (--json). With --upload DIR it first uploads a
+// session directory and follows its processing job.
 const fs = require('fs');
 const {Hazmap} = require('./hazmap');
+
+const USAGE = 'usage: hazmap-report.js [--server HOST:PORT] [--token T] [--tls-ca FILE] ' +
+    '[--json] (SESSION_ID | --upload DIR)';
 
 function parseArgs(argv) {
   const a = {
@@ -122,15 +122,11 @@ async function main() {
   try {
     args = parseArgs(process.argv.slice(2));
   } catch (e) {
-    console.error(
-        `hazmap-report: ${e.message}\n  usage: hazmap-report.js [--server HOST:PORT] ` +
-        '[--token T] [--tls-ca FILE] [--json] (SESSION_ID | --upload DIR)');
+    console.error(`hazmap-report: ${e.message}\n  ${USAGE}`);
     return 2;
   }
   if (args.help) {
-    console.log(
-        'usage: hazmap-report.js [--server HOST:PORT] [--token T] [--tls-ca FILE] ' +
-        '[--json] (SESSION_ID | --upload DIR)');
+    console.log(USAGE);
     return 0;
   }
   const client = new Hazmap(args.server, {

@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <string>
 
@@ -40,70 +41,49 @@ const ShipDefinition& Ship() {
   return ship;
 }
 
-// A file of this process's for the readers that want one.
-std::string ScratchFile(const char* extension) {
-  return "/tmp/hazmap_fuzz_" + std::to_string(getpid()) + extension;
+// `text` as a file of this process's, for the readers that want one.
+std::string AsFile(const std::string& text, const char* extension) {
+  const std::string path = "/tmp/hazmap_fuzz_" + std::to_string(getpid()) + extension;
+  std::ofstream(path, std::ios::binary) << text;
+  return path;
 }
+
+// The readers, by the input's first byte (tests/fuzz/run.sh seeds by these numbers).
+using Reader = void (*)(const std::string& text);
+const Reader kReaders[] = {
+    [](const std::string& t) { (void)ParseSessionJson(t, "session.json"); },             // 0
+    [](const std::string& t) { (void)ValidateCalibrationJson(t, "calibration.json"); },  // 1
+    [](const std::string& t) { (void)ParseLidarFov(t, "calibration.json"); },            // 2
+    [](const std::string& t) { (void)ParseTumTrajectory(t, "trajectory.txt"); },         // 3
+    [](const std::string& t) { (void)ParseImuCsv(t, "imu.csv"); },                       // 4
+    [](const std::string& t) {                                                           // 5
+      static const std::map<std::string, std::string> columns = {
+          {"CH4_ppm", "ppm"}, {"H2_ppm", "ppm"}, {"temperature_C", "C"}, {"humidity_pct", "%"}};
+      (void)ParseGasCsv(t, "gas.csv", columns);
+    },
+    [](const std::string& t) { (void)ParseGasCalibration(t, "calibration.json"); },  // 6
+    [](const std::string& t) { (void)ParseCameraModel(t, "calibration.json"); },     // 7
+    [](const std::string& t) { (void)ParseIhmCsv(t); },                              // 8
+    [](const std::string& t) { (void)ParseIhmJson(t); },                             // 9
+    [](const std::string& t) { (void)ParseShipDefinition(t); },                      // 10
+    [](const std::string& t) {  // 11: PCD, through PCL's reader, which wants a file
+      const std::string path = AsFile(t, ".pcd");
+      if (ReadPcdHeader(path, "lidar/000000.pcd").ok()) (void)ReadPcd(path, "lidar/000000.pcd");
+    },
+    [](const std::string& t) {  // 12
+      (void)ResolveLocation(t, Ship().frame, Ship().compartments);
+    },
+    [](const std::string& t) { (void)ValidateRelativePath(t); },  // 13
+    [](const std::string& t) {                                    // 14: PNG and JPEG headers
+      (void)ReadImageSize(AsFile(t, ".img"), "camera/000000.png");
+    },
+};
 
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (size < 1) return 0;
-  const std::string text(reinterpret_cast<const char*>(data + 1), size - 1);
-  static const std::map<std::string, std::string> gas_columns = {
-      {"CH4_ppm", "ppm"}, {"H2_ppm", "ppm"}, {"temperature_C", "C"}, {"humidity_pct", "%"}};
-  switch (data[0] % 15) {
-    case 0:
-      (void)ParseSessionJson(text, "session.json");
-      break;
-    case 1:
-      (void)ValidateCalibrationJson(text, "calibration.json");
-      break;
-    case 2:
-      (void)ParseLidarFov(text, "calibration.json");
-      break;
-    case 3:
-      (void)ParseTumTrajectory(text, "trajectory.txt");
-      break;
-    case 4:
-      (void)ParseImuCsv(text, "imu.csv");
-      break;
-    case 5:
-      (void)ParseGasCsv(text, "gas.csv", gas_columns);
-      break;
-    case 6:
-      (void)ParseGasCalibration(text, "calibration.json");
-      break;
-    case 7:
-      (void)ParseCameraModel(text, "calibration.json");
-      break;
-    case 8:
-      (void)ParseIhmCsv(text);
-      break;
-    case 9:
-      (void)ParseIhmJson(text);
-      break;
-    case 10:
-      (void)ParseShipDefinition(text);
-      break;
-    case 11: {  // PCD goes through PCL's reader, which wants a file
-      const std::string path = ScratchFile(".pcd");
-      std::ofstream(path, std::ios::binary) << text;
-      if (ReadPcdHeader(path, "lidar/000000.pcd").ok()) (void)ReadPcd(path, "lidar/000000.pcd");
-      break;
-    }
-    case 14: {  // PNG and JPEG headers
-      const std::string path = ScratchFile(".img");
-      std::ofstream(path, std::ios::binary) << text;
-      (void)ReadImageSize(path, "camera/000000.png");
-      break;
-    }
-    case 12:
-      (void)ResolveLocation(text, Ship().frame, Ship().compartments);
-      break;
-    case 13:
-      (void)ValidateRelativePath(text);
-      break;
-  }
+  kReaders[data[0] % std::size(kReaders)](
+      std::string(reinterpret_cast<const char*>(data + 1), size - 1));
   return 0;
 }
