@@ -159,6 +159,24 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
   }
 }
 
+CellIndex::Sweep::Sweep(const CellIndex& index, int reach)
+    : index_(index), reach_(reach), rows_((2 * reach + 1) * (2 * reach + 1)) {}
+
+void CellIndex::Sweep::Start(uint64_t key) {
+  // Keys pack the axes linearly, and CheckVoxelKeyRange keeps cells two away
+  // from the range's ends, so a neighbour's key is the centre's plus a
+  // constant.
+  int r = 0;
+  for (int64_t dz = -reach_; dz <= reach_; ++dz)
+    for (int64_t dy = -reach_; dy <= reach_; ++dy, ++r) {
+      offset_[r] = dz * (int64_t{1} << 42) + dy * (int64_t{1} << 21) - reach_;
+      const uint64_t lo = key + uint64_t(offset_[r]);
+      cursor_[r] = size_t(std::lower_bound(index_.keys_.begin(), index_.keys_.end(), lo) -
+                          index_.keys_.begin());
+    }
+  started_ = true;
+}
+
 uint64_t CellIndex::KeyOf(const Vector3f& p) const { return VoxelKeyOf(p, cell_m_); }
 
 int64_t CellIndex::Find(uint64_t key) const {
@@ -189,14 +207,25 @@ struct Candidates {
   struct Run {
     uint32_t first, last;
   };
-  Run runs[9];
+  Run runs[25];
   int count = 0;
   size_t size = 0;
 
-  // The points of the 27 cells around cell (cx, cy, cz) of `grid`.
-  void Gather(const CellIndex& grid, int64_t cx, int64_t cy, int64_t cz) {
+  // The points of the cells within `reach` (1 or 2) cells of cell (cx, cy,
+  // cz) of `grid`: 27 or 125 cells.
+  void Gather(const CellIndex& grid, int64_t cx, int64_t cy, int64_t cz, int reach = 1) {
     count = 0, size = 0;
-    grid.ForEachRunAround(cx, cy, cz, [&](uint32_t first, uint32_t last) {
+    grid.ForEachRunAround(
+        cx, cy, cz,
+        [&](uint32_t first, uint32_t last) {
+          runs[count++] = {first, last};
+          size += last - first;
+        },
+        reach);
+  }
+  void Gather(CellIndex::Sweep& sweep, size_t c) {
+    count = 0, size = 0;
+    sweep.ForEachRunAround(c, [&](uint32_t first, uint32_t last) {
       runs[count++] = {first, last};
       size += last - first;
     });
@@ -398,9 +427,12 @@ Status ForEachPointsNearest(const PointCloud& cloud, const KNearestOptions& o,
     fine.emplace(cloud.xyz_m, cell);
   }
   const CellIndex& grid = *fine;
-  // Points whose k-th neighbour may lie beyond the 27 cells search the 27 of a
-  // grid whose cells are as large as the search radius: exact, and cheap
-  // where points are sparse, which is where this happens.
+  // Points whose k-th neighbour may lie beyond the 27 cells search the 125
+  // within two cells, then, if it may lie beyond those too, the 27 of a grid
+  // whose cells are as large as the search radius: exact, and cheap where
+  // points are sparse, which is where this happens. The 125 spare most of
+  // the coarse searches: on the `small` clouds one point in seven left the
+  // 27, and its coarse search held four times the candidates of the 27.
   const CellIndex coarse(cloud.xyz_m, o.search_radius_m);
   const float r2_max = float(o.search_radius_m * o.search_radius_m);
   const size_t k = size_t(o.k);
@@ -410,24 +442,31 @@ Status ForEachPointsNearest(const PointCloud& cloud, const KNearestOptions& o,
       cancelled = true;
       return;
     }
-    Candidates near, far;
+    Candidates near, wide, far;
+    CellIndex::Sweep near_sweep(grid, 1), wide_sweep(grid, 2);
     Scratch scratch;
     for (size_t c = range.begin(); c != range.end(); ++c) {
       int64_t cx, cy, cz;
       UnpackVoxelKey(grid.key(c), &cx, &cy, &cz);
-      near.Gather(grid, cx, cy, cz);
+      near.Gather(near_sweep, c);
+      bool wide_gathered = false;
       const Vector3f lo = Vector3f(float(cx), float(cy), float(cz)) * float(cell);
       float guess = 0;
       for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) {
         const Vector3f p(grid.x()[s], grid.y()[s], grid.z()[s]);
         const uint32_t i = grid.index()[s];
-        // The gathered cube surely covers a ball of this radius around p.
-        const float to_face =
-            std::min((p - lo).minCoeff(), (lo + Vector3f::Constant(float(cell)) - p).minCoeff());
-        const float reach =
-            std::min(float(cell) + std::max(0.0f, to_face), float(o.search_radius_m));
+        // The cubes gathered surely cover a ball of these radii around p.
+        const float to_face = std::max(
+            0.0f,
+            std::min((p - lo).minCoeff(), (lo + Vector3f::Constant(float(cell)) - p).minCoeff()));
+        const float reach = std::min(float(cell) + to_face, float(o.search_radius_m));
         Found found = select(grid, near, p, s, reach * reach, guess, k, scratch);
-        if (found.count < k && reach * reach < r2_max) {  // sparse surroundings
+        const float wide_reach = std::min(2 * float(cell) + to_face, float(o.search_radius_m));
+        if (found.count < k && reach < wide_reach) {
+          if (!wide_gathered) wide.Gather(wide_sweep, c), wide_gathered = true;
+          found = select(grid, wide, p, s, wide_reach * wide_reach, 0, k, scratch);
+        }
+        if (found.count < k && wide_reach * wide_reach < r2_max) {  // sparse surroundings
           int64_t qx, qy, qz;
           UnpackVoxelKey(coarse.KeyOf(p), &qx, &qy, &qz);
           far.Gather(coarse, qx, qy, qz);

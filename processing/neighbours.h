@@ -3,6 +3,7 @@
 // outlier removal and the normals.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <functional>
 #include <span>
@@ -46,12 +47,32 @@ class CellIndex {
   const float* y() const { return y_.data(); }
   const float* z() const { return z_.data(); }
   const uint32_t* index() const { return index_.data(); }  // the slot's point in the cloud
-  // Calls f(first, last) with the slots of the 27 cells around cell (cx, cy,
-  // cz): one run per row along x (at most 9), since a row's cells have
-  // consecutive keys and so consecutive slots. The next cell of a row is
-  // checked in place before it is looked up.
+  // Calls f(first, last) with the slots of the cells within `reach` cells of
+  // cell (cx, cy, cz) (27 with reach 1): one run per row along x (at most
+  // (2 reach + 1)^2), since a row's cells have consecutive keys and so
+  // consecutive slots. The next cell of a row is checked in place before it is
+  // looked up.
   template <typename F>
-  void ForEachRunAround(int64_t cx, int64_t cy, int64_t cz, F&& f) const;
+  void ForEachRunAround(int64_t cx, int64_t cy, int64_t cz, F&& f, int reach = 1) const;
+
+  // The same runs for cells visited in ascending order, found by cursors
+  // that only move forward through the sorted keys (one per row) instead of
+  // by hashing: the lookups become a stream through memory.
+  class Sweep {
+   public:
+    Sweep(const CellIndex& index, int reach);  // reach: 1 or 2
+    // c at least the previous call's.
+    template <typename F>
+    void ForEachRunAround(size_t c, F&& f);
+
+   private:
+    const CellIndex& index_;
+    int reach_, rows_;
+    int64_t offset_[25];  // the key of the row's first cell less the centre's
+    size_t cursor_[25];   // no cell before it is in the row any more
+    bool started_ = false;
+    void Start(uint64_t key);
+  };
 
  private:
   double cell_m_;
@@ -68,11 +89,11 @@ class CellIndex {
 };
 
 template <typename F>
-void CellIndex::ForEachRunAround(int64_t cx, int64_t cy, int64_t cz, F&& f) const {
-  for (int64_t dz = -1; dz <= 1; ++dz)
-    for (int64_t dy = -1; dy <= 1; ++dy) {
+void CellIndex::ForEachRunAround(int64_t cx, int64_t cy, int64_t cz, F&& f, int reach) const {
+  for (int64_t dz = -reach; dz <= reach; ++dz)
+    for (int64_t dy = -reach; dy <= reach; ++dy) {
       int64_t c = -1, first = -1;
-      for (int64_t dx = -1; dx <= 1; ++dx) {
+      for (int64_t dx = -reach; dx <= reach; ++dx) {
         const uint64_t key = PackVoxelKey(cx + dx, cy + dy, cz + dz);
         const int64_t at =
             c >= 0 && size_t(c + 1) < cells() && keys_[size_t(c + 1)] == key ? c + 1 : Find(key);
@@ -82,6 +103,25 @@ void CellIndex::ForEachRunAround(int64_t cx, int64_t cy, int64_t cz, F&& f) cons
       }
       if (first >= 0) f(start_[size_t(first)], start_[size_t(c) + 1]);
     }
+}
+
+template <typename F>
+void CellIndex::Sweep::ForEachRunAround(size_t c, F&& f) {
+  const uint64_t key = index_.keys_[c];
+  if (!started_) Start(key);
+  const size_t n = index_.cells();
+  const uint64_t* keys = index_.keys_.data();
+  for (int r = 0; r < rows_; ++r) {
+    const uint64_t lo = key + uint64_t(offset_[r]), hi = lo + uint64_t(2 * reach_);
+    size_t at = cursor_[r];
+    if (at + 16 < n && keys[at + 16] < lo)  // far behind: a new row of cells
+      at = size_t(std::lower_bound(keys + at, keys + n, lo) - keys);
+    while (at < n && keys[at] < lo) ++at;
+    cursor_[r] = at;
+    size_t end = at;
+    while (end < n && keys[end] <= hi) ++end;
+    if (end > at) f(index_.start_[at], index_.start_[end]);
+  }
 }
 
 // Finite points whose cells at `cell_m` fit the voxel key; else the error.

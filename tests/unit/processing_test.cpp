@@ -136,6 +136,22 @@ void ExpectIndexHoldsEveryPoint(const std::vector<Eigen::Vector3f>& pts, double 
   }
   EXPECT_TRUE(std::all_of(seen.begin(), seen.end(), [](int n) { return n == 1; }));
   EXPECT_EQ(grid.Find(PackVoxelKey(100000, 100000, 100000)), -1);
+  // A sweep in ascending order finds the runs the hash table does, whether it
+  // starts at the first cell or part way through.
+  using Runs = std::vector<std::pair<uint32_t, uint32_t>>;
+  for (int reach : {1, 2})
+    for (size_t first : {size_t{0}, grid.cells() / 3}) {
+      CellIndex::Sweep sweep(grid, reach);
+      for (size_t c = first; c < grid.cells(); ++c) {
+        int64_t cx, cy, cz;
+        UnpackVoxelKey(grid.key(c), &cx, &cy, &cz);
+        Runs hashed, swept;
+        grid.ForEachRunAround(
+            cx, cy, cz, [&](uint32_t b, uint32_t e) { hashed.emplace_back(b, e); }, reach);
+        sweep.ForEachRunAround(c, [&](uint32_t b, uint32_t e) { swept.emplace_back(b, e); });
+        ASSERT_EQ(swept, hashed) << "cell " << c << ", reach " << reach;
+      }
+    }
 }
 
 std::vector<Eigen::Vector3f> RandomSlab(int n, unsigned seed) {
