@@ -10,19 +10,8 @@
 #include "storage/point_grid.h"
 
 namespace hazmap::bench {
-namespace {
 
 using nlohmann::json;
-
-// sRGB 0..255 of a linear albedo, as the simulator's camera encodes.
-Eigen::Vector3f Srgb(const Eigen::Vector3f& linear) {
-  Eigen::Vector3f out;
-  for (int c = 0; c < 3; ++c)
-    out[c] = 255.f * std::pow(std::clamp(linear[c], 0.f, 1.f), 1.f / 2.2f);
-  return out;
-}
-
-}  // namespace
 
 Result<json> RunFusionBench(const FusionBenchOptions& o, const Progress& say) {
   if (o.sessions.size() != o.maps.size() || o.sessions.empty())
@@ -61,28 +50,14 @@ Result<json> RunFusionBench(const FusionBenchOptions& o, const Progress& say) {
     uint64_t scored = 0;
     for (size_t i = 0; i < world.size(); ++i) {
       const Eigen::Vector3d p = world.xyz_m[i].cast<double>();
-      const std::optional<sim::Scene::Nearest> near =
-          truth->scene.NearestSurface(p, o.surface_tolerance_m);
-      if (!near) continue;
+      const std::optional<uint32_t> shown =
+          eval::ShownPrimitive(truth->scene, p, world.normal[i], o.surface_tolerance_m);
+      if (!shown) continue;
       ++scored;
-      // The exterior surface the point lies on: plates stack (a deckhead
-      // lining under a deck, coating on a bulkhead) and the nearest face can
-      // be an internal one between two plates, which no camera sees. Cast at
-      // the point from both sides along its normal; the nearer entry wins.
-      uint32_t shown = near->primitive;
-      const Eigen::Vector3d n = world.normal[i].cast<double>();
-      if (n.squaredNorm() > 0.5) {
-        double best = 1e9;
-        for (double side : {1.0, -1.0})
-          if (const std::optional<sim::Hit> hit =
-                  truth->scene.Raycast(p + 0.2 * side * n, -side * n, 0.0, 0.4))
-            if (std::abs(hit->range_m - 0.2) < best)
-              best = std::abs(hit->range_m - 0.2), shown = hit->primitive;
-      }
-      const sim::Primitive& prim = truth->scene.primitives[shown];
+      const sim::Primitive& prim = truth->scene.primitives[*shown];
       if (fused->views[i] == 0) continue;  // no image saw it: not the fusion's to score
       fused_conf.Add(prim.class_id, fused->label[i]);
-      truth_rgb.push_back(Srgb(truth->scene.ColorAt(shown, p)));
+      truth_rgb.push_back(eval::SrgbOfAlbedo(truth->scene.ColorAt(*shown, p)));
       const auto f = [](const std::array<uint8_t, 3>& c) {
         return Eigen::Vector3f(c[0], c[1], c[2]);
       };

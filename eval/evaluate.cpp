@@ -5,6 +5,7 @@
 #include <fstream>
 #include <limits>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <sstream>
 
 #include "eval/metrics.h"
@@ -12,6 +13,8 @@
 #include "pipeline/process_session.h"
 #include "sim/truth.h"
 #include "storage/point_grid.h"
+
+#include <tbb/parallel_for.h>
 
 namespace hazmap::eval {
 namespace {
@@ -42,6 +45,69 @@ class Report {
  private:
   json j_ = json::object();
 };
+
+// The fused labels and colours against the class and the albedo of the true
+// surface each point shows (ShownPrimitive). Scored on the points an image saw
+// (a colour other than black; without colours, a label other than 0), of the
+// surface metrics' even subsample.
+void FusedLayerMetrics(Report& r, const sim::Scene& scene, const MapProducts& map,
+                       const EvalOptions& o) {
+  const size_t n = map.points_m.size();
+  const bool labels = n > 0 && map.label.size() == n, colours = n > 0 && map.rgb.size() == n;
+  if (!labels) r.Unavailable("labels", "miou_fused", "the map has no fused label layer");
+  if (!colours) r.Unavailable("colour", "mean_abs_error_8bit", "the map has no colour layer");
+  if (!labels && !colours) return;
+  const bool normals = map.normal.size() == n;
+  const uint64_t stride =
+      std::max<uint64_t>(1, (n + o.max_scored_points - 1) / o.max_scored_points);
+  const size_t m = (n + stride - 1) / stride;
+  auto seen = [&](size_t i) {
+    return colours ? map.rgb[i] != std::array<uint8_t, 3>{0, 0, 0} : map.label[i] != 0;
+  };
+  std::vector<std::optional<uint32_t>> shown(m);
+  tbb::parallel_for(size_t(0), m, [&](size_t j) {
+    const size_t i = j * stride;
+    if (seen(i))
+      shown[j] = ShownPrimitive(scene, map.points_m[i].cast<double>(),
+                                normals ? map.normal[i] : Eigen::Vector3f::Zero(),
+                                o.fused_surface_tolerance_m);
+  });
+  LabelConfusion confusion;
+  std::vector<Eigen::Vector3f> truth_rgb, map_rgb;
+  uint64_t scored = 0;
+  for (size_t j = 0; j < m; ++j) {
+    if (!shown[j]) continue;
+    const size_t i = j * stride;
+    ++scored;
+    if (labels) confusion.Add(scene.primitives[*shown[j]].class_id, map.label[i]);
+    if (colours) {
+      truth_rgb.push_back(SrgbOfAlbedo(scene.ColorAt(*shown[j], map.points_m[i].cast<double>())));
+      map_rgb.emplace_back(map.rgb[i][0], map.rgb[i][1], map.rgb[i][2]);
+    }
+  }
+  const std::string none = "no point an image saw lies within " +
+                           std::to_string(o.fused_surface_tolerance_m) + " m of a true surface";
+  if (labels) {
+    if (const std::optional<double> miou = confusion.MeanIou()) {
+      r.Set("labels", "miou_fused", *miou);
+      json per_class = json::object();
+      for (const auto& [c, iou] : confusion.PerClassIou())
+        if (confusion.InTruth(c) && c > 0 && c < sim::kClassCount)
+          per_class[sim::Classes()[c - 1].name] = iou;
+      r.Set("labels", "iou_fused_per_class", per_class);
+    } else {
+      r.Unavailable("labels", "miou_fused", none);
+    }
+    r.Set("labels", "fused_points_scored", scored);
+  }
+  if (colours) {
+    if (scored > 0)
+      r.Set("colour", "mean_abs_error_8bit", MeanAbsColorError(truth_rgb, map_rgb));
+    else
+      r.Unavailable("colour", "mean_abs_error_8bit", none);
+    r.Set("colour", "points_scored", scored);
+  }
+}
 
 void SurfaceMetrics(Report& r, const std::string& group, const sim::Scene& scene,
                     const std::vector<Eigen::Vector3f>& points, const EvalOptions& o) {
@@ -91,7 +157,11 @@ Result<MapProducts> LoadMapDir(const fs::path& map_dir) {
   MapProducts m;
   Result<std::shared_ptr<const storage::PointGrid>> grid = pipeline::OpenMapPoints(map_dir);
   if (!grid.ok()) return grid.status();
-  m.points_m = (*grid)->ReadAll().xyz_m;
+  PointCloud cloud = (*grid)->ReadAll();
+  m.points_m = std::move(cloud.xyz_m);
+  m.normal = std::move(cloud.normal);
+  m.rgb = std::move(cloud.rgb);
+  m.label = std::move(cloud.label);
   if (Result<std::string> manifest = ReadText(map_dir / "map.json"); manifest.ok()) {
     try {
       const json j = json::parse(*manifest);
@@ -204,11 +274,11 @@ Result<json> Evaluate(const fs::path& session_dir, const MapProducts& map, const
       if (confusion.InTruth(c) && c < sim::kClassCount) per_class[sim::Classes()[c - 1].name] = iou;
     r.Set("labels", "iou_masks_per_class", per_class);
   }
-  // Layers later stages add to the map.
-  r.Unavailable("labels", "miou_fused", "the map has no fused label layer");
-  r.Unavailable("colour", "mean_abs_error_8bit", "the map has no colour layer");
-  r.Unavailable("visibility", "precision", "no visible-points result to score");
-  r.Unavailable("visibility", "recall", "no visible-points result to score");
+  FusedLayerMetrics(r, scene, map, o);
+  r.Unavailable("visibility", "precision",
+                "a query's answer, not a map layer: hazmap-bench visibility scores it");
+  r.Unavailable("visibility", "recall",
+                "a query's answer, not a map layer: hazmap-bench visibility scores it");
   if (truth->has_gas) {
     r.Set("gas", "sources", truth->gas.sources.size());
     if (map.gas_hotspots) {

@@ -3,6 +3,7 @@
 // "not available" with the reason, never a guess.
 #pragma once
 
+#include <array>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -19,6 +20,9 @@ struct EvalOptions {
   double completeness_radius_m = 0.02;     // a true surface sample is covered within this
   double surface_cap_m = 1.0;              // surface distances are capped here
   uint64_t max_scored_points = 2'000'000;  // surface error on an even subsample beyond this
+  // Fused labels and colours are scored on the points an image saw within
+  // this of a true surface (the same subsample).
+  double fused_surface_tolerance_m = 0.05;
 };
 
 // A located gas source: a hotspot's species (gas.csv column, e.g. "CH4_ppm")
@@ -46,6 +50,12 @@ struct MapProducts {
   std::vector<Eigen::Vector3f> points_m;      // the map's points, world frame
   bool denoised = false;                      // points_m went through denoising
   std::vector<Eigen::Vector3f> raw_points_m;  // the accumulated points before it, if kept
+  // One per point of points_m where the map has them, else empty: unit
+  // normals, the fused colour ({0, 0, 0}: no image saw the point) and the
+  // fused class id (0: none).
+  std::vector<Eigen::Vector3f> normal;
+  std::vector<std::array<uint8_t, 3>> rgb;
+  std::vector<uint16_t> label;
   std::optional<std::vector<StampedPose>> refined_trajectory;
   std::vector<std::string> stages;                        // processing stages the map went through
   std::optional<std::vector<GasDetection>> gas_hotspots;  // from gas.json, if mapped

@@ -33,6 +33,30 @@ SurfaceError SurfaceErrorOf(const sim::Scene& scene, const std::vector<Eigen::Ve
   return out;
 }
 
+std::optional<uint32_t> ShownPrimitive(const sim::Scene& scene, const Eigen::Vector3d& p,
+                                       const Eigen::Vector3f& normal, double tolerance_m) {
+  const std::optional<sim::Scene::Nearest> near = scene.NearestSurface(p, tolerance_m);
+  if (!near) return std::nullopt;
+  uint32_t shown = near->primitive;
+  const Eigen::Vector3d n = normal.cast<double>();
+  if (n.squaredNorm() > 0.5) {
+    double best = 1e9;
+    for (double side : {1.0, -1.0})
+      if (const std::optional<sim::Hit> hit =
+              scene.Raycast(p + 0.2 * side * n, -side * n, 0.0, 0.4))
+        if (std::abs(hit->range_m - 0.2) < best)
+          best = std::abs(hit->range_m - 0.2), shown = hit->primitive;
+  }
+  return shown;
+}
+
+Eigen::Vector3f SrgbOfAlbedo(const Eigen::Vector3f& albedo) {
+  Eigen::Vector3f out;
+  for (int c = 0; c < 3; ++c)
+    out[c] = 255.f * std::pow(std::clamp(albedo[c], 0.f, 1.f), 1.f / 2.2f);
+  return out;
+}
+
 double MedianNearestNeighbour(const std::vector<Eigen::Vector3f>& points, size_t stride,
                               double max_m) {
   if (points.size() < 2) return 0.0;

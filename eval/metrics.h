@@ -59,6 +59,18 @@ class LabelConfusion {
   std::map<uint16_t, uint64_t> tp_, fp_, fn_;
 };
 
+// The true primitive a map point shows the cameras: the nearest surface
+// within tolerance_m, except where plates stack (a deckhead lining under a
+// deck, coating on a bulkhead) and the nearest face is an internal one that
+// no camera sees; there the exterior face found by casting at the point from
+// both sides along its normal. A zero normal: the nearest. nullopt: no
+// surface within tolerance_m.
+std::optional<uint32_t> ShownPrimitive(const sim::Scene& scene, const Eigen::Vector3d& p_m,
+                                       const Eigen::Vector3f& normal, double tolerance_m);
+
+// 8-bit sRGB of a linear albedo, as the simulator's camera encodes it (unlit).
+Eigen::Vector3f SrgbOfAlbedo(const Eigen::Vector3f& albedo);
+
 // Mean absolute colour error per channel, 0..255 scale.
 double MeanAbsColorError(const std::vector<Eigen::Vector3f>& truth_rgb,
                          const std::vector<Eigen::Vector3f>& map_rgb);

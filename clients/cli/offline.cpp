@@ -179,10 +179,21 @@ Result<eval::MapProducts> FetchMap(const OfflineCommands& c) {
     aabb->mutable_max_m()->set_x(std::nextafter(b[3], -1e300));
     aabb->mutable_max_m()->set_y(std::nextafter(b[4], -1e300));
     aabb->mutable_max_m()->set_z(std::nextafter(b[5], -1e300));
-    std::vector<Eigen::Vector3f> got;
+    eval::MapProducts got;
     Status st = cl.PointsInRegion(req, [&](const v1::PointChunk& chunk) {
-      for (int i = 0; i + 2 < chunk.xyz_m_size(); i += 3)
-        got.emplace_back(chunk.xyz_m(i), chunk.xyz_m(i + 1), chunk.xyz_m(i + 2));
+      const int points = chunk.xyz_m_size() / 3;
+      for (int i = 0; i < points; ++i)
+        got.points_m.emplace_back(chunk.xyz_m(3 * i), chunk.xyz_m(3 * i + 1),
+                                  chunk.xyz_m(3 * i + 2));
+      if (chunk.normal_size() == 3 * points)
+        for (int i = 0; i < points; ++i)
+          got.normal.emplace_back(chunk.normal(3 * i), chunk.normal(3 * i + 1),
+                                  chunk.normal(3 * i + 2));
+      if (chunk.rgb_size() == points)
+        for (uint32_t c : chunk.rgb())
+          got.rgb.push_back({uint8_t(c >> 16), uint8_t(c >> 8), uint8_t(c)});
+      if (chunk.label_size() == points)
+        for (uint32_t l : chunk.label()) got.label.push_back(uint16_t(l));
     });
     if (st.code() == StatusCode::kResourceExhausted) {  // too many points: split in eight
       const double mx = 0.5 * (b[0] + b[3]), my = 0.5 * (b[1] + b[4]), mz = 0.5 * (b[2] + b[5]);
@@ -192,15 +203,23 @@ Result<eval::MapProducts> FetchMap(const OfflineCommands& c) {
       continue;
     }
     HAZMAP_RETURN_IF_ERROR(st);
-    m.points_m.insert(m.points_m.end(), got.begin(), got.end());
+    m.points_m.insert(m.points_m.end(), got.points_m.begin(), got.points_m.end());
+    m.normal.insert(m.normal.end(), got.normal.begin(), got.normal.end());
+    m.rgb.insert(m.rgb.end(), got.rgb.begin(), got.rgb.end());
+    m.label.insert(m.label.end(), got.label.begin(), got.label.end());
   }
+  // An attribute only some boxes carried is not the map's.
+  if (m.normal.size() != m.points_m.size()) m.normal.clear();
+  if (m.rgb.size() != m.points_m.size()) m.rgb.clear();
+  if (m.label.size() != m.points_m.size()) m.label.clear();
   return m;
 }
 
 void PrintEval(const nlohmann::json& j, const std::string& prefix = "") {
   for (const auto& [key, value] : j.items()) {
     const std::string name = prefix.empty() ? key : prefix + "." + key;
-    if (value.is_object() && name != "labels.iou_masks_per_class")
+    if (value.is_object() && name != "labels.iou_masks_per_class" &&
+        name != "labels.iou_fused_per_class")
       PrintEval(value, name);
     else
       std::cout << "  " << name << ": "

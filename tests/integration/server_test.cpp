@@ -309,6 +309,13 @@ TEST_F(ServerTest, EvalOfAStoredSessionMatchesTheOfflineMap) {
   EXPECT_NEAR(a["completeness"].get<double>(), b["completeness"].get<double>(), 1e-12);
   EXPECT_EQ(a["trajectory"]["ate_input_m"], b["trajectory"]["ate_input_m"]);
   EXPECT_TRUE(b["raw"]["surface_rms_m"].is_null()) << "not served: the points before denoising";
+  // The fused layers come over with the points (their normals, colours, labels).
+  ASSERT_TRUE(a["labels"]["miou_fused"].is_number()) << offline;
+  EXPECT_EQ(a["labels"]["fused_points_scored"], b["labels"]["fused_points_scored"]);
+  EXPECT_NEAR(a["labels"]["miou_fused"].get<double>(), b["labels"]["miou_fused"].get<double>(),
+              1e-12);
+  EXPECT_NEAR(a["colour"]["mean_abs_error_8bit"].get<double>(),
+              b["colour"]["mean_abs_error_8bit"].get<double>(), 1e-9);
 }
 
 // GasHotspots and SampleGas serve the gas layer the pipeline writes, and the

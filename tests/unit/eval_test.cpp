@@ -178,6 +178,31 @@ TEST_F(EvaluateTest, ProcessedMapFromTheSessionIsScored) {
       << "refinement removes much of the injected drift and jitter";
   EXPECT_EQ((*r)["gas"]["hotspots"].get<int>(), int(map->gas_hotspots->size()));
   EXPECT_TRUE((*r)["gas"].contains("false_hotspots"));
+
+  // The fused layers are scored against the surfaces the points show.
+  ASSERT_EQ(map->label.size(), map->points_m.size());
+  ASSERT_EQ(map->rgb.size(), map->points_m.size());
+  EXPECT_GT((*r)["labels"]["fused_points_scored"].get<uint64_t>(), 1000u);
+  const double fused = (*r)["labels"]["miou_fused"];
+  EXPECT_GT(fused, 0.3) << "faulty masks, fused over many views";
+  EXPECT_FALSE((*r)["labels"]["iou_fused_per_class"].empty());
+  const double colour = (*r)["colour"]["mean_abs_error_8bit"];
+  EXPECT_GT(colour, 0.0);
+  EXPECT_LT(colour, 60.0) << "lit, noisy images of the true albedo";
+  EXPECT_FALSE((*r)["unavailable"].contains("labels.miou_fused"));
+  // Labels moved to the wrong class score lower; the same map without its
+  // layers says they are missing.
+  MapProducts wrong = *map;
+  for (uint16_t& l : wrong.label) l = l == 0 ? 0 : uint16_t(l % (sim::kClassCount - 1) + 1);
+  Result<nlohmann::json> w = Evaluate(Sim(), wrong);
+  ASSERT_TRUE(w.ok());
+  EXPECT_LT((*w)["labels"]["miou_fused"].get<double>(), 0.5 * fused);
+  MapProducts bare = *map;
+  bare.label.clear(), bare.rgb.clear();
+  Result<nlohmann::json> b = Evaluate(Sim(), bare);
+  ASSERT_TRUE(b.ok());
+  EXPECT_TRUE((*b)["labels"]["miou_fused"].is_null());
+  EXPECT_EQ((*b)["unavailable"]["colour.mean_abs_error_8bit"], "the map has no colour layer");
 }
 
 TEST(LoadMapDirTest, ADirectoryWithoutAMapIsNotFoundAndSaysHowToWriteOne) {
