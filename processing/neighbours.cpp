@@ -211,18 +211,15 @@ struct Candidates {
   int count = 0;
   size_t size = 0;
 
-  // The points of the cells within `reach` (1 or 2) cells of cell (cx, cy,
-  // cz) of `grid`: 27 or 125 cells.
-  void Gather(const CellIndex& grid, int64_t cx, int64_t cy, int64_t cz, int reach = 1) {
+  // The points of the 27 cells around cell (cx, cy, cz) of `grid`.
+  void Gather(const CellIndex& grid, int64_t cx, int64_t cy, int64_t cz) {
     count = 0, size = 0;
-    grid.ForEachRunAround(
-        cx, cy, cz,
-        [&](uint32_t first, uint32_t last) {
-          runs[count++] = {first, last};
-          size += last - first;
-        },
-        reach);
+    grid.ForEachRunAround(cx, cy, cz, [&](uint32_t first, uint32_t last) {
+      runs[count++] = {first, last};
+      size += last - first;
+    });
   }
+  // The points of the cells around cell c that `sweep` reaches: 27 or 125.
   void Gather(CellIndex::Sweep& sweep, size_t c) {
     count = 0, size = 0;
     sweep.ForEachRunAround(c, [&](uint32_t first, uint32_t last) {
