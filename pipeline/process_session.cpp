@@ -196,7 +196,9 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     Eigen::Isometry3d pose = frames[i].pose.T_world_lidar;
     if (options.refine && cloud->size() > 0) {
       const PointCloud original = *cloud;
-      Eigen::Isometry3d guess = correction * pose;
+      // The input trajectory's motion since the last accepted fit.
+      const Eigen::Isometry3d predicted = correction * pose;
+      Eigen::Isometry3d guess = predicted;
       const double stamp_s = frames[i].pose.stamp_s;
       // The frame's motion for deskewing (the input trajectory's frame-to-frame
       // jitter would bend the frame). Without an IMU: constant velocity from
@@ -234,15 +236,20 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
         pose = fit.T_world_lidar;
         correction = pose * frames[i].pose.T_world_lidar.inverse();
       } else {
-        ++rejected;  // keep the input pose
+        // Keep the input's pose as the last accepted correction carries it,
+        // not the fit. Not the raw input pose either: on the `ship` walk the
+        // 207 rejected frames sat 2.7 m (RMS) from the truth that way, nearly
+        // half of the walk's squared trajectory error (BENCHMARKS).
+        ++rejected;
+        pose = predicted;
         if (options.deskew) {
           *cloud = original;
           DeskewFrame(*cloud, frames[i].pose.stamp_s, trajectory, options.deskew_options);
         }
       }
-      // A rejected frame stays out of the registration map (at its input pose
-      // it would misplace part of the window, and the fits after it),
-      // unless fits keep failing: then the map follows the input poses again.
+      // A rejected frame stays out of the registration map (a misplaced one
+      // would misplace part of the window, and the fits after it), unless
+      // fits keep failing: then the map follows the input's motion again.
       rejected_in_a_row = fit.accepted ? 0 : rejected_in_a_row + 1;
       if (fit.accepted || rejected_in_a_row >= kRejectedBeforeMapFollowsInput)
         refiner.Insert(*cloud, pose);

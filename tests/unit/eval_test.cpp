@@ -1,12 +1,16 @@
 // `hazmap eval`'s metrics on small constructed cases with hand-computed values,
-// and the whole evaluation on a simulated session.
+// and the pipeline's products on a simulated session, scored against its truth.
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
+#include <sstream>
 
 #include "eval/evaluate.h"
 #include "eval/metrics.h"
+#include "ingest/pcd.h"
 #include "ingest/session.h"
+#include "ingest/sha256.h"
 #include "pipeline/process_session.h"
 #include "sim/simulate.h"
 #include "sim/truth.h"
@@ -203,6 +207,72 @@ TEST_F(EvaluateTest, ProcessedMapFromTheSessionIsScored) {
   ASSERT_TRUE(b.ok());
   EXPECT_TRUE((*b)["labels"]["miou_fused"].is_null());
   EXPECT_EQ((*b)["unavailable"]["colour.mean_abs_error_8bit"], "the map has no colour layer");
+}
+
+// A frame whose fit is rejected keeps the input's motion from the fits before
+// it, not the raw input pose: here the input jumps 15 cm after frame 5, the
+// fits take the jump out, and frame 15 (its points lifted 30 m: nothing to
+// fit) must stay on the corrected track.
+TEST_F(EvaluateTest, ARejectedFrameStaysOnTheRefinedTrack) {
+  const std::filesystem::path dir = dir_->path() / "jump";
+  std::filesystem::copy(Sim(), dir, std::filesystem::copy_options::recursive);
+  std::istringstream lines(test::ReadFile(dir / "trajectory.txt"));
+  std::string line, out;
+  for (int frame = 0; std::getline(lines, line);) {
+    if (line.empty() || line[0] == '#') {
+      out += line + "\n";
+      continue;
+    }
+    std::istringstream v(line);
+    std::string stamp;
+    double x;
+    v >> stamp >> x;
+    std::string rest;
+    std::getline(v, rest);
+    std::ostringstream shifted;
+    shifted.precision(17);
+    shifted << stamp << " " << (frame >= 5 ? x + 0.15 : x) << rest << "\n";
+    out += shifted.str();
+    ++frame;
+  }
+  test::WriteFile(dir / "trajectory.txt", out);
+  Result<ingest::SessionInfo> info =
+      ingest::ValidateSessionDir(dir, {.known_sha256 = {}, .verify_checksums = false});
+  ASSERT_TRUE(info.ok()) << info.status().message();
+  const std::filesystem::path frame15 = dir / info->frame_paths[15];
+  Result<PointCloud> lifted = ingest::ReadPcd(frame15, "frame 15");
+  ASSERT_TRUE(lifted.ok()) << lifted.status().message();
+  for (Vector3f& p : lifted->xyz_m) p.z() += 30.0f;  // above every deck: nothing to match
+  ASSERT_TRUE(ingest::WritePcdBinary(frame15, *lifted).ok());
+  // The two changed files' checksums, the rest of session.json as it was.
+  nlohmann::json manifest = nlohmann::json::parse(test::ReadFile(dir / "session.json"));
+  for (const std::string& name : {std::string("trajectory.txt"), info->frame_paths[15]})
+    manifest["files"][name] = *ingest::Sha256File(dir / name);
+  test::WriteFile(dir / "session.json", manifest.dump());
+  info = ingest::ValidateSessionDir(dir);
+  ASSERT_TRUE(info.ok()) << info.status().message();
+  std::vector<storage::FrameRecord> frames;
+  for (size_t i = 0; i < info->frame_paths.size(); ++i)
+    frames.push_back({uint32_t(i), info->frame_paths[i], info->trajectory[i]});
+  pipeline::ProcessOptions o;
+  o.fusion = o.evidence = o.gas = false;
+  ASSERT_TRUE(pipeline::ProcessSession(dir, frames, dir_->path() / "jump_map", o, {}).ok());
+  Result<MapProducts> map = LoadMapDir(dir_->path() / "jump_map");
+  ASSERT_TRUE(map.ok() && map->refined_trajectory.has_value());
+  Result<sim::Truth> truth = sim::LoadTruth(dir);
+  ASSERT_TRUE(truth.ok());
+  const auto& refined = *map->refined_trajectory;
+  ASSERT_EQ(refined.size(), frames.size());
+  auto off_m = [&](size_t k) {
+    for (const StampedPose& t : truth->trajectory)
+      if (std::abs(t.stamp_s - refined[k].stamp_s) < 1e-6)
+        return (refined[k].T_world_lidar.translation() - t.T_world_lidar.translation()).norm();
+    ADD_FAILURE() << "no true pose at frame " << k << "'s stamp";
+    return 1e9;
+  };
+  for (size_t k = 8; k < 15; ++k)
+    EXPECT_LT(off_m(k), 0.06) << "frame " << k << ": the jump is fitted out";
+  EXPECT_LT(off_m(15), 0.06) << "the rejected frame, not at its input pose (0.15 m off)";
 }
 
 TEST(LoadMapDirTest, ADirectoryWithoutAMapIsNotFoundAndSaysHowToWriteOne) {
