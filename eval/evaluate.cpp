@@ -46,6 +46,15 @@ class Report {
   json j_ = json::object();
 };
 
+// The IoU of each class the truth holds, by the class's name.
+json IouByClassName(const LabelConfusion& confusion) {
+  json out = json::object();
+  for (const auto& [c, iou] : confusion.PerClassIou())
+    if (confusion.InTruth(c) && c > 0 && c < sim::kClassCount)
+      out[sim::Classes()[c - 1].name] = iou;
+  return out;
+}
+
 // The fused labels and colours against the class and the albedo of the true
 // surface each point shows (ShownPrimitive). Scored on the points an image saw
 // (a colour other than black; without colours, a label other than 0), of the
@@ -90,11 +99,7 @@ void FusedLayerMetrics(Report& r, const sim::Scene& scene, const MapProducts& ma
   if (labels) {
     if (const std::optional<double> miou = confusion.MeanIou()) {
       r.Set("labels", "miou_fused", *miou);
-      json per_class = json::object();
-      for (const auto& [c, iou] : confusion.PerClassIou())
-        if (confusion.InTruth(c) && c > 0 && c < sim::kClassCount)
-          per_class[sim::Classes()[c - 1].name] = iou;
-      r.Set("labels", "iou_fused_per_class", per_class);
+      r.Set("labels", "iou_fused_per_class", IouByClassName(confusion));
     } else {
       r.Unavailable("labels", "miou_fused", none);
     }
@@ -269,10 +274,7 @@ Result<json> Evaluate(const fs::path& session_dir, const MapProducts& map, const
         for (int u = 0; u < t.cols; ++u) confusion.Add(t.at<uint16_t>(v, u), p.at<uint16_t>(v, u));
     }
     r.Set("labels", "miou_masks", *confusion.MeanIou());
-    json per_class = json::object();
-    for (const auto& [c, iou] : confusion.PerClassIou())
-      if (confusion.InTruth(c) && c < sim::kClassCount) per_class[sim::Classes()[c - 1].name] = iou;
-    r.Set("labels", "iou_masks_per_class", per_class);
+    r.Set("labels", "iou_masks_per_class", IouByClassName(confusion));
   }
   FusedLayerMetrics(r, scene, map, o);
   r.Unavailable("visibility", "precision",
