@@ -41,6 +41,7 @@ Keys KeysOf(ProcessOptions& o) {
            {"outlier_std_ratio", &o.outliers.std_ratio},
            {"outlier_search_radius_m", &o.outliers.search_radius_m},
            {"refine_map_voxel_m", &o.refine_options.map_voxel_m},
+           {"refine_map_cell_m", &o.refine_options.map_cell_m},
            {"refine_source_voxel_m", &o.refine_options.source_voxel_m},
            {"refine_max_correction_m", &o.refine_options.max_correction_m},
            {"refine_max_correction_deg", &o.refine_options.max_correction_deg},
@@ -134,6 +135,12 @@ Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text, const Pro
     return InvalidArgument("label_voxel_m must be in 0.005 .. 1 m");
   if (!(o.gas_options.map.cell_m > 0) || !(o.gas_options.map.kernel_sigma_m > 0))
     return InvalidArgument("gas_cell_m and gas_kernel_sigma_m must be > 0");
+  const RefineOptions& r = o.refine_options;
+  if (!(r.map_voxel_m > 0) || !(r.source_voxel_m > 0))
+    return InvalidArgument("refine_map_voxel_m and refine_source_voxel_m must be > 0");
+  if (!(r.map_cell_m >= 0 && r.map_cell_m < r.map_voxel_m))
+    return InvalidArgument(
+        "refine_map_cell_m must be at least 0 (0: every point) and below refine_map_voxel_m");
   return o;
 }
 

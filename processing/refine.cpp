@@ -27,6 +27,26 @@ struct VoxelSum {
   Matrix3d outer = Matrix3d::Zero();
 };
 
+// The mean of the frame's finite points in each cell, after T.
+std::vector<Vector3d> CellMeans(const PointCloud& frame, const Eigen::Isometry3d& T,
+                                double cell_m) {
+  struct Cell {
+    uint32_t count = 0;
+    Vector3d sum = Vector3d::Zero();
+  };
+  std::unordered_map<uint64_t, Cell> cells;
+  for (const Eigen::Vector3f& pf : frame.xyz_m) {
+    if (!pf.allFinite()) continue;
+    const Vector3d p = T * pf.cast<double>();
+    Cell& c = cells[VoxelKeyOf(p, cell_m)];
+    ++c.count, c.sum += p;
+  }
+  std::vector<Vector3d> means;
+  means.reserve(cells.size());
+  for (const auto& [k, c] : cells) means.push_back(c.sum / c.count);
+  return means;
+}
+
 struct Distribution {
   Vector3d mean;
   Matrix3d info;  // inverse covariance
@@ -75,13 +95,17 @@ size_t LocalMapRefiner::voxel_count() const { return impl_->voxels.size(); }
 void LocalMapRefiner::Insert(const PointCloud& frame, const Eigen::Isometry3d& T) {
   Impl& m = *impl_;
   std::unordered_map<uint64_t, VoxelSum> part;
-  for (const Eigen::Vector3f& pf : frame.xyz_m) {
-    if (!pf.allFinite()) continue;
-    const Vector3d p = T * pf.cast<double>();
+  auto add_point = [&](const Vector3d& p) {
     VoxelSum& v = part[VoxelKeyOf(p, m.o.map_voxel_m)];
     ++v.count;
     v.sum += p;
     v.outer += p * p.transpose();
+  };
+  if (m.o.map_cell_m > 0) {
+    for (const Vector3d& p : CellMeans(frame, T, m.o.map_cell_m)) add_point(p);
+  } else {
+    for (const Eigen::Vector3f& pf : frame.xyz_m)
+      if (pf.allFinite()) add_point(T * pf.cast<double>());
   }
   for (const auto& [k, add] : part) {
     VoxelSum& v = m.voxels[k];
@@ -112,19 +136,8 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
     result.accepted = true;
     return result;
   }
-  // Source: the mean of each source voxel.
-  std::unordered_map<uint64_t, VoxelSum> src;
-  for (const Eigen::Vector3f& pf : frame.xyz_m) {
-    if (!pf.allFinite()) continue;
-    const Vector3d p = pf.cast<double>();
-    VoxelSum& v = src[VoxelKeyOf(p, o.source_voxel_m)];
-    ++v.count;
-    v.sum += p;
-    v.outer += p * p.transpose();
-  }
-  std::vector<Vector3d> pts;
-  pts.reserve(src.size());
-  for (const auto& [k, v] : src) pts.push_back(v.sum / v.count);
+  const std::vector<Vector3d> pts =
+      CellMeans(frame, Eigen::Isometry3d::Identity(), o.source_voxel_m);
   if (pts.empty()) return result;
 
   Eigen::Isometry3d T = guess;

@@ -24,6 +24,16 @@ struct RefineOptions {
   // Too short a window loses overlap where the view changes fast: 30 frames
   // gave the `ship` walk 0.58 m of ATE, 100 frames 0.32 m (BENCHMARKS).
   int map_window_frames = 100;
+  // A frame joins the map as the mean of its points in each cell of this
+  // size, m (0: every point). A voxel's distribution then follows the
+  // surfaces in it rather than how densely the frame sampled them: density
+  // falls with range, so a voxel that mixes faces (an edge, a pipe) has its
+  // mean pulled toward the faces seen close up, and the next frames toward
+  // where the sensor was. The `ship` walk's refined track, unaligned against
+  // the truth: 0.248 m RMS with every point, 0.158 with 5 cm cells, 0.109
+  // with 10 cm, 0.122 with 12.5 cm; at 20 cm the voxels hold too few points
+  // and the fits sank 2 m (BENCHMARKS).
+  double map_cell_m = 0.10;
   int max_iterations = 20;           // Gauss-Newton iterations (bounded)
   double max_residual_m = 0.3;       // correspondences farther than this are ignored
   double covariance_floor_m = 0.01;  // added to every covariance's diagonal (sigma, m)

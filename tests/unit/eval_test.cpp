@@ -284,5 +284,29 @@ TEST(LoadMapDirTest, ADirectoryWithoutAMapIsNotFoundAndSaysHowToWriteOne) {
   EXPECT_NE(map.status().message().find("hazmap process"), std::string::npos);
 }
 
+// The options a job records come back from their JSON; a wrong one is an
+// error naming the key, and refinement's voxel sizes are checked.
+TEST(ProcessOptionsTest, RoundTripAndNameWhatIsWrong) {
+  pipeline::ProcessOptions o;
+  o.refine_options.map_cell_m = 0.07;
+  Result<pipeline::ProcessOptions> back =
+      pipeline::ProcessOptionsFromJson(pipeline::ProcessOptionsToJson(o));
+  ASSERT_TRUE(back.ok()) << back.status().message();
+  EXPECT_EQ(back->refine_options.map_cell_m, 0.07);
+  auto error = [](const std::string& json) {
+    Result<pipeline::ProcessOptions> r = pipeline::ProcessOptionsFromJson(json);
+    EXPECT_FALSE(r.ok()) << json;
+    return r.ok() ? std::string() : r.status().message();
+  };
+  EXPECT_NE(error(R"({"refine_map_cel_m": 0.1})").find("refine_map_cel_m"), std::string::npos);
+  EXPECT_NE(error(R"({"refine_map_cell_m": true})").find("must be a number"), std::string::npos);
+  EXPECT_NE(error(R"({"refine_map_cell_m": 0.3})").find("below refine_map_voxel_m"),
+            std::string::npos);
+  EXPECT_NE(error(R"({"refine_map_cell_m": -0.1})").find("refine_map_cell_m"), std::string::npos);
+  EXPECT_NE(error(R"({"refine_map_voxel_m": 0})").find("refine_map_voxel_m"), std::string::npos);
+  EXPECT_TRUE(pipeline::ProcessOptionsFromJson(R"({"refine_map_cell_m": 0})").ok())
+      << "0: every point joins the map";
+}
+
 }  // namespace
 }  // namespace hazmap::eval

@@ -214,6 +214,46 @@ TEST(RefineTest, AWindowedMapForgetsItsOldestFrames) {
   EXPECT_GT((a.T_world_lidar.translation() - c.T_world_lidar.translation()).norm(), 1e-6);
 }
 
+// The corner of a box, 1 m each way, off the voxel grid's planes: floor
+// z = 0 and walls x = 0 and y = 0 moved by `at`, sampled at random with these
+// densities, points per m^2.
+PointCloud Corner(double floor_per_m2, double wall_per_m2, uint64_t seed) {
+  const Vector3f at(0.11f, 0.13f, 0.07f);
+  sim::Rng rng(seed);
+  PointCloud c;
+  for (int i = 0; i < int(floor_per_m2); ++i)
+    c.xyz_m.push_back(at + Vector3f(float(rng.Uniform(0, 1)), float(rng.Uniform(0, 1)), 0));
+  for (int i = 0; i < int(wall_per_m2); ++i) {
+    c.xyz_m.push_back(at + Vector3f(0, float(rng.Uniform(0, 1)), float(rng.Uniform(0, 1))));
+    c.xyz_m.push_back(at + Vector3f(float(rng.Uniform(0, 1)), 0, float(rng.Uniform(0, 1))));
+  }
+  return c;
+}
+
+// A map frame that saw the floor close up and the walls from afar (16 times
+// denser on the floor), against one that saw all three evenly: the voxels
+// along the edges hold two faces, and their means follow the denser one. A
+// frame registered from its true pose must land where it lands on the even
+// map. With the map's frames thinned to cells it does; with every point the
+// floor pulls it down.
+TEST(RefineTest, HowDenselyTheMapSawEachFaceDoesNotMoveTheFit) {
+  const PointCloud even = Corner(2500, 2500, 1), uneven = Corner(40000, 2500, 1);
+  const PointCloud frame = Corner(2500, 2500, 2);
+  auto fit = [&](const PointCloud& map_frame, double cell_m) -> Vector3d {
+    RefineOptions o;
+    o.map_cell_m = cell_m;
+    LocalMapRefiner refiner(o);
+    refiner.Insert(map_frame, Eigen::Isometry3d::Identity());
+    const RefineResult r = refiner.Refine(frame, Eigen::Isometry3d::Identity());
+    EXPECT_TRUE(r.accepted);
+    return r.T_world_lidar.translation();
+  };
+  const double thinned = (fit(uneven, 0.05) - fit(even, 0.05)).norm();
+  const double every_point = (fit(uneven, 0) - fit(even, 0)).norm();
+  EXPECT_LT(thinned, 0.002);
+  EXPECT_GT(every_point, 0.008);
+}
+
 // A noisy plane crossing outer-voxel borders.
 PointCloud NoisyPlane(double sigma, uint64_t seed, double spacing = 0.02) {
   sim::Rng rng(seed);
