@@ -226,6 +226,7 @@ Result<MapAlignment> AlignMaps(const PointCloud& source, const PointCloud& targe
     r.max_residual_m = residual;
     r.min_inlier_share = 0;
     r.search_neighbours = true;
+    r.map_cell_m = 0;  // an accumulated map is evenly spaced already
     r.max_correction_m = o.max_correction_m;
     r.max_correction_deg = o.max_correction_deg;
     LocalMapRefiner refiner(r);

@@ -234,24 +234,30 @@ PointCloud Corner(double floor_per_m2, double wall_per_m2, uint64_t seed) {
 // denser on the floor), against one that saw all three evenly: the voxels
 // along the edges hold two faces, and their means follow the denser one. A
 // frame registered from its true pose must land where it lands on the even
-// map. With the map's frames thinned to cells it does; with every point the
-// floor pulls it down.
+// map. With the map's frames thinned to 5 cm cells it does; with every point
+// the floor pulls it down. The default 10 cm cells (the best on the `ship`
+// walk, where smaller ones leave noisier voxels) still mix the two faces in
+// the cells along the edges, and take off a third of the pull.
 TEST(RefineTest, HowDenselyTheMapSawEachFaceDoesNotMoveTheFit) {
   const PointCloud even = Corner(2500, 2500, 1), uneven = Corner(40000, 2500, 1);
   const PointCloud frame = Corner(2500, 2500, 2);
-  auto fit = [&](const PointCloud& map_frame, double cell_m) -> Vector3d {
-    RefineOptions o;
-    o.map_cell_m = cell_m;
-    LocalMapRefiner refiner(o);
-    refiner.Insert(map_frame, Eigen::Isometry3d::Identity());
-    const RefineResult r = refiner.Refine(frame, Eigen::Isometry3d::Identity());
-    EXPECT_TRUE(r.accepted);
-    return r.T_world_lidar.translation();
+  auto pull = [&](double cell_m) {
+    auto fit = [&](const PointCloud& map_frame) -> Vector3d {
+      RefineOptions o;
+      o.map_cell_m = cell_m;
+      LocalMapRefiner refiner(o);
+      refiner.Insert(map_frame, Eigen::Isometry3d::Identity());
+      const RefineResult r = refiner.Refine(frame, Eigen::Isometry3d::Identity());
+      EXPECT_TRUE(r.accepted);
+      return r.T_world_lidar.translation();
+    };
+    return (fit(uneven) - fit(even)).norm();
   };
-  const double thinned = (fit(uneven, 0.05) - fit(even, 0.05)).norm();
-  const double every_point = (fit(uneven, 0) - fit(even, 0)).norm();
-  EXPECT_LT(thinned, 0.002);
+  const double fine = pull(0.05), by_default = pull(RefineOptions{}.map_cell_m),
+               every_point = pull(0);
+  EXPECT_LT(fine, 0.002);
   EXPECT_GT(every_point, 0.008);
+  EXPECT_LT(by_default, 0.8 * every_point);
 }
 
 // A noisy plane crossing outer-voxel borders.
