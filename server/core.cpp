@@ -192,7 +192,10 @@ Result<UploadState> Core::StartUpload(const std::vector<storage::UploadFileRecor
   std::lock_guard lock(start_upload_mu_);
   Result<std::optional<storage::UploadRecord>> existing = catalog_->FindOpenUpload(digest);
   if (!existing.ok()) return existing.status();
-  if (*existing) return StateOf(std::move(**existing), /*resumed=*/true);
+  if (*existing) {
+    HAZMAP_RETURN_IF_ERROR(VerifyArrivedFiles(**existing));
+    return StateOf(std::move(**existing), /*resumed=*/true);
+  }
 
   storage::UploadRecord record;
   record.id = NewId();
@@ -220,6 +223,7 @@ Result<UploadState> Core::StartUpload(const std::vector<storage::UploadFileRecor
 Result<UploadState> Core::GetUploadStatus(const std::string& upload_id) {
   Result<storage::UploadRecord> record = catalog_->GetUpload(upload_id);
   if (!record.ok()) return record.status();
+  if (record->state == "open") HAZMAP_RETURN_IF_ERROR(VerifyArrivedFiles(*record));
   return StateOf(std::move(record).value(), false);
 }
 
@@ -251,17 +255,39 @@ Status Core::WriteChunk(const std::string& upload_id, const std::string& path, u
   HAZMAP_RETURN_IF_ERROR(AppendToFile(target, data));
   if (offset + data.size() < file->size_bytes) return Status::Ok();
 
+  storage::UploadFileRecord arrived = *file;
+  return VerifyReceivedFile(upload_id, arrived);
+}
+
+Status Core::VerifyReceivedFile(const std::string& upload_id, storage::UploadFileRecord& file) {
+  const fs::path target = dir_.upload(upload_id) / file.path;
   HAZMAP_RETURN_IF_ERROR(storage::FsyncPath(target));
   Result<std::string> sha = ingest::Sha256File(target);
   if (!sha.ok()) return sha.status();
-  if (*sha != file->sha256) {
+  if (*sha != file.sha256) {
     std::error_code ec;
     fs::remove(target, ec);
-    return InvalidArgument(path + ": sha256 of the received bytes is " + *sha +
-                           " but the manifest says " + file->sha256 +
+    return InvalidArgument(file.path + ": sha256 of the received bytes is " + *sha +
+                           " but the manifest says " + file.sha256 +
                            "; the file was discarded, send it again");
   }
-  return catalog_->SetUploadFileComplete(upload_id, path, true);
+  HAZMAP_RETURN_IF_ERROR(catalog_->SetUploadFileComplete(upload_id, file.path, true));
+  file.complete = true;
+  return Status::Ok();
+}
+
+Status Core::VerifyArrivedFiles(storage::UploadRecord& record) {
+  auto mu = UploadLock(record.id);
+  std::lock_guard lock(*mu);
+  for (storage::UploadFileRecord& f : record.files) {
+    if (f.complete || f.size_bytes == 0 ||
+        FileSizeOr0(dir_.upload(record.id) / f.path) != f.size_bytes)
+      continue;
+    const Status verified = VerifyReceivedFile(record.id, f);
+    // A mismatch discarded the file: it is simply missing again.
+    if (!verified.ok() && verified.code() != StatusCode::kInvalidArgument) return verified;
+  }
+  return Status::Ok();
 }
 
 Result<CommitResult> Core::CommitUpload(const std::string& upload_id) {

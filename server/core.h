@@ -358,6 +358,12 @@ class Core {
   Result<std::vector<StampedPose>> Walk(const std::string& session_id);
   std::shared_ptr<std::mutex> UploadLock(const std::string& upload_id);
   UploadState StateOf(storage::UploadRecord record, bool resumed) const;
+  // Checks a file whose declared bytes have all arrived against its sha256 and
+  // marks it complete; one that does not match is discarded, to be sent again.
+  Status VerifyReceivedFile(const std::string& upload_id, storage::UploadFileRecord& file);
+  // Files whose bytes all arrived but were never verified (the server stopped
+  // in between) are verified now, under the upload's lock.
+  Status VerifyArrivedFiles(storage::UploadRecord& record);
 
   CoreOptions options_;
   storage::DataDir dir_;

@@ -1540,6 +1540,19 @@ TEST_F(ServerTest, RestartKeepsDataAndSigkillRecovers) {
   ASSERT_FALSE(r.ok());
   ASSERT_TRUE(killed);
   EXPECT_EQ(IntegrityCheck(data_ / "catalog.sqlite"), "ok");
+  // The kill may also land after a file's last bytes were written and before
+  // they were verified: give one unfinished file all its bytes that way. The
+  // resumed upload must verify it, not wait for bytes that will never come.
+  bool filled = false;
+  for (const auto& e : fs::recursive_directory_iterator(big)) {
+    if (filled || !e.is_regular_file()) continue;
+    const fs::path held = data_ / "uploads" / upload_id / fs::relative(e.path(), big);
+    if (fs::exists(held) && fs::file_size(held) == e.file_size()) continue;
+    fs::create_directories(held.parent_path());
+    fs::copy_file(e.path(), held, fs::copy_options::overwrite_existing);
+    filled = true;
+  }
+  ASSERT_TRUE(filled);
   ASSERT_TRUE(server_->Start());
   auto c3 = MakeClient();
   auto again = c3.Upload(big, {});
