@@ -255,11 +255,11 @@ Status Core::WriteChunk(const std::string& upload_id, const std::string& path, u
   HAZMAP_RETURN_IF_ERROR(AppendToFile(target, data));
   if (offset + data.size() < file->size_bytes) return Status::Ok();
 
-  storage::UploadFileRecord arrived = *file;
-  return VerifyReceivedFile(upload_id, arrived);
+  return VerifyReceivedFile(upload_id, *file);
 }
 
-Status Core::VerifyReceivedFile(const std::string& upload_id, storage::UploadFileRecord& file) {
+Status Core::VerifyReceivedFile(const std::string& upload_id,
+                                const storage::UploadFileRecord& file) {
   const fs::path target = dir_.upload(upload_id) / file.path;
   HAZMAP_RETURN_IF_ERROR(storage::FsyncPath(target));
   Result<std::string> sha = ingest::Sha256File(target);
@@ -271,9 +271,7 @@ Status Core::VerifyReceivedFile(const std::string& upload_id, storage::UploadFil
                            " but the manifest says " + file.sha256 +
                            "; the file was discarded, send it again");
   }
-  HAZMAP_RETURN_IF_ERROR(catalog_->SetUploadFileComplete(upload_id, file.path, true));
-  file.complete = true;
-  return Status::Ok();
+  return catalog_->SetUploadFileComplete(upload_id, file.path, true);
 }
 
 Status Core::VerifyArrivedFiles(storage::UploadRecord& record) {
@@ -284,6 +282,7 @@ Status Core::VerifyArrivedFiles(storage::UploadRecord& record) {
         FileSizeOr0(dir_.upload(record.id) / f.path) != f.size_bytes)
       continue;
     const Status verified = VerifyReceivedFile(record.id, f);
+    f.complete = verified.ok();
     // A mismatch discarded the file: it is simply missing again.
     if (!verified.ok() && verified.code() != StatusCode::kInvalidArgument) return verified;
   }

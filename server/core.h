@@ -360,7 +360,7 @@ class Core {
   UploadState StateOf(storage::UploadRecord record, bool resumed) const;
   // Checks a file whose declared bytes have all arrived against its sha256 and
   // marks it complete; one that does not match is discarded, to be sent again.
-  Status VerifyReceivedFile(const std::string& upload_id, storage::UploadFileRecord& file);
+  Status VerifyReceivedFile(const std::string& upload_id, const storage::UploadFileRecord& file);
   // Files whose bytes all arrived but were never verified (the server stopped
   // in between) are verified now, under the upload's lock.
   Status VerifyArrivedFiles(storage::UploadRecord& record);
