@@ -1,5 +1,6 @@
 #include "eval/evaluate.h"
 
+#include <tbb/parallel_for.h>
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -13,8 +14,6 @@
 #include "pipeline/process_session.h"
 #include "sim/truth.h"
 #include "storage/point_grid.h"
-
-#include <tbb/parallel_for.h>
 
 namespace hazmap::eval {
 namespace {
