@@ -68,7 +68,8 @@ Keys KeysOf(ProcessOptions& o) {
            {"outlier_k", &o.outliers.k},
            {"normal_k", &o.normal_options.k},
            {"refine_iterations", &o.refine_options.max_iterations},
-           {"refine_map_window_frames", &o.refine_options.map_window_frames}}};
+           {"refine_map_window_frames", &o.refine_options.map_window_frames},
+           {"refine_map_faces", &o.refine_options.map_faces}}};
 }
 
 Eigen::Vector3d Lo(const PointCloud& c) {
@@ -141,6 +142,9 @@ Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text, const Pro
   if (!(r.map_cell_m >= 0 && r.map_cell_m < r.map_voxel_m))
     return InvalidArgument(
         "refine_map_cell_m must be at least 0 (0: every point) and below refine_map_voxel_m");
+  if (r.map_faces < 1 || r.map_faces > RefineOptions::kMaxMapFaces)
+    return InvalidArgument("refine_map_faces must be in 1 .. " +
+                           std::to_string(RefineOptions::kMaxMapFaces));
   return o;
 }
 

@@ -3,7 +3,9 @@
 #include "processing/voxel_key.h"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <deque>
 #include <unordered_map>
@@ -25,6 +27,10 @@ struct VoxelSum {
   uint32_t count = 0;
   Vector3d sum = Vector3d::Zero();
   Matrix3d outer = Matrix3d::Zero();
+
+  void Add(const Vector3d& p) { ++count, sum += p, outer += p * p.transpose(); }
+  void Add(const VoxelSum& v) { count += v.count, sum += v.sum, outer += v.outer; }
+  void Subtract(const VoxelSum& v) { count -= v.count, sum -= v.sum, outer -= v.outer; }
 };
 
 // The mean of the frame's finite points in each cell, after T.
@@ -47,22 +53,110 @@ std::vector<Vector3d> CellMeans(const PointCloud& frame, const Eigen::Isometry3d
   return means;
 }
 
+// The way the surface that a frame's points in each voxel (after T) sample
+// faces: the normal of their plane, turned toward the sensor, or where they
+// are no plane (an edge, a pipe seen end on, a few points) the way to the
+// sensor.
+std::unordered_map<uint64_t, Vector3d> FacingNormals(const PointCloud& frame,
+                                                     const Eigen::Isometry3d& T, double voxel_m) {
+  std::unordered_map<uint64_t, VoxelSum> sums;
+  for (const Eigen::Vector3f& pf : frame.xyz_m)
+    if (pf.allFinite()) {
+      const Vector3d p = T * pf.cast<double>();
+      sums[VoxelKeyOf(p, voxel_m)].Add(p);
+    }
+  std::unordered_map<uint64_t, Vector3d> normals;
+  normals.reserve(sums.size());
+  for (const auto& [k, v] : sums) {
+    const Vector3d mean = v.sum / v.count;
+    Vector3d to_sensor = T.translation() - mean;
+    to_sensor = to_sensor.norm() > 1e-9 ? Vector3d(to_sensor.normalized()) : Vector3d::UnitZ();
+    Vector3d& n = normals[k] = to_sensor;
+    if (v.count < 6) continue;
+    Eigen::SelfAdjointEigenSolver<Matrix3d> eig;
+    eig.computeDirect(v.outer / v.count - mean * mean.transpose());
+    const Vector3d l = eig.eigenvalues();  // ascending
+    if (eig.info() != Eigen::Success || !(l(0) < 0.25 * l(1))) continue;
+    const Vector3d plane = eig.eigenvectors().col(0);
+    n = plane.dot(to_sensor) >= 0 ? plane : Vector3d(-plane);
+  }
+  return normals;
+}
+
+// The facing normal of voxel `key`; the way from p to the sensor where the
+// voxel has none (a cell mean rounded across its border).
+Vector3d FacingAt(const std::unordered_map<uint64_t, Vector3d>& facing, uint64_t key,
+                  const Vector3d& p, const Vector3d& sensor) {
+  const auto it = facing.find(key);
+  if (it != facing.end()) return it->second;
+  const Vector3d d = sensor - p;
+  return d.norm() > 1e-9 ? Vector3d(d.normalized()) : Vector3d::UnitZ();
+}
+
+// Two normals less than 90 degrees apart face the same way: the faces of a
+// voxel are its surfaces' sides, not the parts of an edge or a pipe. At 60
+// degrees (and 3 faces) the `ship` walk's track was worse (BENCHMARKS).
+constexpr double kSameFacing = 0;
+constexpr int kMaxFaces = RefineOptions::kMaxMapFaces;
+
+// The points of a voxel that face one way: their sums, and the sum of the
+// facing normals of the frames that added them, each weighted by its count.
+struct Face {
+  VoxelSum points;
+  Vector3d normal_sum = Vector3d::Zero();
+};
+struct Voxel {
+  std::array<Face, kMaxFaces> faces;
+};
+// One frame's points in one voxel, and the face they joined.
+struct FramePart {
+  uint64_t key;
+  int face;
+  VoxelSum points;
+  Vector3d normal_sum;
+};
+
 struct Distribution {
   Vector3d mean;
   Matrix3d info;  // inverse covariance
+  Vector3d normal;
+};
+struct Distributions {
+  int n = 0;
+  std::array<Distribution, kMaxFaces> d;
 };
 
 }  // namespace
 
 struct LocalMapRefiner::Impl {
   RefineOptions o;
-  std::unordered_map<uint64_t, VoxelSum> voxels;
+  std::unordered_map<uint64_t, Voxel> voxels;
   // Each frame's part of `voxels`, oldest first, when the map is a window.
-  std::deque<std::vector<std::pair<uint64_t, VoxelSum>>> history;
-  // Mean and covariance per voxel with enough points, refreshed after inserts.
+  std::deque<std::vector<FramePart>> history;
+  // Mean and covariance per face with enough points, refreshed after inserts.
   // Inverse covariances (information) are cached; inserts mark their voxels.
-  mutable std::unordered_map<uint64_t, Distribution> cache;
+  mutable std::unordered_map<uint64_t, Distributions> cache;
   mutable std::vector<uint64_t> touched;
+
+  int faces() const { return std::clamp(o.map_faces, 1, kMaxFaces); }
+
+  // The face of `v` that points facing `normal` join: the one facing most
+  // nearly that way, else an empty one, else the nearest.
+  int FaceFor(const Voxel& v, const Vector3d& normal) const {
+    int best = -1, empty = -1;
+    double best_dot = -2;
+    for (int f = 0; f < faces(); ++f) {
+      const Face& face = v.faces[f];
+      if (face.points.count == 0) {
+        if (empty < 0) empty = f;
+        continue;
+      }
+      const double d = face.normal_sum.normalized().dot(normal);
+      if (d > best_dot) best_dot = d, best = f;
+    }
+    if (best >= 0 && (best_dot >= kSameFacing || empty < 0)) return best;
+    return empty;
+  }
 
   void Refresh() const {
     std::sort(touched.begin(), touched.end());
@@ -70,16 +164,37 @@ struct LocalMapRefiner::Impl {
     const Matrix3d floor = Matrix3d::Identity() * o.covariance_floor_m * o.covariance_floor_m;
     for (uint64_t k : touched) {
       auto it = voxels.find(k);
-      if (it == voxels.end() || it->second.count < uint32_t(o.min_points_per_voxel)) {
+      Distributions ds;
+      if (it != voxels.end())
+        for (const Face& f : it->second.faces) {
+          if (f.points.count < uint32_t(std::max(o.min_points_per_voxel, 1))) continue;
+          const VoxelSum& v = f.points;
+          const Vector3d mean = v.sum / v.count;
+          const Matrix3d cov = v.outer / v.count - mean * mean.transpose() + floor;
+          ds.d[ds.n++] = Distribution{mean, cov.inverse(), f.normal_sum.normalized()};
+        }
+      if (ds.n == 0)
         cache.erase(k);
-        continue;
-      }
-      const VoxelSum& v = it->second;
-      const Vector3d mean = v.sum / v.count;
-      const Matrix3d cov = v.outer / v.count - mean * mean.transpose() + floor;
-      cache[k] = Distribution{mean, cov.inverse()};
+      else
+        cache[k] = ds;
     }
     touched.clear();
+  }
+
+  // The distribution of the voxel at `key` that a point facing `normal`
+  // (world frame) matches, or null.
+  const Distribution* Match(uint64_t key, const Vector3d& normal) const {
+    auto found = cache.find(key);
+    if (found == cache.end()) return nullptr;
+    const Distributions& ds = found->second;
+    if (faces() == 1) return &ds.d[0];
+    const Distribution* best = nullptr;
+    double best_dot = kSameFacing;
+    for (int i = 0; i < ds.n; ++i) {
+      const double d = ds.d[i].normal.dot(normal);
+      if (d >= best_dot) best_dot = d, best = &ds.d[i];
+    }
+    return best;
   }
 };
 
@@ -94,33 +209,45 @@ size_t LocalMapRefiner::voxel_count() const { return impl_->voxels.size(); }
 
 void LocalMapRefiner::Insert(const PointCloud& frame, const Eigen::Isometry3d& T) {
   Impl& m = *impl_;
-  std::unordered_map<uint64_t, VoxelSum> part;
-  auto add_point = [&](const Vector3d& p) {
-    VoxelSum& v = part[VoxelKeyOf(p, m.o.map_voxel_m)];
-    ++v.count;
-    v.sum += p;
-    v.outer += p * p.transpose();
-  };
+  std::unordered_map<uint64_t, VoxelSum> sums;
   if (m.o.map_cell_m > 0) {
-    for (const Vector3d& p : CellMeans(frame, T, m.o.map_cell_m)) add_point(p);
+    for (const Vector3d& p : CellMeans(frame, T, m.o.map_cell_m))
+      sums[VoxelKeyOf(p, m.o.map_voxel_m)].Add(p);
   } else {
     for (const Eigen::Vector3f& pf : frame.xyz_m)
-      if (pf.allFinite()) add_point(T * pf.cast<double>());
+      if (pf.allFinite()) {
+        const Vector3d p = T * pf.cast<double>();
+        sums[VoxelKeyOf(p, m.o.map_voxel_m)].Add(p);
+      }
   }
-  for (const auto& [k, add] : part) {
-    VoxelSum& v = m.voxels[k];
-    v.count += add.count, v.sum += add.sum, v.outer += add.outer;
+  std::unordered_map<uint64_t, Vector3d> facing;
+  if (m.faces() > 1) facing = FacingNormals(frame, T, m.o.map_voxel_m);
+  std::vector<FramePart> parts;
+  parts.reserve(sums.size());
+  for (const auto& [k, add] : sums) {
+    Voxel& v = m.voxels[k];
+    const Vector3d normal = m.faces() > 1
+                                ? FacingAt(facing, k, add.sum / add.count, T.translation())
+                                : Vector3d::UnitZ();
+    const int f = m.FaceFor(v, normal);
+    v.faces[f].points.Add(add);
+    v.faces[f].normal_sum += normal * add.count;
     m.touched.push_back(k);
+    parts.push_back({k, f, add, normal * add.count});
   }
   if (m.o.map_window_frames <= 0) return;
-  m.history.emplace_back(part.begin(), part.end());
+  m.history.push_back(std::move(parts));
   while (m.history.size() > size_t(m.o.map_window_frames)) {
-    for (const auto& [k, old] : m.history.front()) {
-      auto it = m.voxels.find(k);
-      VoxelSum& v = it->second;
-      v.count -= old.count, v.sum -= old.sum, v.outer -= old.outer;
-      if (v.count == 0) m.voxels.erase(it);
-      m.touched.push_back(k);
+    for (const FramePart& old : m.history.front()) {
+      auto it = m.voxels.find(old.key);
+      Face& face = it->second.faces[old.face];
+      face.points.Subtract(old.points);
+      face.normal_sum -= old.normal_sum;
+      if (face.points.count == 0) face = Face{};
+      bool empty = true;
+      for (const Face& f : it->second.faces) empty = empty && f.points.count == 0;
+      if (empty) m.voxels.erase(it);
+      m.touched.push_back(old.key);
     }
     m.history.pop_front();
   }
@@ -139,6 +266,15 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
   const std::vector<Vector3d> pts =
       CellMeans(frame, Eigen::Isometry3d::Identity(), o.source_voxel_m);
   if (pts.empty()) return result;
+  // Each point's facing normal (sensor frame), from the frame's points in its voxel.
+  std::vector<Vector3d> normals;
+  if (impl_->faces() > 1) {
+    const std::unordered_map<uint64_t, Vector3d> facing =
+        FacingNormals(frame, Eigen::Isometry3d::Identity(), o.map_voxel_m);
+    normals.reserve(pts.size());
+    for (const Vector3d& p : pts)
+      normals.push_back(FacingAt(facing, VoxelKeyOf(p, o.map_voxel_m), p, Vector3d::Zero()));
+  }
 
   Eigen::Isometry3d T = guess;
   const double max_r2 = o.max_residual_m * o.max_residual_m;
@@ -149,12 +285,13 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
     Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
     inliers = 0;
     sq = 0;
-    for (const Vector3d& p : pts) {
-      const Vector3d q = T * p;
+    for (size_t i = 0; i < pts.size(); ++i) {
+      const Vector3d q = T * pts[i];
       const Distribution* match = nullptr;
       if (!o.search_neighbours) {
-        auto found = impl_->cache.find(VoxelKeyOf(q, o.map_voxel_m));
-        if (found != impl_->cache.end()) match = &found->second;
+        match =
+            impl_->Match(VoxelKeyOf(q, o.map_voxel_m),
+                         normals.empty() ? Vector3d::UnitZ() : Vector3d(T.linear() * normals[i]));
       } else {
         const int64_t cx = int64_t(std::floor(q.x() / o.map_voxel_m)),
                       cy = int64_t(std::floor(q.y() / o.map_voxel_m)),
@@ -165,10 +302,12 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
         for (const auto& d : kFace) {
           auto found = impl_->cache.find(PackVoxelKey(cx + d[0], cy + d[1], cz + d[2]));
           if (found == impl_->cache.end()) continue;
-          const double e = (q - found->second.mean).squaredNorm();
-          if (e < best) {
-            best = e;
-            match = &found->second;
+          for (int f = 0; f < found->second.n; ++f) {
+            const double e = (q - found->second.d[f].mean).squaredNorm();
+            if (e < best) {
+              best = e;
+              match = &found->second.d[f];
+            }
           }
         }
       }
@@ -227,6 +366,7 @@ Result<MapAlignment> AlignMaps(const PointCloud& source, const PointCloud& targe
     r.min_inlier_share = 0;
     r.search_neighbours = true;
     r.map_cell_m = 0;  // an accumulated map is evenly spaced already
+    r.map_faces = 1;   // and has no one sensor position to face
     r.max_correction_m = o.max_correction_m;
     r.max_correction_deg = o.max_correction_deg;
     LocalMapRefiner refiner(r);

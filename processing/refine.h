@@ -34,6 +34,15 @@ struct RefineOptions {
   // with 10 cm, 0.122 with 12.5 cm; at 20 cm the voxels hold too few points
   // and the fits sank 2 m (BENCHMARKS).
   double map_cell_m = 0.10;
+  // Distributions per voxel, one for each way the surfaces in it face (1 to
+  // kMaxMapFaces). A plate or a pipe seen from both sides has its two faces
+  // in one voxel; mixed, their mean lies between them and pulls a frame that
+  // sees one face toward the other. A frame's points in a voxel face the way
+  // of their plane's normal turned toward the sensor (or, off a plane, the
+  // way to the sensor); a frame's point matches the distribution facing its
+  // way within 90 degrees, if any.
+  int map_faces = 2;
+  static constexpr int kMaxMapFaces = 4;
   int max_iterations = 20;           // Gauss-Newton iterations (bounded)
   double max_residual_m = 0.3;       // correspondences farther than this are ignored
   double covariance_floor_m = 0.01;  // added to every covariance's diagonal (sigma, m)

@@ -289,10 +289,12 @@ TEST(LoadMapDirTest, ADirectoryWithoutAMapIsNotFoundAndSaysHowToWriteOne) {
 TEST(ProcessOptionsTest, RoundTripAndNameWhatIsWrong) {
   pipeline::ProcessOptions o;
   o.refine_options.map_cell_m = 0.07;
+  o.refine_options.map_faces = 3;
   Result<pipeline::ProcessOptions> back =
       pipeline::ProcessOptionsFromJson(pipeline::ProcessOptionsToJson(o));
   ASSERT_TRUE(back.ok()) << back.status().message();
   EXPECT_EQ(back->refine_options.map_cell_m, 0.07);
+  EXPECT_EQ(back->refine_options.map_faces, 3);
   auto error = [](const std::string& json) {
     Result<pipeline::ProcessOptions> r = pipeline::ProcessOptionsFromJson(json);
     EXPECT_FALSE(r.ok()) << json;
@@ -304,6 +306,9 @@ TEST(ProcessOptionsTest, RoundTripAndNameWhatIsWrong) {
             std::string::npos);
   EXPECT_NE(error(R"({"refine_map_cell_m": -0.1})").find("refine_map_cell_m"), std::string::npos);
   EXPECT_NE(error(R"({"refine_map_voxel_m": 0})").find("refine_map_voxel_m"), std::string::npos);
+  EXPECT_NE(error(R"({"refine_map_faces": 0})").find("refine_map_faces must be in 1 .. 4"),
+            std::string::npos);
+  EXPECT_NE(error(R"({"refine_map_faces": 5})").find("refine_map_faces"), std::string::npos);
   EXPECT_TRUE(pipeline::ProcessOptionsFromJson(R"({"refine_map_cell_m": 0})").ok())
       << "0: every point joins the map";
 }

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <iostream>
 
 #include "processing/denoise.h"
 #include "processing/deskew.h"
@@ -258,6 +259,46 @@ TEST(RefineTest, HowDenselyTheMapSawEachFaceDoesNotMoveTheFit) {
   EXPECT_LT(fine, 0.002);
   EXPECT_GT(every_point, 0.008);
   EXPECT_LT(by_default, 0.8 * every_point);
+}
+
+// A deck plate 2 cm thick, its top at z = 0.07, with walls x = 0.11 and
+// y = 0.13 above it (seen with the top) and below it (with the bottom):
+// 2500 random points per m^2 on each face asked for, in the frame of a
+// sensor at `sensor`.
+PointCloud Plate(bool top, bool bottom, const Vector3d& sensor, uint64_t seed) {
+  const Vector3d at(0.11, 0.13, 0.07);
+  sim::Rng rng(seed);
+  PointCloud c;
+  auto add = [&](const Vector3d& p) { c.xyz_m.push_back((at + p - sensor).cast<float>()); };
+  for (int i = 0; i < 2500; ++i) {
+    const double u = rng.Uniform(0, 1), v = rng.Uniform(0, 1), h = rng.Uniform(0, 1);
+    if (top) add({u, v, 0}), add({0, u, h}), add({u, 0, h});
+    if (bottom) add({u, v, -0.02}), add({0, u, -0.02 - h}), add({u, 0, -0.02 - h});
+  }
+  return c;
+}
+
+// The map saw the plate's top from above and its bottom from below; a frame
+// that sees the bottom registers from its true pose. One distribution per
+// voxel mixes the two faces and pulls the frame up toward the top; one per
+// facing keeps them apart.
+TEST(RefineTest, APlateSeenFromBothSidesKeepsItsFacesApart) {
+  const Vector3d above(0.6, 0.6, 0.9), below(0.6, 0.6, -0.7);
+  const PointCloud frame = Plate(false, true, below, 3);
+  auto error = [&](int faces) {
+    RefineOptions o;
+    o.map_faces = faces;
+    LocalMapRefiner refiner(o);
+    refiner.Insert(Plate(true, false, above, 1), Eigen::Isometry3d(Eigen::Translation3d(above)));
+    refiner.Insert(Plate(false, true, below, 2), Eigen::Isometry3d(Eigen::Translation3d(below)));
+    const RefineResult r = refiner.Refine(frame, Eigen::Isometry3d(Eigen::Translation3d(below)));
+    EXPECT_TRUE(r.accepted);
+    return (r.T_world_lidar.translation() - below).norm();
+  };
+  const double mixed = error(1), apart = error(2);
+  std::cout << "plate: " << mixed * 1e3 << " mm mixed, " << apart * 1e3 << " mm apart\n";
+  EXPECT_GT(mixed, 0.006);
+  EXPECT_LT(apart, 0.003);
 }
 
 // A noisy plane crossing outer-voxel borders.
