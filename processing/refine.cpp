@@ -23,18 +23,30 @@ Matrix3d Skew(const Vector3d& v) {
   return m;
 }
 
+// Points (or cell means) and the returns they stand for.
 struct VoxelSum {
-  uint32_t count = 0;
+  uint32_t count = 0, returns = 0;
   Vector3d sum = Vector3d::Zero();
   Matrix3d outer = Matrix3d::Zero();
 
-  void Add(const Vector3d& p) { ++count, sum += p, outer += p * p.transpose(); }
-  void Add(const VoxelSum& v) { count += v.count, sum += v.sum, outer += v.outer; }
-  void Subtract(const VoxelSum& v) { count -= v.count, sum -= v.sum, outer -= v.outer; }
+  void Add(const Vector3d& p, uint32_t n = 1) {
+    ++count, returns += n, sum += p, outer += p * p.transpose();
+  }
+  void Add(const VoxelSum& v) {
+    count += v.count, returns += v.returns, sum += v.sum, outer += v.outer;
+  }
+  void Subtract(const VoxelSum& v) {
+    count -= v.count, returns -= v.returns, sum -= v.sum, outer -= v.outer;
+  }
+};
+
+struct CellMean {
+  Vector3d p;
+  uint32_t returns;
 };
 
 // The mean of the frame's finite points in each cell, after T.
-std::vector<Vector3d> CellMeans(const PointCloud& frame, const Eigen::Isometry3d& T,
+std::vector<CellMean> CellMeans(const PointCloud& frame, const Eigen::Isometry3d& T,
                                 double cell_m) {
   struct Cell {
     uint32_t count = 0;
@@ -47,9 +59,9 @@ std::vector<Vector3d> CellMeans(const PointCloud& frame, const Eigen::Isometry3d
     Cell& c = cells[VoxelKeyOf(p, cell_m)];
     ++c.count, c.sum += p;
   }
-  std::vector<Vector3d> means;
+  std::vector<CellMean> means;
   means.reserve(cells.size());
-  for (const auto& [k, c] : cells) means.push_back(c.sum / c.count);
+  for (const auto& [k, c] : cells) means.push_back({c.sum / c.count, c.count});
   return means;
 }
 
@@ -98,6 +110,8 @@ Vector3d FacingAt(const std::unordered_map<uint64_t, Vector3d>& facing, uint64_t
 // degrees (and 3 faces) the `ship` walk's track was worse (BENCHMARKS).
 constexpr double kSameFacing = 0;
 constexpr int kMaxFaces = RefineOptions::kMaxMapFaces;
+// A distribution needs this many points (cell means) besides its returns.
+constexpr uint32_t kMinMeansPerDistribution = 3;
 
 // The points of a voxel that face one way: their sums, and the sum of the
 // facing normals of the frames that added them, each weighted by its count.
@@ -167,7 +181,9 @@ struct LocalMapRefiner::Impl {
       Distributions ds;
       if (it != voxels.end())
         for (const Face& f : it->second.faces) {
-          if (f.points.count < uint32_t(std::max(o.min_points_per_voxel, 1))) continue;
+          if (f.points.returns < uint32_t(std::max(o.min_points_per_voxel, 1)) ||
+              f.points.count < kMinMeansPerDistribution)
+            continue;
           const VoxelSum& v = f.points;
           const Vector3d mean = v.sum / v.count;
           const Matrix3d cov = v.outer / v.count - mean * mean.transpose() + floor;
@@ -187,7 +203,9 @@ struct LocalMapRefiner::Impl {
     auto found = cache.find(key);
     if (found == cache.end()) return nullptr;
     const Distributions& ds = found->second;
-    if (faces() == 1) return &ds.d[0];
+    // One face: the map saw one side, and the point matches it whichever
+    // way it faces (an edge, a tree, a pole seen from elsewhere).
+    if (ds.n == 1) return &ds.d[0];
     const Distribution* best = nullptr;
     double best_dot = kSameFacing;
     for (int i = 0; i < ds.n; ++i) {
@@ -211,8 +229,8 @@ void LocalMapRefiner::Insert(const PointCloud& frame, const Eigen::Isometry3d& T
   Impl& m = *impl_;
   std::unordered_map<uint64_t, VoxelSum> sums;
   if (m.o.map_cell_m > 0) {
-    for (const Vector3d& p : CellMeans(frame, T, m.o.map_cell_m))
-      sums[VoxelKeyOf(p, m.o.map_voxel_m)].Add(p);
+    for (const CellMean& c : CellMeans(frame, T, m.o.map_cell_m))
+      sums[VoxelKeyOf(c.p, m.o.map_voxel_m)].Add(c.p, c.returns);
   } else {
     for (const Eigen::Vector3f& pf : frame.xyz_m)
       if (pf.allFinite()) {
@@ -263,8 +281,9 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
     result.accepted = true;
     return result;
   }
-  const std::vector<Vector3d> pts =
-      CellMeans(frame, Eigen::Isometry3d::Identity(), o.source_voxel_m);
+  std::vector<Vector3d> pts;
+  for (const CellMean& c : CellMeans(frame, Eigen::Isometry3d::Identity(), o.source_voxel_m))
+    pts.push_back(c.p);
   if (pts.empty()) return result;
   // Each point's facing normal (sensor frame), from the frame's points in its voxel.
   std::vector<Vector3d> normals;

@@ -16,7 +16,11 @@ namespace hazmap {
 struct RefineOptions {
   double map_voxel_m = 0.25;     // target voxels: mean and covariance of the points in each
   double source_voxel_m = 0.08;  // the frame is downsampled to this before matching
-  int min_points_per_voxel = 6;  // target voxels with fewer points are not matched
+  // A target distribution is matched when it holds at least this many
+  // returns and 3 points (cell means, with map_cell_m). Counting the cell
+  // means against this instead left maps of few frames too few
+  // distributions: 10 of the 12 `balm_realworld` fits were rejected.
+  int min_points_per_voxel = 6;
   // The map holds the last this many inserted frames (0: all of them). Voxels
   // filled from many viewpoints mix the faces each one saw, and pull a frame
   // back along its path: against a map of true poses, fits of the `small`
@@ -40,7 +44,8 @@ struct RefineOptions {
   // sees one face toward the other. A frame's points in a voxel face the way
   // of their plane's normal turned toward the sensor (or, off a plane, the
   // way to the sensor); a frame's point matches the distribution facing its
-  // way within 90 degrees, if any.
+  // way within 90 degrees, or the voxel's one distribution where the map
+  // saw only one side.
   int map_faces = 2;
   static constexpr int kMaxMapFaces = 4;
   int max_iterations = 20;           // Gauss-Newton iterations (bounded)

@@ -263,14 +263,14 @@ TEST(RefineTest, HowDenselyTheMapSawEachFaceDoesNotMoveTheFit) {
 
 // A deck plate 2 cm thick, its top at z = 0.07, with walls x = 0.11 and
 // y = 0.13 above it (seen with the top) and below it (with the bottom):
-// 2500 random points per m^2 on each face asked for, in the frame of a
+// `per_m2` random points per m^2 on each face asked for, in the frame of a
 // sensor at `sensor`.
-PointCloud Plate(bool top, bool bottom, const Vector3d& sensor, uint64_t seed) {
+PointCloud Plate(bool top, bool bottom, const Vector3d& sensor, uint64_t seed, int per_m2 = 2500) {
   const Vector3d at(0.11, 0.13, 0.07);
   sim::Rng rng(seed);
   PointCloud c;
   auto add = [&](const Vector3d& p) { c.xyz_m.push_back((at + p - sensor).cast<float>()); };
-  for (int i = 0; i < 2500; ++i) {
+  for (int i = 0; i < per_m2; ++i) {
     const double u = rng.Uniform(0, 1), v = rng.Uniform(0, 1), h = rng.Uniform(0, 1);
     if (top) add({u, v, 0}), add({0, u, h}), add({u, 0, h});
     if (bottom) add({u, v, -0.02}), add({0, u, -0.02 - h}), add({u, 0, -0.02 - h});
@@ -281,7 +281,7 @@ PointCloud Plate(bool top, bool bottom, const Vector3d& sensor, uint64_t seed) {
 // The map saw the plate's top from above and its bottom from below; a frame
 // that sees the bottom registers from its true pose. One distribution per
 // voxel mixes the two faces and pulls the frame up toward the top; one per
-// facing keeps them apart.
+// side keeps them apart.
 TEST(RefineTest, APlateSeenFromBothSidesKeepsItsFacesApart) {
   const Vector3d above(0.6, 0.6, 0.9), below(0.6, 0.6, -0.7);
   const PointCloud frame = Plate(false, true, below, 3);
@@ -296,9 +296,31 @@ TEST(RefineTest, APlateSeenFromBothSidesKeepsItsFacesApart) {
     return (r.T_world_lidar.translation() - below).norm();
   };
   const double mixed = error(1), apart = error(2);
+  // A map that saw only the top still matches the frame's bottom face (a
+  // third of its points: the walls below are not in that map).
+  LocalMapRefiner top_only({});
+  top_only.Insert(Plate(true, false, above, 1), Eigen::Isometry3d(Eigen::Translation3d(above)));
+  const RefineResult r = top_only.Refine(frame, Eigen::Isometry3d(Eigen::Translation3d(below)));
+  EXPECT_TRUE(r.accepted);
+  EXPECT_GT(r.inlier_share, 0.3);
   std::cout << "plate: " << mixed * 1e3 << " mm mixed, " << apart * 1e3 << " mm apart\n";
   EXPECT_GT(mixed, 0.006);
   EXPECT_LT(apart, 0.003);
+}
+
+// A map of one sparse frame (150 points per m^2: about 9 returns in 4 cells
+// per voxel of a face) registers the next: distributions count returns, so
+// thinning the map's frames to cell means leaves it enough of them. Counting
+// cell means, 29 % of the frame matched and the fit was rejected.
+TEST(RefineTest, AMapOfOneSparseFrameRegistersTheNext) {
+  const Vector3d above(0.6, 0.6, 0.9);
+  LocalMapRefiner refiner({});
+  refiner.Insert(Plate(true, false, above, 1, 150), Eigen::Isometry3d(Eigen::Translation3d(above)));
+  Eigen::Isometry3d guess(Eigen::Translation3d(above + Vector3d(0.02, -0.015, 0.01)));
+  const RefineResult r = refiner.Refine(Plate(true, false, above, 4, 150), guess);
+  ASSERT_TRUE(r.accepted);
+  EXPECT_GT(r.inlier_share, 0.5);
+  EXPECT_LT((r.T_world_lidar.translation() - above).norm(), 0.008);
 }
 
 // A noisy plane crossing outer-voxel borders.
