@@ -67,8 +67,10 @@ std::vector<CellMean> CellMeans(const PointCloud& frame, const Eigen::Isometry3d
 
 // The way the surface that a frame's points in each voxel (after T) sample
 // faces: the normal of their plane, turned toward the sensor, or where they
-// are no plane (an edge, a pipe seen end on, a few points) the way to the
-// sensor.
+// are no plane (an edge, a pipe seen end on, fewer than 6 points; thicker
+// than a quarter of their narrower spread, in variance) the way to the
+// sensor. Raw points, not cell means: 3 to 6 cell means gave planes noisy
+// enough to roll the `ship` track (BENCHMARKS).
 std::unordered_map<uint64_t, Vector3d> FacingNormals(const PointCloud& frame,
                                                      const Eigen::Isometry3d& T, double voxel_m) {
   std::unordered_map<uint64_t, VoxelSum> sums;
