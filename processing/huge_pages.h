@@ -2,7 +2,8 @@
 // the first time costs a page fault per 4 KB; on the virtual machines hazmap
 // runs on that is ~3 ms per MB (a 64 MB array: 0.20 s), with 2 MB pages
 // 0.01-0.09 s. The neighbour indexes and the denoiser allocate tens of MB per
-// call, so this is a fifth of their time.
+// call, so this is a fifth of their time. Their elements are not zeroed
+// either: see construct() below.
 #pragma once
 
 #include <sys/mman.h>
@@ -10,6 +11,7 @@
 #include <cstddef>
 #include <cstdlib>
 #include <new>
+#include <utility>
 #include <vector>
 
 namespace hazmap {
@@ -31,6 +33,16 @@ struct HugePageAllocator {
     if (p == nullptr) throw std::bad_alloc();
     madvise(p, rounded, MADV_HUGEPAGE);  // a hint: without it, 4 KB pages as usual
     return static_cast<T*>(p);
+  }
+  // Elements are default-initialised, not zeroed: the arrays are scratch
+  // that is written before it is read, and zeroing tens of MB is a pass of
+  // its own.
+  template <typename U, typename... Args>
+  void construct(U* p, Args&&... args) {
+    if constexpr (sizeof...(Args) == 0)
+      ::new (static_cast<void*>(p)) U;
+    else
+      ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
   }
   void deallocate(T* p, size_t n) {
     if (n * sizeof(T) < kHugePage)

@@ -46,34 +46,50 @@ const std::vector<uint32_t>* PointBuckets::Find(int64_t x, int64_t y, int64_t z)
 
 namespace {
 
+// Work split into this many chunks whatever the thread count, so that the
+// sort's passes give the same result on any machine.
+constexpr size_t kChunks = 16;
+
+size_t ChunkBegin(size_t chunk, size_t n) { return chunk * n / kChunks; }
+
 // Sorts the values by their bits [32, 32 + bits), keeping the order of equal
 // ones: a least-significant-digit radix sort, a few streaming passes where a
-// comparison sort of a million would take several times as long.
+// comparison sort of a million would take several times as long. Each pass
+// counts and scatters the chunks in parallel.
 void RadixSortHigh(HugePageVector<uint64_t>& values, int bits) {
-  HugePageVector<uint64_t> other(values.size());
+  const size_t n = values.size();
+  HugePageVector<uint64_t> other(n);
   const int passes = (bits + 10) / 11;
   const int digit = passes > 0 ? (bits + passes - 1) / passes : 0;
-  std::vector<uint32_t> offset(size_t{1} << digit);
+  const size_t buckets = size_t{1} << digit;
+  // offset[chunk * buckets + d]: where the chunk's next value of digit d goes.
+  std::vector<uint32_t> offset(kChunks * buckets);
   for (int pass = 0, low = 32; pass < passes; ++pass, low += digit) {
-    const uint64_t mask = (uint64_t{1} << digit) - 1;
-    std::fill(offset.begin(), offset.end(), 0);
-    for (uint64_t v : values) ++offset[(v >> low) & mask];
+    const uint64_t mask = buckets - 1;
+    tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+      uint32_t* count = offset.data() + c * buckets;
+      std::fill(count, count + buckets, 0);
+      for (size_t i = ChunkBegin(c, n); i != ChunkBegin(c + 1, n); ++i)
+        ++count[(values[i] >> low) & mask];
+    });
     uint32_t sum = 0;
-    for (uint32_t& o : offset) sum += std::exchange(o, sum);
-    for (uint64_t v : values) other[offset[(v >> low) & mask]++] = v;
+    for (size_t d = 0; d < buckets; ++d)
+      for (size_t c = 0; c < kChunks; ++c) sum += std::exchange(offset[c * buckets + d], sum);
+    tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+      uint32_t* next = offset.data() + c * buckets;
+      for (size_t i = ChunkBegin(c, n); i != ChunkBegin(c + 1, n); ++i) {
+        const uint64_t v = values[i];
+        other[next[(v >> low) & mask]++] = v;
+      }
+    });
     values.swap(other);
   }
 }
 
-// The bounds of the cells that hold points, per axis (none when empty).
-struct CellBox {
-  int64_t lo[3] = {INT64_MAX, INT64_MAX, INT64_MAX}, hi[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
-
-  void Add(const int64_t c[3]) { Merge(c, c); }
-  void Merge(const int64_t other_lo[3], const int64_t other_hi[3]) {
-    for (int a = 0; a < 3; ++a)
-      lo[a] = std::min(lo[a], other_lo[a]), hi[a] = std::max(hi[a], other_hi[a]);
-  }
+// The bounds of the points' coordinates (none when empty).
+struct Bounds {
+  Vector3f lo = Vector3f::Constant(std::numeric_limits<float>::infinity());
+  Vector3f hi = -lo;
 };
 
 }  // namespace
@@ -82,53 +98,64 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
   const size_t n = xyz.size();
   // Cells numbered densely within the cloud's box in the keys' order (z, y,
   // x), next to each point's index in one 64-bit value: sorting those sorts
-  // by key, then index.
-  auto cell_of = [&](const Vector3f& p, int64_t c[3]) {
-    UnpackVoxelKey(KeyOf(p), &c[0], &c[1], &c[2]);
-  };
-  const CellBox box = tbb::parallel_reduce(
-      tbb::blocked_range<size_t>(0, n, 1 << 14), CellBox{},
-      [&](const auto& r, CellBox b) {
-        for (size_t i = r.begin(); i != r.end(); ++i) {
-          int64_t c[3];
-          cell_of(xyz[i], c);
-          b.Add(c);
-        }
+  // by key, then index. The box of cells is that of the coordinates: the
+  // cell of a coordinate is monotonic in it.
+  const Bounds bounds = tbb::parallel_reduce(
+      tbb::blocked_range<size_t>(0, n, 1 << 14), Bounds{},
+      [&](const auto& r, Bounds b) {
+        for (size_t i = r.begin(); i != r.end(); ++i)
+          b.lo = b.lo.cwiseMin(xyz[i]), b.hi = b.hi.cwiseMax(xyz[i]);
         return b;
       },
-      [](CellBox a, const CellBox& b) {
-        a.Merge(b.lo, b.hi);
+      [](Bounds a, const Bounds& b) {
+        a.lo = a.lo.cwiseMin(b.lo), a.hi = a.hi.cwiseMax(b.hi);
         return a;
       });
+  int64_t lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
   double span = 1;  // cells in the box (none without points)
-  for (int a = 0; a < 3 && n > 0; ++a) span *= double(box.hi[a] - box.lo[a] + 1);
+  if (n > 0) {
+    UnpackVoxelKey(KeyOf(bounds.lo), &lo[0], &lo[1], &lo[2]);
+    UnpackVoxelKey(KeyOf(bounds.hi), &hi[0], &hi[1], &hi[2]);
+    for (int a = 0; a < 3; ++a) span *= double(hi[a] - lo[a] + 1);
+  }
   index_.resize(n);
   if (n > 0 && span < 0x1p32) {
-    const uint64_t nx = uint64_t(box.hi[0] - box.lo[0] + 1);
-    const uint64_t ny = uint64_t(box.hi[1] - box.lo[1] + 1);
+    const uint64_t nx = uint64_t(hi[0] - lo[0] + 1), ny = uint64_t(hi[1] - lo[1] + 1);
     HugePageVector<uint64_t> order(n);
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
       for (size_t i = r.begin(); i != r.end(); ++i) {
         int64_t c[3];
-        cell_of(xyz[i], c);
-        const uint64_t dense = (uint64_t(c[2] - box.lo[2]) * ny + uint64_t(c[1] - box.lo[1])) * nx +
-                               uint64_t(c[0] - box.lo[0]);
+        UnpackVoxelKey(KeyOf(xyz[i]), &c[0], &c[1], &c[2]);
+        const uint64_t dense =
+            (uint64_t(c[2] - lo[2]) * ny + uint64_t(c[1] - lo[1])) * nx + uint64_t(c[0] - lo[0]);
         order[i] = dense << 32 | i;
       }
     });
     int bits = 0;
     while (bits < 32 && std::ldexp(1.0, bits) < span) ++bits;
     RadixSortHigh(order, bits);
-    for (size_t s = 0; s < n; ++s) {
-      index_[s] = uint32_t(order[s]);
-      const uint64_t dense = order[s] >> 32;
-      if (s > 0 && dense == order[s - 1] >> 32) continue;
-      // The cell's key from its number, not from the point again.
-      keys_.push_back(PackVoxelKey(int64_t(dense % nx) + box.lo[0],
-                                   int64_t(dense / nx % ny) + box.lo[1],
-                                   int64_t(dense / (nx * ny)) + box.lo[2]));
-      start_.push_back(uint32_t(s));
-    }
+    // A cell starts where the number changes. The chunks count their
+    // starts, then write them at their places.
+    auto starts_here = [&](size_t s) { return s == 0 || order[s] >> 32 != order[s - 1] >> 32; };
+    std::vector<size_t> first_cell(kChunks + 1, 0);
+    tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+      for (size_t s = ChunkBegin(c, n); s != ChunkBegin(c + 1, n); ++s)
+        first_cell[c + 1] += starts_here(s);
+    });
+    for (size_t c = 0; c < kChunks; ++c) first_cell[c + 1] += first_cell[c];
+    keys_.resize(first_cell[kChunks]), start_.resize(first_cell[kChunks]);
+    tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+      size_t at = first_cell[c];
+      for (size_t s = ChunkBegin(c, n); s != ChunkBegin(c + 1, n); ++s) {
+        index_[s] = uint32_t(order[s]);
+        if (!starts_here(s)) continue;
+        // The cell's key from its number, not from the point again.
+        const uint64_t dense = order[s] >> 32;
+        keys_[at] = PackVoxelKey(int64_t(dense % nx) + lo[0], int64_t(dense / nx % ny) + lo[1],
+                                 int64_t(dense / (nx * ny)) + lo[2]);
+        start_[at++] = uint32_t(s);
+      }
+    });
   } else {  // a box too large to number densely
     HugePageVector<std::pair<uint64_t, uint32_t>> order(n);
     for (size_t i = 0; i < n; ++i) order[i] = {KeyOf(xyz[i]), uint32_t(i)};

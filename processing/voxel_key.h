@@ -23,10 +23,17 @@ inline void UnpackVoxelKey(uint64_t key, int64_t* x, int64_t* y, int64_t* z) {
   *z = int64_t((key >> 42) & 0x1FFFFF) - kVoxelKeyHalf;
 }
 
+// std::floor for v well within int64's range, inline: the baseline x86-64
+// has no rounding instruction, so std::floor is a call into libm.
+inline int64_t FloorToInt64(double v) {
+  const int64_t t = int64_t(v);  // towards zero
+  return t - int64_t(double(t) > v);
+}
+
 // The key of the voxel of edge `voxel_m` that holds p (any 3-vector type).
 template <typename Vec>
 uint64_t VoxelKeyOf(const Vec& p, double voxel_m) {
-  auto c = [&](double v) { return int64_t(std::floor(v / voxel_m)); };
+  auto c = [&](double v) { return FloorToInt64(v / voxel_m); };
   return PackVoxelKey(c(p.x()), c(p.y()), c(p.z()));
 }
 
