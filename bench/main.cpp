@@ -328,6 +328,10 @@ int main(int argc, char** argv) {
   reconstruction->add_option("--perturb-deg", rec.perturb_deg)->capture_default_str();
   reconstruction->add_option("--cloud-frames", rec.cloud_frames)->capture_default_str();
   reconstruction
+      ->add_option("--sor-repeats", rec.sor_repeats,
+                   "rounds of the outlier removals, each method's fastest kept")
+      ->capture_default_str();
+  reconstruction
       ->add_option("--voxel-m", rec.voxel_m, "accumulation voxel of the SOR cloud (0 = none)")
       ->capture_default_str();
   reconstruction->fallthrough();

@@ -11,6 +11,8 @@
 #include <chrono>
 #include <cmath>
 #include <deque>
+#include <functional>
+#include <map>
 #include <unordered_map>
 
 #include "eval/metrics.h"
@@ -259,7 +261,15 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
               {"frames", last - first},
               {"injected_outliers", std::count(is_outlier.begin(), is_outlier.end(), true)}};
 
-  {  // ours: density-gradient denoising, then statistical outlier removal
+  // Each method: its run on a fresh copy of the cloud (seconds, and which
+  // points it removed).
+  struct Run {
+    double seconds = 0;
+    std::vector<bool> removed;
+    json extra;
+  };
+  auto ours =
+      [&]() -> Result<Run> {  // density-gradient denoising, then statistical outlier removal
     PointCloud c = cloud;
     const auto t0 = Clock::now();
     Result<DenoiseStats> d = DenoiseByDensityGradient(c, DenoiseOptions{});
@@ -267,17 +277,12 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
     const double denoise_s = Seconds(t0);
     Result<OutlierStats> r = RemoveStatisticalOutliers(c, OutlierOptions{});
     if (!r.ok()) return r.status();
-    const double total_s = Seconds(t0);
-    std::vector<bool> removed(points, true);
-    for (float idx : c.intensity) removed[static_cast<size_t>(idx)] = false;
-    out["ours"] = score(removed);
-    out["ours"]["denoise_s"] = denoise_s;
-    out["ours"]["outliers_s"] = total_s - denoise_s;
-    out["ours"]["seconds"] = total_s;
-    out["ours"]["points_per_s"] = points / total_s;
-    say("sor: ours (denoise + SOR) " + std::to_string(total_s) + " s");
-  }
-  {  // PCL StatisticalOutlierRemoval, k = 16, 2 sigma
+    Run run{Seconds(t0), std::vector<bool>(points, true), json::object()};
+    for (float idx : c.intensity) run.removed[static_cast<size_t>(idx)] = false;
+    run.extra = {{"denoise_s", denoise_s}, {"outliers_s", run.seconds - denoise_s}};
+    return run;
+  };
+  auto pcl_sor = [&]() -> Result<Run> {  // PCL StatisticalOutlierRemoval, k = 16, 2 sigma
     PclCloud::Ptr c = ToPcl(cloud.xyz_m, 0.0);
     pcl::StatisticalOutlierRemoval<pcl::PointXYZ> sor(true);
     sor.setInputCloud(c);
@@ -286,28 +291,42 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
     PclCloud kept;
     const auto t0 = Clock::now();
     sor.filter(kept);
-    const double secs = Seconds(t0);
-    std::vector<bool> removed(points, false);
-    for (int i : *sor.getRemovedIndices()) removed[static_cast<size_t>(i)] = true;
-    out["pcl_sor"] = score(removed);
-    out["pcl_sor"]["seconds"] = secs;
-    out["pcl_sor"]["points_per_s"] = points / secs;
-    say("sor: PCL " + std::to_string(secs) + " s");
-  }
-  {  // Open3D RemoveStatisticalOutliers, 16 neighbours, 2 sigma
+    Run run{Seconds(t0), std::vector<bool>(points, false), json::object()};
+    for (int i : *sor.getRemovedIndices()) run.removed[static_cast<size_t>(i)] = true;
+    return run;
+  };
+  auto open3d_sor =
+      [&]() -> Result<Run> {  // Open3D RemoveStatisticalOutliers, 16 neighbours, 2 sigma
     open3d::geometry::PointCloud c;
     c.points_.reserve(points);
     for (const auto& p : cloud.xyz_m) c.points_.push_back(p.cast<double>());
     const auto t0 = Clock::now();
     auto [kept_cloud, kept] = c.RemoveStatisticalOutliers(16, 2.0);
-    const double secs = Seconds(t0);
-    std::vector<bool> removed(points, true);
-    for (size_t i : kept) removed[i] = false;
-    out["open3d_sor"] = score(removed);
-    out["open3d_sor"]["seconds"] = secs;
-    out["open3d_sor"]["points_per_s"] = points / secs;
-    say("sor: Open3D " + std::to_string(secs) + " s");
-  }
+    Run run{Seconds(t0), std::vector<bool>(points, true), json::object()};
+    for (size_t i : kept) run.removed[i] = false;
+    return run;
+  };
+  // The methods take turns, `repeats` rounds: each sees the machine in the
+  // same states. The figures are each method's fastest run; the first run
+  // of a process also pays for touching fresh memory.
+  const std::pair<const char*, std::function<Result<Run>()>> methods[] = {
+      {"ours", ours}, {"pcl_sor", pcl_sor}, {"open3d_sor", open3d_sor}};
+  std::map<std::string, std::vector<double>> runs_s;
+  for (int round = 0; round < std::max(1, o.sor_repeats); ++round)
+    for (const auto& [name, method] : methods) {
+      Result<Run> run = method();
+      if (!run.ok()) return run.status();
+      std::vector<double>& times = runs_s[name];
+      times.push_back(run->seconds);
+      say("sor: " + std::string(name) + " " + std::to_string(run->seconds) + " s");
+      if (run->seconds > *std::min_element(times.begin(), times.end())) continue;
+      json& m = out[name];
+      m = score(run->removed);
+      m.update(run->extra);
+      m["seconds"] = run->seconds;
+      m["points_per_s"] = points / run->seconds;
+    }
+  for (const auto& [name, times] : runs_s) out[name]["runs_s"] = times;
   const double faster = std::max(out["pcl_sor"]["points_per_s"].get<double>(),
                                  out["open3d_sor"]["points_per_s"].get<double>());
   out["ours_over_faster_baseline"] = out["ours"]["points_per_s"].get<double>() / faster;

@@ -26,6 +26,8 @@ struct ReconstructionBenchOptions {
   // does (voxel_m centroids; 0 = every return a point of its own).
   int cloud_frames = 200;
   double voxel_m = 0.02;
+  // Rounds in which each of the three runs once; each one's fastest is kept.
+  int sor_repeats = 1;
 };
 
 Result<nlohmann::json> RunReconstructionBench(const ReconstructionBenchOptions& options,
