@@ -34,10 +34,7 @@ PointBuckets::PointBuckets(const PointCloud& cloud, double cell) : cell_m(cell) 
   std::sort(keys.begin(), keys.end());
 }
 
-uint64_t PointBuckets::Key(const Vector3f& p) const {
-  return PackVoxelKey(int64_t(std::floor(p.x() / cell_m)), int64_t(std::floor(p.y() / cell_m)),
-                      int64_t(std::floor(p.z() / cell_m)));
-}
+uint64_t PointBuckets::Key(const Vector3f& p) const { return VoxelKeyOf(p, cell_m); }
 
 const std::vector<uint32_t>* PointBuckets::Find(int64_t x, int64_t y, int64_t z) const {
   auto it = cells.find(PackVoxelKey(x, y, z));
@@ -351,17 +348,15 @@ HAZMAP_SIMD_CLONES Found KNearestWithin(const CellIndex& grid, const Candidates&
       r2 = t, n = nt;
     }
   }
-  // Gather those within, without branches.
+  // Gather those within, without branches: their slots for now (in index).
   if (s.picked.size() < m) s.picked.resize(m);
   Neighbour* out = s.picked.data();
-  const uint32_t* gi = grid.index();
   size_t w = 0, at = 0;
   for (int r = 0; r < c.count; ++r) {
     const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
     const float* dr = d2 + at;
-    const uint32_t* ir = gi + first;
     for (uint32_t j = 0; j < len; ++j) {
-      out[w] = {dr[j], ir[j]};
+      out[w].d2_m2 = dr[j], out[w].index = first + j;
       w += dr[j] <= r2;
     }
     at += len;
@@ -375,7 +370,12 @@ HAZMAP_SIMD_CLONES Found KNearestWithin(const CellIndex& grid, const Candidates&
   }
   Found f;
   f.count = w;
-  for (size_t j = 0; j < w; ++j) f.kth_d2_m2 = std::max(f.kth_d2_m2, out[j].d2_m2);
+  for (size_t j = 0; j < w; ++j) {
+    const uint32_t slot = out[j].index;
+    out[j].index = grid.index()[slot];
+    out[j].xyz_m = Vector3f(grid.x()[slot], grid.y()[slot], grid.z()[slot]);
+    f.kth_d2_m2 = std::max(f.kth_d2_m2, out[j].d2_m2);
+  }
   f.nearest = {out, w};
   return f;
 }
@@ -429,7 +429,7 @@ HAZMAP_SIMD_CLONES Found KNearestDistanceSum(const CellIndex& grid, const Candid
 }
 
 // Calls select(grid, candidates, p, self, r2, guess_r2, k, scratch) -> Found
-// for every point p, then emit(i, found), from TBB workers: the search both
+// for every point p, then emit(i, p, found), from TBB workers: the search both
 // neighbour functions share.
 template <typename Select, typename Emit>
 Status ForEachPointsNearest(const PointCloud& cloud, const KNearestOptions& o,
@@ -502,7 +502,7 @@ Status ForEachPointsNearest(const PointCloud& cloud, const KNearestOptions& o,
         }
         // The next point's k-th neighbour lies about as far.
         if (found.count == k) guess = 1.2f * found.kth_d2_m2;
-        emit(i, found);
+        emit(i, p, found);
       }
     }
   });
@@ -512,11 +512,12 @@ Status ForEachPointsNearest(const PointCloud& cloud, const KNearestOptions& o,
 
 }  // namespace
 
-Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& o,
-                     const Interrupter& interrupter,
-                     const std::function<void(uint32_t, std::span<const Neighbour>)>& visit) {
-  return ForEachPointsNearest(cloud, o, interrupter, KNearestWithin,
-                              [&](uint32_t i, const Found& f) { visit(i, f.nearest); });
+Status VisitKNearest(
+    const PointCloud& cloud, const KNearestOptions& o, const Interrupter& interrupter,
+    const std::function<void(uint32_t, const Vector3f&, std::span<const Neighbour>)>& visit) {
+  return ForEachPointsNearest(
+      cloud, o, interrupter, KNearestWithin,
+      [&](uint32_t i, const Vector3f& p, const Found& f) { visit(i, p, f.nearest); });
 }
 
 Status MeanKNearestDistances(const PointCloud& cloud, const KNearestOptions& o,
@@ -524,7 +525,7 @@ Status MeanKNearestDistances(const PointCloud& cloud, const KNearestOptions& o,
   if (mean_m.size() != cloud.size())
     return InvalidArgument("neighbours: one mean distance per point");
   return ForEachPointsNearest(
-      cloud, o, interrupter, KNearestDistanceSum, [&](uint32_t i, const Found& f) {
+      cloud, o, interrupter, KNearestDistanceSum, [&](uint32_t i, const Vector3f&, const Found& f) {
         mean_m[i] =
             float((f.distance_sum_m + double(o.k - int(f.count)) * o.search_radius_m) / o.k);
       });

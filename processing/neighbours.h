@@ -135,15 +135,20 @@ struct KNearestOptions {
 struct Neighbour {
   float d2_m2;  // squared distance
   uint32_t index;
+  // Its position, read from the search's own arrays (in cell order), which
+  // spares the caller a random read of the cloud per neighbour.
+  Eigen::Vector3f xyz_m;
 };
 
-// Calls visit(i, neighbours) once for every point i, from TBB worker threads:
-// the k nearest other points within the radius (fewer where there are
-// fewer), in no particular order. Exact, whatever the density. CANCELLED when
+// Calls visit(i, p, neighbours) once for every point i (p: its position),
+// from TBB worker threads: the k nearest other points within the radius
+// (fewer where there are fewer), in no particular order. Exact, whatever the
+// density. Points come in cell order, not the cloud's. CANCELLED when
 // `interrupter` says so.
 Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& options,
                      const Interrupter& interrupter,
-                     const std::function<void(uint32_t i, std::span<const Neighbour>)>& visit);
+                     const std::function<void(uint32_t i, const Eigen::Vector3f& p,
+                                              std::span<const Neighbour>)>& visit);
 
 // The mean distance of every point to its k nearest within the radius, those
 // missing counted at the radius (the statistical outlier removal's measure);

@@ -1,5 +1,7 @@
 #include "processing/normals.h"
 
+#include <tbb/enumerable_thread_specific.h>
+
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <limits>
@@ -31,20 +33,29 @@ class Viewpoints {
     for (size_t i = 0; i < cloud_.size(); i += step) sample_.push_back(cloud_.xyz_m[i]);
   }
 
-  Vector3f Nearest(const Vector3f& p) const {
-    int64_t cx, cy, cz;
-    UnpackVoxelKey(buckets_->Key(p), &cx, &cy, &cz);
+  // The positions in the 27 cells around one: consecutive points mostly
+  // share theirs, so each thread keeps the last cell's.
+  struct Near {
+    uint64_t key = ~uint64_t{0};
+    std::vector<Vector3f> positions;
+  };
+
+  Vector3f Nearest(const Vector3f& p, Near& near) const {
+    if (const uint64_t key = buckets_->Key(p); key != near.key) {
+      int64_t cx, cy, cz;
+      UnpackVoxelKey(key, &cx, &cy, &cz);
+      near.key = key;
+      near.positions.clear();
+      for (int64_t dz = -1; dz <= 1; ++dz)
+        for (int64_t dy = -1; dy <= 1; ++dy)
+          for (int64_t dx = -1; dx <= 1; ++dx)
+            if (const auto* idx = buckets_->Find(cx + dx, cy + dy, cz + dz))
+              for (uint32_t i : *idx) near.positions.push_back(cloud_.xyz_m[i]);
+    }
+    const std::vector<Vector3f>& candidates = near.positions.empty() ? sample_ : near.positions;
     float best = std::numeric_limits<float>::max();
-    Vector3f out = sample_.front();
-    for (int64_t dz = -1; dz <= 1; ++dz)
-      for (int64_t dy = -1; dy <= 1; ++dy)
-        for (int64_t dx = -1; dx <= 1; ++dx)
-          if (const auto* idx = buckets_->Find(cx + dx, cy + dy, cz + dz))
-            for (uint32_t i : *idx)
-              if (const float d = (cloud_.xyz_m[i] - p).squaredNorm(); d < best)
-                best = d, out = cloud_.xyz_m[i];
-    if (best < std::numeric_limits<float>::max()) return out;
-    for (const Vector3f& v : sample_)
+    Vector3f out = candidates.front();
+    for (const Vector3f& v : candidates)
       if (const float d = (v - p).squaredNorm(); d < best) best = d, out = v;
     return out;
   }
@@ -69,22 +80,29 @@ Result<NormalStats> EstimateNormals(PointCloud& cloud, const std::vector<Vector3
   stats.points = cloud.size();
   cloud.normal.assign(cloud.size(), Vector3f::Zero());
   std::vector<uint8_t> fitted(cloud.size(), 0), flipped(cloud.size(), 0);
+  tbb::enumerable_thread_specific<Viewpoints::Near> nears;
   HAZMAP_RETURN_IF_ERROR(VisitKNearest(
       cloud, {o.k, o.search_radius_m}, interrupter,
-      [&](uint32_t i, std::span<const Neighbour> nearest) {
-        const Vector3f& p = cloud.xyz_m[i];
-        const Vector3f to_sensor = sensors.Nearest(p) - p;
+      [&](uint32_t i, const Vector3f& p, std::span<const Neighbour> nearest) {
+        const Vector3f to_sensor = sensors.Nearest(p, nears.local()) - p;
         Vector3f n = to_sensor.normalized();
         if (nearest.size() >= 3) {
           // Covariance about the neighbourhood's mean, in double for thin patches.
           Vector3d mean = p.cast<double>();
-          for (const Neighbour& q : nearest) mean += cloud.xyz_m[q.index].cast<double>();
+          for (const Neighbour& q : nearest) mean += q.xyz_m.cast<double>();
           mean /= double(nearest.size() + 1);
-          Eigen::Matrix3d cov = (p.cast<double>() - mean) * (p.cast<double>() - mean).transpose();
-          for (const Neighbour& q : nearest) {
-            const Vector3d d = cloud.xyz_m[q.index].cast<double>() - mean;
-            cov += d * d.transpose();
-          }
+          // The six sums by hand: Eigen's 3x3 outer products went through
+          // the stack and stalled on store forwarding (a quarter of the time).
+          double xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
+          auto add = [&](const Vector3f& q) {
+            const double dx = q.x() - mean.x(), dy = q.y() - mean.y(), dz = q.z() - mean.z();
+            xx += dx * dx, xy += dx * dy, xz += dx * dz, yy += dy * dy, yz += dy * dz,
+                zz += dz * dz;
+          };
+          add(p);
+          for (const Neighbour& q : nearest) add(q.xyz_m);
+          Eigen::Matrix3d cov;
+          cov << xx, xy, xz, xy, yy, yz, xz, yz, zz;
           Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
           eig.computeDirect(
               cov);  // closed form for 3x3: several times the iterative solver's speed
