@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <mutex>
 #include <random>
 #include <tuple>
 
@@ -208,6 +209,53 @@ TEST(MeanKNearestDistances, MatchesBruteForceWithTiesAndGaps) {
   ExpectBruteForceMeans(sparse, {16, 0.25});
   std::vector<float> wrong(3);
   EXPECT_EQ(MeanKNearestDistances(sparse, {}, {}, wrong).code(), StatusCode::kInvalidArgument);
+}
+
+// The neighbours themselves, against brute force on the same clouds: each
+// point visited once, at its own position, with its k nearest (their
+// distances, ties in any order) and each neighbour's position.
+void ExpectBruteForceNeighbours(const PointCloud& cloud, const KNearestOptions& o) {
+  std::vector<std::vector<float>> found(cloud.size());
+  std::vector<int> visits(cloud.size(), 0);
+  std::mutex mutex;
+  ASSERT_TRUE(
+      VisitKNearest(cloud, o, {},
+                    [&](uint32_t i, const Eigen::Vector3f& p, std::span<const Neighbour> nearest) {
+                      std::lock_guard<std::mutex> lock(mutex);
+                      ++visits[i];
+                      EXPECT_EQ(p, cloud.xyz_m[i]);
+                      for (const Neighbour& q : nearest) {
+                        EXPECT_EQ(q.xyz_m, cloud.xyz_m[q.index]);
+                        EXPECT_NE(q.index, i);
+                        found[i].push_back(q.d2_m2);
+                      }
+                    })
+          .ok());
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    ASSERT_EQ(visits[i], 1) << "point " << i;
+    std::vector<float> d2;
+    for (size_t j = 0; j < cloud.size(); ++j) {
+      const float v = (cloud.xyz_m[j] - cloud.xyz_m[i]).squaredNorm();
+      if (j != i && v <= float(o.search_radius_m * o.search_radius_m)) d2.push_back(v);
+    }
+    std::sort(d2.begin(), d2.end());
+    d2.resize(std::min(d2.size(), size_t(o.k)));
+    std::sort(found[i].begin(), found[i].end());
+    ASSERT_EQ(found[i].size(), d2.size()) << "point " << i;
+    for (size_t k = 0; k < d2.size(); ++k)
+      ASSERT_NEAR(found[i][k], d2[k], 1e-6 * d2[k]) << "point " << i;  // float rounding
+  }
+}
+
+TEST(VisitKNearest, MatchesBruteForceWithTiesAndGaps) {
+  PointCloud lattice;
+  for (int x = 0; x < 30; ++x)
+    for (int y = 0; y < 20; ++y)
+      if ((x * 7 + y * 3) % 11 != 0) lattice.xyz_m.emplace_back(x / 64.f, y / 64.f, (x % 3) / 64.f);
+  ExpectBruteForceNeighbours(lattice, {16, 0.25});
+  PointCloud sparse;
+  for (const Eigen::Vector3f& p : RandomSlab(1200, 9)) sparse.xyz_m.push_back(p * 0.6f);
+  ExpectBruteForceNeighbours(sparse, {16, 0.25});
 }
 
 }  // namespace
