@@ -268,8 +268,8 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
     std::vector<bool> removed;
     json extra;
   };
-  auto ours =
-      [&]() -> Result<Run> {  // density-gradient denoising, then statistical outlier removal
+  // Ours: density-gradient denoising, then statistical outlier removal.
+  auto ours = [&]() -> Result<Run> {
     PointCloud c = cloud;
     const auto t0 = Clock::now();
     Result<DenoiseStats> d = DenoiseByDensityGradient(c, DenoiseOptions{});
@@ -282,7 +282,8 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
     run.extra = {{"denoise_s", denoise_s}, {"outliers_s", run.seconds - denoise_s}};
     return run;
   };
-  auto pcl_sor = [&]() -> Result<Run> {  // PCL StatisticalOutlierRemoval, k = 16, 2 sigma
+  // PCL StatisticalOutlierRemoval, k = 16, 2 sigma.
+  auto pcl_sor = [&]() -> Result<Run> {
     PclCloud::Ptr c = ToPcl(cloud.xyz_m, 0.0);
     pcl::StatisticalOutlierRemoval<pcl::PointXYZ> sor(true);
     sor.setInputCloud(c);
@@ -295,8 +296,8 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
     for (int i : *sor.getRemovedIndices()) run.removed[static_cast<size_t>(i)] = true;
     return run;
   };
-  auto open3d_sor =
-      [&]() -> Result<Run> {  // Open3D RemoveStatisticalOutliers, 16 neighbours, 2 sigma
+  // Open3D RemoveStatisticalOutliers, 16 neighbours, 2 sigma.
+  auto open3d_sor = [&]() -> Result<Run> {
     open3d::geometry::PointCloud c;
     c.points_.reserve(points);
     for (const auto& p : cloud.xyz_m) c.points_.push_back(p.cast<double>());
@@ -312,7 +313,7 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
   const std::pair<const char*, std::function<Result<Run>()>> methods[] = {
       {"ours", ours}, {"pcl_sor", pcl_sor}, {"open3d_sor", open3d_sor}};
   std::map<std::string, std::vector<double>> runs_s;
-  for (int round = 0; round < std::max(1, o.sor_repeats); ++round)
+  for (int round = 0; round < o.sor_repeats; ++round)
     for (const auto& [name, method] : methods) {
       Result<Run> run = method();
       if (!run.ok()) return run.status();
@@ -336,6 +337,8 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
 }  // namespace
 
 Result<json> RunReconstructionBench(const ReconstructionBenchOptions& o, const Progress& say) {
+  if (o.sor && o.sor_repeats < 1)
+    return InvalidArgument("reconstruction bench: --sor-repeats must be at least 1");
   Result<Session> s = Load(o.session_dir);
   if (!s.ok()) return s.status();
   json out = {{"benchmark", "reconstruction"}, {"session", o.session_dir.string()}};
