@@ -197,11 +197,18 @@ void ExpectBruteForceMeans(const PointCloud& cloud, const KNearestOptions& o) {
   }
 }
 
-TEST(MeanKNearestDistances, MatchesBruteForceWithTiesAndGaps) {
+// Points on a lattice of binary fractions (many at exactly the same
+// distances), with a regular pattern of holes.
+PointCloud HoledLattice(int nx, int ny) {
   PointCloud lattice;
-  for (int x = 0; x < 40; ++x)
-    for (int y = 0; y < 30; ++y)
+  for (int x = 0; x < nx; ++x)
+    for (int y = 0; y < ny; ++y)
       if ((x * 7 + y * 3) % 11 != 0) lattice.xyz_m.emplace_back(x / 64.f, y / 64.f, (x % 3) / 64.f);
+  return lattice;
+}
+
+TEST(MeanKNearestDistances, MatchesBruteForceWithTiesAndGaps) {
+  const PointCloud lattice = HoledLattice(40, 30);
   ExpectBruteForceMeans(lattice, {16, 0.25});
   ExpectBruteForceMeans(lattice, {40, 0.1});
   PointCloud sparse;
@@ -248,11 +255,7 @@ void ExpectBruteForceNeighbours(const PointCloud& cloud, const KNearestOptions& 
 }
 
 TEST(VisitKNearest, MatchesBruteForceWithTiesAndGaps) {
-  PointCloud lattice;
-  for (int x = 0; x < 30; ++x)
-    for (int y = 0; y < 20; ++y)
-      if ((x * 7 + y * 3) % 11 != 0) lattice.xyz_m.emplace_back(x / 64.f, y / 64.f, (x % 3) / 64.f);
-  ExpectBruteForceNeighbours(lattice, {16, 0.25});
+  ExpectBruteForceNeighbours(HoledLattice(30, 20), {16, 0.25});
   PointCloud sparse;
   for (const Eigen::Vector3f& p : RandomSlab(1200, 9)) sparse.xyz_m.push_back(p * 0.6f);
   ExpectBruteForceNeighbours(sparse, {16, 0.25});
