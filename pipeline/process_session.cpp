@@ -66,6 +66,7 @@ Keys KeysOf(ProcessOptions& o) {
           {{"denoise_window", &o.denoise_options.gaussian_window},
            {"denoise_iterations", &o.denoise_options.max_iterations},
            {"outlier_k", &o.outliers.k},
+           {"outlier_statistics_step", &o.outliers.statistics_step},
            {"normal_k", &o.normal_options.k},
            {"refine_iterations", &o.refine_options.max_iterations},
            {"refine_map_window_frames", &o.refine_options.map_window_frames},

@@ -16,6 +16,7 @@
 #include <cmath>
 #include <cstring>
 #include <mutex>
+#include <optional>
 
 namespace hazmap {
 namespace {
@@ -238,7 +239,8 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   // and the field where its points start.
   struct Work {
     std::vector<Near> nears;
-    Near far;
+    Near far;  // around the brick far_key
+    std::optional<uint64_t> far_key;
     std::vector<float> rho0;
     std::vector<Vector3f> dir;
     std::vector<std::pair<uint32_t, Vector3f>> moved;  // applied once every voxel is done
@@ -302,9 +304,13 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
             if ((next - start).norm() > o.max_shift_m) break;
             const Near* at = &near;
             if (!near.Covers(next, kernel.half_m)) {  // left the bricks gathered
-              int64_t nx, ny, nz;
-              UnpackVoxelKey(bricks.KeyOf(next), &nx, &ny, &nz);
-              w.far.Gather(bricks, weight.data(), brick_m, nx, ny, nz);
+              const uint64_t key = bricks.KeyOf(next);
+              if (!w.far_key || *w.far_key != key) {  // paths leave by the same brick
+                int64_t nx, ny, nz;
+                UnpackVoxelKey(key, &nx, &ny, &nz);
+                w.far.Gather(bricks, weight.data(), brick_m, nx, ny, nz);
+                w.far_key = key;
+              }
               at = &w.far;
             }
             const double rho_next = DensityAt(*at, next, kernel);
@@ -335,20 +341,32 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
 
 Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierOptions& o,
                                                const Interrupter& interrupter) {
-  if (o.k < 1 || o.k > 256 || !(o.std_ratio > 0) || !(o.search_radius_m > 0))
-    return InvalidArgument("outliers: k in [1, 256], std_ratio > 0, search_radius_m > 0");
+  if (o.k < 1 || o.k > 256 || !(o.std_ratio > 0) || !(o.search_radius_m > 0) ||
+      o.statistics_step < 1)
+    return InvalidArgument(
+        "outliers: k in [1, 256], std_ratio > 0, search_radius_m > 0, statistics_step >= 1");
   OutlierStats stats;
   stats.points = cloud.size();
   if (cloud.size() < 2) return stats;
-  // Mean distance to the k nearest, the missing ones counted at the radius.
-  HugePageVector<float> mean_dist(cloud.size());
-  HAZMAP_RETURN_IF_ERROR(
-      MeanKNearestDistances(cloud, {o.k, o.search_radius_m}, interrupter, mean_dist));
+  // The threshold from the mean distances (to the k nearest, the missing
+  // ones counted at the radius) of every statistics_step-th point, then the
+  // points beyond it.
+  const size_t step = size_t(o.statistics_step);
+  Result<KNearestSearch> search = KNearestSearch::Build(cloud, {o.k, o.search_radius_m});
+  if (!search.ok()) return search.status();
+  HugePageVector<float> mean_dist((cloud.size() + step - 1) / step);
+  HAZMAP_RETURN_IF_ERROR(search->MeanDistances(interrupter, mean_dist, step));
   double sum = 0, sum2 = 0;
   for (float m : mean_dist) sum += m, sum2 += double(m) * m;
-  const double mean = sum / cloud.size();
-  const double sd = std::sqrt(std::max(0.0, sum2 / cloud.size() - mean * mean));
+  const double mean = sum / double(mean_dist.size());
+  const double sd = std::sqrt(std::max(0.0, sum2 / double(mean_dist.size()) - mean * mean));
   stats.threshold_m = mean + o.std_ratio * sd;
+  stats.sampled = mean_dist.size();
+  HugePageVector<uint8_t> beyond(cloud.size());
+  if (step == 1)  // every point's mean is known
+    for (size_t i = 0; i < cloud.size(); ++i) beyond[i] = mean_dist[i] > stats.threshold_m;
+  else
+    HAZMAP_RETURN_IF_ERROR(search->MarkMeanBeyond(float(stats.threshold_m), interrupter, beyond));
   // Kept points move down in place, with every attribute the cloud has (no
   // second cloud to allocate).
   const size_t n = cloud.size();
@@ -356,7 +374,7 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
     if (attribute.size() != n) return;
     size_t w = 0;
     for (size_t i = 0; i < n; ++i)
-      if (!(mean_dist[i] > stats.threshold_m)) attribute[w++] = attribute[i];
+      if (!beyond[i]) attribute[w++] = attribute[i];
     attribute.resize(w);
   };
   compact(cloud.intensity), compact(cloud.t_s), compact(cloud.count), compact(cloud.normal);

@@ -60,11 +60,18 @@ struct OutlierOptions {
                                   // the cloud's mean by this many standard deviations
   double search_radius_m = 0.25;  // neighbours are looked for within this; fewer than k
                                   // found count the missing ones at this distance
+  // The cloud's mean and standard deviation of the mean distances come from
+  // every this-many-th point (1: all of them, as PCL). A sample spares the
+  // search of most points: with k others within the threshold, a point is
+  // kept on a count. At 8, on the denoised bench cloud, the threshold moved
+  // by 0.15 % and 57 of its 21,590 removals changed.
+  int statistics_step = 8;
 };
 
 struct OutlierStats {
   uint64_t points = 0, removed = 0;
   double threshold_m = 0;  // mean neighbour distance beyond which points were removed
+  uint64_t sampled = 0;    // points whose mean distances gave the threshold
 };
 
 // Statistical outlier removal (as PCL's StatisticalOutlierRemoval): removes

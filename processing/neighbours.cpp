@@ -428,36 +428,74 @@ HAZMAP_SIMD_CLONES Found KNearestDistanceSum(const CellIndex& grid, const Candid
   return f;
 }
 
-// Calls select(grid, candidates, p, self, r2, guess_r2, k, scratch) -> Found
-// for every point p, then emit(i, p, found), from TBB workers: the search both
-// neighbour functions share.
-template <typename Select, typename Emit>
-Status ForEachPointsNearest(const PointCloud& cloud, const KNearestOptions& o,
-                            const Interrupter& interrupter, Select&& select, Emit&& emit) {
+// Whether at least k of the candidates `c` other than p itself (the grid's
+// slot `self`) lie within sqrt(t2) of p: a count, stopped once it is reached.
+// The runs are counted from the middle one (p's row of cells) outwards.
+HAZMAP_SIMD_CLONES bool AtLeastKWithin(const CellIndex& grid, const Candidates& c,
+                                       const Vector3f& p, uint32_t self, float t2, size_t k) {
+  const float px = p.x(), py = p.y(), pz = p.z();
+  uint32_t n = 0;
+  for (int step = 0; step < c.count; ++step) {
+    const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
+    if (r < 0 || r >= c.count) continue;
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    const float *x = grid.x() + first, *y = grid.y() + first, *z = grid.z() + first;
+    for (uint32_t j = 0; j < len; ++j) {
+      const float dx = x[j] - px, dy = y[j] - py, dz = z[j] - pz;
+      n += dx * dx + dy * dy + dz * dz <= t2;
+    }
+    n -= self - first < len;
+    if (n >= k) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+Result<KNearestSearch> KNearestSearch::Build(const PointCloud& cloud, const KNearestOptions& o) {
   if (o.k < 1 || o.k > 256 || !(o.search_radius_m > 0))
     return InvalidArgument("neighbours: k in [1, 256] and search_radius_m > 0");
   HAZMAP_RETURN_IF_ERROR(CheckVoxelKeyRange(cloud, kMinCell, "neighbours"));
-  if (cloud.size() == 0) return Status::Ok();
+  KNearestSearch search;
+  search.options_ = o;
+  search.points_ = cloud.size();
+  if (cloud.size() == 0) return search;
   // Cells of about k/3 points: the 27 gathered around a point on a surface
   // (which crosses ~9 of them) then hold a few times k candidates, whatever
   // the density. 5 cm suits a 2 cm accumulated scan; denser clouds get smaller
   // cells.
   double cell = std::max(kMinCell, std::min(0.05, o.search_radius_m));
-  std::optional<CellIndex> fine(std::in_place, cloud.xyz_m, cell);
-  const double per_cell = double(cloud.size()) / double(fine->cells());
+  search.fine_.emplace(cloud.xyz_m, cell);
+  const double per_cell = double(cloud.size()) / double(search.fine_->cells());
   const double wanted = std::max(2.0, o.k / 3.0);
   if (per_cell > 1.5 * wanted && cell > kMinCell) {
     cell = std::max(kMinCell, cell * std::sqrt(wanted / per_cell));
-    fine.emplace(cloud.xyz_m, cell);
+    search.fine_.emplace(cloud.xyz_m, cell);
   }
-  const CellIndex& grid = *fine;
+  search.cell_m_ = cell;
   // Points whose k-th neighbour may lie beyond the 27 cells search the 125
   // within two cells, then, if it may lie beyond those too, the 27 of a grid
   // whose cells are as large as the search radius: exact, and cheap where
   // points are sparse, which is where this happens. The 125 spare most of
   // the coarse searches: on the `small` clouds one point in seven left the
   // 27, and its coarse search held four times the candidates of the 27.
-  const CellIndex coarse(cloud.xyz_m, o.search_radius_m);
+  search.coarse_.emplace(cloud.xyz_m, o.search_radius_m);
+  return search;
+}
+
+// Calls select(grid, candidates, p, self, r2, guess_r2, k, scratch) -> Found
+// for every point p, then emit(i, p, found), from TBB workers: the search the
+// passes share. Points i for which skip(i) or settle(grid, near, p, self, i)
+// (near: the candidates of its 27 cells, gathered only for points not skipped)
+// says true are not searched.
+template <typename Skip, typename Settle, typename Select, typename Emit>
+Status KNearestSearch::ForEach(const Interrupter& interrupter, Skip&& skip, Settle&& settle,
+                               Select&& select, Emit&& emit) const {
+  if (!fine_) return Status::Ok();  // no points
+  const KNearestOptions& o = options_;
+  const CellIndex& grid = *fine_;
+  const CellIndex& coarse = *coarse_;
+  const double cell = cell_m_;
   const float r2_max = float(o.search_radius_m * o.search_radius_m);
   const size_t k = size_t(o.k);
   std::atomic<bool> cancelled{false};
@@ -472,13 +510,15 @@ Status ForEachPointsNearest(const PointCloud& cloud, const KNearestOptions& o,
     for (size_t c = range.begin(); c != range.end(); ++c) {
       int64_t cx, cy, cz;
       UnpackVoxelKey(grid.key(c), &cx, &cy, &cz);
-      near.Gather(near_sweep, c);
-      bool wide_gathered = false;
+      bool near_gathered = false, wide_gathered = false;
       const Vector3f lo = Vector3f(float(cx), float(cy), float(cz)) * float(cell);
       float guess = 0;
       for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) {
         const Vector3f p(grid.x()[s], grid.y()[s], grid.z()[s]);
         const uint32_t i = grid.index()[s];
+        if (skip(i)) continue;
+        if (!near_gathered) near.Gather(near_sweep, c), near_gathered = true;
+        if (settle(grid, near, p, s, i)) continue;
         // The cubes gathered surely cover a ball of these radii around p.
         const float to_face = std::max(
             0.0f,
@@ -510,25 +550,70 @@ Status ForEachPointsNearest(const PointCloud& cloud, const KNearestOptions& o,
   return Status::Ok();
 }
 
+Status KNearestSearch::Visit(
+    const Interrupter& interrupter,
+    const std::function<void(uint32_t, const Vector3f&, std::span<const Neighbour>)>& visit) const {
+  return ForEach(
+      interrupter, [](uint32_t) { return false; }, [](auto&&...) { return false; }, KNearestWithin,
+      [&](uint32_t i, const Vector3f& p, const Found& f) { visit(i, p, f.nearest); });
+}
+
+namespace {
+
+// The mean distance of a KNearestDistanceSum, the missing neighbours at the radius.
+float MeanDistance(const Found& f, const KNearestOptions& o) {
+  return float((f.distance_sum_m + double(o.k - int(f.count)) * o.search_radius_m) / o.k);
+}
+
 }  // namespace
+
+Status KNearestSearch::MeanDistances(const Interrupter& interrupter, std::span<float> mean_m,
+                                     size_t every) const {
+  if (every < 1 || mean_m.size() != (points_ + every - 1) / every)
+    return InvalidArgument("neighbours: one mean distance per point sampled, every >= 1");
+  return ForEach(
+      interrupter, [&](uint32_t i) { return i % every != 0; }, [](auto&&...) { return false; },
+      KNearestDistanceSum,
+      [&](uint32_t i, const Vector3f&, const Found& f) {
+        mean_m[i / every] = MeanDistance(f, options_);
+      });
+}
+
+Status KNearestSearch::MarkMeanBeyond(float threshold_m, const Interrupter& interrupter,
+                                      std::span<uint8_t> beyond) const {
+  if (beyond.size() != points_) return InvalidArgument("neighbours: one mark per point");
+  const float t2 = threshold_m * threshold_m;
+  const size_t k = size_t(options_.k);
+  return ForEach(
+      interrupter, [](uint32_t) { return false; },
+      [&](const CellIndex& grid, const Candidates& near, const Vector3f& p, uint32_t self,
+          uint32_t i) {
+        // k within the threshold: their mean is too.
+        if (!AtLeastKWithin(grid, near, p, self, t2, k)) return false;
+        beyond[i] = 0;
+        return true;
+      },
+      KNearestDistanceSum,
+      [&](uint32_t i, const Vector3f&, const Found& f) {
+        beyond[i] = MeanDistance(f, options_) > threshold_m;
+      });
+}
 
 Status VisitKNearest(
     const PointCloud& cloud, const KNearestOptions& o, const Interrupter& interrupter,
     const std::function<void(uint32_t, const Vector3f&, std::span<const Neighbour>)>& visit) {
-  return ForEachPointsNearest(
-      cloud, o, interrupter, KNearestWithin,
-      [&](uint32_t i, const Vector3f& p, const Found& f) { visit(i, p, f.nearest); });
+  Result<KNearestSearch> search = KNearestSearch::Build(cloud, o);
+  if (!search.ok()) return search.status();
+  return search->Visit(interrupter, visit);
 }
 
 Status MeanKNearestDistances(const PointCloud& cloud, const KNearestOptions& o,
                              const Interrupter& interrupter, std::span<float> mean_m) {
   if (mean_m.size() != cloud.size())
     return InvalidArgument("neighbours: one mean distance per point");
-  return ForEachPointsNearest(
-      cloud, o, interrupter, KNearestDistanceSum, [&](uint32_t i, const Vector3f&, const Found& f) {
-        mean_m[i] =
-            float((f.distance_sum_m + double(o.k - int(f.count)) * o.search_radius_m) / o.k);
-      });
+  Result<KNearestSearch> search = KNearestSearch::Build(cloud, o);
+  if (!search.ok()) return search.status();
+  return search->MeanDistances(interrupter, mean_m);
 }
 
 }  // namespace hazmap

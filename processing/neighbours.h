@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <span>
 #include <unordered_map>
 #include <vector>
@@ -140,20 +141,50 @@ struct Neighbour {
   Eigen::Vector3f xyz_m;
 };
 
-// Calls visit(i, p, neighbours) once for every point i (p: its position),
-// from TBB worker threads: the k nearest other points within the radius
-// (fewer where there are fewer), in no particular order. Exact, whatever the
-// density. Points come in cell order, not the cloud's. CANCELLED when
-// `interrupter` says so.
+// The k nearest other points of every point within the radius (fewer where
+// there are fewer): exact, whatever the density. Its cell indexes are built
+// once, for several passes over the points. Each pass calls back from TBB
+// worker threads, points in cell order (not the cloud's), and returns
+// CANCELLED when `interrupter` says so.
+class KNearestSearch {
+ public:
+  // Errors: options out of range; points not finite or beyond the key range.
+  static Result<KNearestSearch> Build(const PointCloud& cloud, const KNearestOptions& options);
+
+  // Calls visit(i, p, neighbours) once for every point i (p: its position),
+  // its neighbours in no particular order.
+  Status Visit(const Interrupter& interrupter,
+               const std::function<void(uint32_t i, const Eigen::Vector3f& p,
+                                        std::span<const Neighbour>)>& visit) const;
+  // The mean distance of points to their k nearest, those missing counted at
+  // the radius (the statistical outlier removal's measure); faster than
+  // Visit, as the neighbours are never chosen one by one. Of every
+  // `every`-th point only: mean_m[j] is point j * every's.
+  Status MeanDistances(const Interrupter& interrupter, std::span<float> mean_m,
+                       size_t every = 1) const;
+  // Marks (1) the points whose mean distance as above exceeds threshold_m,
+  // the others 0. A point with k others within the threshold is settled by
+  // counting them, without a search: most points are.
+  Status MarkMeanBeyond(float threshold_m, const Interrupter& interrupter,
+                        std::span<uint8_t> beyond) const;
+
+ private:
+  template <typename Skip, typename Settle, typename Select, typename Emit>
+  Status ForEach(const Interrupter& interrupter, Skip&& skip, Settle&& settle, Select&& select,
+                 Emit&& emit) const;
+
+  KNearestOptions options_;
+  size_t points_ = 0;
+  double cell_m_ = 0;
+  std::optional<CellIndex> fine_;    // cells of about k/3 points
+  std::optional<CellIndex> coarse_;  // cells as large as the radius, for sparse parts
+};
+
+// One pass of a KNearestSearch built for it.
 Status VisitKNearest(const PointCloud& cloud, const KNearestOptions& options,
                      const Interrupter& interrupter,
                      const std::function<void(uint32_t i, const Eigen::Vector3f& p,
                                               std::span<const Neighbour>)>& visit);
-
-// The mean distance of every point to its k nearest within the radius, those
-// missing counted at the radius (the statistical outlier removal's measure);
-// faster than VisitKNearest, as the neighbours are never chosen one by one.
-// mean_m has one entry per point.
 Status MeanKNearestDistances(const PointCloud& cloud, const KNearestOptions& options,
                              const Interrupter& interrupter, std::span<float> mean_m);
 

@@ -436,10 +436,12 @@ TEST(DenoiseTest, CancelledPartWayLeavesTheCloudAsItWas) {
   EXPECT_NE(c.xyz_m, before.xyz_m);
 }
 
-// Checks RemoveStatisticalOutliers on `c` against brute-force kNN; every
-// point farther than 9 cm from the plane z = 0.73 was planted and must go.
-void ExpectBruteForceOutliers(PointCloud c) {
+// Checks RemoveStatisticalOutliers on `c` against brute-force kNN, its
+// threshold from the mean distances of every `step`-th point; every point
+// farther than 9 cm from the plane z = 0.73 was planted and must go.
+void ExpectBruteForceOutliers(PointCloud c, int step) {
   OutlierOptions o;
+  o.statistics_step = step;
   // Brute force: mean distance to the k nearest within the radius, missing ones at the radius.
   std::vector<double> mean(c.size());
   for (size_t i = 0; i < c.size(); ++i) {
@@ -454,10 +456,11 @@ void ExpectBruteForceOutliers(PointCloud c) {
     for (int k = 0; k < o.k; ++k) s += k < int(d.size()) ? d[k] : o.search_radius_m;
     mean[i] = s / o.k;
   }
-  double mu = 0, m2 = 0;
-  for (double m : mean) mu += m, m2 += m * m;
-  mu /= c.size();
-  const double threshold = mu + o.std_ratio * std::sqrt(m2 / c.size() - mu * mu);
+  double mu = 0, m2 = 0, sampled = 0;
+  for (size_t i = 0; i < c.size(); i += size_t(step))
+    mu += mean[i], m2 += mean[i] * mean[i], ++sampled;
+  mu /= sampled;
+  const double threshold = mu + o.std_ratio * std::sqrt(m2 / sampled - mu * mu);
   std::vector<Vector3f> expect;
   for (size_t i = 0; i < c.size(); ++i)
     if (mean[i] <= threshold) expect.push_back(c.xyz_m[i]);
@@ -467,6 +470,7 @@ void ExpectBruteForceOutliers(PointCloud c) {
   Result<OutlierStats> s = RemoveStatisticalOutliers(c, o);
   ASSERT_TRUE(s.ok());
   EXPECT_NEAR(s->threshold_m, threshold, 1e-5);
+  EXPECT_EQ(s->sampled, uint64_t(sampled));
   ASSERT_EQ(c.size(), expect.size());
   for (size_t i = 0; i < c.size(); ++i) EXPECT_EQ(c.xyz_m[i], expect[i]) << i;
   EXPECT_EQ(planted_kept, 0u) << "every planted outlier is removed";
@@ -480,8 +484,21 @@ PointCloud WithSpuriousReturns(PointCloud c, double x_max, double y_max) {
   return c;
 }
 
+// Every point's statistics, as PCL; and a sample's, where most points are
+// kept on a count of the neighbours within the threshold.
 TEST(OutlierTest, RemovesExactlyWhatBruteForceKnnSays) {
-  ExpectBruteForceOutliers(WithSpuriousReturns(NoisyPlane(0.005, 3, 0.03), 2.5, 2));
+  const PointCloud c = WithSpuriousReturns(NoisyPlane(0.005, 3, 0.03), 2.5, 2);
+  ExpectBruteForceOutliers(c, 1);
+  ExpectBruteForceOutliers(c, 8);
+}
+
+TEST(OutlierTest, RejectsAStatisticsStepBelowOne) {
+  PointCloud c = NoisyPlane(0.01, 2);
+  const size_t before = c.size();
+  OutlierOptions o;
+  o.statistics_step = 0;
+  EXPECT_EQ(RemoveStatisticalOutliers(c, o).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(c.size(), before);
 }
 
 // 5 mm spacing puts ~100 points in a 5 cm cell: the search switches to finer
@@ -492,7 +509,7 @@ TEST(OutlierTest, DenseCloudsUseFinerCellsWithTheSameAnswer) {
   for (const Vector3f& p : dense.xyz_m)
     if (p.x() < 0.6f && p.y() < 0.6f) patch.xyz_m.push_back(p);
   ASSERT_GT(patch.size(), 10000u);
-  ExpectBruteForceOutliers(WithSpuriousReturns(patch, 0.6, 0.6));
+  ExpectBruteForceOutliers(WithSpuriousReturns(patch, 0.6, 0.6), 5);
 }
 
 // Normals of a noisy plane seen from above point up, seen from below point
