@@ -5,6 +5,7 @@
 #include "processing/simd_clones.h"
 #include "processing/voxel_key.h"
 
+#include <immintrin.h>
 #include <tbb/blocked_range.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
@@ -56,10 +57,65 @@ struct Kernel {
   double norm;    // reads returns per inner voxel: 1 / (sum of the discrete kernel)^3
 };
 
-// The points (coordinates and weights) of the 27 bricks around one, padded
-// with weightless points far away to a whole number of lane blocks.
+// Copies the points j < m (m a whole number of lane blocks) of the arrays x,
+// y, z, w that lie in the box [lo, hi] to ox, oy, oz, ow (room for m each),
+// in order; returns how many.
+using BoxFilter = size_t (*)(const float* x, const float* y, const float* z, const float* w,
+                             size_t m, const Vector3f& lo, const Vector3f& hi, float* ox, float* oy,
+                             float* oz, float* ow);
+
+size_t FilterInBox(const float* x, const float* y, const float* z, const float* w, size_t m,
+                   const Vector3f& lo, const Vector3f& hi, float* ox, float* oy, float* oz,
+                   float* ow) {
+  size_t n = 0;
+  for (size_t j = 0; j < m; ++j) {  // without branches: each written, kept if inside
+    ox[n] = x[j], oy[n] = y[j], oz[n] = z[j], ow[n] = w[j];
+    n += (x[j] >= lo.x()) & (x[j] <= hi.x()) & (y[j] >= lo.y()) & (y[j] <= hi.y()) &
+         (z[j] >= lo.z()) & (z[j] <= hi.z());
+  }
+  return n;
+}
+
+// The same with AVX-512's compress, which writes a block's kept points in one
+// instruction per array: the scalar copy cost more than the candidates it
+// spared the sums.
+__attribute__((target("avx512f,popcnt"))) size_t FilterInBoxAvx512(
+    const float* x, const float* y, const float* z, const float* w, size_t m, const Vector3f& lo,
+    const Vector3f& hi, float* ox, float* oy, float* oz, float* ow) {
+  const __m512 lx = _mm512_set1_ps(lo.x()), ly = _mm512_set1_ps(lo.y()),
+               lz = _mm512_set1_ps(lo.z()), hx = _mm512_set1_ps(hi.x()),
+               hy = _mm512_set1_ps(hi.y()), hz = _mm512_set1_ps(hi.z());
+  size_t n = 0;
+  for (size_t j = 0; j < m; j += kLanes) {
+    const __m512 vx = _mm512_loadu_ps(x + j), vy = _mm512_loadu_ps(y + j),
+                 vz = _mm512_loadu_ps(z + j);
+    __mmask16 in = _mm512_cmp_ps_mask(vx, lx, _CMP_GE_OQ);
+    in = _mm512_mask_cmp_ps_mask(in, vx, hx, _CMP_LE_OQ);
+    in = _mm512_mask_cmp_ps_mask(in, vy, ly, _CMP_GE_OQ);
+    in = _mm512_mask_cmp_ps_mask(in, vy, hy, _CMP_LE_OQ);
+    in = _mm512_mask_cmp_ps_mask(in, vz, lz, _CMP_GE_OQ);
+    in = _mm512_mask_cmp_ps_mask(in, vz, hz, _CMP_LE_OQ);
+    // n <= j: the 16 written stay within the m.
+    _mm512_storeu_ps(ox + n, _mm512_maskz_compress_ps(in, vx));
+    _mm512_storeu_ps(oy + n, _mm512_maskz_compress_ps(in, vy));
+    _mm512_storeu_ps(oz + n, _mm512_maskz_compress_ps(in, vz));
+    _mm512_storeu_ps(ow + n, _mm512_maskz_compress_ps(in, _mm512_loadu_ps(w + j)));
+    n += size_t(_mm_popcnt_u32(in));
+  }
+  return n;
+}
+
+BoxFilter ChooseBoxFilter() {
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx512f") ? FilterInBoxAvx512 : FilterInBox;
+}
+
+// The points (coordinates and weights) of the 27 bricks around one, or those
+// of a part of them, padded with weightless points far away to a whole number
+// of lane blocks.
 struct Near {
-  std::vector<float> x, y, z, w;
+  std::vector<float> x, y, z, w;  // the first `size` hold the points
+  size_t size = 0;
   Vector3f lo, hi;  // the box they cover
 
   void Gather(const CellIndex& bricks, const float* weight, double brick_m, int64_t bx, int64_t by,
@@ -76,6 +132,23 @@ struct Near {
     const Vector3f pad = lo - Vector3f::Constant(10.0f);  // outside every window read here
     while (x.size() % kLanes)
       x.push_back(pad.x()), y.push_back(pad.y()), z.push_back(pad.z()), w.push_back(0);
+    size = x.size();
+  }
+  // The points of `from` within the box [box_lo, box_hi], and a little more
+  // so that rounding loses none; the box covered is the part of `from`'s
+  // within it. A window far from the faces of `from`'s box holds far fewer
+  // points than it.
+  void Filter(const Near& from, const Vector3f& box_lo, const Vector3f& box_hi) {
+    static const BoxFilter filter = ChooseBoxFilter();
+    const size_t m = from.size;
+    if (x.size() < m + kLanes)
+      x.resize(m + kLanes), y.resize(m + kLanes), z.resize(m + kLanes), w.resize(m + kLanes);
+    const Vector3f slack = Vector3f::Constant(1e-4f);
+    size = filter(from.x.data(), from.y.data(), from.z.data(), from.w.data(), m, box_lo - slack,
+                  box_hi + slack, x.data(), y.data(), z.data(), w.data());
+    lo = from.lo.cwiseMax(box_lo), hi = from.hi.cwiseMin(box_hi);
+    const Vector3f pad = from.lo - Vector3f::Constant(10.0f);
+    while (size % kLanes) x[size] = pad.x(), y[size] = pad.y(), z[size] = pad.z(), w[size++] = 0;
   }
   // Whether every point within the window around p is here.
   bool Covers(const Vector3f& p, float half_m) const {
@@ -105,7 +178,7 @@ __attribute__((always_inline)) inline void SumOverWindow(const Near& n, const Ve
                                                          const Kernel& k,
                                                          float (&sums)[10][kLanes]) {
   const float px = p.x(), py = p.y(), pz = p.z(), half = k.half_m, c = k.inv_2s2;
-  const size_t m = n.x.size();
+  const size_t m = n.size;
   for (size_t j = 0; j < m; j += kLanes)
     for (int l = 0; l < kLanes; ++l) {
       const float dx = n.x[j + l] - px, dy = n.y[j + l] - py, dz = n.z[j + l] - pz;
@@ -149,6 +222,48 @@ HAZMAP_SIMD_CLONES double DensityAt(const Near& n, const Vector3f& p, const Kern
   return LaneTotal(sums[0]) * k.norm;
 }
 
+// The smallest eigenvalue l0 of the symmetric h and the one after it, l1;
+// and, on a ridge (l0 < 0 and -l0 > ratio |l1|), l0's unit eigenvector in
+// *normal. No trigonometry, unlike a general closed form (a sixth of the
+// denoiser's time): l0 by Newton's method on the characteristic polynomial
+// from a bound below it, where the polynomial is concave, so the steps
+// approach l0 without passing it; l1 from the quadratic left. The eigenvector is the longest cross
+// product of two rows of h - l0 I; on a ridge l0 is well apart from l1.
+bool RidgeNormal(const Matrix3d& h, double ratio, Vector3d* normal) {
+  const double a = h(0, 0), b = h(1, 1), c = h(2, 2), d = h(0, 1), e = h(1, 2), f = h(0, 2);
+  // det(l I - h) = l^3 - c2 l^2 + c1 l - c0.
+  const double c2 = a + b + c;
+  const double c1 = a * b + a * c + b * c - d * d - e * e - f * f;
+  const double c0 = a * (b * c - e * e) - d * (d * c - e * f) + f * (d * e - b * f);
+  const double scale =
+      std::abs(a) + std::abs(b) + std::abs(c) + std::abs(d) + std::abs(e) + std::abs(f);
+  if (!(scale > 0) || !std::isfinite(scale)) return false;
+  // No eigenvalue lies farther from their mean m than sqrt(2/3 |h - m I|^2):
+  // the start, l0 itself when l1 = l2, as on a flat ridge.
+  const double m = c2 / 3;
+  const double spread =
+      (a - m) * (a - m) + (b - m) * (b - m) + (c - m) * (c - m) + 2 * (d * d + e * e + f * f);
+  double l = m - std::sqrt(2.0 / 3.0 * spread);
+  for (int it = 0; it < 64; ++it) {
+    const double p = ((l - c2) * l + c1) * l - c0, dp = (3 * l - 2 * c2) * l + c1;
+    if (!(p < 0) || !(dp > 0)) break;  // at l0 (or a double root)
+    const double step = p / dp;
+    l -= step;
+    if (-step <= 1e-13 * scale) break;
+  }
+  const double beta = l - c2, gamma = c1 + l * beta;  // the quadratic l^2 + beta l + gamma
+  const double l1 = 0.5 * (-beta - std::sqrt(std::max(0.0, beta * beta - 4 * gamma)));
+  if (!(l < 0) || !(-l > ratio * std::abs(l1))) return false;
+  const Vector3d r0(a - l, d, f), r1(d, b - l, e), r2(f, e, c - l);
+  Vector3d best = r0.cross(r1);
+  for (const Vector3d& v : {r0.cross(r2), r1.cross(r2)})
+    if (v.squaredNorm() > best.squaredNorm()) best = v;
+  const double norm = best.norm();
+  if (!(norm > 0)) return false;
+  *normal = best / norm;
+  return true;
+}
+
 // Across the surface only: on a ridge (a surface) the density's curvature is
 // strongly negative across it and flat along it. The gradient's part along
 // the surface comes from uneven sampling (returns pile up where frames
@@ -157,17 +272,18 @@ HAZMAP_SIMD_CLONES double DensityAt(const Near& n, const Vector3f& p, const Kern
 Vector3f PathDirection(const Field& f, const DenoiseOptions& o) {
   Vector3d dir = f.grad;
   if (o.across_surface_only) {
-    Eigen::SelfAdjointEigenSolver<Matrix3d> eig;
-    eig.computeDirect(f.hess);             // closed form for 3x3
-    const Vector3d l = eig.eigenvalues();  // ascending
-    if (eig.info() != Eigen::Success || !(l(0) < 0) || !(-l(0) > o.ridge_ratio * std::abs(l(1))))
+    Vector3d n;
+    if (!RidgeNormal(f.hess, o.ridge_ratio, &n))
       return Vector3f::Zero();  // an edge, a corner, or no surface: left as it is
-    const Vector3d n = eig.eigenvectors().col(0);
     dir = n * n.dot(f.grad);
   }
   const double norm = dir.norm();
   return norm > 1e-12 ? Vector3f((dir / norm).cast<float>()) : Vector3f::Zero();
 }
+
+// How far along its path a point's first candidates reach, m: the mean path
+// is 1 cm long.
+constexpr double kPathReach = 0.02;
 
 int64_t FloorDiv(int64_t a, int64_t b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
 
@@ -241,6 +357,8 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     std::vector<Near> nears;
     Near far;  // around the brick far_key
     std::optional<uint64_t> far_key;
+    Near part;                    // the candidates of an octant, or of a path
+    std::vector<uint8_t> octant;  // of each point of a brick
     std::vector<float> rho0;
     std::vector<Vector3f> dir;
     std::vector<std::pair<uint32_t, Vector3f>> moved;  // applied once every voxel is done
@@ -271,14 +389,39 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
         int64_t bx, by, bz;
         UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
         near.Gather(bricks, weight.data(), brick_m, bx, by, bz);
-        for (uint32_t s = bricks.begin(b); s != bricks.end(b); ++s) {
-          const Field f =
-              FieldAt(near, Vector3f(bricks.x()[s], bricks.y()[s], bricks.z()[s]), kernel);
-          // Points already dense enough stay where they are.
-          w.dir.push_back(f.rho * per_cm3 >= o.target_density_pts_cm3 ? Vector3f::Zero()
-                                                                      : PathDirection(f, o));
-          w.rho0.push_back(float(f.rho));
-          peak = std::max(peak, w.rho0.back());
+        // The brick's points octant by octant, each from the candidates
+        // within the window of some point of the octant: 60 % of the brick's.
+        const uint32_t s0 = bricks.begin(b), s1 = bricks.end(b);
+        const size_t q0 = w.rho0.size();
+        w.rho0.resize(q0 + (s1 - s0)), w.dir.resize(q0 + (s1 - s0)), w.octant.resize(s1 - s0);
+        const Vector3f brick_lo = Vector3f(float(bx), float(by), float(bz)) * float(brick_m);
+        const Vector3f centre = brick_lo + Vector3f::Constant(float(0.5 * brick_m));
+        unsigned present = 0;
+        for (uint32_t s = s0; s != s1; ++s) {
+          const unsigned oc = unsigned(bricks.x()[s] > centre.x()) |
+                              unsigned(bricks.y()[s] > centre.y()) << 1 |
+                              unsigned(bricks.z()[s] > centre.z()) << 2;
+          w.octant[s - s0] = uint8_t(oc);
+          present |= 1u << oc;
+        }
+        for (unsigned oc = 0; oc < 8; ++oc) {
+          if (!(present >> oc & 1)) continue;
+          Vector3f lo = brick_lo, hi = centre;
+          for (int a = 0; a < 3; ++a)
+            if (oc >> a & 1) lo[a] = centre[a], hi[a] = brick_lo[a] + float(brick_m);
+          const Vector3f half = Vector3f::Constant(kernel.half_m);
+          w.part.Filter(near, lo - half, hi + half);
+          for (uint32_t s = s0; s != s1; ++s) {
+            if (w.octant[s - s0] != oc) continue;
+            const Field f =
+                FieldAt(w.part, Vector3f(bricks.x()[s], bricks.y()[s], bricks.z()[s]), kernel);
+            // Points already dense enough stay where they are.
+            const size_t q = q0 + (s - s0);
+            w.dir[q] = f.rho * per_cm3 >= o.target_density_pts_cm3 ? Vector3f::Zero()
+                                                                   : PathDirection(f, o);
+            w.rho0[q] = float(f.rho);
+            peak = std::max(peak, w.rho0[q]);
+          }
         }
       }
       if (!(peak > 0)) continue;
@@ -294,6 +437,11 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
           const Vector3f& dir = w.dir[q];
           if (dir.isZero()) continue;
           const Vector3f start(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
+          // The candidates of the windows along the first kPathReach of the
+          // path: most paths end within it.
+          const Vector3f end = start + dir * float(kPathReach);
+          const Vector3f half = Vector3f::Constant(kernel.half_m);
+          w.part.Filter(near, start.cwiseMin(end) - half, start.cwiseMax(end) + half);
           Vector3f p = start;
           double rho = w.rho0[q];
           for (int it = 0; it < o.max_iterations; ++it) {
@@ -302,8 +450,12 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
                 std::min(o.max_step_m, o.step_scale_m / std::max(rho * inv_peak, 1e-3));
             const Vector3f next = p + dir * float(step);
             if ((next - start).norm() > o.max_shift_m) break;
-            const Near* at = &near;
-            if (!near.Covers(next, kernel.half_m)) {  // left the bricks gathered
+            // The path's candidates, else the brick's, else those around
+            // the brick it went into.
+            const Near* at = w.part.Covers(next, kernel.half_m) ? &w.part
+                             : near.Covers(next, kernel.half_m) ? &near
+                                                                : nullptr;
+            if (at == nullptr) {
               const uint64_t key = bricks.KeyOf(next);
               if (!w.far_key || *w.far_key != key) {  // paths leave by the same brick
                 int64_t nx, ny, nz;
