@@ -321,7 +321,8 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     if (!s.ok()) return s.status();
     stages.push_back("outliers");
     lap("outliers");
-    stats["outliers"] = {{"removed", s->removed}, {"threshold_m", s->threshold_m}};
+    stats["outliers"] = {
+        {"removed", s->removed}, {"threshold_m", s->threshold_m}, {"sampled", s->sampled}};
   }
   if (options.normals && world.size() > 0) {
     std::vector<Eigen::Vector3d> viewpoints;
