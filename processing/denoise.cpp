@@ -222,13 +222,14 @@ HAZMAP_SIMD_CLONES double DensityAt(const Near& n, const Vector3f& p, const Kern
   return LaneTotal(sums[0]) * k.norm;
 }
 
-// The smallest eigenvalue l0 of the symmetric h and the one after it, l1;
-// and, on a ridge (l0 < 0 and -l0 > ratio |l1|), l0's unit eigenvector in
-// *normal. No trigonometry, unlike a general closed form (a sixth of the
-// denoiser's time): l0 by Newton's method on the characteristic polynomial
-// from a bound below it, where the polynomial is concave, so the steps
-// approach l0 without passing it; l1 from the quadratic left. The eigenvector is the longest cross
-// product of two rows of h - l0 I; on a ridge l0 is well apart from l1.
+// Whether the symmetric h is a ridge's curvature: its smallest eigenvalue l0
+// negative and -l0 > ratio |l1|, l1 the next one; if so, l0's unit
+// eigenvector in *normal. Without trigonometry, where Eigen's closed form
+// spends most of its time (it was a sixth of the denoiser's): l0 by Newton's
+// method on the characteristic polynomial from a bound below it, where the
+// polynomial is concave, so the steps approach l0 without passing it; l1 from
+// the quadratic left; the eigenvector as the longest cross product of two
+// rows of h - l0 I (on a ridge l0 is well apart from l1).
 bool RidgeNormal(const Matrix3d& h, double ratio, Vector3d* normal) {
   const double a = h(0, 0), b = h(1, 1), c = h(2, 2), d = h(0, 1), e = h(1, 2), f = h(0, 2);
   // det(l I - h) = l^3 - c2 l^2 + c1 l - c0.
