@@ -391,27 +391,28 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
         UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
         near.Gather(bricks, weight.data(), brick_m, bx, by, bz);
         // The brick's points octant by octant, each from the candidates
-        // within the window of some point of the octant: 60 % of the brick's.
+        // within the window of some point of the octant (the box of its
+        // points widened by the window): half of the brick's.
         const uint32_t s0 = bricks.begin(b), s1 = bricks.end(b);
         const size_t q0 = w.rho0.size();
         w.rho0.resize(q0 + (s1 - s0)), w.dir.resize(q0 + (s1 - s0)), w.octant.resize(s1 - s0);
-        const Vector3f brick_lo = Vector3f(float(bx), float(by), float(bz)) * float(brick_m);
-        const Vector3f centre = brick_lo + Vector3f::Constant(float(0.5 * brick_m));
+        const Vector3f centre =
+            (Vector3f(float(bx), float(by), float(bz)) + Vector3f::Constant(0.5f)) * float(brick_m);
+        Vector3f lo[8], hi[8];
         unsigned present = 0;
         for (uint32_t s = s0; s != s1; ++s) {
-          const unsigned oc = unsigned(bricks.x()[s] > centre.x()) |
-                              unsigned(bricks.y()[s] > centre.y()) << 1 |
-                              unsigned(bricks.z()[s] > centre.z()) << 2;
+          const Vector3f p(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
+          const unsigned oc = unsigned(p.x() > centre.x()) | unsigned(p.y() > centre.y()) << 1 |
+                              unsigned(p.z() > centre.z()) << 2;
           w.octant[s - s0] = uint8_t(oc);
+          if (!(present >> oc & 1)) lo[oc] = hi[oc] = p;
+          lo[oc] = lo[oc].cwiseMin(p), hi[oc] = hi[oc].cwiseMax(p);
           present |= 1u << oc;
         }
         for (unsigned oc = 0; oc < 8; ++oc) {
           if (!(present >> oc & 1)) continue;
-          Vector3f lo = brick_lo, hi = centre;
-          for (int a = 0; a < 3; ++a)
-            if (oc >> a & 1) lo[a] = centre[a], hi[a] = brick_lo[a] + float(brick_m);
           const Vector3f half = Vector3f::Constant(kernel.half_m);
-          w.part.Filter(near, lo - half, hi + half);
+          w.part.Filter(near, lo[oc] - half, hi[oc] + half);
           for (uint32_t s = s0; s != s1; ++s) {
             if (w.octant[s - s0] != oc) continue;
             const Field f =
