@@ -413,12 +413,25 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
           if (!(present >> oc & 1)) continue;
           const Vector3f half = Vector3f::Constant(kernel.half_m);
           w.part.Filter(near, lo[oc] - half, hi[oc] + half);
+          // Points already dense enough stay where they are, and need only
+          // the density, at half the cost of the field. A point whose octant
+          // neighbour was well above the target likely is too: its density
+          // comes first.
+          bool dense_before = false;
           for (uint32_t s = s0; s != s1; ++s) {
             if (w.octant[s - s0] != oc) continue;
-            const Field f =
-                FieldAt(w.part, Vector3f(bricks.x()[s], bricks.y()[s], bricks.z()[s]), kernel);
-            // Points already dense enough stay where they are.
+            const Vector3f p(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
             const size_t q = q0 + (s - s0);
+            if (dense_before) {
+              const double rho = DensityAt(w.part, p, kernel);
+              if (rho * per_cm3 >= o.target_density_pts_cm3) {
+                w.dir[q] = Vector3f::Zero(), w.rho0[q] = float(rho);
+                peak = std::max(peak, w.rho0[q]);
+                continue;
+              }
+            }
+            const Field f = FieldAt(w.part, p, kernel);
+            dense_before = f.rho * per_cm3 >= 1.5 * o.target_density_pts_cm3;
             w.dir[q] = f.rho * per_cm3 >= o.target_density_pts_cm3 ? Vector3f::Zero()
                                                                    : PathDirection(f, o);
             w.rho0[q] = float(f.rho);
