@@ -414,7 +414,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
           const Vector3f half = Vector3f::Constant(kernel.half_m);
           w.part.Filter(near, lo[oc] - half, hi[oc] + half);
           // Points already dense enough stay where they are, and need only
-          // the density, at half the cost of the field. A point whose octant
+          // the density, at a third of the cost of the field. A point whose octant
           // neighbour was well above the target likely is too: its density
           // comes first.
           bool dense_before = false;

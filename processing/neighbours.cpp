@@ -437,7 +437,6 @@ HAZMAP_SIMD_CLONES bool AtLeastKWithin(const CellIndex& grid, const Candidates& 
   uint32_t n = 0;
   for (int step = 0; step < c.count; ++step) {
     const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
-    if (r < 0 || r >= c.count) continue;
     const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
     const float *x = grid.x() + first, *y = grid.y() + first, *z = grid.z() + first;
     for (uint32_t j = 0; j < len; ++j) {
