@@ -212,6 +212,21 @@ int64_t CellIndex::Find(uint64_t key) const {
 }
 
 Status CheckVoxelKeyRange(const PointCloud& cloud, double cell, const char* what) {
+  // A vectorised pass in parallel first (a NaN or an infinity fails it too),
+  // and the exact test, which names the fault, only where it fails or a
+  // coordinate lies within float rounding of the limit.
+  const float limit = float(double(kVoxelKeyHalf - 2) * cell * (1 - 1e-6));
+  const float* v = cloud.xyz_m.empty() ? nullptr : cloud.xyz_m.front().data();
+  const bool inside = tbb::parallel_reduce(
+      tbb::blocked_range<size_t>(0, 3 * cloud.xyz_m.size(), 1 << 16), true,
+      [&](const auto& r, bool ok) {
+        if (!ok) return false;
+        int in = 1;
+        for (size_t i = r.begin(); i != r.end(); ++i) in &= std::abs(v[i]) <= limit;
+        return in != 0;
+      },
+      [](bool a, bool b) { return a && b; });
+  if (inside) return Status::Ok();
   for (const Vector3f& p : cloud.xyz_m) {
     if (!p.allFinite()) return InvalidArgument(std::string(what) + ": a point is not finite");
     if ((p.cast<double>().cwiseAbs().array() / cell >= double(kVoxelKeyHalf - 2)).any())

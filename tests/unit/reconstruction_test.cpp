@@ -5,12 +5,16 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstring>
 #include <iostream>
+#include <limits>
+#include <string>
 
 #include "processing/denoise.h"
 #include "processing/deskew.h"
 #include "processing/normals.h"
 #include "processing/refine.h"
+#include "processing/voxel_key.h"
 #include "sim/rng.h"
 #include "sim/sensors.h"
 #include "sim/ship.h"
@@ -416,6 +420,33 @@ TEST(DenoiseTest, RefusesBadOptions) {
   o = {};
   o.gaussian_window = 12;
   EXPECT_EQ(DenoiseByDensityGradient(c, o).status().code(), StatusCode::kInvalidArgument);
+}
+
+// A point that is not finite, or beyond the voxel keys' reach at the 1 cm
+// cells, is refused by name and the cloud left as it was; one just inside the
+// reach (within float rounding of it) is not refused.
+TEST(DenoiseTest, RefusesPointsNotFiniteOrBeyondTheKeyRange) {
+  const PointCloud plane = NoisyPlane(0.01, 2);
+  const float reach_m = float((kVoxelKeyHalf - 2) * 0.01);  // 10,485.74 m
+  const std::pair<Vector3f, const char*> bad[] = {
+      {{std::numeric_limits<float>::quiet_NaN(), 0, 0}, "not finite"},
+      {{0, std::numeric_limits<float>::infinity(), 0}, "not finite"},
+      {{0, 0, -1.001f * reach_m}, "outside the voxel key range"}};
+  for (const auto& [point, message] : bad) {
+    PointCloud c = plane;
+    c.xyz_m[c.size() / 2] = point;
+    const PointCloud before = c;
+    for (const Status& s :
+         {DenoiseByDensityGradient(c, {}).status(), RemoveStatisticalOutliers(c, {}).status()}) {
+      EXPECT_FALSE(s.ok());
+      EXPECT_NE(s.message().find(message), std::string::npos) << s.message();
+    }
+    for (size_t i = 0; i < c.size(); ++i)  // NaN != NaN: compare the bits
+      EXPECT_EQ(std::memcmp(c.xyz_m[i].data(), before.xyz_m[i].data(), sizeof(Vector3f)), 0) << i;
+  }
+  PointCloud edge = plane;
+  edge.xyz_m.emplace_back(reach_m - 0.004f, 0, 0);
+  EXPECT_TRUE(RemoveStatisticalOutliers(edge, {}).ok());
 }
 
 // A cancel part way through returns CANCELLED and leaves the cloud as it was:
