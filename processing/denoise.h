@@ -25,8 +25,11 @@ struct DenoiseOptions {
   double step_scale_m = 0.001;
   double max_step_m = 0.004;
   int max_iterations = 25;
-  // A point never moves farther than this from where it was, m.
-  double max_shift_m = 0.06;
+  // A point never moves farther than this from where it was, m. Longer moves
+  // more often reach another surface than their own: on the `small` maps,
+  // 0.06 lost 0.18-0.25 points more completeness than 0.02, for the same
+  // surface error.
+  double max_shift_m = 0.02;
   // Move points only where the density is a ridge (a surface), and only
   // across it, along the ridge's normal from the density's curvature; leave
   // edges and corners as they are. The seed warns of clumping: the gradient

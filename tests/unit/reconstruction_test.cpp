@@ -369,7 +369,7 @@ TEST(DenoiseTest, PullsAPlanesNoiseInWithoutClumpingOrSeams) {
   // along the plane reaches a quarter of that across it stay put (ridge_ratio).
   EXPECT_LT(after, 0.87 * before) << "before " << before << " after " << after;
   // Spacing: the target is within 25 % of the raw spacing; this guards
-  // against collapse into clusters (measured here: 19.5 -> 13.2 mm, see BENCHMARKS).
+  // against collapse into clusters (measured here: 19.5 -> 17.9 mm).
   EXPECT_GT(MedianNearestNeighbour(c), 0.5 * nn_before) << "no collapse into clusters";
   // Near the outer-voxel borders (x = 0.5, 1.0, ...) as good as inside them.
   PointCloud border, inside;
