@@ -412,6 +412,34 @@ TEST(DenoiseTest, UnevenSamplingDoesNotDragPointsAlongTheSurface) {
   EXPECT_LT(across_rms, 0.9 * RmsZ(noisy, 0.73)) << "the noise is still pulled in (0.89 measured)";
 }
 
+// A sparse surface 5 cm from a dense one (a stiffener's flange seen once
+// beside a plate seen by every frame): its points climb their own ridge, and
+// none reaches the dense one. With a 6 cm reach (the default before) points
+// ran on across the gap.
+TEST(DenoiseTest, ASparseSurfaceBesideADenseOneKeepsItsPoints) {
+  const double gap_m = 0.05;
+  const PointCloud dense = NoisyPlane(0.006, 5), sparse = NoisyPlane(0.006, 6);
+  PointCloud c = dense;
+  c.count.assign(dense.size(), 8);
+  for (const Vector3f& p : sparse.xyz_m)
+    c.xyz_m.emplace_back(p.x(), p.y(), p.z() + float(gap_m)), c.count.push_back(1);
+  auto crossed = [&](double max_shift_m) {
+    PointCloud d = c;
+    DenoiseOptions o;
+    o.max_shift_m = max_shift_m;
+    EXPECT_TRUE(DenoiseByDensityGradient(d, o).ok());
+    size_t n = 0;
+    for (size_t i = 0; i < d.size(); ++i) {
+      EXPECT_LE((d.xyz_m[i] - c.xyz_m[i]).norm(), max_shift_m + 1e-6) << "moved beyond the reach";
+      n += i >= dense.size() && d.xyz_m[i].z() < 0.73f + float(gap_m / 2);
+    }
+    return n;
+  };
+  EXPECT_EQ(crossed(DenoiseOptions{}.max_shift_m), 0u)
+      << "sparse points pulled onto the dense plane";
+  EXPECT_GT(crossed(0.06), 100u) << "152 of 10,350 measured with a 6 cm reach";
+}
+
 TEST(DenoiseTest, RefusesBadOptions) {
   PointCloud c = NoisyPlane(0.01, 2);
   DenoiseOptions o;
