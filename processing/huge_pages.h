@@ -3,10 +3,10 @@
 // runs on that is ~3 ms per MB (a 64 MB array: 0.20 s), with 2 MB pages
 // 0.01-0.09 s. The neighbour indexes and the denoiser allocate tens of MB per
 // call, so this is a fifth of their time. Their elements are not zeroed
-// either: see construct() below.
+// either: see construct() below. Freed blocks are kept for the next array of
+// the same size (see AcquireHugeBlock): the stages of a job index the same
+// points one after the other.
 #pragma once
-
-#include <sys/mman.h>
 
 #include <cstddef>
 #include <cstdlib>
@@ -15,6 +15,19 @@
 #include <vector>
 
 namespace hazmap {
+
+// A block of `bytes` (a multiple of 2 MB) aligned to 2 MB: one released
+// earlier with the same size, else fresh memory advised onto huge pages.
+// Thread-safe.
+void* AcquireHugeBlock(size_t bytes);
+// Keeps the block for reuse while the blocks kept total at most
+// kKeptHugeBlockBytes, else frees it.
+void ReleaseHugeBlock(void* block, size_t bytes);
+// 512 MiB: the outlier removal's two cell indexes over ~7 M points (~35
+// bytes a point each); beyond it, memory goes back to the system.
+inline constexpr size_t kKeptHugeBlockBytes = size_t{512} << 20;
+// The bytes kept now.
+size_t KeptHugeBlockBytes();
 
 template <typename T>
 struct HugePageAllocator {
@@ -28,11 +41,7 @@ struct HugePageAllocator {
   T* allocate(size_t n) {
     const size_t bytes = n * sizeof(T);
     if (bytes < kHugePage) return static_cast<T*>(::operator new(bytes));
-    const size_t rounded = (bytes + kHugePage - 1) / kHugePage * kHugePage;
-    void* p = std::aligned_alloc(kHugePage, rounded);
-    if (p == nullptr) throw std::bad_alloc();
-    madvise(p, rounded, MADV_HUGEPAGE);  // a hint: without it, 4 KB pages as usual
-    return static_cast<T*>(p);
+    return static_cast<T*>(AcquireHugeBlock(Rounded(bytes)));
   }
   // Elements are default-initialised, not zeroed: the arrays are scratch
   // that is written before it is read, and zeroing tens of MB is a pass of
@@ -48,8 +57,9 @@ struct HugePageAllocator {
     if (n * sizeof(T) < kHugePage)
       ::operator delete(p);
     else
-      std::free(p);
+      ReleaseHugeBlock(p, Rounded(n * sizeof(T)));
   }
+  static size_t Rounded(size_t bytes) { return (bytes + kHugePage - 1) / kHugePage * kHugePage; }
 };
 
 template <typename T, typename U>

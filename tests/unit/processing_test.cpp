@@ -8,12 +8,37 @@
 #include <tuple>
 
 #include "processing/accumulate.h"
+#include "processing/huge_pages.h"
 #include "processing/neighbours.h"
 #include "processing/region.h"
 #include "processing/voxel_key.h"
 
 namespace hazmap {
 namespace {
+
+// A scratch array freed is the memory of the next one of its size: no page
+// faults the second time. Other sizes get their own; what is kept is bounded.
+TEST(HugePageBlocks, AFreedArrayIsReusedBySameSizedOnesAndTheKeptBytesAreBounded) {
+  const float* first;
+  {
+    HugePageVector<float> a(3 << 20);  // 12 MB
+    first = a.data();
+  }
+  EXPECT_GE(KeptHugeBlockBytes(), size_t{12} << 20);
+  {
+    HugePageVector<float> b(3 << 20);
+    EXPECT_EQ(b.data(), first);
+    HugePageVector<float> c(5 << 20);  // 20 MB: not the 12 MB block
+    EXPECT_NE(c.data(), first);
+  }
+  const size_t block = size_t{64} << 20;
+  std::vector<void*> blocks;
+  for (size_t i = 0; i < kKeptHugeBlockBytes / block + 2; ++i)
+    blocks.push_back(AcquireHugeBlock(block));  // untouched: no memory used
+  for (void* b : blocks) ReleaseHugeBlock(b, block);
+  EXPECT_LE(KeptHugeBlockBytes(), kKeptHugeBlockBytes);
+  EXPECT_GE(KeptHugeBlockBytes(), kKeptHugeBlockBytes - block);
+}
 
 TEST(Region, RejectsMinAboveMaxAndNaN) {
   auto bad = Region::FromAxisAligned({{1, 0, 0}, {0, 1, 1}});
