@@ -222,64 +222,114 @@ HAZMAP_SIMD_CLONES double DensityAt(const Near& n, const Vector3f& p, const Kern
   return LaneTotal(sums[0]) * k.norm;
 }
 
-// Whether the symmetric h is a ridge's curvature: its smallest eigenvalue l0
-// negative and -l0 > ratio |l1|, l1 the next one; if so, l0's unit
-// eigenvector in *normal. Without trigonometry, where Eigen's closed form
-// spends most of its time (it was a sixth of the denoiser's): l0 by Newton's
-// method on the characteristic polynomial from a bound below it, where the
-// polynomial is concave, so the steps approach l0 without passing it; l1 from
-// the quadratic left; the eigenvector as the longest cross product of two
-// rows of h - l0 I (on a ridge l0 is well apart from l1).
-bool RidgeNormal(const Matrix3d& h, double ratio, Vector3d* normal) {
-  const double a = h(0, 0), b = h(1, 1), c = h(2, 2), d = h(0, 1), e = h(1, 2), f = h(0, 2);
-  // det(l I - h) = l^3 - c2 l^2 + c1 l - c0.
-  const double c2 = a + b + c;
-  const double c1 = a * b + a * c + b * c - d * d - e * e - f * f;
-  const double c0 = a * (b * c - e * e) - d * (d * c - e * f) + f * (d * e - b * f);
-  const double scale =
-      std::abs(a) + std::abs(b) + std::abs(c) + std::abs(d) + std::abs(e) + std::abs(f);
-  if (!(scale > 0) || !std::isfinite(scale)) return false;
-  // No eigenvalue lies farther from their mean m than sqrt(2/3 |h - m I|^2):
-  // the start, l0 itself when l1 = l2, as on a flat ridge.
-  const double m = c2 / 3;
-  const double spread =
-      (a - m) * (a - m) + (b - m) * (b - m) + (c - m) * (c - m) + 2 * (d * d + e * e + f * f);
-  double l = m - std::sqrt(2.0 / 3.0 * spread);
-  for (int it = 0; it < 64; ++it) {
-    const double p = ((l - c2) * l + c1) * l - c0, dp = (3 * l - 2 * c2) * l + c1;
-    if (!(p < 0) || !(dp > 0)) break;  // at l0 (or a double root)
-    const double step = p / dp;
-    l -= step;
-    if (-step <= 1e-13 * scale) break;
+// The fields at points whose paths' directions are still to be found, a
+// batch at a time: the test below runs on all of a batch at once, in vector
+// lanes, where one at a time it spent its time waiting on its divisions.
+struct FieldBatch {
+  static constexpr int kSize = 8;  // doubles in an AVX-512 vector
+  double h[6][kSize] = {};         // the Hessian: xx, xy, xz, yy, yz, zz
+  double g[3][kSize] = {};         // the gradient
+  uint32_t q[kSize] = {};          // the points' places in Work::dir
+  int size = 0;
+
+  void Add(const Field& f, uint32_t at) {
+    const Matrix3d& m = f.hess;
+    const double v[6] = {m(0, 0), m(0, 1), m(0, 2), m(1, 1), m(1, 2), m(2, 2)};
+    for (int i = 0; i < 6; ++i) h[i][size] = v[i];
+    for (int i = 0; i < 3; ++i) g[i][size] = f.grad[i];
+    q[size++] = at;
   }
-  const double beta = l - c2, gamma = c1 + l * beta;  // the quadratic l^2 + beta l + gamma
-  const double l1 = 0.5 * (-beta - std::sqrt(std::max(0.0, beta * beta - 4 * gamma)));
-  if (!(l < 0) || !(-l > ratio * std::abs(l1))) return false;
-  const Vector3d r0(a - l, d, f), r1(d, b - l, e), r2(f, e, c - l);
-  Vector3d best = r0.cross(r1);
-  for (const Vector3d& v : {r0.cross(r2), r1.cross(r2)})
-    if (v.squaredNorm() > best.squaredNorm()) best = v;
-  const double norm = best.norm();
-  if (!(norm > 0)) return false;
-  *normal = best / norm;
-  return true;
-}
+};
 
 // Across the surface only: on a ridge (a surface) the density's curvature is
 // strongly negative across it and flat along it. The gradient's part along
 // the surface comes from uneven sampling (returns pile up where frames
 // overlap) and would clump points; off a ridge (edges, corners) the gradient
-// pulls points together too. Returns the unit direction to move in, or zero.
-Vector3f PathDirection(const Field& f, const DenoiseOptions& o) {
-  Vector3d dir = f.grad;
-  if (o.across_surface_only) {
-    Vector3d n;
-    if (!RidgeNormal(f.hess, o.ridge_ratio, &n))
-      return Vector3f::Zero();  // an edge, a corner, or no surface: left as it is
-    dir = n * n.dot(f.grad);
+// pulls points together too. Writes the unit direction to move in of each
+// point of the batch, or zero (an edge, a corner, no surface: left as it is).
+//
+// A ridge: the Hessian's smallest eigenvalue l0 negative and -l0 > ratio |l1|,
+// l1 the next one; the direction is along l0's eigenvector. Without
+// trigonometry, where Eigen's closed form spends most of its time: l0 by
+// Newton's method on the characteristic polynomial from a bound below it,
+// where the polynomial is concave, so the steps approach l0 without passing
+// it; l1 from the quadratic left; the eigenvector as the longest cross product
+// of two rows of h - l0 I (on a ridge l0 is well apart from l1).
+HAZMAP_SIMD_CLONES void RidgeDirections(const FieldBatch& in, double ratio,
+                                        float (&dir)[3][FieldBatch::kSize]) {
+  constexpr int L = FieldBatch::kSize;
+  double l[L], c2[L], c1[L], c0[L], scale[L];
+  bool active[L];
+  for (int i = 0; i < L; ++i) {
+    const double a = in.h[0][i], d = in.h[1][i], f = in.h[2][i], b = in.h[3][i], e = in.h[4][i],
+                 c = in.h[5][i];
+    // det(l I - h) = l^3 - c2 l^2 + c1 l - c0.
+    c2[i] = a + b + c;
+    c1[i] = a * b + a * c + b * c - d * d - e * e - f * f;
+    c0[i] = a * (b * c - e * e) - d * (d * c - e * f) + f * (d * e - b * f);
+    scale[i] = std::abs(a) + std::abs(b) + std::abs(c) + std::abs(d) + std::abs(e) + std::abs(f);
+    // No eigenvalue lies farther from their mean m than sqrt(2/3 |h - m I|^2):
+    // the start, l0 itself when l1 = l2, as on a flat ridge.
+    const double m = c2[i] / 3;
+    const double spread =
+        (a - m) * (a - m) + (b - m) * (b - m) + (c - m) * (c - m) + 2 * (d * d + e * e + f * f);
+    l[i] = m - std::sqrt(2.0 / 3.0 * spread);
+    active[i] = i < in.size && scale[i] > 0 && scale[i] <= 1e300;  // not NaN, not infinite
   }
-  const double norm = dir.norm();
-  return norm > 1e-12 ? Vector3f((dir / norm).cast<float>()) : Vector3f::Zero();
+  for (int it = 0; it < 64; ++it) {
+    bool any = false;
+    for (int i = 0; i < L; ++i) {
+      const double li = l[i];
+      const double p = ((li - c2[i]) * li + c1[i]) * li - c0[i],
+                   dp = (3 * li - 2 * c2[i]) * li + c1[i];
+      const bool go = active[i] & (p < 0) & (dp > 0);  // else at l0 (or a double root)
+      const double step = go ? p / dp : 0.0;
+      l[i] = li - step;
+      active[i] = go & (-step > 1e-13 * scale[i]);
+      any |= active[i];
+    }
+    if (!any) break;
+  }
+  for (int i = 0; i < L; ++i) {
+    const double a = in.h[0][i], d = in.h[1][i], f = in.h[2][i], b = in.h[3][i], e = in.h[4][i],
+                 c = in.h[5][i], li = l[i];
+    const double beta = li - c2[i], gamma = c1[i] + li * beta;  // l^2 + beta l + gamma
+    const double l1 = 0.5 * (-beta - std::sqrt(std::max(0.0, beta * beta - 4 * gamma)));
+    const bool ridge =
+        i < in.size && scale[i] > 0 && scale[i] <= 1e300 && (li < 0) & (-li > ratio * std::abs(l1));
+    // Rows of h - l0 I and their cross products.
+    const double r0[3] = {a - li, d, f}, r1[3] = {d, b - li, e}, r2[3] = {f, e, c - li};
+    auto cross = [](const double* u, const double* v, double* w) {
+      w[0] = u[1] * v[2] - u[2] * v[1], w[1] = u[2] * v[0] - u[0] * v[2],
+      w[2] = u[0] * v[1] - u[1] * v[0];
+    };
+    double x01[3], x02[3], x12[3];
+    cross(r0, r1, x01), cross(r0, r2, x02), cross(r1, r2, x12);
+    const double n01 = x01[0] * x01[0] + x01[1] * x01[1] + x01[2] * x01[2],
+                 n02 = x02[0] * x02[0] + x02[1] * x02[1] + x02[2] * x02[2],
+                 n12 = x12[0] * x12[0] + x12[1] * x12[1] + x12[2] * x12[2];
+    const bool use02 = n02 > n01, use12 = n12 > std::max(n01, n02);
+    double n[3], best = n01;
+    for (int k = 0; k < 3; ++k) n[k] = x01[k];
+    for (int k = 0; k < 3; ++k) n[k] = use02 ? x02[k] : n[k];
+    best = use02 ? n02 : best;
+    for (int k = 0; k < 3; ++k) n[k] = use12 ? x12[k] : n[k];
+    best = use12 ? n12 : best;
+    // The gradient's part along the unit normal n / |n|: n (n.g) / |n|^2.
+    const double along =
+        (n[0] * in.g[0][i] + n[1] * in.g[1][i] + n[2] * in.g[2][i]) / (best > 0 ? best : 1.0);
+    double v[3];
+    for (int k = 0; k < 3; ++k) v[k] = n[k] * along;
+    const double norm = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    const bool move = ridge & (best > 0) & (norm > 1e-12);
+    for (int k = 0; k < 3; ++k) dir[k][i] = move ? float(v[k] / norm) : 0.0f;
+  }
+}
+
+// The plain gradient's direction, without the test above.
+Vector3f GradientDirection(const Field& f) {
+  const double norm = f.grad.norm();
+  return norm > 1e-12 ? Vector3f((f.grad / norm).cast<float>()) : Vector3f::Zero();
 }
 
 // How far along its path a point's first candidates reach, m: the mean path
@@ -364,6 +414,15 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     std::vector<Vector3f> dir;
     std::vector<std::pair<uint32_t, Vector3f>> moved;  // applied once every voxel is done
     uint64_t shift_um = 0;  // summed in whole micrometres: the same in any order
+    FieldBatch batch;       // points waiting for their directions
+
+    void FlushBatch(double ridge_ratio) {
+      if (batch.size == 0) return;
+      float d[3][FieldBatch::kSize];
+      RidgeDirections(batch, ridge_ratio, d);
+      for (int i = 0; i < batch.size; ++i) dir[batch.q[i]] = Vector3f(d[0][i], d[1][i], d[2][i]);
+      batch.size = 0;
+    }
   };
   tbb::enumerable_thread_specific<Work> works;
   const double per_cm3 =
@@ -432,13 +491,18 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
             }
             const Field f = FieldAt(w.part, p, kernel);
             dense_before = f.rho * per_cm3 >= 1.5 * o.target_density_pts_cm3;
-            w.dir[q] = f.rho * per_cm3 >= o.target_density_pts_cm3 ? Vector3f::Zero()
-                                                                   : PathDirection(f, o);
             w.rho0[q] = float(f.rho);
             peak = std::max(peak, w.rho0[q]);
+            if (f.rho * per_cm3 >= o.target_density_pts_cm3)
+              w.dir[q] = Vector3f::Zero();
+            else if (!o.across_surface_only)
+              w.dir[q] = GradientDirection(f);
+            else if (w.batch.Add(f, uint32_t(q)), w.batch.size == FieldBatch::kSize)
+              w.FlushBatch(o.ridge_ratio);
           }
         }
       }
+      w.FlushBatch(o.ridge_ratio);
       if (!(peak > 0)) continue;
       // 2. Each point on a ridge climbs along its direction, with steps
       // inversely proportional to the normalised density, until the density
