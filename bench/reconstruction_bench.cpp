@@ -232,9 +232,14 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
       ++returns;
     }
   }
+  // Ordered by voxel key, as VoxelAccumulator::Extract orders the pipeline's
+  // cloud: neighbours in space lie near each other in memory.
+  std::vector<std::pair<uint64_t, uint32_t>> by_key(cell_of.begin(), cell_of.end());
+  std::sort(by_key.begin(), by_key.end());
   PointCloud cloud;
   std::vector<bool> is_outlier;
-  for (const Cell& c : cells) {
+  for (const auto& [key, index] : by_key) {
+    const Cell& c = cells[index];
     cloud.xyz_m.push_back((c.sum / c.returns).cast<float>());
     cloud.count.push_back(c.returns);
     is_outlier.push_back(c.outliers == c.returns);
