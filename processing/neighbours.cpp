@@ -476,11 +476,9 @@ Result<KNearestSearch> KNearestSearch::Build(const PointCloud& cloud, const KNea
   if (cloud.size() == 0) return search;
   // Cells of about k/3 points: the 27 gathered around a point on a surface
   // (which crosses ~9 of them) then hold a few times k candidates, whatever
-  // the density. 6 cm suits a 2 cm accumulated scan; denser clouds get smaller
-  // cells. On the bench cloud 5 cm held 17 % fewer candidates, but sent a
-  // quarter more points on to the 125 cells and the coarse grid (97,400
-  // against 77,900), and the outlier removal took 11 % longer.
-  double cell = std::max(kMinCell, std::min(0.06, o.search_radius_m));
+  // the density. 5 cm suits a 2 cm accumulated scan; denser clouds get smaller
+  // cells.
+  double cell = std::max(kMinCell, std::min(0.05, o.search_radius_m));
   search.fine_.emplace(cloud.xyz_m, cell);
   const double per_cell = double(cloud.size()) / double(search.fine_->cells());
   const double wanted = std::max(2.0, o.k / 3.0);
