@@ -9,6 +9,7 @@
 #include "ingest/pcd.h"
 #include "ingest/session.h"
 #include "pipeline/label_layer.h"
+#include "processing/huge_pages.h"
 #include "storage/files.h"
 
 namespace hazmap::pipeline {
@@ -335,6 +336,9 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
     lap("normals");
     stats["normals"] = {{"fitted", n->fitted}, {"flipped", n->flipped}};
   }
+  // The stages that index the points are done: fusion and the grids get the
+  // scratch memory they kept.
+  FreeKeptHugeBlocks();
   std::error_code exists_ec;
   bool labelled = false;
   if (options.fusion && world.size() > 0 &&

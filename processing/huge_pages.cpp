@@ -49,6 +49,14 @@ size_t KeptHugeBlockBytes() {
   return kept.bytes;
 }
 
+void FreeKeptHugeBlocks() {
+  KeptBlocks& kept = Kept();
+  std::lock_guard<std::mutex> lock(kept.mutex);
+  for (const auto& [bytes, block] : kept.blocks) std::free(block);
+  kept.blocks.clear();
+  kept.bytes = 0;
+}
+
 void ReleaseHugeBlock(void* block, size_t bytes) {
   {
     KeptBlocks& kept = Kept();

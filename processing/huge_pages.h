@@ -28,6 +28,9 @@ void ReleaseHugeBlock(void* block, size_t bytes);
 inline constexpr size_t kKeptHugeBlockBytes = size_t{512} << 20;
 // The bytes kept now.
 size_t KeptHugeBlockBytes();
+// Gives every kept block back to the system: for a job to call once the
+// stages that index points are done, so that later ones have the memory.
+void FreeKeptHugeBlocks();
 
 template <typename T>
 struct HugePageAllocator {

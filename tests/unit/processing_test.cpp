@@ -38,6 +38,8 @@ TEST(HugePageBlocks, AFreedArrayIsReusedBySameSizedOnesAndTheKeptBytesAreBounded
   for (void* b : blocks) ReleaseHugeBlock(b, block);
   EXPECT_LE(KeptHugeBlockBytes(), kKeptHugeBlockBytes);
   EXPECT_GE(KeptHugeBlockBytes(), kKeptHugeBlockBytes - block);
+  FreeKeptHugeBlocks();
+  EXPECT_EQ(KeptHugeBlockBytes(), 0u);
 }
 
 TEST(Region, RejectsMinAboveMaxAndNaN) {
