@@ -259,7 +259,7 @@ HAZMAP_SIMD_CLONES void RidgeDirections(const FieldBatch& in, double ratio,
                                         float (&dir)[3][FieldBatch::kSize]) {
   constexpr int L = FieldBatch::kSize;
   double l[L], c2[L], c1[L], c0[L], scale[L];
-  bool active[L];
+  bool valid[L], active[L];  // valid: a point of the batch, its Hessian finite and not zero
   for (int i = 0; i < L; ++i) {
     const double a = in.h[0][i], d = in.h[1][i], f = in.h[2][i], b = in.h[3][i], e = in.h[4][i],
                  c = in.h[5][i];
@@ -274,7 +274,8 @@ HAZMAP_SIMD_CLONES void RidgeDirections(const FieldBatch& in, double ratio,
     const double spread =
         (a - m) * (a - m) + (b - m) * (b - m) + (c - m) * (c - m) + 2 * (d * d + e * e + f * f);
     l[i] = m - std::sqrt(2.0 / 3.0 * spread);
-    active[i] = i < in.size && scale[i] > 0 && scale[i] <= 1e300;  // not NaN, not infinite
+    valid[i] = (i < in.size) & (scale[i] > 0) & (scale[i] <= 1e300);  // false for NaN
+    active[i] = valid[i];
   }
   for (int it = 0; it < 64; ++it) {
     bool any = false;
@@ -295,8 +296,7 @@ HAZMAP_SIMD_CLONES void RidgeDirections(const FieldBatch& in, double ratio,
                  c = in.h[5][i], li = l[i];
     const double beta = li - c2[i], gamma = c1[i] + li * beta;  // l^2 + beta l + gamma
     const double l1 = 0.5 * (-beta - std::sqrt(std::max(0.0, beta * beta - 4 * gamma)));
-    const bool ridge =
-        i < in.size && scale[i] > 0 && scale[i] <= 1e300 && (li < 0) & (-li > ratio * std::abs(l1));
+    const bool ridge = valid[i] & (li < 0) & (-li > ratio * std::abs(l1));
     // Rows of h - l0 I and their cross products.
     const double r0[3] = {a - li, d, f}, r1[3] = {d, b - li, e}, r2[3] = {f, e, c - li};
     auto cross = [](const double* u, const double* v, double* w) {
