@@ -23,8 +23,10 @@ void* AcquireHugeBlock(size_t bytes);
 // Keeps the block for reuse while the blocks kept total at most
 // kKeptHugeBlockBytes, else frees it.
 void ReleaseHugeBlock(void* block, size_t bytes);
-// 512 MiB: the outlier removal's two cell indexes over ~7 M points (~35
-// bytes a point each); beyond it, memory goes back to the system.
+// 512 MiB: a cell index's per-point arrays and sort scratch take 32 bytes a
+// point (x, y, z, index; two 64-bit sort buffers), so this holds the outlier
+// removal's two indexes for about 8 M points; beyond it, memory goes back to
+// the system.
 inline constexpr size_t kKeptHugeBlockBytes = size_t{512} << 20;
 // The bytes kept now.
 size_t KeptHugeBlockBytes();
