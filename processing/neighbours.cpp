@@ -501,10 +501,12 @@ Result<KNearestSearch> KNearestSearch::Build(const PointCloud& cloud, const KNea
 // for every point p, then emit(i, p, found), from TBB workers: the search the
 // passes share. Points i for which skip(i) or settle(grid, near, p, self, i)
 // (near: the candidates of its 27 cells, gathered only for points not skipped)
-// says true are not searched.
-template <typename Skip, typename Settle, typename Select, typename Emit>
+// says true are not searched. Where the 125 cells around a point hold fewer
+// than k within the reach r they surely cover, bound(i, found, r) may settle
+// it before the coarse search: its others lie beyond r.
+template <typename Skip, typename Settle, typename Select, typename Bound, typename Emit>
 Status KNearestSearch::ForEach(const Interrupter& interrupter, Skip&& skip, Settle&& settle,
-                               Select&& select, Emit&& emit) const {
+                               Select&& select, Bound&& bound, Emit&& emit) const {
   if (!fine_) return Status::Ok();  // no points
   const KNearestOptions& o = options_;
   const CellIndex& grid = *fine_;
@@ -543,6 +545,7 @@ Status KNearestSearch::ForEach(const Interrupter& interrupter, Skip&& skip, Sett
         if (found.count < k && reach < wide_reach) {
           if (!wide_gathered) wide.Gather(wide_sweep, c), wide_gathered = true;
           found = select(grid, wide, p, s, wide_reach * wide_reach, 0, k, scratch);
+          if (found.count < k && bound(i, found, wide_reach)) continue;
         }
         if (found.count < k && wide_reach * wide_reach < r2_max) {  // sparse surroundings
           int64_t qx, qy, qz;
@@ -569,6 +572,7 @@ Status KNearestSearch::Visit(
     const std::function<void(uint32_t, const Vector3f&, std::span<const Neighbour>)>& visit) const {
   return ForEach(
       interrupter, [](uint32_t) { return false; }, [](auto&&...) { return false; }, KNearestWithin,
+      [](auto&&...) { return false; },
       [&](uint32_t i, const Vector3f& p, const Found& f) { visit(i, p, f.nearest); });
 }
 
@@ -587,7 +591,7 @@ Status KNearestSearch::MeanDistances(const Interrupter& interrupter, std::span<f
     return InvalidArgument("neighbours: one mean distance per point sampled, every >= 1");
   return ForEach(
       interrupter, [&](uint32_t i) { return i % every != 0; }, [](auto&&...) { return false; },
-      KNearestDistanceSum,
+      KNearestDistanceSum, [](auto&&...) { return false; },
       [&](uint32_t i, const Vector3f&, const Found& f) {
         mean_m[i / every] = MeanDistance(f, options_);
       });
@@ -608,6 +612,13 @@ Status KNearestSearch::MarkMeanBeyond(float threshold_m, const Interrupter& inte
         return true;
       },
       KNearestDistanceSum,
+      [&](uint32_t i, const Found& f, float reach_m) {
+        // The missing ones lie beyond the reach: their mean is at least this.
+        if (f.distance_sum_m + double(k - f.count) * reach_m <= double(k) * threshold_m)
+          return false;
+        beyond[i] = 1;
+        return true;
+      },
       [&](uint32_t i, const Vector3f&, const Found& f) {
         beyond[i] = MeanDistance(f, options_) > threshold_m;
       });

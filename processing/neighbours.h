@@ -164,14 +164,17 @@ class KNearestSearch {
                        size_t every = 1) const;
   // Marks (1) the points whose mean distance as above exceeds threshold_m,
   // the others 0. A point with k others within the threshold is settled by
-  // counting them, without a search: most points are.
+  // counting them, without a search: most points are. One with fewer than k
+  // within the 125 cells around it is settled beyond when those and the
+  // missing ones at the cells' reach already pass it, without the coarse
+  // search: most outliers are.
   Status MarkMeanBeyond(float threshold_m, const Interrupter& interrupter,
                         std::span<uint8_t> beyond) const;
 
  private:
-  template <typename Skip, typename Settle, typename Select, typename Emit>
+  template <typename Skip, typename Settle, typename Select, typename Bound, typename Emit>
   Status ForEach(const Interrupter& interrupter, Skip&& skip, Settle&& settle, Select&& select,
-                 Emit&& emit) const;
+                 Bound&& bound, Emit&& emit) const;
 
   KNearestOptions options_;
   size_t points_ = 0;
