@@ -7,6 +7,7 @@
 #include <pcl/registration/gicp.h>
 
 #include <open3d/geometry/PointCloud.h>
+#include <tbb/task_arena.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -119,6 +120,8 @@ Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const P
   RefineOptions ro;
   ro.map_window_frames = o.map_frames;  // the same target frames as PCL's
   LocalMapRefiner ours(ro);
+  // The target is per frame on one core; PCL's GICP runs on one too.
+  tbb::task_arena one_core(1);
   std::deque<std::vector<Eigen::Vector3f>> recent;  // the target frames, world frame
   auto add_to_maps = [&](size_t k, const PointCloud& f) {
     const Eigen::Isometry3d& T = s.true_poses[k].T_world_lidar;
@@ -150,7 +153,8 @@ Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const P
     guess_e.push_back(ErrorOf(guess, T_true));
 
     auto t0 = Clock::now();
-    const RefineResult fit = ours.Refine(*f, guess);
+    RefineResult fit;
+    one_core.execute([&] { fit = ours.Refine(*f, guess); });
     ours_s.push_back(Seconds(t0));
     ours_rejected += !fit.accepted;
     ours_e.push_back(ErrorOf(fit.T_world_lidar, T_true, travel));

@@ -2,6 +2,7 @@
 
 #include "processing/voxel_key.h"
 
+#include <tbb/parallel_for.h>
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
@@ -301,49 +302,65 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
   const double max_r2 = o.max_residual_m * o.max_residual_m;
   size_t inliers = 0;
   double sq = 0;
+  // Each iteration's sums over the points, in chunks fixed whatever the
+  // thread count and added in their order: the same fit on any machine.
+  struct Sums {
+    Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
+    size_t inliers = 0;
+    double sq = 0;
+  };
+  auto add_correspondence = [&](size_t i, Sums& s) {  // reads T
+    const Vector3d q = T * pts[i];
+    const Distribution* match = nullptr;
+    if (!o.search_neighbours) {
+      match = impl_->Match(VoxelKeyOf(q, o.map_voxel_m),
+                           normals.empty() ? Vector3d::UnitZ() : Vector3d(T.linear() * normals[i]));
+    } else {
+      const int64_t cx = int64_t(std::floor(q.x() / o.map_voxel_m)),
+                    cy = int64_t(std::floor(q.y() / o.map_voxel_m)),
+                    cz = int64_t(std::floor(q.z() / o.map_voxel_m));
+      static constexpr int kFace[7][3] = {{0, 0, 0},  {1, 0, 0}, {-1, 0, 0}, {0, 1, 0},
+                                          {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+      double best = INFINITY;
+      for (const auto& d : kFace) {
+        auto found = impl_->cache.find(PackVoxelKey(cx + d[0], cy + d[1], cz + d[2]));
+        if (found == impl_->cache.end()) continue;
+        for (int f = 0; f < found->second.n; ++f) {
+          const double e = (q - found->second.d[f].mean).squaredNorm();
+          if (e < best) {
+            best = e;
+            match = &found->second.d[f];
+          }
+        }
+      }
+    }
+    if (match == nullptr) return;
+    const Vector3d r = q - match->mean;
+    if (r.squaredNorm() > max_r2) return;
+    const Matrix3d& W = match->info;
+    Eigen::Matrix<double, 3, 6> J;
+    J.leftCols<3>() = -Skew(q - T.translation());  // rotation about the sensor
+    J.rightCols<3>() = Matrix3d::Identity();
+    s.H += J.transpose() * W * J;
+    s.b += J.transpose() * W * r;
+    ++s.inliers;
+    s.sq += r.squaredNorm();
+  };
+  constexpr size_t kChunks = 8;
+  std::array<Sums, kChunks> chunk_sums;
   for (int it = 0; it < o.max_iterations; ++it) {
+    tbb::parallel_for(size_t{0}, kChunks, [&](size_t chunk) {
+      Sums s;
+      for (size_t i = chunk * pts.size() / kChunks; i < (chunk + 1) * pts.size() / kChunks; ++i)
+        add_correspondence(i, s);
+      chunk_sums[chunk] = s;
+    });
     Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
     Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
     inliers = 0;
     sq = 0;
-    for (size_t i = 0; i < pts.size(); ++i) {
-      const Vector3d q = T * pts[i];
-      const Distribution* match = nullptr;
-      if (!o.search_neighbours) {
-        match =
-            impl_->Match(VoxelKeyOf(q, o.map_voxel_m),
-                         normals.empty() ? Vector3d::UnitZ() : Vector3d(T.linear() * normals[i]));
-      } else {
-        const int64_t cx = int64_t(std::floor(q.x() / o.map_voxel_m)),
-                      cy = int64_t(std::floor(q.y() / o.map_voxel_m)),
-                      cz = int64_t(std::floor(q.z() / o.map_voxel_m));
-        static constexpr int kFace[7][3] = {{0, 0, 0},  {1, 0, 0}, {-1, 0, 0}, {0, 1, 0},
-                                            {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
-        double best = INFINITY;
-        for (const auto& d : kFace) {
-          auto found = impl_->cache.find(PackVoxelKey(cx + d[0], cy + d[1], cz + d[2]));
-          if (found == impl_->cache.end()) continue;
-          for (int f = 0; f < found->second.n; ++f) {
-            const double e = (q - found->second.d[f].mean).squaredNorm();
-            if (e < best) {
-              best = e;
-              match = &found->second.d[f];
-            }
-          }
-        }
-      }
-      if (match == nullptr) continue;
-      const Vector3d r = q - match->mean;
-      if (r.squaredNorm() > max_r2) continue;
-      const Matrix3d& W = match->info;
-      Eigen::Matrix<double, 3, 6> J;
-      J.leftCols<3>() = -Skew(q - T.translation());  // rotation about the sensor
-      J.rightCols<3>() = Matrix3d::Identity();
-      H += J.transpose() * W * J;
-      b += J.transpose() * W * r;
-      ++inliers;
-      sq += r.squaredNorm();
-    }
+    for (const Sums& c : chunk_sums) H += c.H, b += c.b, inliers += c.inliers, sq += c.sq;
     if (inliers < 6) break;
     const Eigen::Matrix<double, 6, 1> delta = H.ldlt().solve(-b);
     if (!delta.allFinite()) break;

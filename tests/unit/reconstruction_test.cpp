@@ -1,6 +1,7 @@
 // Deskew, density-gradient denoising and outlier removal, checked against the
 // simulator's truth, brute force and constructed clouds.
 #include <gtest/gtest.h>
+#include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <atomic>
@@ -189,6 +190,28 @@ TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
   const RefineResult bad = refiner.Refine(cloud, wild);
   EXPECT_FALSE(bad.accepted);
   EXPECT_TRUE(bad.T_world_lidar.isApprox(wild)) << "a rejected fit returns the guess";
+}
+
+// The fit's sums run in chunks fixed whatever the thread count: one thread
+// and two give the same pose, to the last bit.
+TEST(RefineTest, TheFitIsTheSameOnAnyThreadCount) {
+  const RefineWalk w;
+  LocalMapRefiner refiner({});
+  for (int k : {10, 20, 30, 40}) {
+    auto [cloud, pose] = w.Frame(k);
+    refiner.Insert(cloud, pose);
+  }
+  auto [cloud, truth] = w.Frame(25);
+  Eigen::Isometry3d guess = truth;
+  guess.pretranslate(Vector3d(0.06, -0.04, 0.03));
+  RefineResult fits[2];
+  for (int threads : {1, 2})
+    tbb::task_arena(threads).execute([&] { fits[threads - 1] = refiner.Refine(cloud, guess); });
+  ASSERT_TRUE(fits[0].accepted);
+  EXPECT_GT(fits[0].iterations, 1);
+  EXPECT_EQ(fits[0].iterations, fits[1].iterations);
+  EXPECT_TRUE(fits[0].T_world_lidar.matrix() == fits[1].T_world_lidar.matrix());
+  EXPECT_EQ(fits[0].rms_residual_m, fits[1].rms_residual_m);
 }
 
 // A map of the last 2 frames, after 4 were inserted, is the map of those 2:
