@@ -1,5 +1,6 @@
 #include "pipeline/process_session.h"
 
+#include <tbb/task_group.h>
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -190,6 +191,20 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
   constexpr int kRejectedBeforeMapFollowsInput = 10;  // 1 s at 10 Hz
 
   VoxelAccumulator acc(options.accumulate);
+  // Each frame merges into the accumulator on another thread while the next
+  // one is read and refined: one merge at a time and in frame order, so the
+  // cloud is the one a sequential run gives. Returns wait for the merge.
+  tbb::task_group merging;
+  Status merged = Status::Ok();
+  struct WaitOnReturn {
+    tbb::task_group& group;
+    ~WaitOnReturn() {
+      try {
+        group.wait();
+      } catch (...) {  // the function is already returning an error
+      }
+    }
+  } wait_on_return{merging};
   uint64_t points_read = 0;
   auto last_report = std::chrono::steady_clock::now() - std::chrono::seconds(1);
   // Wall time of each stage, s, for map.json: frames (read, deskew, refine,
@@ -270,15 +285,21 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
       DeskewFrame(*cloud, frames[i].pose.stamp_s, trajectory, options.deskew_options);
     }
     refined.push_back({frames[i].pose.stamp_s, pose});
-    HAZMAP_RETURN_IF_ERROR(acc.Add(*cloud, pose));
+    merging.wait();
+    HAZMAP_RETURN_IF_ERROR(merged);
+    const size_t voxels = acc.voxel_count();  // read while no merge runs
+    merging.run(
+        [&acc, &merged, frame = std::move(*cloud), pose] { merged = acc.Add(frame, pose); });
     const auto now = std::chrono::steady_clock::now();
     if (now - last_report > std::chrono::milliseconds(200) || i + 1 == frames.size()) {
       last_report = now;
       report("accumulate", kAccumulateEnd * double(i + 1) / double(frames.size()),
              "frame " + std::to_string(i + 1) + "/" + std::to_string(frames.size()) + ", " +
-                 std::to_string(acc.voxel_count()) + " voxels");
+                 std::to_string(voxels) + " voxels");
     }
   }
+  merging.wait();
+  HAZMAP_RETURN_IF_ERROR(merged);
   if (cancelled()) return Cancelled("processing cancelled before writing the map");
   PointCloud world = acc.Extract();
   lap("frames");
