@@ -79,7 +79,8 @@ class LocalMapRefiner {
   LocalMapRefiner& operator=(LocalMapRefiner&&) noexcept;
 
   // Registers `frame` (sensor frame, deskewed) to the map, starting at `guess`.
-  // An empty map accepts the guess.
+  // An empty map accepts the guess. Runs on the caller's TBB arena; the fit
+  // is the same on any number of threads.
   RefineResult Refine(const PointCloud& frame, const Eigen::Isometry3d& guess) const;
   // Adds the frame at its (refined) pose to the map.
   void Insert(const PointCloud& frame, const Eigen::Isometry3d& T_world_lidar);
