@@ -1,6 +1,7 @@
 #include "processing/refine.h"
 
 #include "processing/voxel_key.h"
+#include "processing/voxel_map.h"
 
 #include <tbb/parallel_for.h>
 #include <Eigen/Cholesky>
@@ -147,12 +148,12 @@ struct Distributions {
 
 struct LocalMapRefiner::Impl {
   RefineOptions o;
-  std::unordered_map<uint64_t, Voxel> voxels;
+  VoxelMap<Voxel> voxels;
   // Each frame's part of `voxels`, oldest first, when the map is a window.
   std::deque<std::vector<FramePart>> history;
   // Mean and covariance per face with enough points, refreshed after inserts.
   // Inverse covariances (information) are cached; inserts mark their voxels.
-  mutable std::unordered_map<uint64_t, Distributions> cache;
+  mutable VoxelMap<Distributions> cache;
   mutable std::vector<uint64_t> touched;
 
   int faces() const { return std::clamp(o.map_faces, 1, kMaxFaces); }
@@ -180,10 +181,10 @@ struct LocalMapRefiner::Impl {
     touched.erase(std::unique(touched.begin(), touched.end()), touched.end());
     const Matrix3d floor = Matrix3d::Identity() * o.covariance_floor_m * o.covariance_floor_m;
     for (uint64_t k : touched) {
-      auto it = voxels.find(k);
+      const Voxel* voxel = voxels.Find(k);
       Distributions ds;
-      if (it != voxels.end())
-        for (const Face& f : it->second.faces) {
+      if (voxel != nullptr)
+        for (const Face& f : voxel->faces) {
           if (f.points.returns < uint32_t(std::max(o.min_points_per_voxel, 1)) ||
               f.points.count < kMinMeansPerDistribution)
             continue;
@@ -193,7 +194,7 @@ struct LocalMapRefiner::Impl {
           ds.d[ds.n++] = Distribution{mean, cov.inverse(), f.normal_sum.normalized()};
         }
       if (ds.n == 0)
-        cache.erase(k);
+        cache.Erase(k);
       else
         cache[k] = ds;
     }
@@ -203,9 +204,9 @@ struct LocalMapRefiner::Impl {
   // The distribution of the voxel at `key` that a point facing `normal`
   // (world frame) matches, or null.
   const Distribution* Match(uint64_t key, const Vector3d& normal) const {
-    auto found = cache.find(key);
-    if (found == cache.end()) return nullptr;
-    const Distributions& ds = found->second;
+    const Distributions* found = cache.Find(key);
+    if (found == nullptr) return nullptr;
+    const Distributions& ds = *found;
     // One face: the map saw one side, and the point matches it whichever
     // way it faces (an edge, a tree, a pole seen from elsewhere).
     if (ds.n == 1) return &ds.d[0];
@@ -260,14 +261,14 @@ void LocalMapRefiner::Insert(const PointCloud& frame, const Eigen::Isometry3d& T
   m.history.push_back(std::move(parts));
   while (m.history.size() > size_t(m.o.map_window_frames)) {
     for (const FramePart& old : m.history.front()) {
-      auto it = m.voxels.find(old.key);
-      Face& face = it->second.faces[old.face];
+      Voxel& voxel = *m.voxels.Find(old.key);
+      Face& face = voxel.faces[old.face];
       face.points.Subtract(old.points);
       face.normal_sum -= old.normal_sum;
       if (face.points.count == 0) face = Face{};
       bool empty = true;
-      for (const Face& f : it->second.faces) empty = empty && f.points.count == 0;
-      if (empty) m.voxels.erase(it);
+      for (const Face& f : voxel.faces) empty = empty && f.points.count == 0;
+      if (empty) m.voxels.Erase(old.key);
       m.touched.push_back(old.key);
     }
     m.history.pop_front();
@@ -324,13 +325,14 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
                                           {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
       double best = INFINITY;
       for (const auto& d : kFace) {
-        auto found = impl_->cache.find(PackVoxelKey(cx + d[0], cy + d[1], cz + d[2]));
-        if (found == impl_->cache.end()) continue;
-        for (int f = 0; f < found->second.n; ++f) {
-          const double e = (q - found->second.d[f].mean).squaredNorm();
+        const Distributions* found =
+            impl_->cache.Find(PackVoxelKey(cx + d[0], cy + d[1], cz + d[2]));
+        if (found == nullptr) continue;
+        for (int f = 0; f < found->n; ++f) {
+          const double e = (q - found->d[f].mean).squaredNorm();
           if (e < best) {
             best = e;
-            match = &found->second.d[f];
+            match = &found->d[f];
           }
         }
       }

@@ -12,6 +12,7 @@
 #include "processing/neighbours.h"
 #include "processing/region.h"
 #include "processing/voxel_key.h"
+#include "processing/voxel_map.h"
 
 namespace hazmap {
 namespace {
@@ -189,6 +190,45 @@ std::vector<Eigen::Vector3f> RandomSlab(int n, unsigned seed) {
   for (auto& p : pts) p = {u(rng), u(rng), 0.1f * u(rng)};
   pts.push_back(pts[7]);  // a duplicate
   return pts;
+}
+
+TEST(VoxelMap, MatchesStdMapThroughInsertsAndErasesOfClusteredKeys) {
+  // Neighbouring voxels' keys, as the refiner's map holds them: long runs of
+  // slots, through which erasing must close up without losing a key.
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int> axis(-12, 12), op(0, 9);
+  VoxelMap<std::pair<uint64_t, int>> map;
+  std::map<uint64_t, int> truth;
+  for (int step = 0; step < 200000; ++step) {
+    const uint64_t key = PackVoxelKey(axis(rng), axis(rng), axis(rng) / 4);
+    if (op(rng) < 4) {
+      map.Erase(key);
+      truth.erase(key);
+    } else {
+      auto& v = map[key];
+      if (v.first == 0) v.first = key;  // a fresh value, default-constructed
+      ASSERT_EQ(v.first, key);
+      truth[key] = v.second = step;
+    }
+    if (step % 997 == 0) {
+      ASSERT_EQ(map.size(), truth.size());
+      for (int x = -12; x <= 12; ++x)
+        for (int y = -12; y <= 12; ++y)
+          for (int z = -3; z <= 3; ++z) {
+            const uint64_t k = PackVoxelKey(x, y, z);
+            const auto* found = map.Find(k);
+            const auto it = truth.find(k);
+            ASSERT_EQ(found != nullptr, it != truth.end()) << x << " " << y << " " << z;
+            if (found) {
+              ASSERT_EQ(found->second, it->second);
+            }
+          }
+    }
+  }
+  EXPECT_GT(truth.size(), 1000u);  // the map held many keys at once
+  for (const auto& [k, v] : truth) map.Erase(k);
+  EXPECT_TRUE(map.empty());
+  EXPECT_EQ(map.Find(PackVoxelKey(0, 0, 0)), nullptr);
 }
 
 TEST(CellIndex, HoldsEveryPointOnceInItsCellAndFindsCellsByKey) {
