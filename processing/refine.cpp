@@ -54,16 +54,16 @@ std::vector<CellMean> CellMeans(const PointCloud& frame, const Eigen::Isometry3d
     uint32_t count = 0;
     Vector3d sum = Vector3d::Zero();
   };
-  std::unordered_map<uint64_t, Cell> cells;
+  VoxelMap<Cell> cells;
   for (const Eigen::Vector3f& pf : frame.xyz_m) {
     if (!pf.allFinite()) continue;
     const Vector3d p = T * pf.cast<double>();
     Cell& c = cells[VoxelKeyOf(p, cell_m)];
     ++c.count, c.sum += p;
   }
-  std::vector<CellMean> means;
+  std::vector<CellMean> means;  // in the order the cells were first met
   means.reserve(cells.size());
-  for (const auto& [k, c] : cells) means.push_back({c.sum / c.count, c.count});
+  for (const Cell& c : cells.values()) means.push_back({c.sum / c.count, c.count});
   return means;
 }
 
@@ -341,11 +341,18 @@ RefineResult LocalMapRefiner::Refine(const PointCloud& frame,
     const Vector3d r = q - match->mean;
     if (r.squaredNorm() > max_r2) return;
     const Matrix3d& W = match->info;
-    Eigen::Matrix<double, 3, 6> J;
-    J.leftCols<3>() = -Skew(q - T.translation());  // rotation about the sensor
-    J.rightCols<3>() = Matrix3d::Identity();
-    s.H += J.transpose() * W * J;
-    s.b += J.transpose() * W * r;
+    // J = [S I], S = -Skew(q - c) (rotation about the sensor c), so J^T W J
+    // is [S^T W S, S^T W; W S, W] and J^T W r is [S^T W r; W r]: a third of
+    // the multiplications of the 3x6 product. W is symmetric: S^T W = (W S)^T.
+    const Matrix3d S = -Skew(q - T.translation());
+    const Matrix3d WS = W * S;
+    const Vector3d Wr = W * r;
+    s.H.topLeftCorner<3, 3>() += S.transpose() * WS;
+    s.H.topRightCorner<3, 3>() += WS.transpose();
+    s.H.bottomLeftCorner<3, 3>() += WS;
+    s.H.bottomRightCorner<3, 3>() += W;
+    s.b.head<3>() += S.transpose() * Wr;
+    s.b.tail<3>() += Wr;
     ++s.inliers;
     s.sq += r.squaredNorm();
   };

@@ -8,6 +8,7 @@
 #include <bit>
 #include <cstddef>
 #include <cstdint>
+#include <span>
 #include <vector>
 
 namespace hazmap {
@@ -17,6 +18,9 @@ class VoxelMap {
  public:
   size_t size() const { return values_.size(); }
   bool empty() const { return values_.empty(); }
+  // The values, in the order their keys were inserted, except that an erase
+  // moves the last into the freed place.
+  std::span<const V> values() const { return values_; }
 
   // The key's value, or null. Valid until the next insert or erase.
   const V* Find(uint64_t key) const {

@@ -231,6 +231,17 @@ TEST(VoxelMap, MatchesStdMapThroughInsertsAndErasesOfClusteredKeys) {
   EXPECT_EQ(map.Find(PackVoxelKey(0, 0, 0)), nullptr);
 }
 
+TEST(VoxelMap, ValuesStayInInsertionOrderAndAnEraseMovesTheLastIntoTheHole) {
+  VoxelMap<int> map;
+  for (int i = 0; i < 100; ++i) map[PackVoxelKey(i % 10, i / 10, 0)] = i;
+  for (int i = 0; i < 100; ++i) ASSERT_EQ(map.values()[size_t(i)], i);
+  map.Erase(PackVoxelKey(0, 0, 0));
+  ASSERT_EQ(map.size(), 99u);
+  EXPECT_EQ(map.values()[0], 99);
+  EXPECT_EQ(*map.Find(PackVoxelKey(9, 9, 0)), 99);
+  EXPECT_EQ(map.Find(PackVoxelKey(0, 0, 0)), nullptr);
+}
+
 TEST(CellIndex, HoldsEveryPointOnceInItsCellAndFindsCellsByKey) {
   ExpectIndexHoldsEveryPoint(RandomSlab(5000, 5), 0.15);
   EXPECT_EQ(CellIndex({}, 0.15).cells(), 0u);
