@@ -30,11 +30,27 @@ inline int64_t FloorToInt64(double v) {
   return t - int64_t(double(t) > v);
 }
 
+// floor(v / cell_m), exactly as computed with the division, from a
+// multiplication by inv_cell_m = 1 / cell_m. The product and the rounded
+// quotient both lie within a few ulps of the true quotient, so away from a
+// cell border their floors agree; near one (within 1e-9 cells and a few
+// ulps), and for NaN, the division decides. The registration loop calls this
+// per point and iteration, where the divisions took 8 % of its time.
+inline int64_t CellOf(double v, double cell_m, double inv_cell_m) {
+  const double q = v * inv_cell_m;
+  const int64_t t = FloorToInt64(q);
+  const double frac = q - double(t);
+  const double margin = 1e-9 + 1e-15 * std::abs(q);
+  if (frac > margin && frac < 1 - margin) return t;
+  return FloorToInt64(v / cell_m);
+}
+
 // The key of the voxel of edge `voxel_m` that holds p (any 3-vector type).
 template <typename Vec>
-uint64_t VoxelKeyOf(const Vec& p, double voxel_m) {
-  auto c = [&](double v) { return FloorToInt64(v / voxel_m); };
-  return PackVoxelKey(c(p.x()), c(p.y()), c(p.z()));
+inline uint64_t VoxelKeyOf(const Vec& p, double voxel_m) {
+  const double inv = 1 / voxel_m;
+  return PackVoxelKey(CellOf(p.x(), voxel_m, inv), CellOf(p.y(), voxel_m, inv),
+                      CellOf(p.z(), voxel_m, inv));
 }
 
 }  // namespace hazmap

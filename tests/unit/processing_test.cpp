@@ -192,6 +192,23 @@ std::vector<Eigen::Vector3f> RandomSlab(int n, unsigned seed) {
   return pts;
 }
 
+TEST(VoxelKey, CellsFromTheReciprocalEqualThoseFromTheDivision) {
+  // Random coordinates, and coordinates on and next to cell borders, where
+  // the product and the quotient may round to different sides.
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-2000.0, 2000.0);
+  for (double cell : {0.01, 0.02, 0.05, 0.08, 0.1, 0.25, 0.5, 1.0 / 3.0}) {
+    const double inv = 1 / cell;
+    for (int i = 0; i < 200000; ++i) {
+      double v = u(rng);
+      if (i % 2) v = std::round(v / cell) * cell;  // a multiple of the cell, as rounded
+      if (i % 4 == 3) v = std::nextafter(v, i % 8 == 3 ? 1e9 : -1e9);
+      ASSERT_EQ(CellOf(v, cell, inv), FloorToInt64(v / cell)) << v << " / " << cell;
+    }
+  }
+  EXPECT_EQ(VoxelKeyOf(Eigen::Vector3d(-0.0, 0.02, -0.02), 0.02), PackVoxelKey(0, 1, -1));
+}
+
 TEST(VoxelMap, MatchesStdMapThroughInsertsAndErasesOfClusteredKeys) {
   // Neighbouring voxels' keys, as the refiner's map holds them: long runs of
   // slots, through which erasing must close up without losing a key.
