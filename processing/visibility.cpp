@@ -226,9 +226,25 @@ Result<VisibleVolume> VisibleVolume::Build(const std::vector<Eigen::Vector3f>& f
   const bool full_circle = fov.horizontal_deg >= 360.0;
   for (int f = 0; f < 6; ++f) {
     const Face& face = kFaces[f];
-    for (int j = 0; j < bins; ++j)
+    for (int j = 0; j < bins; ++j) {
+      uint32_t* row = &v.bin_triangle_[(static_cast<size_t>(f) * bins + j) * bins];
+      if (full_circle) {
+        // Along a row, z / |d| = Z / sqrt(1 + u^2 + w^2), with Z (z on the
+        // row: w or the face's sign) and w fixed and u^2 in [0, 1]. A row
+        // surely inside or outside the elevation band, by far more than
+        // rounding, needs no test of its own bins.
+        const double w = BinCentre(j, bins);
+        const double z = face.axis == 2 ? face.sign : w;
+        const double a = z / std::sqrt(1 + w * w), b = z / std::sqrt(2 + w * w);
+        const double s_min = std::min(a, b), s_max = std::max(a, b), margin = 1e-9;
+        if (s_min > sin_lo + margin && s_max < sin_hi - margin) continue;
+        if (s_max < sin_lo - margin || s_min > sin_hi + margin) {
+          std::fill(row, row + bins, kNoTriangle);
+          continue;
+        }
+      }
       for (int i = 0; i < bins; ++i) {
-        uint32_t& bin = v.bin_triangle_[(static_cast<size_t>(f) * bins + j) * bins + i];
+        uint32_t& bin = row[i];
         if (bin == kNoTriangle) continue;
         Eigen::Vector3d d;
         d[face.axis] = face.sign;
@@ -237,6 +253,7 @@ Result<VisibleVolume> VisibleVolume::Build(const std::vector<Eigen::Vector3f>& f
         const double s = d.z() / d.norm();
         if (s < sin_lo || s > sin_hi || (!full_circle && !fov.Contains(d))) bin = kNoTriangle;
       }
+    }
   }
   return v;
 }
