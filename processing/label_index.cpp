@@ -5,6 +5,7 @@
 #include <map>
 
 #include "processing/voxel_key.h"
+#include "processing/voxel_map.h"
 
 namespace hazmap {
 namespace {
@@ -78,30 +79,16 @@ void AddTo(Hist& out, const Hist& in) {
 
 uint64_t EntryKey(uint32_t instance, uint16_t label) { return (uint64_t(instance) << 16) | label; }
 
-// Per-query sums per (instance, class): open addressing, since a box meets a
-// few hundred of them and adds to them thousands of times. Label 0 is never
-// indexed, so key 0 marks a free slot.
+// Per-query sums per (instance, class): a box meets a few hundred of them and
+// adds to them thousands of times. Keys stay below 2^48, never VoxelMap's
+// empty key.
 template <typename Hist>
 class EntryTable {
  public:
-  EntryTable() : keys_(256, 0), values_(256) {}
-  void Add(const Hist& h) {
-    if (2 * (size_ + 1) > keys_.size()) Grow();
-    const uint64_t key = EntryKey(h.instance, h.label);
-    const size_t slot = Find(key);
-    if (keys_[slot] == 0) {
-      keys_[slot] = key;
-      values_[slot] = Hist{};
-      ++size_;
-    }
-    AddTo(values_[slot], h);
-  }
+  void Add(const Hist& h) { AddTo(sums_[EntryKey(h.instance, h.label)], h); }
   // The entries, ascending (instance, class).
   std::vector<Hist> Sorted() const {
-    std::vector<Hist> out;
-    out.reserve(size_);
-    for (size_t s = 0; s < keys_.size(); ++s)
-      if (keys_[s] != 0) out.push_back(values_[s]);
+    std::vector<Hist> out(sums_.values().begin(), sums_.values().end());
     std::sort(out.begin(), out.end(), [](const Hist& a, const Hist& b) {
       return EntryKey(a.instance, a.label) < EntryKey(b.instance, b.label);
     });
@@ -109,27 +96,7 @@ class EntryTable {
   }
 
  private:
-  size_t Find(uint64_t key) const {
-    const size_t mask = keys_.size() - 1;
-    size_t s = size_t((key * 0x9E3779B97F4A7C15ull) >> 20) & mask;
-    while (keys_[s] != 0 && keys_[s] != key) s = (s + 1) & mask;
-    return s;
-  }
-  void Grow() {
-    std::vector<uint64_t> keys(keys_.size() * 2, 0);
-    std::vector<Hist> values(keys.size());
-    keys.swap(keys_);
-    values.swap(values_);
-    for (size_t s = 0; s < keys.size(); ++s)
-      if (keys[s] != 0) {
-        const size_t slot = Find(keys[s]);
-        keys_[slot] = keys[s];
-        values_[slot] = values[s];
-      }
-  }
-  std::vector<uint64_t> keys_;
-  std::vector<Hist> values_;
-  size_t size_ = 0;
+  VoxelMap<Hist> sums_;
 };
 
 // The 512-bit set of a block's local positions (x | y << 3 | z << 6) whose

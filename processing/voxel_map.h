@@ -1,8 +1,9 @@
-// A hash map from voxel keys (processing/voxel_key.h) to values, for maps
-// that are looked up far more often than changed: open addressing with
-// linear probing, at most half full, the values packed in one array. A
-// lookup reads one slot's cache line and then the value, where
-// std::unordered_map divides by a prime and follows a node chain.
+// A hash map from voxel keys (processing/voxel_key.h), or any 64-bit keys
+// but all ones, to values, for maps that are looked up far more often than
+// changed: open addressing with linear probing, at most half full, the
+// values packed in one array. A lookup reads one slot's cache line and then
+// the value, where std::unordered_map divides by a prime and follows a node
+// chain.
 #pragma once
 
 #include <bit>
