@@ -35,7 +35,7 @@ inline int64_t FloorToInt64(double v) {
 // quotient both lie within a few ulps of the true quotient, so away from a
 // cell border their floors agree; near one (within 1e-9 cells and a few
 // ulps), and for NaN, the division decides. The registration loop calls this
-// per point and iteration, where the divisions took 8 % of its time.
+// per point and iteration; the divisions were 8 % of the frames stage.
 inline int64_t CellOf(double v, double cell_m, double inv_cell_m) {
   const double q = v * inv_cell_m;
   const int64_t t = FloorToInt64(q);
