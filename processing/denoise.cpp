@@ -17,7 +17,6 @@
 #include <cmath>
 #include <cstring>
 #include <mutex>
-#include <optional>
 
 namespace hazmap {
 namespace {
@@ -48,8 +47,8 @@ inline float ExpNegative(float a) {
 // smoothed by a Gaussian of sigma cells truncated to a window of `window`
 // cells. Accumulation keeps at most one point per 2 cm voxel, so the inner
 // voxels' counts are the points' own counts; the field is summed over the
-// points at their exact positions, and only where it is read: at the points
-// and along their paths, not on dense grids.
+// points at their exact positions, and only where it is read: at the points,
+// not on dense grids.
 struct Kernel {
   float inv_2s2;  // 1 / (2 sigma^2), m^-2
   float half_m;   // the window's half width: points beyond it do not count
@@ -149,10 +148,6 @@ struct Near {
     lo = from.lo.cwiseMax(box_lo), hi = from.hi.cwiseMin(box_hi);
     const Vector3f pad = from.lo - Vector3f::Constant(10.0f);
     while (size % kLanes) x[size] = pad.x(), y[size] = pad.y(), z[size] = pad.z(), w[size++] = 0;
-  }
-  // Whether every point within the window around p is here.
-  bool Covers(const Vector3f& p, float half_m) const {
-    return ((p.array() - half_m) >= lo.array()).all() && ((p.array() + half_m) < hi.array()).all();
   }
 };
 
@@ -332,9 +327,18 @@ Vector3f GradientDirection(const Field& f) {
   return norm > 1e-12 ? Vector3f((f.grad / norm).cast<float>()) : Vector3f::Zero();
 }
 
-// How far along its path a point's first candidates reach, m: the mean path
-// is 1 cm long.
-constexpr double kPathReach = 0.02;
+// The log-density along a unit direction d from where the field f was
+// taken, to second order: log rho(p + t d) = log rho + slope t + curv t^2 / 2.
+struct PathModel {
+  double slope = 0, curv = 0;  // m^-1, m^-2
+
+  PathModel() = default;
+  PathModel(const Vector3d& d, const Vector3d& grad, const Matrix3d& hess, double rho)
+      : slope(d.dot(grad) / rho), curv(d.dot(hess * d) / rho - slope * slope) {}
+  double DensityAt(double rho0, double t) const {
+    return rho0 * std::exp(t * (slope + 0.5 * curv * t));
+  }
+};
 
 int64_t FloorDiv(int64_t a, int64_t b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
 
@@ -402,16 +406,15 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   const size_t groups = group_start.size() - 1;
   stats.outer_voxels = groups;
 
-  // Per thread: the gathers of one outer voxel's bricks (read by both steps)
-  // and the field where its points start.
+  // Per thread: the gathers around a brick and the field where the points of
+  // an outer voxel start.
   struct Work {
-    std::vector<Near> nears;
-    Near far;  // around the brick far_key
-    std::optional<uint64_t> far_key;
-    Near part;                    // the candidates of an octant, or of a path
+    Near near;                    // the points around a brick
+    Near part;                    // the candidates of one of its octants
     std::vector<uint8_t> octant;  // of each point of a brick
     std::vector<float> rho0;
     std::vector<Vector3f> dir;
+    std::vector<PathModel> path;                       // where dir is not zero
     std::vector<std::pair<uint32_t, Vector3f>> moved;  // applied once every voxel is done
     uint64_t shift_um = 0;  // summed in whole micrometres: the same in any order
     FieldBatch batch;       // points waiting for their directions
@@ -420,7 +423,16 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       if (batch.size == 0) return;
       float d[3][FieldBatch::kSize];
       RidgeDirections(batch, ridge_ratio, d);
-      for (int i = 0; i < batch.size; ++i) dir[batch.q[i]] = Vector3f(d[0][i], d[1][i], d[2][i]);
+      for (int i = 0; i < batch.size; ++i) {
+        const uint32_t q = batch.q[i];
+        dir[q] = Vector3f(d[0][i], d[1][i], d[2][i]);
+        if (dir[q].isZero()) continue;
+        Matrix3d hess;
+        hess << batch.h[0][i], batch.h[1][i], batch.h[2][i], batch.h[1][i], batch.h[3][i],
+            batch.h[4][i], batch.h[2][i], batch.h[4][i], batch.h[5][i];
+        path[q] = PathModel(dir[q].cast<double>(),
+                            Vector3d(batch.g[0][i], batch.g[1][i], batch.g[2][i]), hess, rho0[q]);
+      }
       batch.size = 0;
     }
   };
@@ -438,14 +450,13 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     Work& w = works.local();
     for (size_t g = range.begin(); g != range.end(); ++g) {
       const uint32_t g0 = group_start[g], g1 = group_start[g + 1];
-      if (w.nears.size() < g1 - g0) w.nears.resize(g1 - g0);
       // 1. The field where each point starts: its density and its path's
       // direction; the outer voxel's peak density.
-      w.rho0.clear(), w.dir.clear();
+      w.rho0.clear(), w.dir.clear(), w.path.clear();
       float peak = 0;
       for (uint32_t j = g0; j < g1; ++j) {
         const size_t b = by_outer[j].second;
-        Near& near = w.nears[j - g0];
+        Near& near = w.near;
         int64_t bx, by, bz;
         UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
         near.Gather(bricks, weight.data(), brick_m, bx, by, bz);
@@ -454,7 +465,8 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
         // points widened by the window): half of the brick's.
         const uint32_t s0 = bricks.begin(b), s1 = bricks.end(b);
         const size_t q0 = w.rho0.size();
-        w.rho0.resize(q0 + (s1 - s0)), w.dir.resize(q0 + (s1 - s0)), w.octant.resize(s1 - s0);
+        w.rho0.resize(q0 + (s1 - s0)), w.dir.resize(q0 + (s1 - s0)), w.path.resize(q0 + (s1 - s0));
+        w.octant.resize(s1 - s0);
         const Vector3f centre =
             (Vector3f(float(bx), float(by), float(bz)) + Vector3f::Constant(0.5f)) * float(brick_m);
         Vector3f lo[8], hi[8];
@@ -495,9 +507,10 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
             peak = std::max(peak, w.rho0[q]);
             if (f.rho * per_cm3 >= o.target_density_pts_cm3)
               w.dir[q] = Vector3f::Zero();
-            else if (!o.across_surface_only)
+            else if (!o.across_surface_only) {
               w.dir[q] = GradientDirection(f);
-            else if (w.batch.Add(f, uint32_t(q)), w.batch.size == FieldBatch::kSize)
+              w.path[q] = PathModel(w.dir[q].cast<double>(), f.grad, f.hess, f.rho);
+            } else if (w.batch.Add(f, uint32_t(q)), w.batch.size == FieldBatch::kSize)
               w.FlushBatch(o.ridge_ratio);
           }
         }
@@ -506,50 +519,33 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       if (!(peak > 0)) continue;
       // 2. Each point on a ridge climbs along its direction, with steps
       // inversely proportional to the normalised density, until the density
-      // is high enough or stops rising.
+      // is high enough or stops rising. The density along the path is the
+      // second-order model of its logarithm at the start: the field is
+      // computed once, as the seed says. Across a surface blurred by Gaussian
+      // noise and kernel alike the log-density is a parabola, so the model
+      // peaks where the surface is.
       const double inv_peak = 1.0 / peak;
-      size_t q = 0;  // the point's place in rho0 and dir
+      size_t q = 0;  // the point's place in rho0, dir and path
       for (uint32_t j = g0; j < g1; ++j) {
         const size_t b = by_outer[j].second;
-        const Near& near = w.nears[j - g0];
         for (uint32_t s = bricks.begin(b); s != bricks.end(b); ++s, ++q) {
           const Vector3f& dir = w.dir[q];
           if (dir.isZero()) continue;
           const Vector3f start(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
-          // The candidates of the windows along the first kPathReach of the
-          // path: most paths end within it.
-          const Vector3f end = start + dir * float(kPathReach);
-          const Vector3f half = Vector3f::Constant(kernel.half_m);
-          w.part.Filter(near, start.cwiseMin(end) - half, start.cwiseMax(end) + half);
-          Vector3f p = start;
-          double rho = w.rho0[q];
+          const PathModel& m = w.path[q];
+          double t = 0, rho = w.rho0[q];
           for (int it = 0; it < o.max_iterations; ++it) {
             if (rho * per_cm3 >= o.target_density_pts_cm3) break;
             const double step =
                 std::min(o.max_step_m, o.step_scale_m / std::max(rho * inv_peak, 1e-3));
-            const Vector3f next = p + dir * float(step);
-            if ((next - start).norm() > o.max_shift_m) break;
-            // The path's candidates, else the brick's, else those around
-            // the brick it went into.
-            const Near* at = w.part.Covers(next, kernel.half_m) ? &w.part
-                             : near.Covers(next, kernel.half_m) ? &near
-                                                                : nullptr;
-            if (at == nullptr) {
-              const uint64_t key = bricks.KeyOf(next);
-              if (!w.far_key || *w.far_key != key) {  // paths leave by the same brick
-                int64_t nx, ny, nz;
-                UnpackVoxelKey(key, &nx, &ny, &nz);
-                w.far.Gather(bricks, weight.data(), brick_m, nx, ny, nz);
-                w.far_key = key;
-              }
-              at = &w.far;
-            }
-            const double rho_next = DensityAt(*at, next, kernel);
+            if (t + step > o.max_shift_m) break;
+            const double rho_next = m.DensityAt(w.rho0[q], t + step);
             if (rho_next <= rho) break;  // past the ridge
-            p = next;
+            t += step;
             rho = rho_next;
           }
-          if (p == start) continue;
+          if (t == 0) continue;
+          const Vector3f p = start + dir * float(t);
           w.moved.emplace_back(bricks.index()[s], p);
           w.shift_um += uint64_t(std::llround(1e6 * double((p - start).norm())));
         }

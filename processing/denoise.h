@@ -53,7 +53,8 @@ struct DenoiseStats {
 // until it reaches a dense region. The density (with its gradient and
 // curvature) is the Gaussian-smoothed count of returns, summed over every
 // point within the window whatever its outer voxel, so outer-voxel borders
-// leave no seams; it is evaluated at the points and along their paths only.
+// leave no seams; it is evaluated at the points only. Along a path the
+// density is the second-order model of its logarithm at the start.
 Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& options,
                                               const Interrupter& interrupter = {});
 

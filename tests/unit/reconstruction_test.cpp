@@ -436,9 +436,11 @@ TEST(DenoiseTest, UnevenSamplingDoesNotDragPointsAlongTheSurface) {
 }
 
 // A sparse surface 5 cm from a dense one (a stiffener's flange seen once
-// beside a plate seen by every frame): its points climb their own ridge, and
-// none reaches the dense one. With a 6 cm reach (the default before) points
-// ran on across the gap.
+// beside a plate seen by every frame): its points stay on their own ridge, and
+// none reaches the dense one, even with a reach beyond the gap. The density
+// along a path is its model at the start, which peaks on the point's own
+// surface; summed afresh at each step, the density led points across the gap
+// with a 6 cm reach (152 of 10,350).
 TEST(DenoiseTest, ASparseSurfaceBesideADenseOneKeepsItsPoints) {
   const double gap_m = 0.05;
   const PointCloud dense = NoisyPlane(0.006, 5), sparse = NoisyPlane(0.006, 6);
@@ -446,21 +448,28 @@ TEST(DenoiseTest, ASparseSurfaceBesideADenseOneKeepsItsPoints) {
   c.count.assign(dense.size(), 8);
   for (const Vector3f& p : sparse.xyz_m)
     c.xyz_m.emplace_back(p.x(), p.y(), p.z() + float(gap_m)), c.count.push_back(1);
-  auto crossed = [&](double max_shift_m) {
+  // The sparse points that crossed to the dense side, and their RMS distance
+  // from their own plane.
+  auto run = [&](double max_shift_m) {
     PointCloud d = c;
     DenoiseOptions o;
     o.max_shift_m = max_shift_m;
     EXPECT_TRUE(DenoiseByDensityGradient(d, o).ok());
-    size_t n = 0;
+    size_t crossed = 0;
+    double s = 0;
     for (size_t i = 0; i < d.size(); ++i) {
       EXPECT_LE((d.xyz_m[i] - c.xyz_m[i]).norm(), max_shift_m + 1e-6) << "moved beyond the reach";
-      n += i >= dense.size() && d.xyz_m[i].z() < 0.73f + float(gap_m / 2);
+      if (i < dense.size()) continue;
+      crossed += d.xyz_m[i].z() < 0.73f + float(gap_m / 2);
+      s += std::pow(d.xyz_m[i].z() - (0.73 + gap_m), 2);
     }
-    return n;
+    return std::pair(crossed, std::sqrt(s / double(sparse.size())));
   };
-  EXPECT_EQ(crossed(DenoiseOptions{}.max_shift_m), 0u)
-      << "sparse points pulled onto the dense plane";
-  EXPECT_GT(crossed(0.06), 100u) << "152 of 10,350 measured with a 6 cm reach";
+  const double before_rms = RmsZ(sparse, 0.73);
+  const auto [crossed, rms] = run(DenoiseOptions{}.max_shift_m);
+  EXPECT_EQ(crossed, 0u) << "sparse points pulled onto the dense plane";
+  EXPECT_LT(rms, before_rms) << "the sparse plane spread (5.78 mm measured, 5.96 before)";
+  EXPECT_EQ(run(0.06).first, 0u) << "with a 6 cm reach";
 }
 
 TEST(DenoiseTest, RefusesBadOptions) {
