@@ -31,7 +31,6 @@ find_package(nlohmann_json REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
-find_package(Qhull CONFIG REQUIRED)
 # PCL: only pcl_common and pcl_io (PCD). Debian's PCLConfig.cmake drags in VTK, whose
 # exported targets need MPI and clash with TBB's; the two libraries need neither.
 find_path(PCL_INCLUDE_DIR pcl/io/pcd_io.h PATH_SUFFIXES pcl-1.13 REQUIRED)

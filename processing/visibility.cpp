@@ -3,13 +3,10 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <cstdio>
 #include <limits>
 #include <string>
 
-extern "C" {
-#include <libqhull_r/qhull_ra.h>
-}
+#include "processing/delaunay.h"
 
 namespace hazmap {
 namespace {
@@ -27,48 +24,62 @@ struct Face {
 constexpr Face kFaces[6] = {{0, 1, 2, 1.f},  {0, 1, 2, -1.f}, {1, 0, 2, 1.f},
                             {1, 0, 2, -1.f}, {2, 0, 1, 1.f},  {2, 0, 1, -1.f}};
 
-// The triangles of the convex hull of `dirs` (unit vectors) that face away
-// from the origin: the spherical Delaunay triangulation of the directions.
-// Facets whose plane has the origin outside (the flat back of a hull over a
-// narrow field of view) are dropped.
-Result<std::vector<std::array<int, 3>>> HullTriangles(std::vector<double>& dirs) {
-  qhT qh_storage;
-  qhT* qh = &qh_storage;
-  QHULL_LIB_CHECK
-  qh_zero(qh, stderr);
-  char command[] = "qhull Qt";
-  const int n = static_cast<int>(dirs.size() / 3);
-  std::FILE* errors = std::tmpfile();
-  const int code = qh_new_qhull(qh, 3, n, dirs.data(), False, command, nullptr, errors);
-  std::vector<std::array<int, 3>> triangles;
-  std::string message;
-  if (code == 0) {
-    facetT* facet;
-    FORALLfacets {
-      if (facet->upperdelaunay || !facet->simplicial || facet->offset > -1e-6) continue;
-      std::array<int, 3> tri{};
-      int i = 0;
-      vertexT *vertex, **vertexp;
-      FOREACHvertex_(facet->vertices) {
-        if (i < 3) tri[i] = qh_pointid(qh, vertex->point);
-        ++i;
-      }
-      if (i == 3) triangles.push_back(tri);
-    }
-  } else if (errors) {
-    std::rewind(errors);
-    char line[256];
-    if (std::fgets(line, sizeof line, errors)) message = line;
+// The spherical Delaunay triangulation of `dirs` (unit vectors), which is
+// their convex hull: the planar Delaunay triangulation of their stereographic
+// projection from a pole in a gap between them, since the projection maps
+// circles on the sphere to circles in the plane. It lacks the triangles whose
+// circumcircle holds the pole, which span the field of view's gap around it.
+// Of the rest, those whose plane leaves the origin on the far side from the
+// pole (the flat back of a hull over a narrow field of view) are dropped.
+Result<std::vector<std::array<int, 3>>> SphericalDelaunay(const std::vector<double>& dirs) {
+  const size_t n = dirs.size() / 3;
+  auto dir = [&](size_t i) {
+    return Eigen::Vector3d(dirs[3 * i], dirs[3 * i + 1], dirs[3 * i + 2]);
+  };
+  // The pole: of the axes and the direction opposite the mean, the one
+  // farthest from every direction (a gap of the field of view).
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (size_t i = 0; i < n; ++i) mean += dir(i);
+  std::vector<Eigen::Vector3d> candidates = {Eigen::Vector3d::UnitZ(), -Eigen::Vector3d::UnitZ(),
+                                             Eigen::Vector3d::UnitX(), -Eigen::Vector3d::UnitX(),
+                                             Eigen::Vector3d::UnitY(), -Eigen::Vector3d::UnitY()};
+  if (mean.norm() > 1e-6 * double(n)) candidates.insert(candidates.begin(), -mean.normalized());
+  Eigen::Vector3d pole;
+  double gap = -1;  // 1 - cos of the angle from the pole to the nearest direction
+  for (const Eigen::Vector3d& c : candidates) {
+    double nearest = 2;
+    for (size_t i = 0; i < n && nearest > gap; ++i)
+      nearest = std::min(nearest, 1.0 - dir(i).dot(c));
+    if (nearest > gap) gap = nearest, pole = c;
   }
-  if (errors) std::fclose(errors);
-  qh_freeqhull(qh, !qh_ALL);
-  int curlong = 0, totlong = 0;
-  qh_memfreeshort(qh, &curlong, &totlong);
-  if (code != 0) {
-    while (!message.empty() && (message.back() == '\n' || message.back() == '\r'))
-      message.pop_back();
-    return InvalidArgument("visible volume: the frame's directions have no convex hull (" +
-                           message + ")");
+  if (gap < 1e-3)
+    return InvalidArgument(
+        "visible volume: the frame's directions surround the sensor, leaving no gap of 2.6 degrees "
+        "to project them from");
+  const Eigen::Vector3d u = pole.unitOrthogonal(), v = pole.cross(u);
+  std::vector<Eigen::Vector2d> plane(n);
+  double reach = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d d = dir(i);
+    plane[i] = Eigen::Vector2d(d.dot(u), d.dot(v)) / (1.0 - d.dot(pole));
+    reach = std::max(reach, plane[i].cwiseAbs().maxCoeff());
+  }
+  DelaunayOptions options;
+  options.resolution = std::max(1e-12, 2 * reach / double(1 << 25));  // within the grid's span
+  Result<Triangulation> t = Delaunay(plane, options, {});
+  if (!t.ok())
+    return InvalidArgument("visible volume: the frame's directions span no volume (" +
+                           t.status().message() + ")");
+  std::vector<std::array<int, 3>> triangles;
+  triangles.reserve(t->triangles.size());
+  for (const auto& tri : t->triangles) {
+    const Eigen::Vector3d a = dir(tri[0]), b = dir(tri[1]), c = dir(tri[2]);
+    const Eigen::Vector3d normal = (b - a).cross(c - a);
+    const double norm = normal.norm();
+    if (!(norm > 0)) continue;
+    const double origin_side = -normal.dot(a) / norm, pole_side = normal.dot(pole - a) / norm;
+    if (origin_side * pole_side > 0 && std::abs(origin_side) >= 1e-6)
+      triangles.push_back({int(tri[0]), int(tri[1]), int(tri[2])});
   }
   return triangles;
 }
@@ -136,7 +147,7 @@ Result<VisibleVolume> VisibleVolume::Build(const std::vector<Eigen::Vector3f>& f
   if (ranges.size() < 4)
     return InvalidArgument("visible volume: the frame has " + std::to_string(ranges.size()) +
                            " points in the field of view; need at least 4");
-  Result<std::vector<std::array<int, 3>>> hull = HullTriangles(dirs);
+  Result<std::vector<std::array<int, 3>>> hull = SphericalDelaunay(dirs);
   if (!hull.ok()) return hull.status();
   const std::vector<std::array<int, 3>>& triangles = *hull;
   const std::vector<double>& unit = dirs;

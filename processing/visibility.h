@@ -1,9 +1,10 @@
 // Which map points a lidar pose saw: the visible volume of seed 1 ("Visible
 // point filtering"). One frame's own points are visible by definition; the
-// convex hull of their unit directions triangulates the sphere, and lifting
-// each hull vertex back to its range (plus a margin) gives a watertight
-// star-shaped volume around the sensor. A map point is visible when it lies
-// inside that volume and in the lidar's field of view.
+// convex hull of their unit directions (their spherical Delaunay
+// triangulation) covers the field of view, and lifting each hull vertex back
+// to its range (plus a margin) gives a watertight star-shaped volume around
+// the sensor. A map point is visible when it lies inside that volume and in
+// the lidar's field of view.
 #pragma once
 
 #include <Eigen/Geometry>

@@ -111,6 +111,33 @@ TEST(VisibleVolumeTest, RefusesFramesThatSpanNoVolume) {
   EXPECT_FALSE(VisibleVolume::Build(SphereFrame(1.f, bad.fov), bad).ok());
 }
 
+// The triangulation projects the directions from a gap between them. A 70
+// degree field of view leaves most of the sphere for it, and the volume covers
+// the field of view and nothing beside it; returns from all around leave none,
+// and say so.
+TEST(VisibleVolumeTest, ANarrowFieldOfViewIsCoveredAndReturnsAllAroundAreRefused) {
+  VisibleVolumeOptions narrow;
+  narrow.fov.horizontal_deg = 70;
+  const Result<VisibleVolume> v = VisibleVolume::Build(SphereFrame(5.f, narrow.fov), narrow);
+  ASSERT_TRUE(v.ok()) << v.status().message();
+  for (int i = 0; i < 1000; ++i) {
+    const double az = (-32.0 + 64.0 * (i % 100) / 100.0) * M_PI / 180,
+                 el = (-5.0 + 55.0 * (i / 100) / 10.0) * M_PI / 180;
+    const Vector3f d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+    EXPECT_TRUE(v->Contains(4.9f * d)) << "az " << az << " el " << el;
+    const Vector3f beside(std::cos(el) * std::cos(az + 1.2), std::cos(el) * std::sin(az + 1.2),
+                          std::sin(el));
+    EXPECT_FALSE(v->Contains(4.9f * beside));
+  }
+  VisibleVolumeOptions all;
+  all.fov.elevation_min_deg = -90, all.fov.elevation_max_deg = 90;
+  const Result<VisibleVolume> around = VisibleVolume::Build(SphereFrame(5.f, all.fov), all);
+  ASSERT_FALSE(around.ok());
+  EXPECT_EQ(around.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(around.status().message().find("surround the sensor"), std::string::npos)
+      << around.status().message();
+}
+
 // On a simulated ship, against exact ray-cast visibility: the volume of one
 // noisy, deskewed frame keeps the map points the pose saw and drops the hidden ones.
 TEST(VisibleVolumeTest, MatchesExactVisibilityOnASimulatedShip) {
