@@ -13,7 +13,7 @@ packages=(
   # storage
   libsqlite3-dev sqlite3 libopenvdb-dev libtbb-dev libblosc-dev libboost-iostreams-dev
   # processing and ingest
-  libeigen3-dev libpcl-dev libopencv-dev libqhull-dev
+  libeigen3-dev libpcl-dev libopencv-dev
   # benchmarks only (HAZMAP_BUILD_BENCH=ON): the reference implementations
   libopen3d-dev
   # the planning issue's Delaunay reference (benchmark and its test)

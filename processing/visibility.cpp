@@ -93,8 +93,9 @@ std::vector<float> SmoothRanges(const std::vector<std::array<int, 3>>& triangles
                                 const std::vector<float>& ranges,
                                 const VisibleVolumeOptions& options) {
   if (options.smoothing_step_m <= 0) return ranges;
-  // Every edge lies in two triangles, so each neighbour is seen twice: the
-  // vertex itself counts twice too.
+  // An edge lies in two triangles (one along the gap the triangulation was
+  // projected from), so a neighbour is seen twice: the vertex itself counts
+  // twice too.
   std::vector<double> sum(ranges.size());
   std::vector<int> count(ranges.size(), 2);
   for (size_t i = 0; i < ranges.size(); ++i) sum[i] = 2.0 * ranges[i];
