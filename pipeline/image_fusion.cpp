@@ -5,6 +5,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_pipeline.h>
 #include <tbb/task_arena.h>
 
@@ -28,8 +29,9 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
   Result<SessionPoses> poses = LoadSessionPoses(raw_dir, frames, map_dir);
   if (!poses.ok()) return poses.status();
   // Cells of 1 m: an image's candidate box selects whole cells, then the
-  // volume decides point by point.
-  const PointBuckets buckets(world, 1.0);
+  // volume decides point by point. Their points' positions are held in cell
+  // order, so an image reads them contiguously, not scattered over the map.
+  const CellIndex cells(world.xyz_m, 1.0);
   MultiViewFusion fusion(world, **camera, options.fusion);
   const CameraModel& cam = **camera;
 
@@ -54,6 +56,12 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
     Eigen::Isometry3d T_world_camera;
     std::vector<uint32_t> visible;
   };
+  struct Scratch {
+    std::vector<uint32_t> candidate;
+    std::vector<Eigen::Vector3f> candidate_xyz;
+    std::vector<uint8_t> inside;
+  };
+  tbb::enumerable_thread_specific<Scratch> scratches;
   auto prepare = [&](Prepared& p) {
     const ingest::CameraFrame& frame = (*images)[p.k];
     PoseSelector at;
@@ -113,27 +121,33 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
     }
     const double cell_r = 0.5 * std::sqrt(3.0) + 1e-6;  // a 1 m cell's bounding sphere
     const double reach2 = options.max_range_m * options.max_range_m;
-    std::vector<uint32_t> candidate;
-    std::vector<Eigen::Vector3f> candidate_xyz;
+    // Kept per thread: fresh buffers of millions of points each image cost
+    // more in page faults than their use.
+    Scratch& scratch = scratches.local();
+    std::vector<uint32_t>& candidate = scratch.candidate;
+    std::vector<Eigen::Vector3f>& candidate_xyz = scratch.candidate_xyz;
+    candidate.clear(), candidate_xyz.clear();
     for (int64_t z = int64_t(std::floor(box.min_m.z())); z <= int64_t(std::floor(box.max_m.z()));
          ++z)
       for (int64_t y = int64_t(std::floor(box.min_m.y())); y <= int64_t(std::floor(box.max_m.y()));
            ++y)
         for (int64_t x = int64_t(std::floor(box.min_m.x()));
              x <= int64_t(std::floor(box.max_m.x())); ++x) {
-          const std::vector<uint32_t>* cell = buckets.Find(x, y, z);
-          if (!cell) continue;
+          const int64_t cell = cells.Find(PackVoxelKey(x, y, z));
+          if (cell < 0) continue;
           const Eigen::Vector3d c =
               T_camera_world * Eigen::Vector3d(double(x) + 0.5, double(y) + 0.5, double(z) + 0.5);
           if (c.z() < -cell_r || !frustum.MayHold(c, cell_r)) continue;
-          for (uint32_t i : *cell) {
-            if ((world.xyz_m[i].cast<double>() - eye).squaredNorm() > reach2) continue;
-            candidate.push_back(i);
-            candidate_xyz.push_back(world.xyz_m[i]);
+          for (uint32_t slot = cells.begin(size_t(cell)); slot != cells.end(size_t(cell)); ++slot) {
+            const Eigen::Vector3f q(cells.x()[slot], cells.y()[slot], cells.z()[slot]);
+            if ((q.cast<double>() - eye).squaredNorm() > reach2) continue;
+            candidate.push_back(cells.index()[slot]);
+            candidate_xyz.push_back(q);
           }
         }
     if (visibility == ImageVisibility::kLidarVolume) {
-      std::vector<uint8_t> inside(candidate.size(), 0);
+      std::vector<uint8_t>& inside = scratch.inside;
+      inside.assign(candidate.size(), 0);
       pose->volume.Classify(candidate_xyz.data(), candidate_xyz.size(), pose->T_world_lidar,
                             inside.data());
       for (size_t j = 0; j < candidate.size(); ++j)
