@@ -115,7 +115,6 @@ BoxFilter ChooseBoxFilter() {
 struct Near {
   std::vector<float> x, y, z, w;  // the first `size` hold the points
   size_t size = 0;
-  Vector3f lo, hi;  // the box they cover
 
   void Gather(const CellIndex& bricks, const float* weight, double brick_m, int64_t bx, int64_t by,
               int64_t bz) {
@@ -126,17 +125,15 @@ struct Near {
       z.insert(z.end(), bricks.z() + b, bricks.z() + e);
       w.insert(w.end(), weight + b, weight + e);
     });
-    lo = Vector3f(float(bx - 1), float(by - 1), float(bz - 1)) * float(brick_m);
-    hi = lo + Vector3f::Constant(float(3 * brick_m));
+    const Vector3f lo = Vector3f(float(bx - 1), float(by - 1), float(bz - 1)) * float(brick_m);
     const Vector3f pad = lo - Vector3f::Constant(10.0f);  // outside every window read here
     while (x.size() % kLanes)
       x.push_back(pad.x()), y.push_back(pad.y()), z.push_back(pad.z()), w.push_back(0);
     size = x.size();
   }
   // The points of `from` within the box [box_lo, box_hi], and a little more
-  // so that rounding loses none; the box covered is the part of `from`'s
-  // within it. A window far from the faces of `from`'s box holds far fewer
-  // points than it.
+  // so that rounding loses none. A window far from the faces of `from`'s box
+  // holds far fewer points than it.
   void Filter(const Near& from, const Vector3f& box_lo, const Vector3f& box_hi) {
     static const BoxFilter filter = ChooseBoxFilter();
     const size_t m = from.size;
@@ -145,8 +142,7 @@ struct Near {
     const Vector3f slack = Vector3f::Constant(1e-4f);
     size = filter(from.x.data(), from.y.data(), from.z.data(), from.w.data(), m, box_lo - slack,
                   box_hi + slack, x.data(), y.data(), z.data(), w.data());
-    lo = from.lo.cwiseMax(box_lo), hi = from.hi.cwiseMin(box_hi);
-    const Vector3f pad = from.lo - Vector3f::Constant(10.0f);
+    const Vector3f pad = box_lo - Vector3f::Constant(10.0f);
     while (size % kLanes) x[size] = pad.x(), y[size] = pad.y(), z[size] = pad.z(), w[size++] = 0;
   }
 };
