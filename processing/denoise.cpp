@@ -116,15 +116,18 @@ struct Near {
   std::vector<float> x, y, z, w;  // the first `size` hold the points
   size_t size = 0;
 
-  void Gather(const CellIndex& bricks, const float* weight, double brick_m, int64_t bx, int64_t by,
-              int64_t bz) {
+  // Around brick b of `bricks`, found by `sweep` (so b at least its last).
+  void Gather(const CellIndex& bricks, CellIndex::Sweep& sweep, size_t b, const float* weight,
+              double brick_m) {
     x.clear(), y.clear(), z.clear(), w.clear();
-    bricks.ForEachRunAround(bx, by, bz, [&](uint32_t b, uint32_t e) {
-      x.insert(x.end(), bricks.x() + b, bricks.x() + e);
-      y.insert(y.end(), bricks.y() + b, bricks.y() + e);
-      z.insert(z.end(), bricks.z() + b, bricks.z() + e);
-      w.insert(w.end(), weight + b, weight + e);
+    sweep.ForEachRunAround(b, [&](uint32_t first, uint32_t last) {
+      x.insert(x.end(), bricks.x() + first, bricks.x() + last);
+      y.insert(y.end(), bricks.y() + first, bricks.y() + last);
+      z.insert(z.end(), bricks.z() + first, bricks.z() + last);
+      w.insert(w.end(), weight + first, weight + last);
     });
+    int64_t bx, by, bz;
+    UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
     const Vector3f lo = Vector3f(float(bx - 1), float(by - 1), float(bz - 1)) * float(brick_m);
     const Vector3f pad = lo - Vector3f::Constant(10.0f);  // outside every window read here
     while (x.size() % kLanes)
@@ -450,12 +453,15 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       // direction; the outer voxel's peak density.
       w.rho0.clear(), w.dir.clear(), w.path.clear();
       float peak = 0;
+      // A voxel's bricks come in ascending order, so the bricks around them
+      // are found by a sweep through the sorted keys, not by hashing.
+      CellIndex::Sweep sweep(bricks, 1);
       for (uint32_t j = g0; j < g1; ++j) {
         const size_t b = by_outer[j].second;
         Near& near = w.near;
+        near.Gather(bricks, sweep, b, weight.data(), brick_m);
         int64_t bx, by, bz;
         UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
-        near.Gather(bricks, weight.data(), brick_m, bx, by, bz);
         // The brick's points octant by octant, each from the candidates
         // within the window of some point of the octant (the box of its
         // points widened by the window): half of the brick's.
