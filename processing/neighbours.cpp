@@ -164,7 +164,11 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
     }
   }
   start_.push_back(uint32_t(n));
-  x_.resize(n), y_.resize(n), z_.resize(n);
+  // Padded by a block of lanes, so that loops over a run's slots read whole
+  // blocks: see SquaredDistances.
+  x_.resize(n + kRunPadding), y_.resize(n + kRunPadding), z_.resize(n + kRunPadding);
+  std::fill(x_.begin() + n, x_.end(), 0.0f), std::fill(y_.begin() + n, y_.end(), 0.0f);
+  std::fill(z_.begin() + n, z_.end(), 0.0f);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
     for (size_t s = r.begin(); s != r.end(); ++s) {
       const Vector3f& p = xyz[index_[s]];
@@ -240,6 +244,7 @@ namespace {
 // The selection loops run over blocks of this many candidates, one
 // accumulator per lane, so that they vectorise without reassociating sums.
 constexpr size_t kLanes = 16;
+static_assert(CellIndex::kRunPadding >= kLanes);
 
 // The candidates around a cell: runs of the grid's slots, read in place.
 struct Candidates {
@@ -291,7 +296,7 @@ __attribute__((always_inline)) inline size_t SquaredDistances(const CellIndex& g
                                                               float r2, Scratch& s,
                                                               size_t* within) {
   const size_t m = (c.size + kLanes - 1) / kLanes * kLanes;
-  if (s.d2.size() < m) s.d2.resize(m);
+  if (s.d2.size() < m + kLanes) s.d2.resize(m + kLanes);  // a run's last block may overshoot
   float* d2 = s.d2.data();
   const float px = p.x(), py = p.y(), pz = p.z();
   const float *gx = grid.x(), *gy = grid.y(), *gz = grid.z();
@@ -301,11 +306,17 @@ __attribute__((always_inline)) inline size_t SquaredDistances(const CellIndex& g
     const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
     const float *x = gx + first, *y = gy + first, *z = gz + first;
     float* out = d2 + at;
-    for (uint32_t j = 0; j < len; ++j) {
-      const float dx = x[j] - px, dy = y[j] - py, dz = z[j] - pz;
-      out[j] = dx * dx + dy * dy + dz * dz;
-      n += out[j] <= r2;
-    }
+    // Whole blocks, the last one past the run (the next run's block or the
+    // padding below overwrites what it wrote there, or nothing reads it):
+    // runs hold a dozen points or so, which a loop with a scalar remainder
+    // spent mostly in the remainder.
+    for (size_t j = 0; j < len; j += kLanes)
+      for (size_t l = 0; l < kLanes; ++l) {
+        const float dx = x[j + l] - px, dy = y[j + l] - py, dz = z[j + l] - pz;
+        const float v = dx * dx + dy * dy + dz * dz;
+        out[j + l] = v;
+        n += (v <= r2) & (j + l < len);
+      }
     if (self - first < len) out[self - first] = std::numeric_limits<float>::infinity(), --n;
     at += len;
   }
@@ -454,10 +465,11 @@ HAZMAP_SIMD_CLONES bool AtLeastKWithin(const CellIndex& grid, const Candidates& 
     const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
     const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
     const float *x = grid.x() + first, *y = grid.y() + first, *z = grid.z() + first;
-    for (uint32_t j = 0; j < len; ++j) {
-      const float dx = x[j] - px, dy = y[j] - py, dz = z[j] - pz;
-      n += dx * dx + dy * dy + dz * dz <= t2;
-    }
+    for (size_t j = 0; j < len; j += kLanes)  // whole blocks, as in SquaredDistances
+      for (size_t l = 0; l < kLanes; ++l) {
+        const float dx = x[j + l] - px, dy = y[j + l] - py, dz = z[j + l] - pz;
+        n += (dx * dx + dy * dy + dz * dz <= t2) & (j + l < len);
+      }
     n -= self - first < len;
     if (n >= k) return true;
   }

@@ -35,6 +35,9 @@ struct PointBuckets {
 // table. Built in parallel; the order (by key, then index) is deterministic.
 class CellIndex {
  public:
+  // The coordinate arrays hold this many slots past the last point, so that
+  // vector loops may read a whole block past a run's end.
+  static constexpr size_t kRunPadding = 16;
   CellIndex(std::span<const Eigen::Vector3f> xyz_m, double cell_m);
 
   size_t cells() const { return keys_.size(); }
