@@ -38,6 +38,10 @@ template <typename T>
 struct HugePageAllocator {
   using value_type = T;
   static constexpr size_t kHugePage = size_t{2} << 20;
+  // Arrays from this size on get a block of whole huge pages, at most four
+  // times their size: a cell index's per-cell arrays (1.5 MB for 193 k
+  // cells) faulted in 4 KB pages took a quarter of its build.
+  static constexpr size_t kSmallest = kHugePage / 4;
 
   HugePageAllocator() = default;
   template <typename U>
@@ -45,7 +49,7 @@ struct HugePageAllocator {
 
   T* allocate(size_t n) {
     const size_t bytes = n * sizeof(T);
-    if (bytes < kHugePage) return static_cast<T*>(::operator new(bytes));
+    if (bytes < kSmallest) return static_cast<T*>(::operator new(bytes));
     return static_cast<T*>(AcquireHugeBlock(Rounded(bytes)));
   }
   // Elements are default-initialised, not zeroed: the arrays are scratch
@@ -59,7 +63,7 @@ struct HugePageAllocator {
       ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
   }
   void deallocate(T* p, size_t n) {
-    if (n * sizeof(T) < kHugePage)
+    if (n * sizeof(T) < kSmallest)
       ::operator delete(p);
     else
       ReleaseHugeBlock(p, Rounded(n * sizeof(T)));

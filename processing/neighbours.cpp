@@ -140,7 +140,9 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
         first_cell[c + 1] += starts_here(s);
     });
     for (size_t c = 0; c < kChunks; ++c) first_cell[c + 1] += first_cell[c];
-    keys_.resize(first_cell[kChunks]), start_.resize(first_cell[kChunks]);
+    keys_.resize(first_cell[kChunks]);
+    start_.reserve(first_cell[kChunks] + 1);  // the end, pushed below, without a reallocation
+    start_.resize(first_cell[kChunks]);
     tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
       size_t at = first_cell[c];
       for (size_t s = ChunkBegin(c, n); s != ChunkBegin(c + 1, n); ++s) {
