@@ -146,7 +146,9 @@ struct Near {
     size = filter(from.x.data(), from.y.data(), from.z.data(), from.w.data(), m, box_lo - slack,
                   box_hi + slack, x.data(), y.data(), z.data(), w.data());
     const Vector3f pad = box_lo - Vector3f::Constant(10.0f);
-    while (size % kLanes) x[size] = pad.x(), y[size] = pad.y(), z[size] = pad.z(), w[size++] = 0;
+    for (size_t l = 0; l < kLanes; ++l)  // a whole block, of which the first few are kept
+      x[size + l] = pad.x(), y[size + l] = pad.y(), z[size + l] = pad.z(), w[size + l] = 0;
+    size = (size + kLanes - 1) / kLanes * kLanes;
   }
 };
 
@@ -408,9 +410,10 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   // Per thread: the gathers around a brick and the field where the points of
   // an outer voxel start.
   struct Work {
-    Near near;                    // the points around a brick
-    Near part;                    // the candidates of one of its octants
-    std::vector<uint8_t> octant;  // of each point of a brick
+    Near near;                        // the points around a brick
+    Near part;                        // the candidates of one of its octants
+    std::vector<uint8_t> octant;      // of each point of a brick
+    std::vector<uint32_t> by_octant;  // a brick's slots, octant by octant, in order
     std::vector<float> rho0;
     std::vector<Vector3f> dir;
     std::vector<PathModel> path;                       // where dir is not zero
@@ -468,11 +471,12 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
         const uint32_t s0 = bricks.begin(b), s1 = bricks.end(b);
         const size_t q0 = w.rho0.size();
         w.rho0.resize(q0 + (s1 - s0)), w.dir.resize(q0 + (s1 - s0)), w.path.resize(q0 + (s1 - s0));
-        w.octant.resize(s1 - s0);
+        w.octant.resize(s1 - s0), w.by_octant.resize(s1 - s0);
         const Vector3f centre =
             (Vector3f(float(bx), float(by), float(bz)) + Vector3f::Constant(0.5f)) * float(brick_m);
         Vector3f lo[8], hi[8];
         unsigned present = 0;
+        uint32_t first[9] = {};  // octant oc's slots: by_octant[first[oc], first[oc + 1])
         for (uint32_t s = s0; s != s1; ++s) {
           const Vector3f p(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
           const unsigned oc = unsigned(p.x() > centre.x()) | unsigned(p.y() > centre.y()) << 1 |
@@ -481,6 +485,15 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
           if (!(present >> oc & 1)) lo[oc] = hi[oc] = p;
           lo[oc] = lo[oc].cwiseMin(p), hi[oc] = hi[oc].cwiseMax(p);
           present |= 1u << oc;
+          ++first[oc + 1];
+        }
+        // The slots sorted by octant (counting), in order within one: the
+        // loops below then visit an octant's points without testing all.
+        for (unsigned oc = 0; oc < 8; ++oc) first[oc + 1] += first[oc];
+        {
+          uint32_t next[8];
+          std::copy(first, first + 8, next);
+          for (uint32_t s = s0; s != s1; ++s) w.by_octant[next[w.octant[s - s0]]++] = s;
         }
         for (unsigned oc = 0; oc < 8; ++oc) {
           if (!(present >> oc & 1)) continue;
@@ -491,8 +504,8 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
           // neighbour was well above the target likely is too: its density
           // comes first.
           bool dense_before = false;
-          for (uint32_t s = s0; s != s1; ++s) {
-            if (w.octant[s - s0] != oc) continue;
+          for (uint32_t at = first[oc]; at != first[oc + 1]; ++at) {
+            const uint32_t s = w.by_octant[at];
             const Vector3f p(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
             const size_t q = q0 + (s - s0);
             if (dense_before) {
