@@ -17,6 +17,7 @@
 #include <cmath>
 #include <cstring>
 #include <mutex>
+#include <type_traits>
 
 namespace hazmap {
 namespace {
@@ -168,27 +169,37 @@ struct Field {
 
 // Sums over the points q of the window around p of e = w exp(-|d|^2 / 2 s^2),
 // d = q - p, one per lane: e in sums[0]; with kDerivatives also e d (1-3)
-// and e d d^T (4-9: xx, xy, xz, yy, yz, zz).
+// and e d d^T (4-9: xx, xy, xz, yy, yz, zz). The first block sets the sums:
+// zeroing them beforehand was a string store, 7 % of the field's time.
 template <bool kDerivatives>
 __attribute__((always_inline)) inline void SumOverWindow(const Near& n, const Vector3f& p,
                                                          const Kernel& k,
                                                          float (&sums)[10][kLanes]) {
+  constexpr int kSums = kDerivatives ? 10 : 1;
   const float px = p.x(), py = p.y(), pz = p.z(), half = k.half_m, c = k.inv_2s2;
   const size_t m = n.size;
-  for (size_t j = 0; j < m; j += kLanes)
+  auto block = [&](size_t j, auto first) {
     for (int l = 0; l < kLanes; ++l) {
       const float dx = n.x[j + l] - px, dy = n.y[j + l] - py, dz = n.z[j + l] - pz;
       // Outside the window the exponent is 0, within it below 87 (checked).
       const float in = InWindow(dx, dy, dz, half);
       const float e = in * n.w[j + l] * ExpNegative((dx * dx + dy * dy + dz * dz) * c * in);
-      sums[0][l] += e;
-      if constexpr (kDerivatives) {
-        const float ex = e * dx, ey = e * dy, ez = e * dz;
-        sums[1][l] += ex, sums[2][l] += ey, sums[3][l] += ez;
-        sums[4][l] += ex * dx, sums[5][l] += ex * dy, sums[6][l] += ex * dz;
-        sums[7][l] += ey * dy, sums[8][l] += ey * dz, sums[9][l] += ez * dz;
+      const float ex = e * dx, ey = e * dy, ez = e * dz;
+      const float v[10] = {e, ex, ey, ez, ex * dx, ex * dy, ex * dz, ey * dy, ey * dz, ez * dz};
+      for (int i = 0; i < kSums; ++i) {
+        if constexpr (decltype(first)::value)
+          sums[i][l] = v[i];
+        else
+          sums[i][l] += v[i];
       }
     }
+  };
+  if (m == 0) {
+    for (int i = 0; i < kSums; ++i) std::fill(sums[i], sums[i] + kLanes, 0.0f);
+    return;
+  }
+  block(0, std::true_type{});
+  for (size_t j = kLanes; j < m; j += kLanes) block(j, std::false_type{});
 }
 
 double LaneTotal(const float (&v)[kLanes]) {
@@ -200,7 +211,7 @@ double LaneTotal(const float (&v)[kLanes]) {
 // The two functions below run most of the denoiser's time.
 
 HAZMAP_SIMD_CLONES Field FieldAt(const Near& n, const Vector3f& p, const Kernel& k) {
-  float sums[10][kLanes] = {};
+  float sums[10][kLanes];
   SumOverWindow<true>(n, p, k, sums);
   double t[10];
   for (int i = 0; i < 10; ++i) t[i] = LaneTotal(sums[i]);
@@ -213,7 +224,7 @@ HAZMAP_SIMD_CLONES Field FieldAt(const Near& n, const Vector3f& p, const Kernel&
 }
 
 HAZMAP_SIMD_CLONES double DensityAt(const Near& n, const Vector3f& p, const Kernel& k) {
-  float sums[10][kLanes] = {};
+  float sums[10][kLanes];
   SumOverWindow<false>(n, p, k, sums);
   return LaneTotal(sums[0]) * k.norm;
 }
