@@ -352,8 +352,6 @@ struct PathModel {
   }
 };
 
-int64_t FloorDiv(int64_t a, int64_t b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
-
 }  // namespace
 
 Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& o,

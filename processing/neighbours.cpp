@@ -6,6 +6,7 @@
 #include <tbb/parallel_sort.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <limits>
@@ -91,7 +92,7 @@ struct Bounds {
 
 }  // namespace
 
-CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell) {
+CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell), factor_(1) {
   const size_t n = xyz.size();
   // Cells numbered densely within the cloud's box in the keys' order (z, y,
   // x), next to each point's index in one 64-bit value: sorting those sorts
@@ -165,18 +166,95 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
         keys_.push_back(order[s].first), start_.push_back(uint32_t(s));
     }
   }
-  start_.push_back(uint32_t(n));
-  // Padded by a block of lanes, so that loops over a run's slots read whole
-  // blocks: see SquaredDistances.
   x_.resize(n + kRunPadding), y_.resize(n + kRunPadding), z_.resize(n + kRunPadding);
-  std::fill(x_.begin() + n, x_.end(), 0.0f), std::fill(y_.begin() + n, y_.end(), 0.0f);
-  std::fill(z_.begin() + n, z_.end(), 0.0f);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
     for (size_t s = r.begin(); s != r.end(); ++s) {
       const Vector3f& p = xyz[index_[s]];
       x_[s] = p.x(), y_[s] = p.y(), z_[s] = p.z();
     }
   });
+  Finish();
+}
+
+CellIndex::CellIndex(const CellIndex& finer, int factor)
+    : cell_m_(finer.cell_m_), factor_(finer.factor_ * std::max(1, factor)) {
+  const int64_t f = std::max(1, factor);
+  const size_t nf = finer.cells(), n = finer.index_.size();
+  // Each of finer's cells, in key order: its cell here.
+  HugePageVector<std::array<int64_t, 3>> cell(nf);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, nf, 1 << 12), [&](const auto& r) {
+    for (size_t c = r.begin(); c != r.end(); ++c) {
+      int64_t x, y, z;
+      UnpackVoxelKey(finer.keys_[c], &x, &y, &z);
+      cell[c] = {FloorDiv(x, f), FloorDiv(y, f), FloorDiv(z, f)};
+    }
+  });
+  // finer's cells sorted by their cells here, as the points are above: the
+  // cells numbered densely within their box, next to finer's cell number.
+  std::array<int64_t, 3> lo = {0, 0, 0}, hi = {0, 0, 0};
+  if (nf > 0) lo = hi = cell[0];
+  for (size_t c = 1; c < nf; ++c)
+    for (int a = 0; a < 3; ++a)
+      lo[a] = std::min(lo[a], cell[c][a]), hi[a] = std::max(hi[a], cell[c][a]);
+  double span = 1;
+  for (int a = 0; a < 3; ++a) span *= double(hi[a] - lo[a] + 1);
+  HugePageVector<uint64_t> order(nf);  // (number here) << 32 | finer's cell
+  if (span < 0x1p32) {
+    const uint64_t nx = uint64_t(hi[0] - lo[0] + 1), ny = uint64_t(hi[1] - lo[1] + 1);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, nf, 1 << 12), [&](const auto& r) {
+      for (size_t c = r.begin(); c != r.end(); ++c) {
+        const uint64_t dense =
+            (uint64_t(cell[c][2] - lo[2]) * ny + uint64_t(cell[c][1] - lo[1])) * nx +
+            uint64_t(cell[c][0] - lo[0]);
+        order[c] = dense << 32 | c;
+      }
+    });
+    int bits = 0;
+    while (bits < 32 && std::ldexp(1.0, bits) < span) ++bits;
+    RadixSortHigh(order, bits);
+  } else {  // a box too large to number densely: number the distinct keys
+    HugePageVector<std::pair<uint64_t, uint32_t>> by_key(nf);
+    for (size_t c = 0; c < nf; ++c)
+      by_key[c] = {PackVoxelKey(cell[c][0], cell[c][1], cell[c][2]), uint32_t(c)};
+    tbb::parallel_sort(by_key.begin(), by_key.end());
+    uint64_t number = 0;
+    for (size_t j = 0; j < nf; ++j) {
+      number += j > 0 && by_key[j].first != by_key[j - 1].first;
+      order[j] = number << 32 | by_key[j].second;
+    }
+  }
+  // Where each of finer's cells goes, and where the cells here start.
+  HugePageVector<uint32_t> at(nf);
+  uint32_t slots = 0;
+  for (size_t j = 0; j < nf; ++j) {
+    const size_t c = uint32_t(order[j]);
+    at[j] = slots;
+    if (j == 0 || order[j] >> 32 != order[j - 1] >> 32)
+      keys_.push_back(PackVoxelKey(cell[c][0], cell[c][1], cell[c][2])), start_.push_back(slots);
+    slots += finer.start_[c + 1] - finer.start_[c];
+  }
+  index_.resize(n);
+  x_.resize(n + kRunPadding), y_.resize(n + kRunPadding), z_.resize(n + kRunPadding);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, nf, 1 << 10), [&](const auto& r) {
+    for (size_t j = r.begin(); j != r.end(); ++j) {
+      const size_t c = uint32_t(order[j]), b = finer.start_[c], len = finer.start_[c + 1] - b;
+      for (size_t k = 0; k < len; ++k) {  // a few points: a loop, not four calls of memmove
+        index_[at[j] + k] = finer.index_[b + k];
+        x_[at[j] + k] = finer.x_[b + k], y_[at[j] + k] = finer.y_[b + k];
+        z_[at[j] + k] = finer.z_[b + k];
+      }
+    }
+  });
+  Finish();
+}
+
+void CellIndex::Finish() {
+  const size_t n = index_.size();
+  start_.push_back(uint32_t(n));
+  // Padded by a block of lanes, so that loops over a run's slots read whole
+  // blocks: see SquaredDistances.
+  std::fill(x_.begin() + n, x_.end(), 0.0f), std::fill(y_.begin() + n, y_.end(), 0.0f);
+  std::fill(z_.begin() + n, z_.end(), 0.0f);
   int bits = 4;
   while ((size_t{1} << bits) < 2 * keys_.size()) ++bits;
   table_shift_ = 64 - bits;
@@ -207,7 +285,13 @@ void CellIndex::Sweep::Start(uint64_t key) {
   started_ = true;
 }
 
-uint64_t CellIndex::KeyOf(const Vector3f& p) const { return VoxelKeyOf(p, cell_m_); }
+uint64_t CellIndex::KeyOf(const Vector3f& p) const {
+  const uint64_t key = VoxelKeyOf(p, cell_m_);
+  if (factor_ == 1) return key;
+  int64_t x, y, z;
+  UnpackVoxelKey(key, &x, &y, &z);
+  return PackVoxelKey(FloorDiv(x, factor_), FloorDiv(y, factor_), FloorDiv(z, factor_));
+}
 
 int64_t CellIndex::Find(uint64_t key) const {
   const size_t mask = table_.size() - 1;
@@ -506,8 +590,10 @@ Result<KNearestSearch> KNearestSearch::Build(const PointCloud& cloud, const KNea
   // whose cells are as large as the search radius: exact, and cheap where
   // points are sparse, which is where this happens. The 125 spare most of
   // the coarse searches: on the `small` clouds one point in seven left the
-  // 27, and its coarse search held four times the candidates of the 27.
-  search.coarse_.emplace(cloud.xyz_m, o.search_radius_m);
+  // 27, and its coarse search held four times the candidates of the 27. The
+  // coarse cells are whole numbers of fine ones, at least the radius wide,
+  // grouped from the fine index.
+  search.coarse_.emplace(*search.fine_, int(std::ceil(o.search_radius_m / cell)));
   return search;
 }
 

@@ -39,6 +39,12 @@ class CellIndex {
   // vector loops may read a whole block past a run's end.
   static constexpr size_t kRunPadding = 16;
   CellIndex(std::span<const Eigen::Vector3f> xyz_m, double cell_m);
+  // The points of `finer` in cells `factor` (>= 1) of its cells wide: a
+  // point's cell is its cell in `finer`, divided by factor and rounded down,
+  // and KeyOf agrees. Sorts finer's cells rather than the points, so it costs
+  // half of indexing the points afresh. Within a cell, the points come in the
+  // order of their cells in `finer`.
+  CellIndex(const CellIndex& finer, int factor);
 
   size_t cells() const { return keys_.size(); }
   uint64_t key(size_t c) const { return keys_[c]; }
@@ -79,7 +85,8 @@ class CellIndex {
   };
 
  private:
-  double cell_m_;
+  double cell_m_;   // the points' cells: KeyOf's, before the factor
+  int64_t factor_;  // the cells of cell_m_ a side of this index's cells
   HugePageVector<uint64_t> keys_;
   HugePageVector<uint32_t> start_;
   HugePageVector<float> x_, y_, z_;
@@ -90,6 +97,9 @@ class CellIndex {
   };
   HugePageVector<Slot> table_;
   int table_shift_ = 64;
+
+  // The cells' end and the coordinates' padding; the table of keys.
+  void Finish();
 };
 
 template <typename F>

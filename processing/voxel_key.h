@@ -30,6 +30,9 @@ inline int64_t FloorToInt64(double v) {
   return t - int64_t(double(t) > v);
 }
 
+// floor(a / b) for b > 0.
+inline int64_t FloorDiv(int64_t a, int64_t b) { return a >= 0 ? a / b : -((-a + b - 1) / b); }
+
 // floor(v / cell_m), exactly as computed with the division, from a
 // multiplication by inv_cell_m = 1 / cell_m. The product and the rounded
 // quotient both lie within a few ulps of the true quotient, so away from a

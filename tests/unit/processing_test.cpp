@@ -273,6 +273,58 @@ TEST(CellIndex, CloudsSpreadOverKilometresAreIndexedToo) {
   ExpectIndexHoldsEveryPoint(pts, 0.15);
 }
 
+// A coarsened index groups the fine cells: every point once, in the fine
+// cell's cell divided by the factor (which KeyOf gives too), the fine cells
+// in key order within a cell. At 5 cm x 5 it is the 25 cm index built from
+// the points, cell for cell. The kilometre-wide cloud takes the comparison
+// sort of cells.
+void ExpectCoarsenedGroupsTheFineCells(const std::vector<Eigen::Vector3f>& pts) {
+  const CellIndex fine(pts, 0.05);
+  for (int factor : {1, 3, 5}) {
+    const CellIndex coarse(fine, factor);
+    std::vector<int> seen(pts.size(), 0);
+    for (size_t c = 0; c < coarse.cells(); ++c) {
+      if (c > 0) {
+        EXPECT_LT(coarse.key(c - 1), coarse.key(c));
+      }
+      EXPECT_EQ(coarse.Find(coarse.key(c)), int64_t(c));
+      ASSERT_LT(coarse.begin(c), coarse.end(c));
+      for (uint32_t s = coarse.begin(c); s != coarse.end(c); ++s) {
+        const uint32_t i = coarse.index()[s];
+        ++seen[i];
+        int64_t x, y, z;
+        UnpackVoxelKey(VoxelKeyOf(pts[i], 0.05), &x, &y, &z);
+        const uint64_t key =
+            PackVoxelKey(FloorDiv(x, factor), FloorDiv(y, factor), FloorDiv(z, factor));
+        ASSERT_EQ(key, coarse.key(c)) << "factor " << factor;
+        EXPECT_EQ(coarse.KeyOf(pts[i]), key);
+        EXPECT_EQ(Eigen::Vector3f(coarse.x()[s], coarse.y()[s], coarse.z()[s]), pts[i]);
+        if (s > coarse.begin(c)) {
+          const uint32_t before = coarse.index()[s - 1];
+          const uint64_t a = VoxelKeyOf(pts[before], 0.05), b = VoxelKeyOf(pts[i], 0.05);
+          EXPECT_TRUE(a < b || (a == b && before < i)) << "fine cells in key order";
+        }
+      }
+    }
+    EXPECT_TRUE(std::all_of(seen.begin(), seen.end(), [](int n) { return n == 1; }));
+  }
+  const CellIndex coarse(fine, 5), direct(pts, 0.25);
+  ASSERT_EQ(coarse.cells(), direct.cells());
+  for (size_t c = 0; c < direct.cells(); ++c) {
+    EXPECT_EQ(coarse.key(c), direct.key(c));
+    EXPECT_EQ(coarse.end(c), direct.end(c));
+  }
+}
+
+TEST(CellIndex, ACoarsenedIndexGroupsTheFineCells) {
+  ExpectCoarsenedGroupsTheFineCells(RandomSlab(5000, 8));
+  std::vector<Eigen::Vector3f> pts = RandomSlab(3000, 9);
+  for (float x : {-3000.f, 2999.f})
+    for (float y : {-2500.f, 2000.f}) pts.emplace_back(x, y, 310.f), pts.emplace_back(x, y, -290.f);
+  ExpectCoarsenedGroupsTheFineCells(pts);
+  EXPECT_EQ(CellIndex(CellIndex({}, 0.05), 5).cells(), 0u);
+}
+
 // The mean distance to the k nearest, against brute force: on a lattice of
 // binary fractions, where many neighbours lie at exactly the same distance,
 // and on random points with gaps that leave some with fewer than k in reach.
