@@ -142,7 +142,7 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
     });
     for (size_t c = 0; c < kChunks; ++c) first_cell[c + 1] += first_cell[c];
     keys_.resize(first_cell[kChunks]);
-    start_.reserve(first_cell[kChunks] + 1);  // the end, pushed below, without a reallocation
+    start_.reserve(first_cell[kChunks] + 1);  // the end, pushed by Finish, without a reallocation
     start_.resize(first_cell[kChunks]);
     tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
       size_t at = first_cell[c];

@@ -5,6 +5,7 @@
 #include <map>
 #include <mutex>
 #include <random>
+#include <string>
 #include <tuple>
 
 #include "processing/accumulate.h"
@@ -142,10 +143,13 @@ TEST(VoxelAccumulator, PointOutsideKeyRangeIsAnError) {
   EXPECT_EQ(s.code(), StatusCode::kOutOfRange);
 }
 
-// Every point sits in the cell of its key, once; cells are in key order and
-// each is found by its key, absent ones are not.
-void ExpectIndexHoldsEveryPoint(const std::vector<Eigen::Vector3f>& pts, double cell) {
-  const CellIndex grid(pts, cell);
+// Every point of `pts` sits once in `grid`, at its position, in the cell
+// whose key is key_of(point), which grid.KeyOf gives too; cells are in key
+// order and each is found by its key. Within a cell, in_order(i, j) holds
+// for consecutive points i, j.
+template <typename KeyOfPoint, typename InOrder>
+void ExpectEachPointOnceInItsCell(const CellIndex& grid, const std::vector<Eigen::Vector3f>& pts,
+                                  KeyOfPoint key_of, InOrder in_order) {
   std::vector<int> seen(pts.size(), 0);
   for (size_t c = 0; c < grid.cells(); ++c) {
     if (c > 0) {
@@ -156,14 +160,25 @@ void ExpectIndexHoldsEveryPoint(const std::vector<Eigen::Vector3f>& pts, double 
     for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) {
       const uint32_t i = grid.index()[s];
       ++seen[i];
-      EXPECT_EQ(VoxelKeyOf(pts[i], cell), grid.key(c));
+      ASSERT_EQ(key_of(pts[i]), grid.key(c));
+      EXPECT_EQ(grid.KeyOf(pts[i]), grid.key(c));
       EXPECT_EQ(Eigen::Vector3f(grid.x()[s], grid.y()[s], grid.z()[s]), pts[i]);
       if (s > grid.begin(c)) {
-        EXPECT_LT(grid.index()[s - 1], i) << "a cell's points in index order";
+        EXPECT_TRUE(in_order(grid.index()[s - 1], i));
       }
     }
   }
   EXPECT_TRUE(std::all_of(seen.begin(), seen.end(), [](int n) { return n == 1; }));
+}
+
+// Every point sits in the cell of its key, once, a cell's points in index
+// order; cells are in key order and each is found by its key, absent ones are
+// not.
+void ExpectIndexHoldsEveryPoint(const std::vector<Eigen::Vector3f>& pts, double cell) {
+  const CellIndex grid(pts, cell);
+  ExpectEachPointOnceInItsCell(
+      grid, pts, [&](const Eigen::Vector3f& p) { return VoxelKeyOf(p, cell); },
+      [](uint32_t i, uint32_t j) { return i < j; });
   EXPECT_EQ(grid.Find(PackVoxelKey(100000, 100000, 100000)), -1);
   // A sweep in ascending order finds the runs the hash table does, whether it
   // starts at the first cell or part way through.
@@ -281,32 +296,18 @@ TEST(CellIndex, CloudsSpreadOverKilometresAreIndexedToo) {
 void ExpectCoarsenedGroupsTheFineCells(const std::vector<Eigen::Vector3f>& pts) {
   const CellIndex fine(pts, 0.05);
   for (int factor : {1, 3, 5}) {
-    const CellIndex coarse(fine, factor);
-    std::vector<int> seen(pts.size(), 0);
-    for (size_t c = 0; c < coarse.cells(); ++c) {
-      if (c > 0) {
-        EXPECT_LT(coarse.key(c - 1), coarse.key(c));
-      }
-      EXPECT_EQ(coarse.Find(coarse.key(c)), int64_t(c));
-      ASSERT_LT(coarse.begin(c), coarse.end(c));
-      for (uint32_t s = coarse.begin(c); s != coarse.end(c); ++s) {
-        const uint32_t i = coarse.index()[s];
-        ++seen[i];
-        int64_t x, y, z;
-        UnpackVoxelKey(VoxelKeyOf(pts[i], 0.05), &x, &y, &z);
-        const uint64_t key =
-            PackVoxelKey(FloorDiv(x, factor), FloorDiv(y, factor), FloorDiv(z, factor));
-        ASSERT_EQ(key, coarse.key(c)) << "factor " << factor;
-        EXPECT_EQ(coarse.KeyOf(pts[i]), key);
-        EXPECT_EQ(Eigen::Vector3f(coarse.x()[s], coarse.y()[s], coarse.z()[s]), pts[i]);
-        if (s > coarse.begin(c)) {
-          const uint32_t before = coarse.index()[s - 1];
-          const uint64_t a = VoxelKeyOf(pts[before], 0.05), b = VoxelKeyOf(pts[i], 0.05);
-          EXPECT_TRUE(a < b || (a == b && before < i)) << "fine cells in key order";
-        }
-      }
-    }
-    EXPECT_TRUE(std::all_of(seen.begin(), seen.end(), [](int n) { return n == 1; }));
+    SCOPED_TRACE("factor " + std::to_string(factor));
+    ExpectEachPointOnceInItsCell(
+        CellIndex(fine, factor), pts,
+        [&](const Eigen::Vector3f& p) {
+          int64_t x, y, z;
+          UnpackVoxelKey(VoxelKeyOf(p, 0.05), &x, &y, &z);
+          return PackVoxelKey(FloorDiv(x, factor), FloorDiv(y, factor), FloorDiv(z, factor));
+        },
+        [&](uint32_t i, uint32_t j) {  // fine cells in key order, points in index order
+          const uint64_t a = VoxelKeyOf(pts[i], 0.05), b = VoxelKeyOf(pts[j], 0.05);
+          return a < b || (a == b && i < j);
+        });
   }
   const CellIndex coarse(fine, 5), direct(pts, 0.25);
   ASSERT_EQ(coarse.cells(), direct.cells());
