@@ -53,6 +53,9 @@ inline float ExpNegative(float a) {
 struct Kernel {
   float inv_2s2;  // 1 / (2 sigma^2), m^-2
   float half_m;   // the window's half width: points beyond it do not count
+  // m^-1: offsets times this square to the exponent in powers of 2,
+  // sqrt(log2(e) / (2 sigma^2)).
+  float log2_scale;
   double inv_s2;  // 1 / sigma^2
   double norm;    // reads returns per inner voxel: 1 / (sum of the discrete kernel)^3
 };
@@ -79,9 +82,10 @@ size_t FilterInBox(const float* x, const float* y, const float* z, const float* 
 // The same with AVX-512's compress, which writes a block's kept points in one
 // instruction per array: the scalar copy cost more than the candidates it
 // spared the sums.
-__attribute__((target("avx512f,popcnt"))) size_t FilterInBoxAvx512(
-    const float* x, const float* y, const float* z, const float* w, size_t m, const Vector3f& lo,
-    const Vector3f& hi, float* ox, float* oy, float* oz, float* ow) {
+HAZMAP_AVX512 size_t FilterInBoxAvx512(const float* x, const float* y, const float* z,
+                                       const float* w, size_t m, const Vector3f& lo,
+                                       const Vector3f& hi, float* ox, float* oy, float* oz,
+                                       float* ow) {
   const __m512 lx = _mm512_set1_ps(lo.x()), ly = _mm512_set1_ps(lo.y()),
                lz = _mm512_set1_ps(lo.z()), hx = _mm512_set1_ps(hi.x()),
                hy = _mm512_set1_ps(hi.y()), hz = _mm512_set1_ps(hi.z());
@@ -105,10 +109,7 @@ __attribute__((target("avx512f,popcnt"))) size_t FilterInBoxAvx512(
   return n;
 }
 
-BoxFilter ChooseBoxFilter() {
-  __builtin_cpu_init();
-  return __builtin_cpu_supports("avx512f") ? FilterInBoxAvx512 : FilterInBox;
-}
+BoxFilter ChooseBoxFilter() { return CpuHasAvx512() ? FilterInBoxAvx512 : FilterInBox; }
 
 // The points (coordinates and weights) of the 27 bricks around one, or those
 // of a part of them, padded with weightless points far away to a whole number
@@ -208,13 +209,115 @@ double LaneTotal(const float (&v)[kLanes]) {
   return s;
 }
 
+// The window's totals at p, in metres: those of SumOverWindow's lane sums.
+using WindowTotals = void (*)(const Near& n, const Vector3f& p, const Kernel& k, double (&t)[10]);
+
+template <bool kDerivatives>
+HAZMAP_SIMD_CLONES void TotalsOverWindow(const Near& n, const Vector3f& p, const Kernel& k,
+                                         double (&t)[10]) {
+  float sums[10][kLanes];
+  SumOverWindow<kDerivatives>(n, p, k, sums);
+  for (int i = 0; i < (kDerivatives ? 10 : 1); ++i) t[i] = LaneTotal(sums[i]);
+}
+
+HAZMAP_AVX512_BEGIN
+// The same sums in AVX-512 instructions the vectoriser does not choose, in
+// 30 where it took 47 a block: the window test by the largest of the offsets'
+// magnitudes (vrangeps), 2^x by vscalefps, the offsets scaled so that their
+// squared length is the exponent of 2. Totals in float, by halving.
+template <bool kDerivatives>
+HAZMAP_AVX512 void TotalsOverWindowAvx512(const Near& n, const Vector3f& p, const Kernel& k,
+                                          double (&t)[10]) {
+  constexpr int kSums = kDerivatives ? 10 : 1;
+  constexpr int kMaxAbsNoSign = 0x0B;  // vrangeps: the larger magnitude, its sign cleared
+  // 2^f for |f| <= 1/2 to 3.5e-6 relative: interpolation at Chebyshev nodes.
+  const __m512 c1 = _mm512_set1_ps(0.693121045f), c2 = _mm512_set1_ps(0.240223490f),
+               c3 = _mm512_set1_ps(0.0559219758f), c4 = _mm512_set1_ps(0.00966636852f),
+               one = _mm512_set1_ps(1.0f);
+  const __m512 scale = _mm512_set1_ps(k.log2_scale), half = _mm512_set1_ps(k.half_m * k.log2_scale);
+  const __m512 px = _mm512_set1_ps(p.x() * k.log2_scale), py = _mm512_set1_ps(p.y() * k.log2_scale),
+               pz = _mm512_set1_ps(p.z() * k.log2_scale);
+  __m512 acc[10];
+  for (int i = 0; i < kSums; ++i) acc[i] = _mm512_setzero_ps();
+  for (size_t j = 0; j < n.size; j += kLanes) {
+    const __m512 dx = _mm512_fmsub_ps(_mm512_loadu_ps(n.x.data() + j), scale, px),
+                 dy = _mm512_fmsub_ps(_mm512_loadu_ps(n.y.data() + j), scale, py),
+                 dz = _mm512_fmsub_ps(_mm512_loadu_ps(n.z.data() + j), scale, pz);
+    const __mmask16 in = _mm512_cmp_ps_mask(
+        _mm512_range_ps(_mm512_range_ps(dx, dy, kMaxAbsNoSign), dz, kMaxAbsNoSign), half,
+        _CMP_LE_OQ);
+    // x = -|d|^2 = whole + f; e = w 2^f 2^whole, 0 where it underflows.
+    __m512 x = _mm512_fnmsub_ps(dy, dy, _mm512_mul_ps(dx, dx));
+    x = _mm512_fnmadd_ps(dz, dz, x);
+    const __m512 whole =
+        _mm512_mask_roundscale_ps(x, 0xFFFF, x, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+    const __m512 f = _mm512_sub_ps(x, whole);
+    __m512 e = _mm512_fmadd_ps(c4, f, c3);
+    e = _mm512_fmadd_ps(e, f, c2);
+    e = _mm512_fmadd_ps(e, f, c1);
+    e = _mm512_fmadd_ps(e, f, one);
+    e = _mm512_maskz_mul_ps(in, _mm512_mask_scalef_ps(e, 0xFFFF, e, whole),
+                            _mm512_loadu_ps(n.w.data() + j));
+    acc[0] = _mm512_add_ps(acc[0], e);
+    if constexpr (kDerivatives) {
+      const __m512 ex = _mm512_mul_ps(e, dx), ey = _mm512_mul_ps(e, dy), ez = _mm512_mul_ps(e, dz);
+      acc[1] = _mm512_add_ps(acc[1], ex), acc[2] = _mm512_add_ps(acc[2], ey);
+      acc[3] = _mm512_add_ps(acc[3], ez);
+      acc[4] = _mm512_fmadd_ps(ex, dx, acc[4]), acc[5] = _mm512_fmadd_ps(ex, dy, acc[5]);
+      acc[6] = _mm512_fmadd_ps(ex, dz, acc[6]), acc[7] = _mm512_fmadd_ps(ey, dy, acc[7]);
+      acc[8] = _mm512_fmadd_ps(ey, dz, acc[8]), acc[9] = _mm512_fmadd_ps(ez, dz, acc[9]);
+    }
+  }
+  // Back to metres: the first moments divided by the scale, the second by its square.
+  const double inv = 1.0 / double(k.log2_scale),
+               unscale[10] = {1,         inv,       inv,       inv,       inv * inv,
+                              inv * inv, inv * inv, inv * inv, inv * inv, inv * inv};
+  if constexpr (!kDerivatives) {
+    alignas(64) float lanes[kLanes];
+    _mm512_store_ps(lanes, acc[0]);
+    t[0] = LaneTotal(lanes);
+    return;
+  }
+  // Ten lane totals by halving: pairs of sums side by side in 8 lanes each,
+  // then fours in 4 lanes each, then within each group of 4.
+  __m512 pairs[5];
+  for (int a = 0; a < 5; ++a) {
+    const __m512 u = acc[2 * a], v = acc[2 * a + 1];
+    pairs[a] = _mm512_add_ps(_mm512_mask_shuffle_f32x4(u, 0xFFFF, u, v, 0x44),
+                             _mm512_mask_shuffle_f32x4(u, 0xFFFF, u, v, 0xEE));
+  }
+  const __m512 zero = _mm512_setzero_ps();
+  __m512 fours[3];
+  for (int a = 0; a < 3; ++a) {
+    const __m512 u = pairs[2 * a], v = a < 2 ? pairs[2 * a + 1] : zero;
+    fours[a] = _mm512_add_ps(_mm512_mask_shuffle_f32x4(u, 0xFFFF, u, v, 0x88),
+                             _mm512_mask_shuffle_f32x4(u, 0xFFFF, u, v, 0xDD));
+  }
+  alignas(64) float out[3][kLanes];
+  for (int a = 0; a < 3; ++a) {
+    __m512 v = fours[a];
+    v = _mm512_add_ps(v, _mm512_permute_ps(v, 0x4E));  // lanes (2, 3, 0, 1) of each four
+    v = _mm512_add_ps(v, _mm512_permute_ps(v, 0xB1));  // (1, 0, 3, 2)
+    _mm512_store_ps(out[a], v);
+  }
+  // Quarter q of fours[a] holds sum 4a + q.
+  for (int i = 0; i < 10; ++i) t[i] = double(out[i / 4][4 * (i % 4)]) * unscale[i];
+}
+
+HAZMAP_AVX512_END
+
+WindowTotals ChooseTotals(bool derivatives) {
+  if (CpuHasAvx512())
+    return derivatives ? TotalsOverWindowAvx512<true> : TotalsOverWindowAvx512<false>;
+  return derivatives ? TotalsOverWindow<true> : TotalsOverWindow<false>;
+}
+
 // The two functions below run most of the denoiser's time.
 
-HAZMAP_SIMD_CLONES Field FieldAt(const Near& n, const Vector3f& p, const Kernel& k) {
-  float sums[10][kLanes];
-  SumOverWindow<true>(n, p, k, sums);
+Field FieldAt(const Near& n, const Vector3f& p, const Kernel& k) {
+  static const WindowTotals totals = ChooseTotals(true);
   double t[10];
-  for (int i = 0; i < 10; ++i) t[i] = LaneTotal(sums[i]);
+  totals(n, p, k, t);
   Field f;
   f.rho = t[0] * k.norm;
   f.grad = Vector3d(t[1], t[2], t[3]) * (k.inv_s2 * k.norm);
@@ -223,10 +326,11 @@ HAZMAP_SIMD_CLONES Field FieldAt(const Near& n, const Vector3f& p, const Kernel&
   return f;
 }
 
-HAZMAP_SIMD_CLONES double DensityAt(const Near& n, const Vector3f& p, const Kernel& k) {
-  float sums[10][kLanes];
-  SumOverWindow<false>(n, p, k, sums);
-  return LaneTotal(sums[0]) * k.norm;
+double DensityAt(const Near& n, const Vector3f& p, const Kernel& k) {
+  static const WindowTotals total = ChooseTotals(false);
+  double t[10];
+  total(n, p, k, t);
+  return t[0] * k.norm;
 }
 
 // The fields at points whose paths' directions are still to be found, a
@@ -333,6 +437,76 @@ HAZMAP_SIMD_CLONES void RidgeDirections(const FieldBatch& in, double ratio,
   }
 }
 
+HAZMAP_AVX512_BEGIN
+HAZMAP_AVX512 inline __mmask8 Less(__m512d u, __m512d v) {
+  return _mm512_cmp_pd_mask(u, v, _CMP_LT_OQ);
+}
+HAZMAP_AVX512 inline void Cross(const __m512d* u, const __m512d* v, __m512d* w) {
+  w[0] = u[1] * v[2] - u[2] * v[1], w[1] = u[2] * v[0] - u[0] * v[2];
+  w[2] = u[0] * v[1] - u[1] * v[0];
+}
+HAZMAP_AVX512 inline __m512d Norm2(const __m512d* w) {
+  return w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
+}
+
+// The same in AVX-512 intrinsics, the batch's 8 points in one vector: the
+// vectoriser left the function above scalar.
+HAZMAP_AVX512 void RidgeDirectionsAvx512(const FieldBatch& in, double ratio,
+                                         float (&dir)[3][FieldBatch::kSize]) {
+  static_assert(FieldBatch::kSize == 8);
+  const __m512d a = _mm512_loadu_pd(in.h[0]), d = _mm512_loadu_pd(in.h[1]),
+                f = _mm512_loadu_pd(in.h[2]), b = _mm512_loadu_pd(in.h[3]),
+                e = _mm512_loadu_pd(in.h[4]), c = _mm512_loadu_pd(in.h[5]);
+  const __m512d zero = _mm512_setzero_pd();
+  const __m512d c2 = a + b + c;
+  const __m512d c1 = a * b + a * c + b * c - d * d - e * e - f * f;
+  const __m512d c0 = a * (b * c - e * e) - d * (d * c - e * f) + f * (d * e - b * f);
+  const __m512d scale = _mm512_abs_pd(a) + _mm512_abs_pd(b) + _mm512_abs_pd(c) + _mm512_abs_pd(d) +
+                        _mm512_abs_pd(e) + _mm512_abs_pd(f);
+  const __m512d m = c2 / 3;
+  const __m512d spread =
+      (a - m) * (a - m) + (b - m) * (b - m) + (c - m) * (c - m) + 2 * (d * d + e * e + f * f);
+  __m512d l = m - _mm512_sqrt_pd(2.0 / 3.0 * spread);
+  const __mmask8 valid = __mmask8((1u << in.size) - 1) & Less(zero, scale) &
+                         _mm512_cmp_pd_mask(scale, _mm512_set1_pd(1e300), _CMP_LE_OQ);
+  __mmask8 active = valid;
+  for (int it = 0; it < 64 && active; ++it) {
+    const __m512d p = ((l - c2) * l + c1) * l - c0, dp = (3 * l - 2 * c2) * l + c1;
+    const __mmask8 go = active & Less(p, zero) & Less(zero, dp);
+    const __m512d step = _mm512_maskz_div_pd(go, p, dp);
+    l = l - step;
+    active = go & Less(1e-13 * scale, -step);
+  }
+  const __m512d beta = l - c2, gamma = c1 + l * beta;
+  const __m512d l1 = 0.5 * (-beta - _mm512_sqrt_pd(_mm512_max_pd(zero, beta * beta - 4 * gamma)));
+  const __mmask8 ridge = valid & Less(l, zero) & Less(ratio * _mm512_abs_pd(l1), -l);
+  const __m512d r0[3] = {a - l, d, f}, r1[3] = {d, b - l, e}, r2[3] = {f, e, c - l};
+  __m512d x01[3], x02[3], x12[3];
+  Cross(r0, r1, x01), Cross(r0, r2, x02), Cross(r1, r2, x12);
+  const __m512d n01 = Norm2(x01), n02 = Norm2(x02), n12 = Norm2(x12);
+  const __mmask8 use02 = Less(n01, n02), use12 = Less(_mm512_max_pd(n01, n02), n12);
+  __m512d n[3];
+  for (int k = 0; k < 3; ++k)
+    n[k] = _mm512_mask_blend_pd(use12, _mm512_mask_blend_pd(use02, x01[k], x02[k]), x12[k]);
+  const __m512d best = _mm512_mask_blend_pd(use12, _mm512_mask_blend_pd(use02, n01, n02), n12);
+  const __mmask8 positive = Less(zero, best);
+  const __m512d along = (n[0] * _mm512_loadu_pd(in.g[0]) + n[1] * _mm512_loadu_pd(in.g[1]) +
+                         n[2] * _mm512_loadu_pd(in.g[2])) /
+                        _mm512_mask_blend_pd(positive, _mm512_set1_pd(1), best);
+  __m512d v[3];
+  for (int k = 0; k < 3; ++k) v[k] = n[k] * along;
+  const __m512d length = _mm512_sqrt_pd(Norm2(v));
+  const __mmask8 move = ridge & positive & Less(_mm512_set1_pd(1e-12), length);
+  for (int k = 0; k < 3; ++k)
+    _mm256_storeu_ps(dir[k], _mm512_cvtpd_ps(_mm512_maskz_div_pd(move, v[k], length)));
+}
+
+HAZMAP_AVX512_END
+
+using RidgeTest = void (*)(const FieldBatch& in, double ratio, float (&dir)[3][FieldBatch::kSize]);
+
+RidgeTest ChooseRidgeTest() { return CpuHasAvx512() ? RidgeDirectionsAvx512 : RidgeDirections; }
+
 // The plain gradient's direction, without the test above.
 Vector3f GradientDirection(const Field& f) {
   const double norm = f.grad.norm();
@@ -382,6 +556,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   kernel.inv_2s2 = float(0.5 / (sigma_m * sigma_m));
   kernel.inv_s2 = 1.0 / (sigma_m * sigma_m);
   kernel.half_m = float((halo + 0.5) * o.inner_voxel_m);
+  kernel.log2_scale = float(std::sqrt(0.5 * std::log2(std::exp(1.0))) / sigma_m);
   double sum = 0;
   for (int k = -halo; k <= halo; ++k)
     sum += std::exp(-0.5 * k * k / (o.gaussian_sigma_cells * o.gaussian_sigma_cells));
@@ -433,7 +608,8 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     void FlushBatch(double ridge_ratio) {
       if (batch.size == 0) return;
       float d[3][FieldBatch::kSize];
-      RidgeDirections(batch, ridge_ratio, d);
+      static const RidgeTest ridge_directions = ChooseRidgeTest();
+      ridge_directions(batch, ridge_ratio, d);
       for (int i = 0; i < batch.size; ++i) {
         const uint32_t q = batch.q[i];
         dir[q] = Vector3f(d[0][i], d[1][i], d[2][i]);

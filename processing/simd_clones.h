@@ -6,3 +6,31 @@
 
 #define HAZMAP_SIMD_CLONES \
   __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+
+// Functions written in AVX-512 intrinsics, for what the vectoriser does not
+// find; callers choose them at run time where CpuHasAvx512().
+#define HAZMAP_AVX512 __attribute__((target("avx512f,avx512dq,popcnt")))
+
+namespace hazmap {
+
+inline bool CpuHasAvx512() {
+  static const bool has = [] {
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq");
+  }();
+  return has;
+}
+
+}  // namespace hazmap
+
+// Around them: GCC 12's intrinsics start from an undefined vector (`__Y =
+// __Y`), which its -Wuninitialized reports once inlined (GCC bug 105593).
+#if defined(__GNUC__) && !defined(__clang__)
+#define HAZMAP_AVX512_BEGIN                                                            \
+  _Pragma("GCC diagnostic push") _Pragma("GCC diagnostic ignored \"-Wuninitialized\"") \
+      _Pragma("GCC diagnostic ignored \"-Wmaybe-uninitialized\"")
+#define HAZMAP_AVX512_END _Pragma("GCC diagnostic pop")
+#else
+#define HAZMAP_AVX512_BEGIN
+#define HAZMAP_AVX512_END
+#endif
