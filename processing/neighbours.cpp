@@ -1,5 +1,6 @@
 #include "processing/neighbours.h"
 
+#include <immintrin.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
@@ -285,6 +286,71 @@ void CellIndex::Sweep::Start(uint64_t key) {
   started_ = true;
 }
 
+namespace {
+
+// A sweep's row [lo, hi] of keys: from *at, which no key of the row precedes,
+// the row's first key or where it would be (a new *at) and the end of its
+// keys (*end), by stepping through the sorted keys.
+inline void FindRow(const uint64_t* keys, size_t n, uint64_t lo, uint64_t hi, size_t* at,
+                    size_t* end) {
+  size_t a = *at;
+  if (a + 16 < n && keys[a + 16] < lo)  // far behind: a new row of cells
+    a = size_t(std::lower_bound(keys + a, keys + n, lo) - keys);
+  while (a < n && keys[a] < lo) ++a;
+  size_t e = a;
+  while (e < n && keys[e] <= hi) ++e;
+  *at = a, *end = e;
+}
+
+// The same by comparing 8 keys at once: the loops' exits were mispredicted
+// branches, half of the sweep's time. A row holds at most 5 keys.
+HAZMAP_AVX512 inline void FindRowAvx512(const uint64_t* keys, size_t n, uint64_t lo, uint64_t hi,
+                                        size_t* at, size_t* end) {
+  size_t a = *at;
+  if (a + 16 < n && keys[a + 16] < lo) a = size_t(std::lower_bound(keys + a, keys + n, lo) - keys);
+  if (a + 16 > n) return FindRow(keys, n, lo, hi, at, end);
+  const __m512i l = _mm512_set1_epi64(int64_t(lo)), h = _mm512_set1_epi64(int64_t(hi));
+  const __mmask8 before = _mm512_cmplt_epu64_mask(_mm512_loadu_si512(keys + a), l);
+  if (before == 0xFF) return FindRow(keys, n, lo, hi, at, end);  // 8 to 16 behind
+  a += size_t(_mm_popcnt_u32(before));
+  *at = a;
+  *end = a + size_t(_mm_popcnt_u32(_mm512_cmple_epu64_mask(_mm512_loadu_si512(keys + a), h)));
+}
+
+// The runs of Sweep::Runs (the arguments its members) by FindRowAvx512.
+HAZMAP_AVX512 int SweepRunsAvx512(const uint64_t* keys, size_t n, const uint32_t* start,
+                                  uint64_t key, int rows, int reach, const int64_t* offset,
+                                  size_t* cursor, uint32_t* first, uint32_t* last) {
+  int runs = 0;
+  for (int r = 0; r < rows; ++r) {
+    const uint64_t lo = key + uint64_t(offset[r]);
+    size_t end;
+    FindRowAvx512(keys, n, lo, lo + uint64_t(2 * reach), &cursor[r], &end);
+    if (end > cursor[r]) first[runs] = start[cursor[r]], last[runs++] = start[end];
+  }
+  return runs;
+}
+
+}  // namespace
+
+int CellIndex::Sweep::Runs(size_t c, uint32_t (&first)[25], uint32_t (&last)[25]) {
+  const uint64_t key = index_.keys_[c];
+  if (!started_) Start(key);
+  const uint64_t* keys = index_.keys_.data();
+  const uint32_t* start = index_.start_.data();
+  const size_t n = index_.cells();
+  if (CpuHasAvx512())
+    return SweepRunsAvx512(keys, n, start, key, rows_, reach_, offset_, cursor_, first, last);
+  int runs = 0;
+  for (int r = 0; r < rows_; ++r) {
+    const uint64_t lo = key + uint64_t(offset_[r]);
+    size_t end;
+    FindRow(keys, n, lo, lo + uint64_t(2 * reach_), &cursor_[r], &end);
+    if (end > cursor_[r]) first[runs] = start[cursor_[r]], last[runs++] = start[end];
+  }
+  return runs;
+}
+
 uint64_t CellIndex::KeyOf(const Vector3f& p) const {
   const uint64_t key = VoxelKeyOf(p, cell_m_);
   if (factor_ == 1) return key;
@@ -373,6 +439,35 @@ struct Found {
   double distance_sum_m = 0;           // KNearestDistanceSum only
 };
 
+// The lanes of a block at j of a run of len that lie in the run.
+inline __mmask16 InRun(size_t j, size_t len) {
+  return len - j >= kLanes ? __mmask16(0xFFFF) : __mmask16((1u << (len - j)) - 1);
+}
+
+// The squared distances of SquaredDistances below, in the same operations
+// (so the same values), counted by a mask's population instead of a sum
+// across the lanes of every block.
+HAZMAP_AVX512 uint32_t SquaredDistancesAvx512(const CellIndex& grid, const Candidates& c,
+                                              const Vector3f& p, float r2, float* d2) {
+  const __m512 px = _mm512_set1_ps(p.x()), py = _mm512_set1_ps(p.y()), pz = _mm512_set1_ps(p.z()),
+               r = _mm512_set1_ps(r2);
+  size_t at = 0;
+  uint32_t n = 0;
+  for (int k = 0; k < c.count; ++k) {
+    const uint32_t first = c.runs[k].first, len = c.runs[k].last - first;
+    for (size_t j = 0; j < len; j += kLanes) {
+      const __m512 dx = _mm512_sub_ps(_mm512_loadu_ps(grid.x() + first + j), px),
+                   dy = _mm512_sub_ps(_mm512_loadu_ps(grid.y() + first + j), py),
+                   dz = _mm512_sub_ps(_mm512_loadu_ps(grid.z() + first + j), pz);
+      const __m512 v = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dy, dy, _mm512_mul_ps(dx, dx)));
+      _mm512_storeu_ps(d2 + at + j, v);
+      n += uint32_t(_mm_popcnt_u32(_mm512_mask_cmp_ps_mask(InRun(j, len), v, r, _CMP_LE_OQ)));
+    }
+    at += len;
+  }
+  return n;
+}
+
 // Squared distances from p to the candidates `c` of `grid`, in their order,
 // into s.d2; p itself (slot `self`) and the padding to whole lane blocks at
 // infinity. Returns the padded count, and in *within how many lie within r2.
@@ -386,24 +481,33 @@ __attribute__((always_inline)) inline size_t SquaredDistances(const CellIndex& g
   float* d2 = s.d2.data();
   const float px = p.x(), py = p.y(), pz = p.z();
   const float *gx = grid.x(), *gy = grid.y(), *gz = grid.z();
-  size_t at = 0;
   uint32_t n = 0;  // 32-bit lanes: twice as many per vector as size_t
-  for (int r = 0; r < c.count; ++r) {
+  if (CpuHasAvx512()) {
+    n = SquaredDistancesAvx512(grid, c, p, r2, d2);
+  } else {
+    size_t at = 0;
+    for (int r = 0; r < c.count; ++r) {
+      const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+      const float *x = gx + first, *y = gy + first, *z = gz + first;
+      float* out = d2 + at;
+      // Whole blocks, the last one past the run (the next run's block or the
+      // padding below overwrites what it wrote there, or nothing reads it):
+      // runs hold a dozen points or so, which a loop with a scalar remainder
+      // spent mostly in the remainder.
+      for (size_t j = 0; j < len; j += kLanes)
+        for (size_t l = 0; l < kLanes; ++l) {
+          const float dx = x[j + l] - px, dy = y[j + l] - py, dz = z[j + l] - pz;
+          const float v = dx * dx + dy * dy + dz * dz;
+          out[j + l] = v;
+          n += (v <= r2) & (j + l < len);
+        }
+      at += len;
+    }
+  }
+  size_t at = 0;
+  for (int r = 0; r < c.count; ++r) {  // p itself at infinity
     const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
-    const float *x = gx + first, *y = gy + first, *z = gz + first;
-    float* out = d2 + at;
-    // Whole blocks, the last one past the run (the next run's block or the
-    // padding below overwrites what it wrote there, or nothing reads it):
-    // runs hold a dozen points or so, which a loop with a scalar remainder
-    // spent mostly in the remainder.
-    for (size_t j = 0; j < len; j += kLanes)
-      for (size_t l = 0; l < kLanes; ++l) {
-        const float dx = x[j + l] - px, dy = y[j + l] - py, dz = z[j + l] - pz;
-        const float v = dx * dx + dy * dy + dz * dz;
-        out[j + l] = v;
-        n += (v <= r2) & (j + l < len);
-      }
-    if (self - first < len) out[self - first] = std::numeric_limits<float>::infinity(), --n;
+    if (self - first < len) d2[at + self - first] = std::numeric_limits<float>::infinity(), --n;
     at += len;
   }
   for (; at < m; ++at) d2[at] = std::numeric_limits<float>::infinity();
@@ -542,9 +646,33 @@ HAZMAP_SIMD_CLONES Found KNearestDistanceSum(const CellIndex& grid, const Candid
 
 // Whether at least k of the candidates `c` other than p itself (the grid's
 // slot `self`) lie within sqrt(t2) of p: a count, stopped once it is reached.
-// The runs are counted from the middle one (p's row of cells) outwards.
+// The runs are counted from the middle one (p's row of cells) outwards. The
+// count is a mask's population.
+HAZMAP_AVX512 bool AtLeastKWithinAvx512(const CellIndex& grid, const Candidates& c,
+                                        const Vector3f& p, uint32_t self, float t2, size_t k) {
+  const __m512 px = _mm512_set1_ps(p.x()), py = _mm512_set1_ps(p.y()), pz = _mm512_set1_ps(p.z()),
+               t = _mm512_set1_ps(t2);
+  uint32_t n = 0;
+  for (int step = 0; step < c.count; ++step) {
+    const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    for (size_t j = 0; j < len; j += kLanes) {
+      const __m512 dx = _mm512_sub_ps(_mm512_loadu_ps(grid.x() + first + j), px),
+                   dy = _mm512_sub_ps(_mm512_loadu_ps(grid.y() + first + j), py),
+                   dz = _mm512_sub_ps(_mm512_loadu_ps(grid.z() + first + j), pz);
+      const __m512 v = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dy, dy, _mm512_mul_ps(dx, dx)));
+      n += uint32_t(_mm_popcnt_u32(_mm512_mask_cmp_ps_mask(InRun(j, len), v, t, _CMP_LE_OQ)));
+    }
+    n -= self - first < len;
+    if (n >= k) return true;
+  }
+  return false;
+}
+
+// The same with the vectoriser's count, which sums across a block's lanes.
 HAZMAP_SIMD_CLONES bool AtLeastKWithin(const CellIndex& grid, const Candidates& c,
                                        const Vector3f& p, uint32_t self, float t2, size_t k) {
+  if (CpuHasAvx512()) return AtLeastKWithinAvx512(grid, c, p, self, t2, k);
   const float px = p.x(), py = p.y(), pz = p.z();
   uint32_t n = 0;
   for (int step = 0; step < c.count; ++step) {

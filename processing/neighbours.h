@@ -74,6 +74,8 @@ class CellIndex {
     // c at least the previous call's.
     template <typename F>
     void ForEachRunAround(size_t c, F&& f);
+    // The same runs, [first[r], last[r]) for r below the count returned.
+    int Runs(size_t c, uint32_t (&first)[25], uint32_t (&last)[25]);
 
    private:
     const CellIndex& index_;
@@ -121,21 +123,9 @@ void CellIndex::ForEachRunAround(int64_t cx, int64_t cy, int64_t cz, F&& f, int 
 
 template <typename F>
 void CellIndex::Sweep::ForEachRunAround(size_t c, F&& f) {
-  const uint64_t key = index_.keys_[c];
-  if (!started_) Start(key);
-  const size_t n = index_.cells();
-  const uint64_t* keys = index_.keys_.data();
-  for (int r = 0; r < rows_; ++r) {
-    const uint64_t lo = key + uint64_t(offset_[r]), hi = lo + uint64_t(2 * reach_);
-    size_t at = cursor_[r];
-    if (at + 16 < n && keys[at + 16] < lo)  // far behind: a new row of cells
-      at = size_t(std::lower_bound(keys + at, keys + n, lo) - keys);
-    while (at < n && keys[at] < lo) ++at;
-    cursor_[r] = at;
-    size_t end = at;
-    while (end < n && keys[end] <= hi) ++end;
-    if (end > at) f(index_.start_[at], index_.start_[end]);
-  }
+  uint32_t first[25], last[25];
+  const int runs = Runs(c, first, last);
+  for (int r = 0; r < runs; ++r) f(first[r], last[r]);
 }
 
 // Finite points whose cells at `cell_m` fit the voxel key; else the error.
