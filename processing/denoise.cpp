@@ -109,8 +109,6 @@ HAZMAP_AVX512 size_t FilterInBoxAvx512(const float* x, const float* y, const flo
   return n;
 }
 
-BoxFilter ChooseBoxFilter() { return CpuHasAvx512() ? FilterInBoxAvx512 : FilterInBox; }
-
 // The points (coordinates and weights) of the 27 bricks around one, or those
 // of a part of them, padded with weightless points far away to a whole number
 // of lane blocks.
@@ -140,7 +138,7 @@ struct Near {
   // so that rounding loses none. A window far from the faces of `from`'s box
   // holds far fewer points than it.
   void Filter(const Near& from, const Vector3f& box_lo, const Vector3f& box_hi) {
-    static const BoxFilter filter = ChooseBoxFilter();
+    const BoxFilter filter = UseAvx512() ? FilterInBoxAvx512 : FilterInBox;
     const size_t m = from.size;
     if (x.size() < m + kLanes)
       x.resize(m + kLanes), y.resize(m + kLanes), z.resize(m + kLanes), w.resize(m + kLanes);
@@ -307,7 +305,7 @@ HAZMAP_AVX512 void TotalsOverWindowAvx512(const Near& n, const Vector3f& p, cons
 HAZMAP_AVX512_END
 
 WindowTotals ChooseTotals(bool derivatives) {
-  if (CpuHasAvx512())
+  if (UseAvx512())
     return derivatives ? TotalsOverWindowAvx512<true> : TotalsOverWindowAvx512<false>;
   return derivatives ? TotalsOverWindow<true> : TotalsOverWindow<false>;
 }
@@ -315,7 +313,7 @@ WindowTotals ChooseTotals(bool derivatives) {
 // The two functions below run most of the denoiser's time.
 
 Field FieldAt(const Near& n, const Vector3f& p, const Kernel& k) {
-  static const WindowTotals totals = ChooseTotals(true);
+  const WindowTotals totals = ChooseTotals(true);
   double t[10];
   totals(n, p, k, t);
   Field f;
@@ -327,7 +325,7 @@ Field FieldAt(const Near& n, const Vector3f& p, const Kernel& k) {
 }
 
 double DensityAt(const Near& n, const Vector3f& p, const Kernel& k) {
-  static const WindowTotals total = ChooseTotals(false);
+  const WindowTotals total = ChooseTotals(false);
   double t[10];
   total(n, p, k, t);
   return t[0] * k.norm;
@@ -503,10 +501,6 @@ HAZMAP_AVX512 void RidgeDirectionsAvx512(const FieldBatch& in, double ratio,
 
 HAZMAP_AVX512_END
 
-using RidgeTest = void (*)(const FieldBatch& in, double ratio, float (&dir)[3][FieldBatch::kSize]);
-
-RidgeTest ChooseRidgeTest() { return CpuHasAvx512() ? RidgeDirectionsAvx512 : RidgeDirections; }
-
 // The plain gradient's direction, without the test above.
 Vector3f GradientDirection(const Field& f) {
   const double norm = f.grad.norm();
@@ -608,8 +602,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     void FlushBatch(double ridge_ratio) {
       if (batch.size == 0) return;
       float d[3][FieldBatch::kSize];
-      static const RidgeTest ridge_directions = ChooseRidgeTest();
-      ridge_directions(batch, ridge_ratio, d);
+      (UseAvx512() ? RidgeDirectionsAvx512 : RidgeDirections)(batch, ridge_ratio, d);
       for (int i = 0; i < batch.size; ++i) {
         const uint32_t q = batch.q[i];
         dir[q] = Vector3f(d[0][i], d[1][i], d[2][i]);

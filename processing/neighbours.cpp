@@ -339,7 +339,7 @@ int CellIndex::Sweep::Runs(size_t c, uint32_t (&first)[25], uint32_t (&last)[25]
   const uint64_t* keys = index_.keys_.data();
   const uint32_t* start = index_.start_.data();
   const size_t n = index_.cells();
-  if (CpuHasAvx512())
+  if (UseAvx512())
     return SweepRunsAvx512(keys, n, start, key, rows_, reach_, offset_, cursor_, first, last);
   int runs = 0;
   for (int r = 0; r < rows_; ++r) {
@@ -444,9 +444,10 @@ inline __mmask16 InRun(size_t j, size_t len) {
   return len - j >= kLanes ? __mmask16(0xFFFF) : __mmask16((1u << (len - j)) - 1);
 }
 
-// The squared distances of SquaredDistances below, in the same operations
-// (so the same values), counted by a mask's population instead of a sum
-// across the lanes of every block.
+// The squared distances of SquaredDistances below, in the operations GCC
+// contracts its expression to (so the same values as its vectorised forms
+// with FMA), counted by a mask's population instead of a sum across the
+// lanes of every block.
 HAZMAP_AVX512 uint32_t SquaredDistancesAvx512(const CellIndex& grid, const Candidates& c,
                                               const Vector3f& p, float r2, float* d2) {
   const __m512 px = _mm512_set1_ps(p.x()), py = _mm512_set1_ps(p.y()), pz = _mm512_set1_ps(p.z()),
@@ -459,7 +460,7 @@ HAZMAP_AVX512 uint32_t SquaredDistancesAvx512(const CellIndex& grid, const Candi
       const __m512 dx = _mm512_sub_ps(_mm512_loadu_ps(grid.x() + first + j), px),
                    dy = _mm512_sub_ps(_mm512_loadu_ps(grid.y() + first + j), py),
                    dz = _mm512_sub_ps(_mm512_loadu_ps(grid.z() + first + j), pz);
-      const __m512 v = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dy, dy, _mm512_mul_ps(dx, dx)));
+      const __m512 v = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dx, dx, _mm512_mul_ps(dy, dy)));
       _mm512_storeu_ps(d2 + at + j, v);
       n += uint32_t(_mm_popcnt_u32(_mm512_mask_cmp_ps_mask(InRun(j, len), v, r, _CMP_LE_OQ)));
     }
@@ -482,7 +483,7 @@ __attribute__((always_inline)) inline size_t SquaredDistances(const CellIndex& g
   const float px = p.x(), py = p.y(), pz = p.z();
   const float *gx = grid.x(), *gy = grid.y(), *gz = grid.z();
   uint32_t n = 0;  // 32-bit lanes: twice as many per vector as size_t
-  if (CpuHasAvx512()) {
+  if (UseAvx512()) {
     n = SquaredDistancesAvx512(grid, c, p, r2, d2);
   } else {
     size_t at = 0;
@@ -660,7 +661,7 @@ HAZMAP_AVX512 bool AtLeastKWithinAvx512(const CellIndex& grid, const Candidates&
       const __m512 dx = _mm512_sub_ps(_mm512_loadu_ps(grid.x() + first + j), px),
                    dy = _mm512_sub_ps(_mm512_loadu_ps(grid.y() + first + j), py),
                    dz = _mm512_sub_ps(_mm512_loadu_ps(grid.z() + first + j), pz);
-      const __m512 v = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dy, dy, _mm512_mul_ps(dx, dx)));
+      const __m512 v = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dx, dx, _mm512_mul_ps(dy, dy)));
       n += uint32_t(_mm_popcnt_u32(_mm512_mask_cmp_ps_mask(InRun(j, len), v, t, _CMP_LE_OQ)));
     }
     n -= self - first < len;
@@ -672,7 +673,7 @@ HAZMAP_AVX512 bool AtLeastKWithinAvx512(const CellIndex& grid, const Candidates&
 // The same with the vectoriser's count, which sums across a block's lanes.
 HAZMAP_SIMD_CLONES bool AtLeastKWithin(const CellIndex& grid, const Candidates& c,
                                        const Vector3f& p, uint32_t self, float t2, size_t k) {
-  if (CpuHasAvx512()) return AtLeastKWithinAvx512(grid, c, p, self, t2, k);
+  if (UseAvx512()) return AtLeastKWithinAvx512(grid, c, p, self, t2, k);
   const float px = p.x(), py = p.y(), pz = p.z();
   uint32_t n = 0;
   for (int step = 0; step < c.count; ++step) {

@@ -4,21 +4,30 @@
 // the baseline, and picks one at load time for the CPU it runs on.
 #pragma once
 
+#include <atomic>
+
 #define HAZMAP_SIMD_CLONES \
   __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 
 // Functions written in AVX-512 intrinsics, for what the vectoriser does not
-// find; callers choose them at run time where CpuHasAvx512().
+// find; callers choose them at run time, where UseAvx512().
 #define HAZMAP_AVX512 __attribute__((target("avx512f,avx512dq,popcnt")))
 
 namespace hazmap {
 
-inline bool CpuHasAvx512() {
+// Tests switch the AVX-512 forms off to check the others on the same CPU.
+inline std::atomic<bool>& Avx512Allowed() {
+  static std::atomic<bool> allowed{true};
+  return allowed;
+}
+
+// The CPU has AVX-512 F and DQ, and the forms are allowed.
+inline bool UseAvx512() {
   static const bool has = [] {
     __builtin_cpu_init();
     return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq");
   }();
-  return has;
+  return has && Avx512Allowed().load(std::memory_order_relaxed);
 }
 
 }  // namespace hazmap

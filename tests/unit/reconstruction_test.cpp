@@ -15,6 +15,7 @@
 #include "processing/deskew.h"
 #include "processing/normals.h"
 #include "processing/refine.h"
+#include "processing/simd_clones.h"
 #include "processing/voxel_key.h"
 #include "sim/rng.h"
 #include "sim/sensors.h"
@@ -601,6 +602,43 @@ TEST(OutlierTest, DenseCloudsUseFinerCellsWithTheSameAnswer) {
     if (p.x() < 0.6f && p.y() < 0.6f) patch.xyz_m.push_back(p);
   ASSERT_GT(patch.size(), 10000u);
   ExpectBruteForceOutliers(WithSpuriousReturns(patch, 0.6, 0.6), 5);
+}
+
+// Where the CPU has AVX-512, the denoiser and the neighbour search run their
+// intrinsic forms; the vectorised forms (the only ones elsewhere) must agree:
+// the same outliers to the bit, the same points moved to 10 um but for a few
+// that a rounding puts a step apart at a threshold.
+TEST(DenoiseTest, TheAvx512AndTheVectorisedFormsAgree) {
+  PointCloud noisy = WithSpuriousReturns(NoisyPlane(0.012, 6), 2.3, 1.8);
+  noisy.count.assign(noisy.size(), 1);
+  for (size_t i = 0; i < noisy.size(); i += 3) noisy.count[i] = 4;  // returns merged
+  struct Run {
+    PointCloud denoised, kept;
+    DenoiseStats denoise;
+    OutlierStats outliers;
+  };
+  auto run = [&](bool avx512) {
+    Avx512Allowed() = avx512;
+    Run r{noisy, noisy, {}, {}};
+    Result<DenoiseStats> d = DenoiseByDensityGradient(r.denoised, {});
+    Result<OutlierStats> o = RemoveStatisticalOutliers(r.kept, {});
+    Avx512Allowed() = true;
+    EXPECT_TRUE(d.ok() && o.ok());
+    if (d.ok()) r.denoise = *d;
+    if (o.ok()) r.outliers = *o;
+    return r;
+  };
+  const Run fast = run(true), plain = run(false);
+  EXPECT_EQ(fast.outliers.removed, plain.outliers.removed);
+  EXPECT_EQ(fast.outliers.threshold_m, plain.outliers.threshold_m);
+  EXPECT_TRUE(fast.kept.xyz_m == plain.kept.xyz_m);
+  ASSERT_GT(plain.denoise.moved, noisy.size() / 10) << "the test moves points";
+  EXPECT_NEAR(double(fast.denoise.moved), double(plain.denoise.moved),
+              0.005 * double(plain.denoise.moved));
+  size_t apart = 0;
+  for (size_t i = 0; i < noisy.size(); ++i)
+    apart += (fast.denoised.xyz_m[i] - plain.denoised.xyz_m[i]).norm() > 1e-5f;
+  EXPECT_LE(apart, noisy.size() / 200) << apart << " of " << noisy.size();
 }
 
 // Normals of a noisy plane seen from above point up, seen from below point
