@@ -85,6 +85,71 @@ void RadixSortHigh(HugePageVector<uint64_t>& values, int bits) {
   }
 }
 
+// Points numbered by CellNumbersAvx512 at a time.
+constexpr size_t kNumberBlock = 16;
+
+// The values the constructor's loop below sorts (the point's cell, numbered
+// in the box from lo with nx by ny cells a layer, above the point's index) of
+// points [i, end), in blocks of 16, from where VoxelKeyOf's arithmetic is
+// exact: up to the first block with a coordinate within CellOf's margin of a
+// cell's border, or the last whole block. Returns where it stopped. Computing
+// keys one point at a time took a third of the index's build.
+HAZMAP_AVX512_BEGIN
+HAZMAP_AVX512 size_t CellNumbersAvx512(const Vector3f* xyz, size_t i, size_t end, double cell_m,
+                                       const int64_t (&lo)[3], uint64_t nx, uint64_t ny,
+                                       uint64_t* order) {
+  static_assert(sizeof(Vector3f) == 12);
+  const __m512d inv = _mm512_set1_pd(1 / cell_m), one = _mm512_set1_pd(1);
+  const __m512i half = _mm512_set1_epi64(kVoxelKeyHalf), bits = _mm512_set1_epi64(0x1FFFFF);
+  const __m512i x_of =
+      _mm512_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 33, 36, 39, 42, 45);
+  for (; i + kNumberBlock <= end; i += kNumberBlock) {
+    const float* f = xyz[i].data();
+    const __m512 a = _mm512_loadu_ps(f), b = _mm512_loadu_ps(f + 16), c = _mm512_loadu_ps(f + 32);
+    __m512i cells[3][2];  // axis, half of the block
+    bool exact = true;
+    for (int axis = 0; axis < 3; ++axis) {
+      // The axis' 16 coordinates out of the 48 floats: indices 0-31 pick
+      // from a and b, then those past 31 from c.
+      const __m512i at = _mm512_add_epi32(x_of, _mm512_set1_epi32(axis));
+      __m512 v = _mm512_permutex2var_ps(a, at, b);
+      v = _mm512_mask_permutexvar_ps(v, _mm512_cmpgt_epi32_mask(at, _mm512_set1_epi32(31)),
+                                     _mm512_sub_epi32(at, _mm512_set1_epi32(32)), c);
+      for (int h = 0; h < 2; ++h) {
+        const __m512d q = _mm512_mul_pd(
+            _mm512_cvtps_pd(h == 0 ? _mm512_castps512_ps256(v) : _mm512_extractf32x8_ps(v, 1)),
+            inv);
+        const __m512d t = _mm512_roundscale_pd(q, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC);
+        const __m512d frac = _mm512_sub_pd(q, t);
+        const __m512d margin =
+            _mm512_fmadd_pd(_mm512_abs_pd(q), _mm512_set1_pd(1e-15), _mm512_set1_pd(1e-9));
+        // As CellOf: the floor stands where the fraction clears the margin.
+        const __mmask8 clear = _mm512_cmp_pd_mask(frac, margin, _CMP_GT_OQ) &
+                               _mm512_cmp_pd_mask(frac, _mm512_sub_pd(one, margin), _CMP_LT_OQ);
+        exact &= clear == 0xFF;
+        // The key's wrap, as PackVoxelKey then UnpackVoxelKey.
+        const __m512i k = _mm512_sub_epi64(
+            _mm512_and_si512(_mm512_add_epi64(_mm512_cvtpd_epi64(t), half), bits), half);
+        cells[axis][h] = _mm512_sub_epi64(k, _mm512_set1_epi64(lo[axis]));
+      }
+    }
+    if (!exact) return i;
+    const __m512i vnx = _mm512_set1_epi64(int64_t(nx)), vny = _mm512_set1_epi64(int64_t(ny));
+    for (int h = 0; h < 2; ++h) {
+      const __m512i dense = _mm512_add_epi64(
+          _mm512_mullo_epi64(_mm512_add_epi64(_mm512_mullo_epi64(cells[2][h], vny), cells[1][h]),
+                             vnx),
+          cells[0][h]);
+      const __m512i index = _mm512_add_epi64(_mm512_set1_epi64(int64_t(i + 8 * h)),
+                                             _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 6, 7));
+      _mm512_storeu_si512(order + i + 8 * h, _mm512_or_si512(_mm512_slli_epi64(dense, 32), index));
+    }
+  }
+  return i;
+}
+
+HAZMAP_AVX512_END
+
 // The bounds of the points' coordinates (none when empty).
 struct Bounds {
   Vector3f lo = Vector3f::Constant(std::numeric_limits<float>::infinity());
@@ -121,13 +186,19 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
   if (n > 0 && span < 0x1p32) {
     const uint64_t nx = uint64_t(hi[0] - lo[0] + 1), ny = uint64_t(hi[1] - lo[1] + 1);
     HugePageVector<uint64_t> order(n);
+    auto number = [&](size_t i) {
+      int64_t c[3];
+      UnpackVoxelKey(KeyOf(xyz[i]), &c[0], &c[1], &c[2]);
+      const uint64_t dense =
+          (uint64_t(c[2] - lo[2]) * ny + uint64_t(c[1] - lo[1])) * nx + uint64_t(c[0] - lo[0]);
+      return dense << 32 | i;
+    };
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
-      for (size_t i = r.begin(); i != r.end(); ++i) {
-        int64_t c[3];
-        UnpackVoxelKey(KeyOf(xyz[i]), &c[0], &c[1], &c[2]);
-        const uint64_t dense =
-            (uint64_t(c[2] - lo[2]) * ny + uint64_t(c[1] - lo[1])) * nx + uint64_t(c[0] - lo[0]);
-        order[i] = dense << 32 | i;
+      for (size_t i = r.begin(); i != r.end();) {
+        if (UseAvx512())
+          i = CellNumbersAvx512(xyz.data(), i, r.end(), cell, lo, nx, ny, order.data());
+        for (const size_t stop = std::min(i + kNumberBlock, r.end()); i != stop; ++i)
+          order[i] = number(i);
       }
     });
     int bits = 0;
@@ -256,15 +327,19 @@ void CellIndex::Finish() {
   // blocks: see SquaredDistances.
   std::fill(x_.begin() + n, x_.end(), 0.0f), std::fill(y_.begin() + n, y_.end(), 0.0f);
   std::fill(z_.begin() + n, z_.end(), 0.0f);
+}
+
+void CellIndex::BuildTable() const {
+  Table& t = *table_;
   int bits = 4;
   while ((size_t{1} << bits) < 2 * keys_.size()) ++bits;
-  table_shift_ = 64 - bits;
-  table_.assign(size_t{1} << bits, Slot{0, -1});
-  const size_t mask = table_.size() - 1;
+  t.shift = 64 - bits;
+  t.slots.assign(size_t{1} << bits, Slot{0, -1});
+  const size_t mask = t.slots.size() - 1;
   for (size_t c = 0; c < keys_.size(); ++c) {
-    size_t h = HashSlot(keys_[c], table_shift_);
-    while (table_[h].cell >= 0) h = (h + 1) & mask;
-    table_[h] = {keys_[c], int64_t(c)};
+    size_t h = HashSlot(keys_[c], t.shift);
+    while (t.slots[h].cell >= 0) h = (h + 1) & mask;
+    t.slots[h] = {keys_[c], int64_t(c)};
   }
 }
 
@@ -360,9 +435,11 @@ uint64_t CellIndex::KeyOf(const Vector3f& p) const {
 }
 
 int64_t CellIndex::Find(uint64_t key) const {
-  const size_t mask = table_.size() - 1;
-  for (size_t h = HashSlot(key, table_shift_);; h = (h + 1) & mask) {
-    const Slot& slot = table_[h];
+  const Table& t = *table_;
+  std::call_once(table_->built, [this] { BuildTable(); });
+  const size_t mask = t.slots.size() - 1;
+  for (size_t h = HashSlot(key, t.shift);; h = (h + 1) & mask) {
+    const Slot& slot = t.slots[h];
     if (slot.cell < 0 || slot.key == key) return slot.cell;
   }
 }

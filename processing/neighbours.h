@@ -6,6 +6,8 @@
 #include <algorithm>
 #include <cstdint>
 #include <functional>
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <span>
 #include <unordered_map>
@@ -32,7 +34,8 @@ struct PointBuckets {
 // Points sorted by cubic cell, for the hot neighbour loops: a cell's points
 // are contiguous and their coordinates held as separate x, y, z arrays (the
 // distance loops vectorise); cells are found by key in an open-addressing
-// table. Built in parallel; the order (by key, then index) is deterministic.
+// table (built on the first Find) or swept in order. Built in parallel; the
+// order (by key, then index) is deterministic.
 class CellIndex {
  public:
   // The coordinate arrays hold this many slots past the last point, so that
@@ -97,11 +100,18 @@ class CellIndex {
     uint64_t key;
     int64_t cell;  // -1: empty
   };
-  HugePageVector<Slot> table_;
-  int table_shift_ = 64;
+  // The table of keys, built by the first Find: most indexes are only swept,
+  // and building it took as long as sorting the cells.
+  struct Table {
+    std::once_flag built;
+    HugePageVector<Slot> slots;
+    int shift = 64;
+  };
+  std::unique_ptr<Table> table_ = std::make_unique<Table>();
 
-  // The cells' end and the coordinates' padding; the table of keys.
+  // The cells' end and the coordinates' padding.
   void Finish();
+  void BuildTable() const;
 };
 
 template <typename F>

@@ -12,6 +12,7 @@
 #include "processing/huge_pages.h"
 #include "processing/neighbours.h"
 #include "processing/region.h"
+#include "processing/simd_clones.h"
 #include "processing/voxel_key.h"
 #include "processing/voxel_map.h"
 
@@ -274,8 +275,20 @@ TEST(VoxelMap, ValuesStayInInsertionOrderAndAnEraseMovesTheLastIntoTheHole) {
   EXPECT_EQ(map.Find(PackVoxelKey(0, 0, 0)), nullptr);
 }
 
+// With AVX-512, keys 16 points at a time where the arithmetic is exact, the
+// others one by one: points on cell borders (of the 0.125 m cells) take the
+// division.
 TEST(CellIndex, HoldsEveryPointOnceInItsCellAndFindsCellsByKey) {
-  ExpectIndexHoldsEveryPoint(RandomSlab(5000, 5), 0.15);
+  std::vector<Eigen::Vector3f> pts = RandomSlab(5000, 5);
+  for (int i = 0; i < 64; ++i)
+    pts[53 * size_t(i)] = Eigen::Vector3f(0.125f * float(i % 8), -0.125f * float(i % 3), 0.25f);
+  for (bool avx512 : {true, false}) {
+    SCOPED_TRACE(avx512 ? "AVX-512 allowed" : "AVX-512 not allowed");
+    Avx512Allowed() = avx512;
+    ExpectIndexHoldsEveryPoint(pts, 0.15);
+    ExpectIndexHoldsEveryPoint(pts, 0.125);
+  }
+  Avx512Allowed() = true;
   EXPECT_EQ(CellIndex({}, 0.15).cells(), 0u);
 }
 
