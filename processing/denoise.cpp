@@ -112,20 +112,28 @@ HAZMAP_AVX512 size_t FilterInBoxAvx512(const float* x, const float* y, const flo
 // The points (coordinates and weights) of the 27 bricks around one, or those
 // of a part of them, padded with weightless points far away to a whole number
 // of lane blocks.
+// The slots of the bricks around a brick (27 with it): a run per row of
+// three.
+struct RunsAround {
+  uint32_t first[9], last[9];
+  int count = 0;
+};
+
 struct Near {
   std::vector<float> x, y, z, w;  // the first `size` hold the points
   size_t size = 0;
 
-  // Around brick b of `bricks`, found by `sweep` (so b at least its last).
-  void Gather(const CellIndex& bricks, CellIndex::Sweep& sweep, size_t b, const float* weight,
+  // Around brick b of `bricks`, its runs `around`.
+  void Gather(const CellIndex& bricks, const RunsAround& around, size_t b, const float* weight,
               double brick_m) {
     x.clear(), y.clear(), z.clear(), w.clear();
-    sweep.ForEachRunAround(b, [&](uint32_t first, uint32_t last) {
+    for (int r = 0; r < around.count; ++r) {
+      const uint32_t first = around.first[r], last = around.last[r];
       x.insert(x.end(), bricks.x() + first, bricks.x() + last);
       y.insert(y.end(), bricks.y() + first, bricks.y() + last);
       z.insert(z.end(), bricks.z() + first, bricks.z() + last);
       w.insert(w.end(), weight + first, weight + last);
-    });
+    }
     int64_t bx, by, bz;
     UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
     const Vector3f lo = Vector3f(float(bx - 1), float(by - 1), float(bz - 1)) * float(brick_m);
@@ -564,7 +572,25 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   // The returns each point stands for, in the bricks' order.
   HugePageVector<float> weight(n, 1.0f);
   if (!cloud.count.empty())
-    for (size_t s = 0; s < n; ++s) weight[s] = float(cloud.count[bricks.index()[s]]);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
+      for (size_t s = r.begin(); s != r.end(); ++s)
+        weight[s] = float(cloud.count[bricks.index()[s]]);
+    });
+
+  // The runs around every brick, by sweeps through the bricks in key order.
+  // Sweeping each outer voxel's bricks apart restarted the cursors with
+  // every voxel and moved them far at every row of its bricks: half of
+  // the time of the gathers.
+  HugePageVector<RunsAround> around(nb);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1 << 12), [&](const auto& r) {
+    CellIndex::Sweep sweep(bricks, 1);
+    uint32_t first[25], last[25];
+    for (size_t b = r.begin(); b != r.end(); ++b) {
+      RunsAround& a = around[b];
+      a.count = sweep.Runs(b, first, last);
+      std::copy(first, first + a.count, a.first), std::copy(last, last + a.count, a.last);
+    }
+  });
 
   // Bricks grouped by outer voxel, the unit of work and of normalisation.
   HugePageVector<std::pair<uint64_t, uint32_t>> by_outer(nb);
@@ -634,13 +660,10 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       // direction; the outer voxel's peak density.
       w.rho0.clear(), w.dir.clear(), w.path.clear();
       float peak = 0;
-      // A voxel's bricks come in ascending order, so the bricks around them
-      // are found by a sweep through the sorted keys, not by hashing.
-      CellIndex::Sweep sweep(bricks, 1);
       for (uint32_t j = g0; j < g1; ++j) {
         const size_t b = by_outer[j].second;
         Near& near = w.near;
-        near.Gather(bricks, sweep, b, weight.data(), brick_m);
+        near.Gather(bricks, around[b], b, weight.data(), brick_m);
         int64_t bx, by, bz;
         UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
         // The brick's points octant by octant, each from the candidates

@@ -383,11 +383,13 @@ HAZMAP_AVX512 inline void FindRowAvx512(const uint64_t* keys, size_t n, uint64_t
                                         size_t* at, size_t* end) {
   size_t a = *at;
   if (a + 16 < n && keys[a + 16] < lo) a = size_t(std::lower_bound(keys + a, keys + n, lo) - keys);
-  if (a + 16 > n) return FindRow(keys, n, lo, hi, at, end);
+  if (a + 24 > n) return FindRow(keys, n, lo, hi, at, end);
   const __m512i l = _mm512_set1_epi64(int64_t(lo)), h = _mm512_set1_epi64(int64_t(hi));
+  // The row's first key is at most 16 ahead: in this block of 8 or the next.
   const __mmask8 before = _mm512_cmplt_epu64_mask(_mm512_loadu_si512(keys + a), l);
-  if (before == 0xFF) return FindRow(keys, n, lo, hi, at, end);  // 8 to 16 behind
   a += size_t(_mm_popcnt_u32(before));
+  if (before == 0xFF)
+    a += size_t(_mm_popcnt_u32(_mm512_cmplt_epu64_mask(_mm512_loadu_si512(keys + a), l)));
   *at = a;
   *end = a + size_t(_mm_popcnt_u32(_mm512_cmple_epu64_mask(_mm512_loadu_si512(keys + a), h)));
 }
