@@ -109,9 +109,6 @@ HAZMAP_AVX512 size_t FilterInBoxAvx512(const float* x, const float* y, const flo
   return n;
 }
 
-// The points (coordinates and weights) of the 27 bricks around one, or those
-// of a part of them, padded with weightless points far away to a whole number
-// of lane blocks.
 // The slots of the bricks around a brick (27 with it): a run per row of
 // three.
 struct RunsAround {
@@ -119,6 +116,9 @@ struct RunsAround {
   int count = 0;
 };
 
+// The points (coordinates and weights) of the 27 bricks around one, or those
+// of a part of them, padded with weightless points far away to a whole number
+// of lane blocks.
 struct Near {
   std::vector<float> x, y, z, w;  // the first `size` hold the points
   size_t size = 0;
@@ -579,8 +579,8 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
 
   // The runs around every brick, by sweeps through the bricks in key order.
   // Sweeping each outer voxel's bricks apart restarted the cursors with
-  // every voxel and moved them far at every row of its bricks: half of
-  // the time of the gathers.
+  // every voxel and moved them far at every row of its bricks: 8 % of the
+  // denoiser's time.
   HugePageVector<RunsAround> around(nb);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1 << 12), [&](const auto& r) {
     CellIndex::Sweep sweep(bricks, 1);
