@@ -394,7 +394,9 @@ HAZMAP_AVX512 inline void FindRowAvx512(const uint64_t* keys, size_t n, uint64_t
   *end = a + size_t(_mm_popcnt_u32(_mm512_cmple_epu64_mask(_mm512_loadu_si512(keys + a), h)));
 }
 
-// The runs of Sweep::Runs (the arguments its members) by FindRowAvx512.
+// The runs of Sweep::Runs (the arguments its members) by FindRowAvx512: the
+// loop of Runs again, in a function compiled for AVX-512 so that
+// FindRowAvx512 inlines into it.
 HAZMAP_AVX512 int SweepRunsAvx512(const uint64_t* keys, size_t n, const uint32_t* start,
                                   uint64_t key, int rows, int reach, const int64_t* offset,
                                   size_t* cursor, uint32_t* first, uint32_t* last) {
