@@ -525,10 +525,19 @@ inline __mmask16 InRun(size_t j, size_t len) {
   return len - j >= kLanes ? __mmask16(0xFFFF) : __mmask16((1u << (len - j)) - 1);
 }
 
-// The squared distances of SquaredDistances below, in the operations GCC
-// contracts its expression to (so the same values as its vectorised forms
-// with FMA), counted by a mask's population instead of a sum across the
-// lanes of every block.
+// The squared distances from (px, py, pz) to the grid's slots [s, s + 16),
+// in the operations GCC contracts SquaredDistances' expression to, so the
+// same values as its vectorised forms with FMA.
+HAZMAP_AVX512 inline __m512 SquaredDistancesFrom(const CellIndex& grid, size_t s, __m512 px,
+                                                 __m512 py, __m512 pz) {
+  const __m512 dx = _mm512_sub_ps(_mm512_loadu_ps(grid.x() + s), px),
+               dy = _mm512_sub_ps(_mm512_loadu_ps(grid.y() + s), py),
+               dz = _mm512_sub_ps(_mm512_loadu_ps(grid.z() + s), pz);
+  return _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dx, dx, _mm512_mul_ps(dy, dy)));
+}
+
+// The squared distances of SquaredDistances below, counted by a mask's
+// population instead of a sum across the lanes of every block.
 HAZMAP_AVX512 uint32_t SquaredDistancesAvx512(const CellIndex& grid, const Candidates& c,
                                               const Vector3f& p, float r2, float* d2) {
   const __m512 px = _mm512_set1_ps(p.x()), py = _mm512_set1_ps(p.y()), pz = _mm512_set1_ps(p.z()),
@@ -538,10 +547,7 @@ HAZMAP_AVX512 uint32_t SquaredDistancesAvx512(const CellIndex& grid, const Candi
   for (int k = 0; k < c.count; ++k) {
     const uint32_t first = c.runs[k].first, len = c.runs[k].last - first;
     for (size_t j = 0; j < len; j += kLanes) {
-      const __m512 dx = _mm512_sub_ps(_mm512_loadu_ps(grid.x() + first + j), px),
-                   dy = _mm512_sub_ps(_mm512_loadu_ps(grid.y() + first + j), py),
-                   dz = _mm512_sub_ps(_mm512_loadu_ps(grid.z() + first + j), pz);
-      const __m512 v = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dx, dx, _mm512_mul_ps(dy, dy)));
+      const __m512 v = SquaredDistancesFrom(grid, first + j, px, py, pz);
       _mm512_storeu_ps(d2 + at + j, v);
       n += uint32_t(_mm_popcnt_u32(_mm512_mask_cmp_ps_mask(InRun(j, len), v, r, _CMP_LE_OQ)));
     }
@@ -739,10 +745,7 @@ HAZMAP_AVX512 bool AtLeastKWithinAvx512(const CellIndex& grid, const Candidates&
     const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
     const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
     for (size_t j = 0; j < len; j += kLanes) {
-      const __m512 dx = _mm512_sub_ps(_mm512_loadu_ps(grid.x() + first + j), px),
-                   dy = _mm512_sub_ps(_mm512_loadu_ps(grid.y() + first + j), py),
-                   dz = _mm512_sub_ps(_mm512_loadu_ps(grid.z() + first + j), pz);
-      const __m512 v = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dx, dx, _mm512_mul_ps(dy, dy)));
+      const __m512 v = SquaredDistancesFrom(grid, first + j, px, py, pz);
       n += uint32_t(_mm_popcnt_u32(_mm512_mask_cmp_ps_mask(InRun(j, len), v, t, _CMP_LE_OQ)));
     }
     n -= self - first < len;
