@@ -754,6 +754,59 @@ HAZMAP_AVX512 bool AtLeastKWithinAvx512(const CellIndex& grid, const Candidates&
   return false;
 }
 
+// Whether at least k + 1 of the candidates `c` lie within sqrt(t2) of every
+// point of the box [lo, hi]: then every point of the box has k others within
+// it, whether or not it is one of them. The farthest of a box's points lies
+// at most max(|q - lo|, |q - hi|) from q along each axis, and the rounded
+// distances grow with their offsets, so a point's own test would pass too.
+HAZMAP_AVX512 bool AtLeastKWithinOfBoxAvx512(const CellIndex& grid, const Candidates& c,
+                                             const Vector3f& lo, const Vector3f& hi, float t2,
+                                             size_t k) {
+  constexpr int kMaxAbsNoSign = 0x0B;  // vrangeps: the larger magnitude, its sign cleared
+  const __m512 lx = _mm512_set1_ps(lo.x()), ly = _mm512_set1_ps(lo.y()),
+               lz = _mm512_set1_ps(lo.z()), hx = _mm512_set1_ps(hi.x()),
+               hy = _mm512_set1_ps(hi.y()), hz = _mm512_set1_ps(hi.z()), t = _mm512_set1_ps(t2);
+  uint32_t n = 0;
+  for (int step = 0; step < c.count; ++step) {
+    const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    for (size_t j = 0; j < len; j += kLanes) {
+      const size_t s = first + j;
+      const __m512 x = _mm512_loadu_ps(grid.x() + s), y = _mm512_loadu_ps(grid.y() + s),
+                   z = _mm512_loadu_ps(grid.z() + s);
+      const __m512 dx = _mm512_range_ps(_mm512_sub_ps(x, lx), _mm512_sub_ps(x, hx), kMaxAbsNoSign),
+                   dy = _mm512_range_ps(_mm512_sub_ps(y, ly), _mm512_sub_ps(y, hy), kMaxAbsNoSign),
+                   dz = _mm512_range_ps(_mm512_sub_ps(z, lz), _mm512_sub_ps(z, hz), kMaxAbsNoSign);
+      const __m512 v = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dx, dx, _mm512_mul_ps(dy, dy)));
+      n += uint32_t(_mm_popcnt_u32(_mm512_mask_cmp_ps_mask(InRun(j, len), v, t, _CMP_LE_OQ)));
+    }
+    if (n > k) return true;
+  }
+  return false;
+}
+
+// The same with the vectoriser's count.
+HAZMAP_SIMD_CLONES bool AtLeastKWithinOfBox(const CellIndex& grid, const Candidates& c,
+                                            const Vector3f& lo, const Vector3f& hi, float t2,
+                                            size_t k) {
+  if (UseAvx512()) return AtLeastKWithinOfBoxAvx512(grid, c, lo, hi, t2, k);
+  uint32_t n = 0;
+  for (int step = 0; step < c.count; ++step) {
+    const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    const float *x = grid.x() + first, *y = grid.y() + first, *z = grid.z() + first;
+    for (size_t j = 0; j < len; j += kLanes)
+      for (size_t l = 0; l < kLanes; ++l) {
+        const float dx = std::max(std::abs(x[j + l] - lo.x()), std::abs(x[j + l] - hi.x())),
+                    dy = std::max(std::abs(y[j + l] - lo.y()), std::abs(y[j + l] - hi.y())),
+                    dz = std::max(std::abs(z[j + l] - lo.z()), std::abs(z[j + l] - hi.z()));
+        n += (dx * dx + dy * dy + dz * dz <= t2) & (j + l < len);
+      }
+    if (n > k) return true;
+  }
+  return false;
+}
+
 // The same with the vectoriser's count, which sums across a block's lanes.
 HAZMAP_SIMD_CLONES bool AtLeastKWithin(const CellIndex& grid, const Candidates& c,
                                        const Vector3f& p, uint32_t self, float t2, size_t k) {
@@ -810,16 +863,27 @@ Result<KNearestSearch> KNearestSearch::Build(const PointCloud& cloud, const KNea
   return search;
 }
 
+namespace {
+
+// The settle_cell of passes that settle no cell at once: ForEach then
+// gathers a cell's candidates only for the points it searches.
+struct NoCellSettled {};
+
+}  // namespace
+
 // Calls select(grid, candidates, p, self, r2, guess_r2, k, scratch) -> Found
 // for every point p, then emit(i, p, found), from TBB workers: the search the
-// passes share. Points i for which skip(i) or settle(grid, near, p, self, i)
+// passes share. The points of a cell c for which settle_cell(grid, near, c)
+// says true, and points i for which skip(i) or settle(grid, near, p, self, i)
 // (near: the candidates of its 27 cells, gathered only for points not skipped)
-// says true are not searched. Where the 125 cells around a point hold fewer
+// says true, are not searched. Where the 125 cells around a point hold fewer
 // than k within the reach r they surely cover, bound(i, found, r) may settle
 // it before the coarse search: its others lie beyond r.
-template <typename Skip, typename Settle, typename Select, typename Bound, typename Emit>
-Status KNearestSearch::ForEach(const Interrupter& interrupter, Skip&& skip, Settle&& settle,
-                               Select&& select, Bound&& bound, Emit&& emit) const {
+template <typename Skip, typename SettleCell, typename Settle, typename Select, typename Bound,
+          typename Emit>
+Status KNearestSearch::ForEach(const Interrupter& interrupter, Skip&& skip,
+                               SettleCell&& settle_cell, Settle&& settle, Select&& select,
+                               Bound&& bound, Emit&& emit) const {
   if (!fine_) return Status::Ok();  // no points
   const KNearestOptions& o = options_;
   const CellIndex& grid = *fine_;
@@ -842,6 +906,10 @@ Status KNearestSearch::ForEach(const Interrupter& interrupter, Skip&& skip, Sett
       bool near_gathered = false, wide_gathered = false;
       const Vector3f lo = Vector3f(float(cx), float(cy), float(cz)) * float(cell);
       float guess = 0;
+      if constexpr (!std::is_same_v<std::decay_t<SettleCell>, NoCellSettled>) {
+        near.Gather(near_sweep, c), near_gathered = true;
+        if (settle_cell(grid, near, c)) continue;
+      }
       for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) {
         const Vector3f p(grid.x()[s], grid.y()[s], grid.z()[s]);
         const uint32_t i = grid.index()[s];
@@ -884,8 +952,8 @@ Status KNearestSearch::Visit(
     const Interrupter& interrupter,
     const std::function<void(uint32_t, const Vector3f&, std::span<const Neighbour>)>& visit) const {
   return ForEach(
-      interrupter, [](uint32_t) { return false; }, [](auto&&...) { return false; }, KNearestWithin,
-      [](auto&&...) { return false; },
+      interrupter, [](uint32_t) { return false; }, NoCellSettled{}, [](auto&&...) { return false; },
+      KNearestWithin, [](auto&&...) { return false; },
       [&](uint32_t i, const Vector3f& p, const Found& f) { visit(i, p, f.nearest); });
 }
 
@@ -903,8 +971,8 @@ Status KNearestSearch::MeanDistances(const Interrupter& interrupter, std::span<f
   if (every < 1 || mean_m.size() != (points_ + every - 1) / every)
     return InvalidArgument("neighbours: one mean distance per point sampled, every >= 1");
   return ForEach(
-      interrupter, [&](uint32_t i) { return i % every != 0; }, [](auto&&...) { return false; },
-      KNearestDistanceSum, [](auto&&...) { return false; },
+      interrupter, [&](uint32_t i) { return i % every != 0; }, NoCellSettled{},
+      [](auto&&...) { return false; }, KNearestDistanceSum, [](auto&&...) { return false; },
       [&](uint32_t i, const Vector3f&, const Found& f) {
         mean_m[i / every] = MeanDistance(f, options_);
       });
@@ -917,6 +985,18 @@ Status KNearestSearch::MarkMeanBeyond(float threshold_m, const Interrupter& inte
   const size_t k = size_t(options_.k);
   return ForEach(
       interrupter, [](uint32_t) { return false; },
+      [&](const CellIndex& grid, const Candidates& near, size_t c) {
+        // k + 1 within the threshold of all of the cell's points: each has k
+        // others within it, and their mean is too.
+        Vector3f lo = Vector3f::Constant(std::numeric_limits<float>::max()), hi = -lo;
+        for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) {
+          const Vector3f p(grid.x()[s], grid.y()[s], grid.z()[s]);
+          lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+        }
+        if (!AtLeastKWithinOfBox(grid, near, lo, hi, t2, k)) return false;
+        for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) beyond[grid.index()[s]] = 0;
+        return true;
+      },
       [&](const CellIndex& grid, const Candidates& near, const Vector3f& p, uint32_t self,
           uint32_t i) {
         // k within the threshold: their mean is too.

@@ -177,7 +177,8 @@ class KNearestSearch {
                        size_t every = 1) const;
   // Marks (1) the points whose mean distance as above exceeds threshold_m,
   // the others 0. A point with k others within the threshold is settled by
-  // counting them, without a search: most points are. One with fewer than k
+  // counting them, without a search: most points are, most of them a whole
+  // cell at once, by the others within it of all of the cell's points. One with fewer than k
   // within the 125 cells around it is settled beyond when those and the
   // missing ones at the cells' reach already pass it, without the coarse
   // search: most outliers are.
@@ -185,9 +186,10 @@ class KNearestSearch {
                         std::span<uint8_t> beyond) const;
 
  private:
-  template <typename Skip, typename Settle, typename Select, typename Bound, typename Emit>
-  Status ForEach(const Interrupter& interrupter, Skip&& skip, Settle&& settle, Select&& select,
-                 Bound&& bound, Emit&& emit) const;
+  template <typename Skip, typename SettleCell, typename Settle, typename Select, typename Bound,
+            typename Emit>
+  Status ForEach(const Interrupter& interrupter, Skip&& skip, SettleCell&& settle_cell,
+                 Settle&& settle, Select&& select, Bound&& bound, Emit&& emit) const;
 
   KNearestOptions options_;
   size_t points_ = 0;
