@@ -60,55 +60,6 @@ struct Kernel {
   double norm;    // reads returns per inner voxel: 1 / (sum of the discrete kernel)^3
 };
 
-// Copies the points j < m (m a whole number of lane blocks) of the arrays x,
-// y, z, w that lie in the box [lo, hi] to ox, oy, oz, ow (room for m each),
-// in order; returns how many.
-using BoxFilter = size_t (*)(const float* x, const float* y, const float* z, const float* w,
-                             size_t m, const Vector3f& lo, const Vector3f& hi, float* ox, float* oy,
-                             float* oz, float* ow);
-
-size_t FilterInBox(const float* x, const float* y, const float* z, const float* w, size_t m,
-                   const Vector3f& lo, const Vector3f& hi, float* ox, float* oy, float* oz,
-                   float* ow) {
-  size_t n = 0;
-  for (size_t j = 0; j < m; ++j) {  // without branches: each written, kept if inside
-    ox[n] = x[j], oy[n] = y[j], oz[n] = z[j], ow[n] = w[j];
-    n += (x[j] >= lo.x()) & (x[j] <= hi.x()) & (y[j] >= lo.y()) & (y[j] <= hi.y()) &
-         (z[j] >= lo.z()) & (z[j] <= hi.z());
-  }
-  return n;
-}
-
-// The same with AVX-512's compress, which writes a block's kept points in one
-// instruction per array: the scalar copy cost more than the candidates it
-// spared the sums.
-HAZMAP_AVX512 size_t FilterInBoxAvx512(const float* x, const float* y, const float* z,
-                                       const float* w, size_t m, const Vector3f& lo,
-                                       const Vector3f& hi, float* ox, float* oy, float* oz,
-                                       float* ow) {
-  const __m512 lx = _mm512_set1_ps(lo.x()), ly = _mm512_set1_ps(lo.y()),
-               lz = _mm512_set1_ps(lo.z()), hx = _mm512_set1_ps(hi.x()),
-               hy = _mm512_set1_ps(hi.y()), hz = _mm512_set1_ps(hi.z());
-  size_t n = 0;
-  for (size_t j = 0; j < m; j += kLanes) {
-    const __m512 vx = _mm512_loadu_ps(x + j), vy = _mm512_loadu_ps(y + j),
-                 vz = _mm512_loadu_ps(z + j);
-    __mmask16 in = _mm512_cmp_ps_mask(vx, lx, _CMP_GE_OQ);
-    in = _mm512_mask_cmp_ps_mask(in, vx, hx, _CMP_LE_OQ);
-    in = _mm512_mask_cmp_ps_mask(in, vy, ly, _CMP_GE_OQ);
-    in = _mm512_mask_cmp_ps_mask(in, vy, hy, _CMP_LE_OQ);
-    in = _mm512_mask_cmp_ps_mask(in, vz, lz, _CMP_GE_OQ);
-    in = _mm512_mask_cmp_ps_mask(in, vz, hz, _CMP_LE_OQ);
-    // n <= j: the 16 written stay within the m.
-    _mm512_storeu_ps(ox + n, _mm512_maskz_compress_ps(in, vx));
-    _mm512_storeu_ps(oy + n, _mm512_maskz_compress_ps(in, vy));
-    _mm512_storeu_ps(oz + n, _mm512_maskz_compress_ps(in, vz));
-    _mm512_storeu_ps(ow + n, _mm512_maskz_compress_ps(in, _mm512_loadu_ps(w + j)));
-    n += size_t(_mm_popcnt_u32(in));
-  }
-  return n;
-}
-
 // The slots of the bricks around a brick (27 with it): a run per row of
 // three.
 struct RunsAround {
@@ -116,44 +67,88 @@ struct RunsAround {
   int count = 0;
 };
 
-// The points (coordinates and weights) of the 27 bricks around one, or those
-// of a part of them, padded with weightless points far away to a whole number
-// of lane blocks.
+// The points of the bricks' slots in the runs `around` (coordinates from
+// `bricks`, weights from w) that lie in the box [lo, hi], copied to ox, oy,
+// oz, ow (room for the runs' points and a lane block more each), in order;
+// returns how many. Read in place: copying the 27 bricks' points first, to
+// filter them a block at a time, took half as long as the filters.
+using BoxFilter = size_t (*)(const CellIndex& bricks, const float* w, const RunsAround& around,
+                             const Vector3f& lo, const Vector3f& hi, float* ox, float* oy,
+                             float* oz, float* ow);
+
+size_t FilterInBox(const CellIndex& bricks, const float* w, const RunsAround& around,
+                   const Vector3f& lo, const Vector3f& hi, float* ox, float* oy, float* oz,
+                   float* ow) {
+  const float *x = bricks.x(), *y = bricks.y(), *z = bricks.z();
+  size_t n = 0;
+  for (int r = 0; r < around.count; ++r)
+    for (uint32_t j = around.first[r]; j != around.last[r]; ++j) {
+      // Without branches: each written, kept if inside.
+      ox[n] = x[j], oy[n] = y[j], oz[n] = z[j], ow[n] = w[j];
+      n += (x[j] >= lo.x()) & (x[j] <= hi.x()) & (y[j] >= lo.y()) & (y[j] <= hi.y()) &
+           (z[j] >= lo.z()) & (z[j] <= hi.z());
+    }
+  return n;
+}
+
+// The same with AVX-512's compress, which writes a block's kept points in one
+// instruction per array: the scalar copy cost more than the candidates it
+// spared the sums. The last block of a run reads past it (the index's arrays
+// and w are padded), its lanes there masked off.
+HAZMAP_AVX512 size_t FilterInBoxAvx512(const CellIndex& bricks, const float* w,
+                                       const RunsAround& around, const Vector3f& lo,
+                                       const Vector3f& hi, float* ox, float* oy, float* oz,
+                                       float* ow) {
+  static_assert(CellIndex::kRunPadding >= kLanes);
+  const __m512 lx = _mm512_set1_ps(lo.x()), ly = _mm512_set1_ps(lo.y()),
+               lz = _mm512_set1_ps(lo.z()), hx = _mm512_set1_ps(hi.x()),
+               hy = _mm512_set1_ps(hi.y()), hz = _mm512_set1_ps(hi.z());
+  size_t n = 0;
+  for (int r = 0; r < around.count; ++r) {
+    const uint32_t first = around.first[r], len = around.last[r] - first;
+    for (uint32_t j = 0; j < len; j += kLanes) {
+      const size_t s = first + j;
+      const __m512 vx = _mm512_loadu_ps(bricks.x() + s), vy = _mm512_loadu_ps(bricks.y() + s),
+                   vz = _mm512_loadu_ps(bricks.z() + s);
+      __mmask16 in = len - j >= kLanes ? __mmask16(0xFFFF) : __mmask16((1u << (len - j)) - 1);
+      in = _mm512_mask_cmp_ps_mask(in, vx, lx, _CMP_GE_OQ);
+      in = _mm512_mask_cmp_ps_mask(in, vx, hx, _CMP_LE_OQ);
+      in = _mm512_mask_cmp_ps_mask(in, vy, ly, _CMP_GE_OQ);
+      in = _mm512_mask_cmp_ps_mask(in, vy, hy, _CMP_LE_OQ);
+      in = _mm512_mask_cmp_ps_mask(in, vz, lz, _CMP_GE_OQ);
+      in = _mm512_mask_cmp_ps_mask(in, vz, hz, _CMP_LE_OQ);
+      // n at most the points read so far: the 16 written stay within the room.
+      _mm512_storeu_ps(ox + n, _mm512_maskz_compress_ps(in, vx));
+      _mm512_storeu_ps(oy + n, _mm512_maskz_compress_ps(in, vy));
+      _mm512_storeu_ps(oz + n, _mm512_maskz_compress_ps(in, vz));
+      _mm512_storeu_ps(ow + n, _mm512_maskz_compress_ps(in, _mm512_loadu_ps(w + s)));
+      n += size_t(_mm_popcnt_u32(in));
+    }
+  }
+  return n;
+}
+
+// The candidates of a part of the bricks around one, padded with weightless
+// points far away to a whole number of lane blocks.
 struct Near {
   std::vector<float> x, y, z, w;  // the first `size` hold the points
   size_t size = 0;
 
-  // Around brick b of `bricks`, its runs `around`.
-  void Gather(const CellIndex& bricks, const RunsAround& around, size_t b, const float* weight,
-              double brick_m) {
-    x.clear(), y.clear(), z.clear(), w.clear();
-    for (int r = 0; r < around.count; ++r) {
-      const uint32_t first = around.first[r], last = around.last[r];
-      x.insert(x.end(), bricks.x() + first, bricks.x() + last);
-      y.insert(y.end(), bricks.y() + first, bricks.y() + last);
-      z.insert(z.end(), bricks.z() + first, bricks.z() + last);
-      w.insert(w.end(), weight + first, weight + last);
-    }
-    int64_t bx, by, bz;
-    UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
-    const Vector3f lo = Vector3f(float(bx - 1), float(by - 1), float(bz - 1)) * float(brick_m);
-    const Vector3f pad = lo - Vector3f::Constant(10.0f);  // outside every window read here
-    while (x.size() % kLanes)
-      x.push_back(pad.x()), y.push_back(pad.y()), z.push_back(pad.z()), w.push_back(0);
-    size = x.size();
-  }
-  // The points of `from` within the box [box_lo, box_hi], and a little more
-  // so that rounding loses none. A window far from the faces of `from`'s box
-  // holds far fewer points than it.
-  void Filter(const Near& from, const Vector3f& box_lo, const Vector3f& box_hi) {
+  // The points of the bricks around one (its runs `around`, their weights
+  // w) within the box [box_lo, box_hi], and a little more so that rounding
+  // loses none. A window far from the faces of the 27 bricks' box holds far
+  // fewer points than they do.
+  void Filter(const CellIndex& bricks, const float* weight, const RunsAround& around,
+              const Vector3f& box_lo, const Vector3f& box_hi) {
     const BoxFilter filter = UseAvx512() ? FilterInBoxAvx512 : FilterInBox;
-    const size_t m = from.size;
+    size_t m = 0;
+    for (int r = 0; r < around.count; ++r) m += around.last[r] - around.first[r];
     if (x.size() < m + kLanes)
       x.resize(m + kLanes), y.resize(m + kLanes), z.resize(m + kLanes), w.resize(m + kLanes);
     const Vector3f slack = Vector3f::Constant(1e-4f);
-    size = filter(from.x.data(), from.y.data(), from.z.data(), from.w.data(), m, box_lo - slack,
-                  box_hi + slack, x.data(), y.data(), z.data(), w.data());
-    const Vector3f pad = box_lo - Vector3f::Constant(10.0f);
+    size = filter(bricks, weight, around, box_lo - slack, box_hi + slack, x.data(), y.data(),
+                  z.data(), w.data());
+    const Vector3f pad = box_lo - Vector3f::Constant(10.0f);  // outside every window read here
     for (size_t l = 0; l < kLanes; ++l)  // a whole block, of which the first few are kept
       x[size + l] = pad.x(), y[size + l] = pad.y(), z[size + l] = pad.z(), w[size + l] = 0;
     size = (size + kLanes - 1) / kLanes * kLanes;
@@ -570,7 +565,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   const CellIndex bricks(cloud.xyz_m, brick_m);
   const size_t n = cloud.size(), nb = bricks.cells();
   // The returns each point stands for, in the bricks' order.
-  HugePageVector<float> weight(n, 1.0f);
+  HugePageVector<float> weight(n + CellIndex::kRunPadding, 1.0f);
   if (!cloud.count.empty())
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
       for (size_t s = r.begin(); s != r.end(); ++s)
@@ -614,14 +609,14 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   // Per thread: the gathers around a brick and the field where the points of
   // an outer voxel start.
   struct Work {
-    Near near;                        // the points around a brick
-    Near part;                        // the candidates of one of its octants
+    Near part;                        // the candidates of one of a brick's octants
     std::vector<uint8_t> octant;      // of each point of a brick
     std::vector<uint32_t> by_octant;  // a brick's slots, octant by octant, in order
     std::vector<float> rho0;
     std::vector<Vector3f> dir;
-    std::vector<PathModel> path;                       // where dir is not zero
-    std::vector<std::pair<uint32_t, Vector3f>> moved;  // applied once every voxel is done
+    std::vector<PathModel> path;                          // where dir is not zero
+    std::vector<std::pair<uint32_t, uint32_t>> climbers;  // (q, slot) where dir is not zero
+    std::vector<std::pair<uint32_t, Vector3f>> moved;     // applied once every voxel is done
     uint64_t shift_um = 0;  // summed in whole micrometres: the same in any order
     FieldBatch batch;       // points waiting for their directions
 
@@ -662,8 +657,6 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       float peak = 0;
       for (uint32_t j = g0; j < g1; ++j) {
         const size_t b = by_outer[j].second;
-        Near& near = w.near;
-        near.Gather(bricks, around[b], b, weight.data(), brick_m);
         int64_t bx, by, bz;
         UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
         // The brick's points octant by octant, each from the candidates
@@ -699,7 +692,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
         for (unsigned oc = 0; oc < 8; ++oc) {
           if (!(present >> oc & 1)) continue;
           const Vector3f half = Vector3f::Constant(kernel.half_m);
-          w.part.Filter(near, lo[oc] - half, hi[oc] + half);
+          w.part.Filter(bricks, weight.data(), around[b], lo[oc] - half, hi[oc] + half);
           // Points already dense enough stay where they are, and need only
           // the density, at a third of the cost of the field. A point whose octant
           // neighbour was well above the target likely is too: its density
@@ -741,29 +734,50 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       // noise and kernel alike the log-density is a parabola, so the model
       // peaks where the surface is.
       const double inv_peak = 1.0 / peak;
+      w.climbers.clear();
       size_t q = 0;  // the point's place in rho0, dir and path
       for (uint32_t j = g0; j < g1; ++j) {
         const size_t b = by_outer[j].second;
-        for (uint32_t s = bricks.begin(b); s != bricks.end(b); ++s, ++q) {
-          const Vector3f& dir = w.dir[q];
-          if (dir.isZero()) continue;
-          const Vector3f start(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
-          const PathModel& m = w.path[q];
-          double t = 0, rho = w.rho0[q];
-          for (int it = 0; it < o.max_iterations; ++it) {
-            if (rho * per_cm3 >= o.target_density_pts_cm3) break;
+        for (uint32_t s = bricks.begin(b); s != bricks.end(b); ++s, ++q)
+          if (!w.dir[q].isZero()) w.climbers.push_back({uint32_t(q), s});
+      }
+      // The paths advance a step at a time, kSideBySide of them in turn: a
+      // path's steps wait on each other's exponential and division, different
+      // paths' do not. Alone, a path spent most of its time waiting.
+      constexpr int kSideBySide = 8;
+      struct Climb {
+        uint32_t q, s;
+        int steps;
+        double t, rho;
+      } climbing[kSideBySide];
+      int now = 0;  // paths in climbing
+      for (size_t next = 0; now > 0 || next < w.climbers.size();) {
+        for (; now < kSideBySide && next < w.climbers.size(); ++next, ++now) {
+          const auto [q, s] = w.climbers[next];
+          climbing[now] = {q, s, 0, 0.0, double(w.rho0[q])};
+        }
+        for (int l = 0; l < now;) {
+          Climb& c = climbing[l];
+          bool stop = c.steps == o.max_iterations || c.rho * per_cm3 >= o.target_density_pts_cm3;
+          if (!stop) {
             const double step =
-                std::min(o.max_step_m, o.step_scale_m / std::max(rho * inv_peak, 1e-3));
-            if (t + step > o.max_shift_m) break;
-            const double rho_next = m.DensityAt(w.rho0[q], t + step);
-            if (rho_next <= rho) break;  // past the ridge
-            t += step;
-            rho = rho_next;
+                std::min(o.max_step_m, o.step_scale_m / std::max(c.rho * inv_peak, 1e-3));
+            const double rho_next =
+                c.t + step > o.max_shift_m ? 0.0 : w.path[c.q].DensityAt(w.rho0[c.q], c.t + step);
+            stop = !(rho_next > c.rho);  // too far, or past the ridge
+            if (!stop) c.t += step, c.rho = rho_next, ++c.steps;
           }
-          if (t == 0) continue;
-          const Vector3f p = start + dir * float(t);
-          w.moved.emplace_back(bricks.index()[s], p);
-          w.shift_um += uint64_t(std::llround(1e6 * double((p - start).norm())));
+          if (!stop) {
+            ++l;
+            continue;
+          }
+          if (c.t > 0) {
+            const Vector3f start(bricks.x()[c.s], bricks.y()[c.s], bricks.z()[c.s]);
+            const Vector3f p = start + w.dir[c.q] * float(c.t);
+            w.moved.emplace_back(bricks.index()[c.s], p);
+            w.shift_um += uint64_t(std::llround(1e6 * double((p - start).norm())));
+          }
+          c = climbing[--now];  // the last in its place
         }
       }
     }
