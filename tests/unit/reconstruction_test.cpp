@@ -584,6 +584,21 @@ TEST(OutlierTest, RemovesExactlyWhatBruteForceKnnSays) {
   ExpectBruteForceOutliers(c, 8);
 }
 
+// A plane thinning out along x: many points have about k others within the
+// threshold, where keeping a whole cell at once on too few would show (with
+// the nearest of a cell's box faces for its farthest, 6 points too many stay).
+// With a sample, as the marking pass runs only then.
+TEST(OutlierTest, AThinningCloudLosesExactlyWhatBruteForceSays) {
+  sim::Rng rng(21);
+  PointCloud c;
+  for (int i = 0; i < 12000; ++i) {
+    const double u = rng.Uniform();
+    c.xyz_m.emplace_back(float(0.1 + 2.3 * u * u * u), float(rng.Uniform(0.1, 1.1)),
+                         float(0.73 + 0.003 * rng.Normal()));
+  }
+  ExpectBruteForceOutliers(c, 8);
+}
+
 TEST(OutlierTest, RejectsAStatisticsStepBelowOne) {
   PointCloud c = NoisyPlane(0.01, 2);
   const size_t before = c.size();
