@@ -838,14 +838,15 @@ Result<KNearestSearch> KNearestSearch::Build(const PointCloud& cloud, const KNea
   search.options_ = o;
   search.points_ = cloud.size();
   if (cloud.size() == 0) return search;
-  // Cells of about k/3 points: the 27 gathered around a point on a surface
+  // Cells of about k/2 points: the 27 gathered around a point on a surface
   // (which crosses ~9 of them) then hold a few times k candidates, whatever
-  // the density. 5 cm suits a 2 cm accumulated scan; denser clouds get smaller
-  // cells.
-  double cell = std::max(kMinCell, std::min(0.05, o.search_radius_m));
+  // the density. 6 cm suits a 2 cm accumulated scan; denser clouds get smaller
+  // cells. At 5 cm (k/3 points a cell) more points needed the 125 cells and
+  // the bench cloud's outlier removal took 6 % longer.
+  double cell = std::max(kMinCell, std::min(0.06, o.search_radius_m));
   search.fine_.emplace(cloud.xyz_m, cell);
   const double per_cell = double(cloud.size()) / double(search.fine_->cells());
-  const double wanted = std::max(2.0, o.k / 3.0);
+  const double wanted = std::max(2.0, o.k / 2.0);
   if (per_cell > 1.5 * wanted && cell > kMinCell) {
     cell = std::max(kMinCell, cell * std::sqrt(wanted / per_cell));
     search.fine_.emplace(cloud.xyz_m, cell);

@@ -194,7 +194,7 @@ class KNearestSearch {
   KNearestOptions options_;
   size_t points_ = 0;
   double cell_m_ = 0;
-  std::optional<CellIndex> fine_;    // cells of about k/3 points
+  std::optional<CellIndex> fine_;    // cells of about k/2 points
   std::optional<CellIndex> coarse_;  // cells as large as the radius, for sparse parts
 };
 
