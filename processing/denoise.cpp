@@ -523,6 +523,112 @@ struct PathModel {
   }
 };
 
+// How the paths climb, as DenoiseOptions says; densities in returns per inner
+// voxel.
+struct ClimbRule {
+  double target_rho;
+  double step_scale_m, max_step_m, max_shift_m;
+  int max_steps;
+  double inv_peak;  // 1 / the outer voxel's peak density
+};
+
+// How far each path climbs: t[i] for the path of climber i = (q, slot),
+// path[q] its model, rho0[q] its density at the start. The paths advance a
+// step at a time, kSideBySide of them in turn: a path's steps wait on each
+// other's exponential and division, different paths' do not. Alone, a path
+// spent most of its time waiting.
+using Climber = std::pair<uint32_t, uint32_t>;
+using PathClimb = void (*)(const PathModel* path, const float* rho0, const Climber* climbers,
+                           size_t n, const ClimbRule& rule, double* t);
+
+void ClimbSideBySide(const PathModel* path, const float* rho0, const Climber* climbers, size_t n,
+                     const ClimbRule& rule, double* t) {
+  constexpr int kSideBySide = 8;
+  struct Climb {
+    size_t i;
+    int steps;
+    double t, rho;
+  } climbing[kSideBySide];
+  int now = 0;  // paths in climbing
+  for (size_t next = 0; now > 0 || next < n;) {
+    for (; now < kSideBySide && next < n; ++next, ++now)
+      climbing[now] = {next, 0, 0.0, double(rho0[climbers[next].first])};
+    for (int l = 0; l < now;) {
+      Climb& c = climbing[l];
+      const uint32_t q = climbers[c.i].first;
+      bool stop = c.steps == rule.max_steps || c.rho >= rule.target_rho;
+      if (!stop) {
+        const double step =
+            std::min(rule.max_step_m, rule.step_scale_m / std::max(c.rho * rule.inv_peak, 1e-3));
+        const double rho_next =
+            c.t + step > rule.max_shift_m ? 0.0 : path[q].DensityAt(rho0[q], c.t + step);
+        stop = !(rho_next > c.rho);  // too far, or past the ridge
+        if (!stop) c.t += step, c.rho = rho_next, ++c.steps;
+      }
+      if (stop) {
+        t[c.i] = c.t;
+        c = climbing[--now];  // the last in its place
+      } else {
+        ++l;
+      }
+    }
+  }
+}
+
+HAZMAP_AVX512_BEGIN
+// e^x for x >= 0 (and x >= -700) to 3e-13 relative: x = k ln 2 + r, |r| <=
+// ln 2 / 2, e^r by its Taylor series to r^10.
+HAZMAP_AVX512 inline __m512d ExpAvx512(__m512d x) {
+  const __m512d k = _mm512_roundscale_pd(_mm512_mul_pd(x, _mm512_set1_pd(1.4426950408889634)),
+                                         _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  __m512d r = _mm512_fnmadd_pd(k, _mm512_set1_pd(0.693147180369123816490), x);
+  r = _mm512_fnmadd_pd(k, _mm512_set1_pd(1.90821492927058770002e-10), r);
+  __m512d e = _mm512_set1_pd(1.0 / 3628800);
+  constexpr double kInverseFactorials[10] = {1.0 / 362880, 1.0 / 40320, 1.0 / 5040, 1.0 / 720,
+                                             1.0 / 120,    1.0 / 24,    1.0 / 6,    0.5,
+                                             1.0,          1.0};
+  for (double c : kInverseFactorials) e = _mm512_fmadd_pd(e, r, _mm512_set1_pd(c));
+  return _mm512_scalef_pd(e, k);
+}
+
+// The same, 8 paths in the lanes of a vector, in log-density: whether the
+// density still rises is whether its exponent does; the exponential gives
+// the density for the step and the target.
+HAZMAP_AVX512 void ClimbAvx512(const PathModel* path, const float* rho0, const Climber* climbers,
+                               size_t n, const ClimbRule& rule, double* t_out) {
+  const __m512d target = _mm512_set1_pd(rule.target_rho), inv_peak = _mm512_set1_pd(rule.inv_peak),
+                scale = _mm512_set1_pd(rule.step_scale_m),
+                max_step = _mm512_set1_pd(rule.max_step_m),
+                max_shift = _mm512_set1_pd(rule.max_shift_m), floor = _mm512_set1_pd(1e-3);
+  for (size_t i0 = 0; i0 < n; i0 += 8) {
+    const int lanes = int(std::min<size_t>(8, n - i0));
+    alignas(64) double slope[8] = {}, half_curv[8] = {}, start[8] = {};
+    for (int l = 0; l < lanes; ++l) {
+      const uint32_t q = climbers[i0 + l].first;
+      slope[l] = path[q].slope, half_curv[l] = 0.5 * path[q].curv, start[l] = rho0[q];
+    }
+    const __m512d vs = _mm512_load_pd(slope), vc = _mm512_load_pd(half_curv),
+                  r0 = _mm512_load_pd(start);
+    __m512d t = _mm512_setzero_pd(), x = _mm512_setzero_pd();  // x: log(rho / rho0)
+    __mmask8 active = __mmask8((1u << lanes) - 1);
+    for (int it = 0; it < rule.max_steps && active; ++it) {
+      const __m512d rho = _mm512_mul_pd(r0, ExpAvx512(x));
+      active = _mm512_mask_cmp_pd_mask(active, rho, target, _CMP_LT_OQ);
+      const __m512d step = _mm512_min_pd(
+          max_step, _mm512_div_pd(scale, _mm512_max_pd(_mm512_mul_pd(rho, inv_peak), floor)));
+      const __m512d next = _mm512_add_pd(t, step);
+      active = _mm512_mask_cmp_pd_mask(active, next, max_shift, _CMP_LE_OQ);
+      const __m512d x_next = _mm512_mul_pd(next, _mm512_fmadd_pd(vc, next, vs));
+      active = _mm512_mask_cmp_pd_mask(active, x_next, x, _CMP_GT_OQ);  // else past the ridge
+      t = _mm512_mask_mov_pd(t, active, next), x = _mm512_mask_mov_pd(x, active, x_next);
+    }
+    alignas(64) double out[8];
+    _mm512_store_pd(out, t);
+    std::copy(out, out + lanes, t_out + i0);
+  }
+}
+HAZMAP_AVX512_END
+
 }  // namespace
 
 Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& o,
@@ -614,9 +720,10 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     std::vector<uint32_t> by_octant;  // a brick's slots, octant by octant, in order
     std::vector<float> rho0;
     std::vector<Vector3f> dir;
-    std::vector<PathModel> path;                          // where dir is not zero
-    std::vector<std::pair<uint32_t, uint32_t>> climbers;  // (q, slot) where dir is not zero
-    std::vector<std::pair<uint32_t, Vector3f>> moved;     // applied once every voxel is done
+    std::vector<PathModel> path;                       // where dir is not zero
+    std::vector<Climber> climbers;                     // (q, slot) where dir is not zero
+    std::vector<double> climbed;                       // how far each climbs
+    std::vector<std::pair<uint32_t, Vector3f>> moved;  // applied once every voxel is done
     uint64_t shift_um = 0;  // summed in whole micrometres: the same in any order
     FieldBatch batch;       // points waiting for their directions
 
@@ -741,44 +848,23 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
         for (uint32_t s = bricks.begin(b); s != bricks.end(b); ++s, ++q)
           if (!w.dir[q].isZero()) w.climbers.push_back({uint32_t(q), s});
       }
-      // The paths advance a step at a time, kSideBySide of them in turn: a
-      // path's steps wait on each other's exponential and division, different
-      // paths' do not. Alone, a path spent most of its time waiting.
-      constexpr int kSideBySide = 8;
-      struct Climb {
-        uint32_t q, s;
-        int steps;
-        double t, rho;
-      } climbing[kSideBySide];
-      int now = 0;  // paths in climbing
-      for (size_t next = 0; now > 0 || next < w.climbers.size();) {
-        for (; now < kSideBySide && next < w.climbers.size(); ++next, ++now) {
-          const auto [q, s] = w.climbers[next];
-          climbing[now] = {q, s, 0, 0.0, double(w.rho0[q])};
-        }
-        for (int l = 0; l < now;) {
-          Climb& c = climbing[l];
-          bool stop = c.steps == o.max_iterations || c.rho * per_cm3 >= o.target_density_pts_cm3;
-          if (!stop) {
-            const double step =
-                std::min(o.max_step_m, o.step_scale_m / std::max(c.rho * inv_peak, 1e-3));
-            const double rho_next =
-                c.t + step > o.max_shift_m ? 0.0 : w.path[c.q].DensityAt(w.rho0[c.q], c.t + step);
-            stop = !(rho_next > c.rho);  // too far, or past the ridge
-            if (!stop) c.t += step, c.rho = rho_next, ++c.steps;
-          }
-          if (!stop) {
-            ++l;
-            continue;
-          }
-          if (c.t > 0) {
-            const Vector3f start(bricks.x()[c.s], bricks.y()[c.s], bricks.z()[c.s]);
-            const Vector3f p = start + w.dir[c.q] * float(c.t);
-            w.moved.emplace_back(bricks.index()[c.s], p);
-            w.shift_um += uint64_t(std::llround(1e6 * double((p - start).norm())));
-          }
-          c = climbing[--now];  // the last in its place
-        }
+      w.climbed.resize(w.climbers.size());
+      const ClimbRule rule{o.target_density_pts_cm3 / per_cm3,
+                           o.step_scale_m,
+                           o.max_step_m,
+                           o.max_shift_m,
+                           o.max_iterations,
+                           inv_peak};
+      (UseAvx512() ? ClimbAvx512 : ClimbSideBySide)(w.path.data(), w.rho0.data(), w.climbers.data(),
+                                                    w.climbers.size(), rule, w.climbed.data());
+      for (size_t i = 0; i < w.climbers.size(); ++i) {
+        const double t = w.climbed[i];
+        if (t == 0) continue;
+        const auto [q, s] = w.climbers[i];
+        const Vector3f start(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
+        const Vector3f p = start + w.dir[q] * float(t);
+        w.moved.emplace_back(bricks.index()[s], p);
+        w.shift_um += uint64_t(std::llround(1e6 * double((p - start).norm())));
       }
     }
     const size_t sofar = done += range.size();
