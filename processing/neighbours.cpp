@@ -603,6 +603,54 @@ __attribute__((always_inline)) inline size_t SquaredDistances(const CellIndex& g
   return m;
 }
 
+// The squared distances from p to those candidates `c` of `grid` within r2
+// but p itself (slot `self`), in their order, to d2 (room for the candidates
+// and a lane block more); returns how many. A block's are written at once by
+// AVX-512's compress.
+HAZMAP_AVX512 size_t SquaredDistancesWithinAvx512(const CellIndex& grid, const Candidates& c,
+                                                  const Vector3f& p, uint32_t self, float r2,
+                                                  float* d2) {
+  const __m512 px = _mm512_set1_ps(p.x()), py = _mm512_set1_ps(p.y()), pz = _mm512_set1_ps(p.z()),
+               r = _mm512_set1_ps(r2);
+  size_t n = 0;
+  for (int k = 0; k < c.count; ++k) {
+    const uint32_t first = c.runs[k].first, len = c.runs[k].last - first;
+    for (size_t j = 0; j < len; j += kLanes) {
+      const __m512 v = SquaredDistancesFrom(grid, first + j, px, py, pz);
+      __mmask16 in = _mm512_mask_cmp_ps_mask(InRun(j, len), v, r, _CMP_LE_OQ);
+      if (self - first - j < kLanes) in &= __mmask16(~(1u << (self - first - j)));
+      _mm512_storeu_ps(d2 + n, _mm512_maskz_compress_ps(in, v));
+      n += size_t(_mm_popcnt_u32(in));
+    }
+  }
+  return n;
+}
+
+// The same into s.d2, padded with infinities to a whole number of lane
+// blocks: the selection's counting passes then run over those within reach
+// alone, a few blocks where the candidates fill several times as many.
+__attribute__((always_inline)) inline size_t SquaredDistancesWithin(const CellIndex& grid,
+                                                                    const Candidates& c,
+                                                                    const Vector3f& p,
+                                                                    uint32_t self, float r2,
+                                                                    Scratch& s) {
+  size_t n;
+  if (UseAvx512()) {
+    const size_t m = (c.size + kLanes - 1) / kLanes * kLanes;
+    if (s.d2.size() < m + kLanes) s.d2.resize(m + kLanes);
+    n = SquaredDistancesWithinAvx512(grid, c, p, self, r2, s.d2.data());
+  } else {  // all of them, then those within moved down in place, in order
+    size_t within;
+    const size_t m = SquaredDistances(grid, c, p, self, r2, s, &within);
+    float* d2 = s.d2.data();
+    n = 0;
+    for (size_t j = 0; j < m; ++j) d2[n] = d2[j], n += d2[j] <= r2;
+  }
+  std::fill(s.d2.begin() + ptrdiff_t(n), s.d2.begin() + ptrdiff_t(n + kLanes),
+            std::numeric_limits<float>::infinity());
+  return n;
+}
+
 // Over the m (a whole number of lane blocks) squared distances: how many lie
 // within r2, and the sum of their roots.
 __attribute__((always_inline)) inline size_t CountWithin(const float* d2, size_t m, float r2) {
@@ -691,19 +739,20 @@ HAZMAP_SIMD_CLONES Found KNearestWithin(const CellIndex& grid, const Candidates&
 HAZMAP_SIMD_CLONES Found KNearestDistanceSum(const CellIndex& grid, const Candidates& c,
                                              const Vector3f& p, uint32_t self, float r2,
                                              float guess_r2, size_t k, Scratch& s) {
-  // The first count is at the guess where it is within reach.
-  const bool guessed = guess_r2 > 0 && guess_r2 < r2;
-  size_t n_first;
-  const size_t m = SquaredDistances(grid, c, p, self, guessed ? guess_r2 : r2, s, &n_first);
+  // The counting passes run over those within reach alone; the first count
+  // is at the guess where it is within reach.
+  const size_t within = SquaredDistancesWithin(grid, c, p, self, r2, s);
+  const size_t m = (within + kLanes - 1) / kLanes * kLanes;
   float* d2 = s.d2.data();
   Found f;
   float lo = 0, hi = r2;  // fewer than k within lo, at least k within hi
-  size_t n_lo = 0, n_hi = guessed ? 0 : n_first;
-  if (guessed) {
+  size_t n_lo = 0, n_hi = within;
+  if (guess_r2 > 0 && guess_r2 < r2) {
+    const size_t n_first = CountWithin(d2, m, guess_r2);
     if (n_first >= k)
       hi = guess_r2, n_hi = n_first;
     else
-      lo = guess_r2, n_lo = n_first, n_hi = CountWithin(d2, m, r2);
+      lo = guess_r2, n_lo = n_first;
   }
   if (n_hi <= k) {  // all there are within reach
     f.count = n_hi, f.kth_d2_m2 = hi, f.distance_sum_m = RootSumWithin(d2, m, hi);
