@@ -338,10 +338,10 @@ double DensityAt(const Near& n, const Vector3f& p, const Kernel& k) {
 // batch at a time: the test below runs on all of a batch at once, in vector
 // lanes, where one at a time it spent its time waiting on its divisions.
 struct FieldBatch {
-  static constexpr int kSize = 8;  // doubles in an AVX-512 vector
-  double h[6][kSize] = {};         // the Hessian: xx, xy, xz, yy, yz, zz
-  double g[3][kSize] = {};         // the gradient
-  uint32_t q[kSize] = {};          // the points' places in Work::dir
+  static constexpr int kSize = 16;  // two AVX-512 vectors of doubles
+  double h[6][kSize] = {};          // the Hessian: xx, xy, xz, yy, yz, zz
+  double g[3][kSize] = {};          // the gradient
+  uint32_t q[kSize] = {};           // the points' places in Work::dir
   int size = 0;
 
   void Add(const Field& f, uint32_t at) {
@@ -450,56 +450,74 @@ HAZMAP_AVX512 inline __m512d Norm2(const __m512d* w) {
   return w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
 }
 
-// The same in AVX-512 intrinsics, the batch's 8 points in one vector: the
-// vectoriser left the function above scalar.
+// The same in AVX-512 intrinsics, the batch's points 8 to a vector: the
+// vectoriser left the function above scalar. The two vectors' Newton steps
+// interleave, each waiting on its division while the other's runs.
 HAZMAP_AVX512 void RidgeDirectionsAvx512(const FieldBatch& in, double ratio,
                                          float (&dir)[3][FieldBatch::kSize]) {
-  static_assert(FieldBatch::kSize == 8);
-  const __m512d a = _mm512_loadu_pd(in.h[0]), d = _mm512_loadu_pd(in.h[1]),
-                f = _mm512_loadu_pd(in.h[2]), b = _mm512_loadu_pd(in.h[3]),
-                e = _mm512_loadu_pd(in.h[4]), c = _mm512_loadu_pd(in.h[5]);
+  constexpr int H = FieldBatch::kSize / 8;
+  static_assert(H * 8 == FieldBatch::kSize);
   const __m512d zero = _mm512_setzero_pd();
-  const __m512d c2 = a + b + c;
-  const __m512d c1 = a * b + a * c + b * c - d * d - e * e - f * f;
-  const __m512d c0 = a * (b * c - e * e) - d * (d * c - e * f) + f * (d * e - b * f);
-  const __m512d scale = _mm512_abs_pd(a) + _mm512_abs_pd(b) + _mm512_abs_pd(c) + _mm512_abs_pd(d) +
-                        _mm512_abs_pd(e) + _mm512_abs_pd(f);
-  const __m512d m = c2 / 3;
-  const __m512d spread =
-      (a - m) * (a - m) + (b - m) * (b - m) + (c - m) * (c - m) + 2 * (d * d + e * e + f * f);
-  __m512d l = m - _mm512_sqrt_pd(2.0 / 3.0 * spread);
-  const __mmask8 valid = __mmask8((1u << in.size) - 1) & Less(zero, scale) &
-                         _mm512_cmp_pd_mask(scale, _mm512_set1_pd(1e300), _CMP_LE_OQ);
-  __mmask8 active = valid;
-  for (int it = 0; it < 64 && active; ++it) {
-    const __m512d p = ((l - c2) * l + c1) * l - c0, dp = (3 * l - 2 * c2) * l + c1;
-    const __mmask8 go = active & Less(p, zero) & Less(zero, dp);
-    const __m512d step = _mm512_maskz_div_pd(go, p, dp);
-    l = l - step;
-    active = go & Less(1e-13 * scale, -step);
+  __m512d a[H], d[H], f[H], b[H], e[H], c[H], c2[H], c1[H], c0[H], scale[H], l[H];
+  __mmask8 valid[H], active[H];
+  for (int h = 0; h < H; ++h) {
+    a[h] = _mm512_loadu_pd(in.h[0] + 8 * h), d[h] = _mm512_loadu_pd(in.h[1] + 8 * h);
+    f[h] = _mm512_loadu_pd(in.h[2] + 8 * h), b[h] = _mm512_loadu_pd(in.h[3] + 8 * h);
+    e[h] = _mm512_loadu_pd(in.h[4] + 8 * h), c[h] = _mm512_loadu_pd(in.h[5] + 8 * h);
+    c2[h] = a[h] + b[h] + c[h];
+    c1[h] = a[h] * b[h] + a[h] * c[h] + b[h] * c[h] - d[h] * d[h] - e[h] * e[h] - f[h] * f[h];
+    c0[h] = a[h] * (b[h] * c[h] - e[h] * e[h]) - d[h] * (d[h] * c[h] - e[h] * f[h]) +
+            f[h] * (d[h] * e[h] - b[h] * f[h]);
+    scale[h] = _mm512_abs_pd(a[h]) + _mm512_abs_pd(b[h]) + _mm512_abs_pd(c[h]) +
+               _mm512_abs_pd(d[h]) + _mm512_abs_pd(e[h]) + _mm512_abs_pd(f[h]);
+    const __m512d m = c2[h] / 3;
+    const __m512d spread = (a[h] - m) * (a[h] - m) + (b[h] - m) * (b[h] - m) +
+                           (c[h] - m) * (c[h] - m) + 2 * (d[h] * d[h] + e[h] * e[h] + f[h] * f[h]);
+    l[h] = m - _mm512_sqrt_pd(2.0 / 3.0 * spread);
+    const int lanes = std::clamp(in.size - 8 * h, 0, 8);
+    valid[h] = __mmask8((1u << lanes) - 1) & Less(zero, scale[h]) &
+               _mm512_cmp_pd_mask(scale[h], _mm512_set1_pd(1e300), _CMP_LE_OQ);
+    active[h] = valid[h];
   }
-  const __m512d beta = l - c2, gamma = c1 + l * beta;
-  const __m512d l1 = 0.5 * (-beta - _mm512_sqrt_pd(_mm512_max_pd(zero, beta * beta - 4 * gamma)));
-  const __mmask8 ridge = valid & Less(l, zero) & Less(ratio * _mm512_abs_pd(l1), -l);
-  const __m512d r0[3] = {a - l, d, f}, r1[3] = {d, b - l, e}, r2[3] = {f, e, c - l};
-  __m512d x01[3], x02[3], x12[3];
-  Cross(r0, r1, x01), Cross(r0, r2, x02), Cross(r1, r2, x12);
-  const __m512d n01 = Norm2(x01), n02 = Norm2(x02), n12 = Norm2(x12);
-  const __mmask8 use02 = Less(n01, n02), use12 = Less(_mm512_max_pd(n01, n02), n12);
-  __m512d n[3];
-  for (int k = 0; k < 3; ++k)
-    n[k] = _mm512_mask_blend_pd(use12, _mm512_mask_blend_pd(use02, x01[k], x02[k]), x12[k]);
-  const __m512d best = _mm512_mask_blend_pd(use12, _mm512_mask_blend_pd(use02, n01, n02), n12);
-  const __mmask8 positive = Less(zero, best);
-  const __m512d along = (n[0] * _mm512_loadu_pd(in.g[0]) + n[1] * _mm512_loadu_pd(in.g[1]) +
-                         n[2] * _mm512_loadu_pd(in.g[2])) /
-                        _mm512_mask_blend_pd(positive, _mm512_set1_pd(1), best);
-  __m512d v[3];
-  for (int k = 0; k < 3; ++k) v[k] = n[k] * along;
-  const __m512d length = _mm512_sqrt_pd(Norm2(v));
-  const __mmask8 move = ridge & positive & Less(_mm512_set1_pd(1e-12), length);
-  for (int k = 0; k < 3; ++k)
-    _mm256_storeu_ps(dir[k], _mm512_cvtpd_ps(_mm512_maskz_div_pd(move, v[k], length)));
+  for (int it = 0; it < 64; ++it) {
+    unsigned any = 0;
+    for (int h = 0; h < H; ++h) {
+      const __m512d p = ((l[h] - c2[h]) * l[h] + c1[h]) * l[h] - c0[h],
+                    dp = (3 * l[h] - 2 * c2[h]) * l[h] + c1[h];
+      const __mmask8 go = active[h] & Less(p, zero) & Less(zero, dp);
+      const __m512d step = _mm512_maskz_div_pd(go, p, dp);
+      l[h] = l[h] - step;
+      active[h] = go & Less(1e-13 * scale[h], -step);
+      any |= active[h];
+    }
+    if (!any) break;
+  }
+  for (int h = 0; h < H; ++h) {
+    const __m512d beta = l[h] - c2[h], gamma = c1[h] + l[h] * beta;
+    const __m512d l1 = 0.5 * (-beta - _mm512_sqrt_pd(_mm512_max_pd(zero, beta * beta - 4 * gamma)));
+    const __mmask8 ridge = valid[h] & Less(l[h], zero) & Less(ratio * _mm512_abs_pd(l1), -l[h]);
+    const __m512d r0[3] = {a[h] - l[h], d[h], f[h]}, r1[3] = {d[h], b[h] - l[h], e[h]},
+                  r2[3] = {f[h], e[h], c[h] - l[h]};
+    __m512d x01[3], x02[3], x12[3];
+    Cross(r0, r1, x01), Cross(r0, r2, x02), Cross(r1, r2, x12);
+    const __m512d n01 = Norm2(x01), n02 = Norm2(x02), n12 = Norm2(x12);
+    const __mmask8 use02 = Less(n01, n02), use12 = Less(_mm512_max_pd(n01, n02), n12);
+    __m512d n[3];
+    for (int k = 0; k < 3; ++k)
+      n[k] = _mm512_mask_blend_pd(use12, _mm512_mask_blend_pd(use02, x01[k], x02[k]), x12[k]);
+    const __m512d best = _mm512_mask_blend_pd(use12, _mm512_mask_blend_pd(use02, n01, n02), n12);
+    const __mmask8 positive = Less(zero, best);
+    const __m512d along =
+        (n[0] * _mm512_loadu_pd(in.g[0] + 8 * h) + n[1] * _mm512_loadu_pd(in.g[1] + 8 * h) +
+         n[2] * _mm512_loadu_pd(in.g[2] + 8 * h)) /
+        _mm512_mask_blend_pd(positive, _mm512_set1_pd(1), best);
+    __m512d v[3];
+    for (int k = 0; k < 3; ++k) v[k] = n[k] * along;
+    const __m512d length = _mm512_sqrt_pd(Norm2(v));
+    const __mmask8 move = ridge & positive & Less(_mm512_set1_pd(1e-12), length);
+    for (int k = 0; k < 3; ++k)
+      _mm256_storeu_ps(dir[k] + 8 * h, _mm512_cvtpd_ps(_mm512_maskz_div_pd(move, v[k], length)));
+  }
 }
 
 HAZMAP_AVX512_END
