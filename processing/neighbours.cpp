@@ -51,52 +51,92 @@ constexpr size_t kChunks = 16;
 
 size_t ChunkBegin(size_t chunk, size_t n) { return chunk * n / kChunks; }
 
-// Sorts the values by their bits [32, 32 + bits), keeping the order of equal
-// ones: a least-significant-digit radix sort, a few streaming passes where a
-// comparison sort of a million would take several times as long. Each pass
-// counts and scatters the chunks in parallel.
-void RadixSortHigh(HugePageVector<uint64_t>& values, int bits) {
-  const size_t n = values.size();
-  HugePageVector<uint64_t> other(n);
+// Sorts values[0, n) by their bits [low, low + bits), keeping the order of
+// equal ones: a least-significant-digit radix sort, a few streaming passes
+// where a comparison sort of a million would take several times as long.
+// Each pass counts and scatters `chunks` chunks, in parallel when there are
+// several; `other` (room for n) holds every other pass. Returns whether the
+// sorted values ended in `other`.
+bool RadixSort(uint64_t* values, uint64_t* other, size_t n, int low, int bits, size_t chunks) {
   const int passes = (bits + 10) / 11;
   const int digit = passes > 0 ? (bits + passes - 1) / passes : 0;
   const size_t buckets = size_t{1} << digit;
+  auto chunk_begin = [&](size_t c) { return c * n / chunks; };
+  auto each_chunk = [&](auto&& f) {
+    if (chunks == 1)
+      f(size_t{0});
+    else
+      tbb::parallel_for(size_t{0}, chunks, f);
+  };
   // offset[chunk * buckets + d]: where the chunk's next value of digit d goes.
-  std::vector<uint32_t> offset(kChunks * buckets);
-  for (int pass = 0, low = 32; pass < passes; ++pass, low += digit) {
+  std::vector<uint32_t> offset(chunks * buckets);
+  for (int pass = 0; pass < passes; ++pass, low += digit) {
     const uint64_t mask = buckets - 1;
-    tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+    each_chunk([&](size_t c) {
       uint32_t* count = offset.data() + c * buckets;
       std::fill(count, count + buckets, 0);
-      for (size_t i = ChunkBegin(c, n); i != ChunkBegin(c + 1, n); ++i)
+      for (size_t i = chunk_begin(c); i != chunk_begin(c + 1); ++i)
         ++count[(values[i] >> low) & mask];
     });
     uint32_t sum = 0;
     for (size_t d = 0; d < buckets; ++d)
-      for (size_t c = 0; c < kChunks; ++c) sum += std::exchange(offset[c * buckets + d], sum);
-    tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+      for (size_t c = 0; c < chunks; ++c) sum += std::exchange(offset[c * buckets + d], sum);
+    each_chunk([&](size_t c) {
       uint32_t* next = offset.data() + c * buckets;
-      for (size_t i = ChunkBegin(c, n); i != ChunkBegin(c + 1, n); ++i) {
+      for (size_t i = chunk_begin(c); i != chunk_begin(c + 1); ++i) {
         const uint64_t v = values[i];
         other[next[(v >> low) & mask]++] = v;
       }
     });
-    values.swap(other);
+    std::swap(values, other);
   }
+  return passes % 2 == 1;
+}
+
+// Sorts the values (cell numbers above 32-bit indices) by their numbers,
+// keeping the order of equal ones. The numbers' bits from `layer_bits` up
+// are a layer of cells: the values are sorted by layer first, then each
+// layer by the bits below, in cache. A scan accumulated in key order comes
+// about in the order of its layers already, which makes the first pass a
+// stream; sorting all of the bits at once took three passes through memory.
+void SortCellNumbers(HugePageVector<uint64_t>& values, int layer_bits, int bits) {
+  const size_t n = values.size();
+  HugePageVector<uint64_t> other(n);
+  const int shift = 32 + layer_bits;
+  if (RadixSort(values.data(), other.data(), n, shift, bits - layer_bits, kChunks))
+    values.swap(other);
+  // Where each layer starts, by chunk.
+  std::vector<std::vector<size_t>> starts(kChunks);
+  tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+    for (size_t i = ChunkBegin(c, n); i != ChunkBegin(c + 1, n); ++i)
+      if (i == 0 || values[i] >> shift != values[i - 1] >> shift) starts[c].push_back(i);
+  });
+  std::vector<size_t> layer;
+  for (const auto& v : starts) layer.insert(layer.end(), v.begin(), v.end());
+  layer.push_back(n);
+  tbb::parallel_for(size_t{0}, layer.size() - 1, [&](size_t l) {
+    const size_t a = layer[l], m = layer[l + 1] - a;
+    // A layer holding much of the cloud (a deck) is sorted in parallel itself.
+    const size_t chunks = m > n / 8 ? kChunks : 1;
+    if (RadixSort(values.data() + a, other.data() + a, m, 32, layer_bits, chunks))
+      std::copy(other.begin() + ptrdiff_t(a), other.begin() + ptrdiff_t(a + m),
+                values.begin() + ptrdiff_t(a));
+  });
 }
 
 // Points numbered by CellNumbersAvx512 at a time.
 constexpr size_t kNumberBlock = 16;
 
 // The values the constructor's loop below sorts (the point's cell, numbered
-// in the box from lo with nx by ny cells a layer, above the point's index) of
+// in the box from lo: its layer above bit layer_bits, its cell within the
+// layer of nx cells a row below; above the point's index) of
 // points [i, end), in blocks of 16, from where VoxelKeyOf's arithmetic is
 // exact: up to the first block with a coordinate within CellOf's margin of a
 // cell's border, or the last whole block. Returns where it stopped. Computing
 // keys one point at a time took a third of the index's build.
 HAZMAP_AVX512_BEGIN
 HAZMAP_AVX512 size_t CellNumbersAvx512(const Vector3f* xyz, size_t i, size_t end, double cell_m,
-                                       const int64_t (&lo)[3], uint64_t nx, uint64_t ny,
+                                       const int64_t (&lo)[3], uint64_t nx, int layer_bits,
                                        uint64_t* order) {
   static_assert(sizeof(Vector3f) == 12);
   const __m512d inv = _mm512_set1_pd(1 / cell_m), one = _mm512_set1_pd(1);
@@ -134,12 +174,11 @@ HAZMAP_AVX512 size_t CellNumbersAvx512(const Vector3f* xyz, size_t i, size_t end
       }
     }
     if (!exact) return i;
-    const __m512i vnx = _mm512_set1_epi64(int64_t(nx)), vny = _mm512_set1_epi64(int64_t(ny));
+    const __m512i vnx = _mm512_set1_epi64(int64_t(nx));
     for (int h = 0; h < 2; ++h) {
-      const __m512i dense = _mm512_add_epi64(
-          _mm512_mullo_epi64(_mm512_add_epi64(_mm512_mullo_epi64(cells[2][h], vny), cells[1][h]),
-                             vnx),
-          cells[0][h]);
+      const __m512i dense =
+          _mm512_or_si512(_mm512_slli_epi64(cells[2][h], unsigned(layer_bits)),
+                          _mm512_add_epi64(_mm512_mullo_epi64(cells[1][h], vnx), cells[0][h]));
       const __m512i index = _mm512_add_epi64(_mm512_set1_epi64(int64_t(i + 8 * h)),
                                              _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 6, 7));
       _mm512_storeu_si512(order + i + 8 * h, _mm512_or_si512(_mm512_slli_epi64(dense, 32), index));
@@ -176,34 +215,40 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
         return a;
       });
   int64_t lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
-  double span = 1;  // cells in the box (none without points)
+  // The cells' numbers: a layer of cells (z) above layer_bits, a row (y)
+  // of nx cells and the cell in it (x) below; bits in all.
+  int layer_bits = 0, bits = 0;
   if (n > 0) {
     UnpackVoxelKey(KeyOf(bounds.lo), &lo[0], &lo[1], &lo[2]);
     UnpackVoxelKey(KeyOf(bounds.hi), &hi[0], &hi[1], &hi[2]);
-    for (int a = 0; a < 3; ++a) span *= double(hi[a] - lo[a] + 1);
+    auto bits_for = [](double count) {
+      int b = 0;
+      while (b < 64 && std::ldexp(1.0, b) < count) ++b;
+      return b;
+    };
+    layer_bits = bits_for(double(hi[0] - lo[0] + 1) * double(hi[1] - lo[1] + 1));
+    bits = layer_bits + bits_for(double(hi[2] - lo[2] + 1));
   }
   index_.resize(n);
-  if (n > 0 && span < 0x1p32) {
-    const uint64_t nx = uint64_t(hi[0] - lo[0] + 1), ny = uint64_t(hi[1] - lo[1] + 1);
+  if (n > 0 && bits <= 32) {
+    const uint64_t nx = uint64_t(hi[0] - lo[0] + 1);
     HugePageVector<uint64_t> order(n);
     auto number = [&](size_t i) {
       int64_t c[3];
       UnpackVoxelKey(KeyOf(xyz[i]), &c[0], &c[1], &c[2]);
-      const uint64_t dense =
-          (uint64_t(c[2] - lo[2]) * ny + uint64_t(c[1] - lo[1])) * nx + uint64_t(c[0] - lo[0]);
+      const uint64_t dense = uint64_t(c[2] - lo[2]) << layer_bits |
+                             (uint64_t(c[1] - lo[1]) * nx + uint64_t(c[0] - lo[0]));
       return dense << 32 | i;
     };
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
       for (size_t i = r.begin(); i != r.end();) {
         if (UseAvx512())
-          i = CellNumbersAvx512(xyz.data(), i, r.end(), cell, lo, nx, ny, order.data());
+          i = CellNumbersAvx512(xyz.data(), i, r.end(), cell, lo, nx, layer_bits, order.data());
         for (const size_t stop = std::min(i + kNumberBlock, r.end()); i != stop; ++i)
           order[i] = number(i);
       }
     });
-    int bits = 0;
-    while (bits < 32 && std::ldexp(1.0, bits) < span) ++bits;
-    RadixSortHigh(order, bits);
+    SortCellNumbers(order, layer_bits, bits);
     // A cell starts where the number changes. The chunks count their
     // starts, then write them at their places.
     auto starts_here = [&](size_t s) { return s == 0 || order[s] >> 32 != order[s - 1] >> 32; };
@@ -223,8 +268,9 @@ CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell)
         if (!starts_here(s)) continue;
         // The cell's key from its number, not from the point again.
         const uint64_t dense = order[s] >> 32;
-        keys_[at] = PackVoxelKey(int64_t(dense % nx) + lo[0], int64_t(dense / nx % ny) + lo[1],
-                                 int64_t(dense / (nx * ny)) + lo[2]);
+        const uint64_t in_layer = dense & ((uint64_t{1} << layer_bits) - 1);
+        keys_[at] = PackVoxelKey(int64_t(in_layer % nx) + lo[0], int64_t(in_layer / nx) + lo[1],
+                                 int64_t(dense >> layer_bits) + lo[2]);
         start_[at++] = uint32_t(s);
       }
     });
@@ -283,7 +329,8 @@ CellIndex::CellIndex(const CellIndex& finer, int factor)
     });
     int bits = 0;
     while (bits < 32 && std::ldexp(1.0, bits) < span) ++bits;
-    RadixSortHigh(order, bits);
+    HugePageVector<uint64_t> other(nf);
+    if (RadixSort(order.data(), other.data(), nf, 32, bits, kChunks)) order.swap(other);
   } else {  // a box too large to number densely: number the distinct keys
     HugePageVector<std::pair<uint64_t, uint32_t>> by_key(nf);
     for (size_t c = 0; c < nf; ++c)
