@@ -819,9 +819,10 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
           const Vector3f half = Vector3f::Constant(kernel.half_m);
           w.part.Filter(bricks, weight.data(), around[b], lo[oc] - half, hi[oc] + half);
           // Points already dense enough stay where they are, and need only
-          // the density, at a third of the cost of the field. A point whose octant
-          // neighbour was well above the target likely is too: its density
-          // comes first.
+          // the density, at two thirds of the cost of the field. A point whose
+          // octant neighbour was above the target likely is too: its density
+          // comes first. Asking 1.5 times the target of the neighbour took 4 %
+          // longer: more fields were found dense than densities found sparse.
           bool dense_before = false;
           for (uint32_t at = first[oc]; at != first[oc + 1]; ++at) {
             const uint32_t s = w.by_octant[at];
@@ -836,7 +837,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
               }
             }
             const Field f = FieldAt(w.part, p, kernel);
-            dense_before = f.rho * per_cm3 >= 1.5 * o.target_density_pts_cm3;
+            dense_before = f.rho * per_cm3 >= o.target_density_pts_cm3;
             w.rho0[q] = float(f.rho);
             peak = std::max(peak, w.rho0[q]);
             if (f.rho * per_cm3 >= o.target_density_pts_cm3)
