@@ -778,7 +778,13 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       const uint32_t g0 = group_start[g], g1 = group_start[g + 1];
       // 1. The field where each point starts: its density and its path's
       // direction; the outer voxel's peak density.
-      w.rho0.clear(), w.dir.clear(), w.path.clear();
+      // Sized once for the voxel's points: resizing them brick by brick took 4 % of the time.
+      size_t points = 0, q0 = 0;  // the brick's first place in rho0, dir and path
+      for (uint32_t j = g0; j < g1; ++j) {
+        const size_t b = by_outer[j].second;
+        points += bricks.end(b) - bricks.begin(b);
+      }
+      w.rho0.resize(points), w.dir.resize(points), w.path.resize(points);
       float peak = 0;
       for (uint32_t j = g0; j < g1; ++j) {
         const size_t b = by_outer[j].second;
@@ -788,9 +794,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
         // within the window of some point of the octant (the box of its
         // points widened by the window): half of the brick's.
         const uint32_t s0 = bricks.begin(b), s1 = bricks.end(b);
-        const size_t q0 = w.rho0.size();
-        w.rho0.resize(q0 + (s1 - s0)), w.dir.resize(q0 + (s1 - s0)), w.path.resize(q0 + (s1 - s0));
-        w.octant.resize(s1 - s0), w.by_octant.resize(s1 - s0);
+        if (w.octant.size() < s1 - s0) w.octant.resize(s1 - s0), w.by_octant.resize(s1 - s0);
         const Vector3f centre =
             (Vector3f(float(bx), float(by), float(bz)) + Vector3f::Constant(0.5f)) * float(brick_m);
         Vector3f lo[8], hi[8];
@@ -849,6 +853,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
               w.FlushBatch(o.ridge_ratio);
           }
         }
+        q0 += s1 - s0;
       }
       w.FlushBatch(o.ridge_ratio);
       if (!(peak > 0)) continue;
