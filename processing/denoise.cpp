@@ -16,6 +16,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <mutex>
 #include <type_traits>
 
@@ -149,8 +150,10 @@ struct Near {
     size = filter(bricks, weight, around, box_lo - slack, box_hi + slack, x.data(), y.data(),
                   z.data(), w.data());
     const Vector3f pad = box_lo - Vector3f::Constant(10.0f);  // outside every window read here
-    for (size_t l = 0; l < kLanes; ++l)  // a whole block, of which the first few are kept
-      x[size + l] = pad.x(), y[size + l] = pad.y(), z[size + l] = pad.z(), w[size + l] = 0;
+    // A whole block, of which the first few are kept: an array at a time, a
+    // vector store each.
+    std::fill_n(x.data() + size, kLanes, pad.x()), std::fill_n(y.data() + size, kLanes, pad.y());
+    std::fill_n(z.data() + size, kLanes, pad.z()), std::fill_n(w.data() + size, kLanes, 0.0f);
     size = (size + kLanes - 1) / kLanes * kLanes;
   }
 };
@@ -797,19 +800,22 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
         if (w.octant.size() < s1 - s0) w.octant.resize(s1 - s0), w.by_octant.resize(s1 - s0);
         const Vector3f centre =
             (Vector3f(float(bx), float(by), float(bz)) + Vector3f::Constant(0.5f)) * float(brick_m);
+        // The octants' boxes, from empty ones: without a branch on a
+        // point's being its octant's first, which mispredicted.
+        constexpr float kInf = std::numeric_limits<float>::infinity();
         Vector3f lo[8], hi[8];
-        unsigned present = 0;
+        std::fill(lo, lo + 8, Vector3f::Constant(kInf)), std::fill(hi, hi + 8, -lo[0]);
         uint32_t first[9] = {};  // octant oc's slots: by_octant[first[oc], first[oc + 1])
         for (uint32_t s = s0; s != s1; ++s) {
           const Vector3f p(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
           const unsigned oc = unsigned(p.x() > centre.x()) | unsigned(p.y() > centre.y()) << 1 |
                               unsigned(p.z() > centre.z()) << 2;
           w.octant[s - s0] = uint8_t(oc);
-          if (!(present >> oc & 1)) lo[oc] = hi[oc] = p;
           lo[oc] = lo[oc].cwiseMin(p), hi[oc] = hi[oc].cwiseMax(p);
-          present |= 1u << oc;
           ++first[oc + 1];
         }
+        unsigned present = 0;
+        for (unsigned oc = 0; oc < 8; ++oc) present |= unsigned(first[oc + 1] > 0) << oc;
         // The slots sorted by octant (counting), in order within one: the
         // loops below then visit an octant's points without testing all.
         for (unsigned oc = 0; oc < 8; ++oc) first[oc + 1] += first[oc];
