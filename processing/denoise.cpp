@@ -13,6 +13,7 @@
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <cstring>
@@ -714,21 +715,65 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     }
   });
 
-  // Bricks grouped by outer voxel, the unit of work and of normalisation.
-  HugePageVector<std::pair<uint64_t, uint32_t>> by_outer(nb);
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1 << 12), [&](const auto& r) {
-    for (size_t b = r.begin(); b != r.end(); ++b) {
-      int64_t bx, by, bz;
-      UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
-      by_outer[b] = {
-          PackVoxelKey(FloorDiv(bx, per_outer), FloorDiv(by, per_outer), FloorDiv(bz, per_outer)),
-          uint32_t(b)};
+  // Bricks grouped by outer voxel, the unit of work and of normalisation:
+  // each brick's voxel numbered densely in their box, above the brick, and
+  // sorted by it (a radix sort; sorting pairs of keys and bricks took 2 % of
+  // the denoiser's time).
+  auto outer_of = [&](size_t b) {
+    int64_t bx, by, bz;
+    UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
+    return std::array<int64_t, 3>{FloorDiv(bx, per_outer), FloorDiv(by, per_outer),
+                                  FloorDiv(bz, per_outer)};
+  };
+  int64_t brick_lo[3], brick_hi[3];  // the bricks' box, and from it the voxels'
+  UnpackVoxelKey(bricks.key(0), &brick_lo[0], &brick_lo[1], &brick_lo[2]);
+  std::copy(brick_lo, brick_lo + 3, brick_hi);
+  for (size_t b = 1; b < nb; ++b) {
+    int64_t v[3];
+    UnpackVoxelKey(bricks.key(b), &v[0], &v[1], &v[2]);
+    for (int a = 0; a < 3; ++a)
+      brick_lo[a] = std::min(brick_lo[a], v[a]), brick_hi[a] = std::max(brick_hi[a], v[a]);
+  }
+  int64_t outer_lo[3], outer_n[3];
+  double outer_span = 1;
+  for (int a = 0; a < 3; ++a) {
+    outer_lo[a] = FloorDiv(brick_lo[a], per_outer);
+    outer_n[a] = FloorDiv(brick_hi[a], per_outer) - outer_lo[a] + 1;
+    outer_span *= double(outer_n[a]);
+  }
+  HugePageVector<uint64_t> by_outer(nb);  // (voxel number) << 32 | brick
+  if (outer_span < 0x1p32) {
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1 << 12), [&](const auto& r) {
+      for (size_t b = r.begin(); b != r.end(); ++b) {
+        const std::array<int64_t, 3> v = outer_of(b);
+        const uint64_t number =
+            (uint64_t(v[2] - outer_lo[2]) * uint64_t(outer_n[1]) + uint64_t(v[1] - outer_lo[1])) *
+                uint64_t(outer_n[0]) +
+            uint64_t(v[0] - outer_lo[0]);
+        by_outer[b] = number << 32 | b;
+      }
+    });
+    int bits = 0;
+    while (std::ldexp(1.0, bits) < outer_span) ++bits;
+    SortByNumber(by_outer, bits);
+  } else {  // a box too large to number densely (a stray point far away): rank the keys
+    HugePageVector<std::pair<uint64_t, uint32_t>> keyed(nb);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1 << 12), [&](const auto& r) {
+      for (size_t b = r.begin(); b != r.end(); ++b) {
+        const std::array<int64_t, 3> v = outer_of(b);
+        keyed[b] = {PackVoxelKey(v[0], v[1], v[2]), uint32_t(b)};
+      }
+    });
+    tbb::parallel_sort(keyed.begin(), keyed.end());
+    uint64_t rank = 0;
+    for (size_t j = 0; j < nb; ++j) {
+      rank += j > 0 && keyed[j].first != keyed[j - 1].first;
+      by_outer[j] = rank << 32 | keyed[j].second;
     }
-  });
-  tbb::parallel_sort(by_outer.begin(), by_outer.end());
+  }
   std::vector<uint32_t> group_start;
   for (size_t g = 0; g < nb; ++g)
-    if (g == 0 || by_outer[g].first != by_outer[g - 1].first) group_start.push_back(uint32_t(g));
+    if (g == 0 || by_outer[g] >> 32 != by_outer[g - 1] >> 32) group_start.push_back(uint32_t(g));
   group_start.push_back(uint32_t(nb));
   const size_t groups = group_start.size() - 1;
   stats.outer_voxels = groups;
@@ -784,13 +829,13 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       // Sized once for the voxel's points: resizing them brick by brick took 4 % of the time.
       size_t points = 0, q0 = 0;  // the brick's first place in rho0, dir and path
       for (uint32_t j = g0; j < g1; ++j) {
-        const size_t b = by_outer[j].second;
+        const size_t b = uint32_t(by_outer[j]);
         points += bricks.end(b) - bricks.begin(b);
       }
       w.rho0.resize(points), w.dir.resize(points), w.path.resize(points);
       float peak = 0;
       for (uint32_t j = g0; j < g1; ++j) {
-        const size_t b = by_outer[j].second;
+        const size_t b = uint32_t(by_outer[j]);
         int64_t bx, by, bz;
         UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
         // The brick's points octant by octant, each from the candidates
@@ -874,7 +919,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       w.climbers.clear();
       size_t q = 0;  // the point's place in rho0, dir and path
       for (uint32_t j = g0; j < g1; ++j) {
-        const size_t b = by_outer[j].second;
+        const size_t b = uint32_t(by_outer[j]);
         for (uint32_t s = bricks.begin(b); s != bricks.end(b); ++s, ++q)
           if (!w.dir[q].isZero()) w.climbers.push_back({uint32_t(q), s});
       }

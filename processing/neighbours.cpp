@@ -197,6 +197,11 @@ struct Bounds {
 
 }  // namespace
 
+void SortByNumber(HugePageVector<uint64_t>& values, int bits) {
+  HugePageVector<uint64_t> other(values.size());
+  if (RadixSort(values.data(), other.data(), values.size(), 32, bits, kChunks)) values.swap(other);
+}
+
 CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell), factor_(1) {
   const size_t n = xyz.size();
   // Cells numbered densely within the cloud's box in the keys' order (z, y,
@@ -329,8 +334,7 @@ CellIndex::CellIndex(const CellIndex& finer, int factor)
     });
     int bits = 0;
     while (bits < 32 && std::ldexp(1.0, bits) < span) ++bits;
-    HugePageVector<uint64_t> other(nf);
-    if (RadixSort(order.data(), other.data(), nf, 32, bits, kChunks)) order.swap(other);
+    SortByNumber(order, bits);
   } else {  // a box too large to number densely: number the distinct keys
     HugePageVector<std::pair<uint64_t, uint32_t>> by_key(nf);
     for (size_t c = 0; c < nf; ++c)

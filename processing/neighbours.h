@@ -138,6 +138,10 @@ void CellIndex::Sweep::ForEachRunAround(size_t c, F&& f) {
   for (int r = 0; r < runs; ++r) f(first[r], last[r]);
 }
 
+// Sorts the values by their bits [32, 32 + bits) (a number above a 32-bit
+// payload), keeping the order of equal ones: a parallel radix sort.
+void SortByNumber(HugePageVector<uint64_t>& values, int bits);
+
 // Finite points whose cells at `cell_m` fit the voxel key; else the error.
 Status CheckVoxelKeyRange(const PointCloud& cloud, double cell_m, const char* what);
 

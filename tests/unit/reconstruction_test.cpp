@@ -473,6 +473,23 @@ TEST(DenoiseTest, ASparseSurfaceBesideADenseOneKeepsItsPoints) {
   EXPECT_EQ(run(0.06).first, 0u) << "with a 6 cm reach";
 }
 
+// A stray return kilometres away on every axis spreads the outer voxels'
+// box past what a 32-bit number holds: the voxels are ranked by key instead,
+// and the plane comes out as without it.
+TEST(DenoiseTest, AStrayPointFarAwayChangesNothingElse) {
+  PointCloud plane = NoisyPlane(0.01, 5);
+  PointCloud stray = plane;
+  stray.xyz_m.emplace_back(4000.0f, -4000.0f, 4000.0f);
+  ASSERT_TRUE(DenoiseByDensityGradient(plane, {}).ok());
+  Result<DenoiseStats> s = DenoiseByDensityGradient(stray, {});
+  ASSERT_TRUE(s.ok()) << s.status().message();
+  ASSERT_EQ(stray.size(), plane.size() + 1);
+  EXPECT_EQ(stray.xyz_m.back(), Vector3f(4000.0f, -4000.0f, 4000.0f));
+  stray.xyz_m.pop_back();
+  EXPECT_EQ(stray.xyz_m, plane.xyz_m);
+  EXPECT_GT(s->moved, plane.size() / 10);
+}
+
 TEST(DenoiseTest, RefusesBadOptions) {
   PointCloud c = NoisyPlane(0.01, 2);
   DenoiseOptions o;
