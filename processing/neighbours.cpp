@@ -348,10 +348,11 @@ CellIndex::CellIndex(const CellIndex& finer, int factor)
   }
   // Where each of finer's cells goes, and where the cells here start.
   HugePageVector<uint32_t> at(nf);
+  finer_start_.resize(nf);
   uint32_t slots = 0;
   for (size_t j = 0; j < nf; ++j) {
     const size_t c = uint32_t(order[j]);
-    at[j] = slots;
+    at[j] = finer_start_[c] = slots;
     if (j == 0 || order[j] >> 32 != order[j - 1] >> 32)
       keys_.push_back(PackVoxelKey(cell[c][0], cell[c][1], cell[c][2])), start_.push_back(slots);
     slots += finer.start_[c + 1] - finer.start_[c];
@@ -1033,10 +1034,7 @@ Status KNearestSearch::ForEach(const Interrupter& interrupter, Skip&& skip,
           int64_t qx, qy, qz;
           UnpackVoxelKey(coarse.KeyOf(p), &qx, &qy, &qz);
           far.Gather(coarse, qx, qy, qz);
-          uint32_t self = 0;
-          for (int r = 0; r < far.count; ++r)
-            for (uint32_t j = far.runs[r].first; j < far.runs[r].last; ++j)
-              if (coarse.index()[j] == i) self = j;
+          const uint32_t self = coarse.FinerCellStart(c) + (s - grid.begin(c));
           found = select(coarse, far, p, self, r2_max, 0, k, scratch);
         }
         // The next point's k-th neighbour lies about as far.

@@ -60,6 +60,9 @@ class CellIndex {
   const float* y() const { return y_.data(); }
   const float* z() const { return z_.data(); }
   const uint32_t* index() const { return index_.data(); }  // the slot's point in the cloud
+  // Made from a finer index: the slot here of the first point of finer's cell
+  // c (its others follow in order).
+  uint32_t FinerCellStart(size_t c) const { return finer_start_[c]; }
   // Calls f(first, last) with the slots of the cells within `reach` cells of
   // cell (cx, cy, cz) (27 with reach 1): one run per row along x (at most
   // (2 reach + 1)^2), since a row's cells have consecutive keys and so
@@ -96,6 +99,7 @@ class CellIndex {
   HugePageVector<uint32_t> start_;
   HugePageVector<float> x_, y_, z_;
   HugePageVector<uint32_t> index_;
+  HugePageVector<uint32_t> finer_start_;  // made from a finer index: see FinerCellStart
   struct Slot {
     uint64_t key;
     int64_t cell;  // -1: empty

@@ -328,6 +328,11 @@ void ExpectCoarsenedGroupsTheFineCells(const std::vector<Eigen::Vector3f>& pts) 
     EXPECT_EQ(coarse.key(c), direct.key(c));
     EXPECT_EQ(coarse.end(c), direct.end(c));
   }
+  // Each fine cell's points, in order, where FinerCellStart says.
+  for (size_t c = 0; c < fine.cells(); ++c)
+    for (uint32_t s = fine.begin(c); s != fine.end(c); ++s)
+      ASSERT_EQ(coarse.index()[coarse.FinerCellStart(c) + (s - fine.begin(c))], fine.index()[s])
+          << "fine cell " << c;
 }
 
 TEST(CellIndex, ACoarsenedIndexGroupsTheFineCells) {
