@@ -73,7 +73,8 @@ struct RunsAround {
 // `bricks`, weights from w) that lie in the box [lo, hi], copied to ox, oy,
 // oz, ow (room for the runs' points and a lane block more each), in order;
 // returns how many. Read in place: copying the 27 bricks' points first, to
-// filter them a block at a time, took half as long as the filters.
+// filter them a block at a time, took nearly as long as the filters (10.7
+// against 12.5 ms, instrumented).
 using BoxFilter = size_t (*)(const CellIndex& bricks, const float* w, const RunsAround& around,
                              const Vector3f& lo, const Vector3f& hi, float* ox, float* oy,
                              float* oz, float* ow);
@@ -598,7 +599,7 @@ void ClimbSideBySide(const PathModel* path, const float* rho0, const Climber* cl
 }
 
 HAZMAP_AVX512_BEGIN
-// e^x for x >= 0 (and x >= -700) to 3e-13 relative: x = k ln 2 + r, |r| <=
+// e^x (x >= -700) to 3e-13 relative: x = k ln 2 + r, |r| <=
 // ln 2 / 2, e^r by its Taylor series to r^10.
 HAZMAP_AVX512 inline __m512d ExpAvx512(__m512d x) {
   const __m512d k = _mm512_roundscale_pd(_mm512_mul_pd(x, _mm512_set1_pd(1.4426950408889634)),

@@ -204,10 +204,10 @@ void SortByNumber(HugePageVector<uint64_t>& values, int bits) {
 
 CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell), factor_(1) {
   const size_t n = xyz.size();
-  // Cells numbered densely within the cloud's box in the keys' order (z, y,
-  // x), next to each point's index in one 64-bit value: sorting those sorts
-  // by key, then index. The box of cells is that of the coordinates: the
-  // cell of a coordinate is monotonic in it.
+  // Cells numbered within the cloud's box in the keys' order (z, y, x; a
+  // layer of z above a power of two), next to each point's index in one
+  // 64-bit value: sorting those sorts by key, then index. The box of cells is that of the
+  // coordinates: the cell of a coordinate is monotonic in it.
   const Bounds bounds = tbb::parallel_reduce(
       tbb::blocked_range<size_t>(0, n, 1 << 14), Bounds{},
       [&](const auto& r, Bounds b) {
