@@ -415,14 +415,25 @@ void CellIndex::Sweep::Start(uint64_t key) {
 
 namespace {
 
+// From a, which no key of the row from lo precedes: a place at most 16
+// before the row's first key (or where it would be). Where the row lies
+// farther ahead (a new row of cells, or a sweep that skipped cells), it is
+// found by galloping from a: the 125 cells' sweep, called for a few cells in
+// a hundred, moves its cursors a little at each call, and searching the
+// rest of the keys for each of its 25 rows was a sixth of the sweeps' time.
+inline size_t CatchUp(const uint64_t* keys, size_t n, uint64_t lo, size_t a) {
+  if (a + 16 >= n || keys[a + 16] >= lo) return a;
+  size_t behind = a + 16, step = 32;  // keys[behind] < lo
+  while (behind + step < n && keys[behind + step] < lo) behind += step, step *= 2;
+  return size_t(std::lower_bound(keys + behind + 1, keys + std::min(n, behind + step), lo) - keys);
+}
+
 // A sweep's row [lo, hi] of keys: from *at, which no key of the row precedes,
 // the row's first key or where it would be (a new *at) and the end of its
 // keys (*end), by stepping through the sorted keys.
 inline void FindRow(const uint64_t* keys, size_t n, uint64_t lo, uint64_t hi, size_t* at,
                     size_t* end) {
-  size_t a = *at;
-  if (a + 16 < n && keys[a + 16] < lo)  // far behind: a new row of cells
-    a = size_t(std::lower_bound(keys + a, keys + n, lo) - keys);
+  size_t a = CatchUp(keys, n, lo, *at);
   while (a < n && keys[a] < lo) ++a;
   size_t e = a;
   while (e < n && keys[e] <= hi) ++e;
@@ -433,12 +444,19 @@ inline void FindRow(const uint64_t* keys, size_t n, uint64_t lo, uint64_t hi, si
 // branches, half of the sweep's time. A row holds at most 5 keys.
 HAZMAP_AVX512 inline void FindRowAvx512(const uint64_t* keys, size_t n, uint64_t lo, uint64_t hi,
                                         size_t* at, size_t* end) {
-  size_t a = *at;
-  if (a + 16 < n && keys[a + 16] < lo) a = size_t(std::lower_bound(keys + a, keys + n, lo) - keys);
+  size_t a = CatchUp(keys, n, lo, *at);
   if (a + 24 > n) return FindRow(keys, n, lo, hi, at, end);
   const __m512i l = _mm512_set1_epi64(int64_t(lo)), h = _mm512_set1_epi64(int64_t(hi));
   // The row's first key is at most 16 ahead: in this block of 8 or the next.
-  const __mmask8 before = _mm512_cmplt_epu64_mask(_mm512_loadu_si512(keys + a), l);
+  const __m512i block = _mm512_loadu_si512(keys + a);
+  const __mmask8 before = _mm512_cmplt_epu64_mask(block, l);
+  // Usually the row ends within the block too: its end from the same keys,
+  // without waiting on a second load.
+  const __mmask8 upto = _mm512_cmple_epu64_mask(block, h);
+  if (upto != 0xFF) {
+    *at = a + size_t(_mm_popcnt_u32(before)), *end = a + size_t(_mm_popcnt_u32(upto));
+    return;
+  }
   a += size_t(_mm_popcnt_u32(before));
   if (before == 0xFF)
     a += size_t(_mm_popcnt_u32(_mm512_cmplt_epu64_mask(_mm512_loadu_si512(keys + a), l)));
