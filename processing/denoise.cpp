@@ -243,9 +243,10 @@ HAZMAP_AVX512 void TotalsOverWindowAvx512(const Near& n, const Vector3f& p, cons
   const __m512 scale = _mm512_set1_ps(k.log2_scale), half = _mm512_set1_ps(k.half_m * k.log2_scale);
   const __m512 px = _mm512_set1_ps(p.x() * k.log2_scale), py = _mm512_set1_ps(p.y() * k.log2_scale),
                pz = _mm512_set1_ps(p.z() * k.log2_scale);
+  // The sums start from the first block's terms: zeroing them beforehand
+  // was a string store, 5 % of this function's time.
   __m512 acc[10];
-  for (int i = 0; i < kSums; ++i) acc[i] = _mm512_setzero_ps();
-  for (size_t j = 0; j < n.size; j += kLanes) {
+  auto block = [&](size_t j, auto first) HAZMAP_AVX512 {
     const __m512 dx = _mm512_fmsub_ps(_mm512_loadu_ps(n.x.data() + j), scale, px),
                  dy = _mm512_fmsub_ps(_mm512_loadu_ps(n.y.data() + j), scale, py),
                  dz = _mm512_fmsub_ps(_mm512_loadu_ps(n.z.data() + j), scale, pz);
@@ -264,24 +265,45 @@ HAZMAP_AVX512 void TotalsOverWindowAvx512(const Near& n, const Vector3f& p, cons
     e = _mm512_fmadd_ps(e, f, one);
     e = _mm512_maskz_mul_ps(in, _mm512_mask_scalef_ps(e, 0xFFFF, e, whole),
                             _mm512_loadu_ps(n.w.data() + j));
-    acc[0] = _mm512_add_ps(acc[0], e);
+    auto add = [&](int i, __m512 v) HAZMAP_AVX512 {
+      if constexpr (decltype(first)::value)
+        acc[i] = v;
+      else
+        acc[i] = _mm512_add_ps(acc[i], v);
+    };
+    auto add_product = [&](int i, __m512 a, __m512 b) HAZMAP_AVX512 {
+      if constexpr (decltype(first)::value)
+        acc[i] = _mm512_mul_ps(a, b);
+      else
+        acc[i] = _mm512_fmadd_ps(a, b, acc[i]);
+    };
+    add(0, e);
     if constexpr (kDerivatives) {
       const __m512 ex = _mm512_mul_ps(e, dx), ey = _mm512_mul_ps(e, dy), ez = _mm512_mul_ps(e, dz);
-      acc[1] = _mm512_add_ps(acc[1], ex), acc[2] = _mm512_add_ps(acc[2], ey);
-      acc[3] = _mm512_add_ps(acc[3], ez);
-      acc[4] = _mm512_fmadd_ps(ex, dx, acc[4]), acc[5] = _mm512_fmadd_ps(ex, dy, acc[5]);
-      acc[6] = _mm512_fmadd_ps(ex, dz, acc[6]), acc[7] = _mm512_fmadd_ps(ey, dy, acc[7]);
-      acc[8] = _mm512_fmadd_ps(ey, dz, acc[8]), acc[9] = _mm512_fmadd_ps(ez, dz, acc[9]);
+      add(1, ex), add(2, ey), add(3, ez);
+      add_product(4, ex, dx), add_product(5, ex, dy), add_product(6, ex, dz);
+      add_product(7, ey, dy), add_product(8, ey, dz), add_product(9, ez, dz);
     }
+  };
+  if (n.size == 0) {
+    std::fill(t, t + kSums, 0.0);
+    return;
   }
+  block(0, std::true_type{});
+  for (size_t j = kLanes; j < n.size; j += kLanes) block(j, std::false_type{});
   // Back to metres: the first moments divided by the scale, the second by its square.
   const double inv = 1.0 / double(k.log2_scale),
                unscale[10] = {1,         inv,       inv,       inv,       inv * inv,
                               inv * inv, inv * inv, inv * inv, inv * inv, inv * inv};
   if constexpr (!kDerivatives) {
-    alignas(64) float lanes[kLanes];
-    _mm512_store_ps(lanes, acc[0]);
-    t[0] = LaneTotal(lanes);
+    // The density's total by the same halving as below, to the same float:
+    // a point's density does not depend on whether its field was summed.
+    const __m512 a = acc[0];
+    __m128 v = _mm_add_ps(_mm_add_ps(_mm512_extractf32x4_ps(a, 0), _mm512_extractf32x4_ps(a, 2)),
+                          _mm_add_ps(_mm512_extractf32x4_ps(a, 1), _mm512_extractf32x4_ps(a, 3)));
+    v = _mm_add_ps(v, _mm_permute_ps(v, 0x4E));
+    v = _mm_add_ps(v, _mm_permute_ps(v, 0xB1));
+    t[0] = double(_mm_cvtss_f32(v));
     return;
   }
   // Ten lane totals by halving: pairs of sums side by side in 8 lanes each,
@@ -835,6 +857,13 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       }
       w.rho0.resize(points), w.dir.resize(points), w.path.resize(points);
       float peak = 0;
+      // Points already dense enough stay where they are, and need only the
+      // density, at a third of the cost of the field. A point whose neighbour
+      // (the previous point of its octant, or of the last octant before it)
+      // was above the target likely is too: its density comes first. Asking
+      // 1.5 times the target of the neighbour took 4 % longer: more fields
+      // were found dense than densities found sparse.
+      bool dense_before = false;
       for (uint32_t j = g0; j < g1; ++j) {
         const size_t b = uint32_t(by_outer[j]);
         int64_t bx, by, bz;
@@ -874,12 +903,6 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
           if (!(present >> oc & 1)) continue;
           const Vector3f half = Vector3f::Constant(kernel.half_m);
           w.part.Filter(bricks, weight.data(), around[b], lo[oc] - half, hi[oc] + half);
-          // Points already dense enough stay where they are, and need only
-          // the density, at two thirds of the cost of the field. A point whose
-          // octant neighbour was above the target likely is too: its density
-          // comes first. Asking 1.5 times the target of the neighbour took 4 %
-          // longer: more fields were found dense than densities found sparse.
-          bool dense_before = false;
           for (uint32_t at = first[oc]; at != first[oc + 1]; ++at) {
             const uint32_t s = w.by_octant[at];
             const Vector3f p(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
