@@ -469,13 +469,12 @@ HAZMAP_AVX512 inline void FindRowAvx512(const uint64_t* keys, size_t n, uint64_t
 // FindRowAvx512 inlines into it.
 HAZMAP_AVX512 int SweepRunsAvx512(const uint64_t* keys, size_t n, const uint32_t* start,
                                   uint64_t key, int rows, int reach, const int64_t* offset,
-                                  size_t* cursor, uint32_t* first, uint32_t* last) {
+                                  size_t* cursor, size_t* end, uint32_t* first, uint32_t* last) {
   int runs = 0;
   for (int r = 0; r < rows; ++r) {
     const uint64_t lo = key + uint64_t(offset[r]);
-    size_t end;
-    FindRowAvx512(keys, n, lo, lo + uint64_t(2 * reach), &cursor[r], &end);
-    if (end > cursor[r]) first[runs] = start[cursor[r]], last[runs++] = start[end];
+    FindRowAvx512(keys, n, lo, lo + uint64_t(2 * reach), &cursor[r], &end[r]);
+    first[runs] = start[cursor[r]], last[runs] = start[end[r]], runs += end[r] > cursor[r];
   }
   return runs;
 }
@@ -484,18 +483,35 @@ HAZMAP_AVX512 int SweepRunsAvx512(const uint64_t* keys, size_t n, const uint32_t
 
 int CellIndex::Sweep::Runs(size_t c, uint32_t (&first)[25], uint32_t (&last)[25]) {
   const uint64_t key = index_.keys_[c];
-  if (!started_) Start(key);
   const uint64_t* keys = index_.keys_.data();
   const uint32_t* start = index_.start_.data();
   const size_t n = index_.cells();
-  if (UseAvx512())
-    return SweepRunsAvx512(keys, n, start, key, rows_, reach_, offset_, cursor_, first, last);
+  const uint64_t span = uint64_t(2 * reach_);
   int runs = 0;
+  if (started_ && key == key_ + 1) {
+    // The next cell of a row: each row's cells move on by one, so at most
+    // its first leaves and one enters at its end: two tests a row. Here and
+    // below a row's run is written whether or not it is empty, and counted
+    // if not: a branch on it mispredicted on every surface's edge.
+    for (int r = 0; r < rows_; ++r) {
+      const uint64_t lo = key + uint64_t(offset_[r]);
+      size_t a = cursor_[r], e = end_[r];
+      a += a < n && keys[a] < lo;
+      e += e < n && keys[e] == lo + span;
+      cursor_[r] = a, end_[r] = e;
+      first[runs] = start[a], last[runs] = start[e], runs += e > a;
+    }
+    key_ = key;
+    return runs;
+  }
+  if (!started_) Start(key);
+  key_ = key;
+  if (UseAvx512())
+    return SweepRunsAvx512(keys, n, start, key, rows_, reach_, offset_, cursor_, end_, first, last);
   for (int r = 0; r < rows_; ++r) {
     const uint64_t lo = key + uint64_t(offset_[r]);
-    size_t end;
-    FindRow(keys, n, lo, lo + uint64_t(2 * reach_), &cursor_[r], &end);
-    if (end > cursor_[r]) first[runs] = start[cursor_[r]], last[runs++] = start[end];
+    FindRow(keys, n, lo, lo + span, &cursor_[r], &end_[r]);
+    first[runs] = start[cursor_[r]], last[runs] = start[end_[r]], runs += end_[r] > cursor_[r];
   }
   return runs;
 }

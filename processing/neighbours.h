@@ -88,6 +88,8 @@ class CellIndex {
     int reach_, rows_;
     int64_t offset_[25];  // the key of the row's first cell less the centre's
     size_t cursor_[25];   // no cell before it is in the row any more
+    size_t end_[25];      // the end of the row's cells at the last call
+    uint64_t key_ = 0;    // the last call's cell
     bool started_ = false;
     void Start(uint64_t key);
   };

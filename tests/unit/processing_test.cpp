@@ -182,12 +182,13 @@ void ExpectIndexHoldsEveryPoint(const std::vector<Eigen::Vector3f>& pts, double 
       [](uint32_t i, uint32_t j) { return i < j; });
   EXPECT_EQ(grid.Find(PackVoxelKey(100000, 100000, 100000)), -1);
   // A sweep in ascending order finds the runs the hash table does, whether it
-  // starts at the first cell or part way through.
+  // starts at the first cell or part way through, and whether it visits every
+  // cell (mostly the next of a row) or skips some.
   using Runs = std::vector<std::pair<uint32_t, uint32_t>>;
   for (int reach : {1, 2})
     for (size_t first : {size_t{0}, grid.cells() / 3}) {
       CellIndex::Sweep sweep(grid, reach);
-      for (size_t c = first; c < grid.cells(); ++c) {
+      for (size_t c = first; c < grid.cells(); c += first == 0 ? 1 : 1 + c % 3) {
         int64_t cx, cy, cz;
         UnpackVoxelKey(grid.key(c), &cx, &cy, &cz);
         Runs hashed, swept;
