@@ -14,6 +14,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <atomic>
 #include <cmath>
 #include <cstring>
@@ -866,6 +867,13 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       bool dense_before = false;
       for (uint32_t j = g0; j < g1; ++j) {
         const size_t b = uint32_t(by_outer[j]);
+        if (j + 1 < g1) {  // the next brick's runs and points, far apart in memory
+          const size_t next = uint32_t(by_outer[j + 1]);
+          __builtin_prefetch(&around[next]), __builtin_prefetch(&around[next].last[8]);
+          const uint32_t s = bricks.begin(next);
+          __builtin_prefetch(bricks.x() + s), __builtin_prefetch(bricks.y() + s);
+          __builtin_prefetch(bricks.z() + s);
+        }
         int64_t bx, by, bz;
         UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
         // The brick's points octant by octant, each from the candidates
@@ -899,8 +907,8 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
           std::copy(first, first + 8, next);
           for (uint32_t s = s0; s != s1; ++s) w.by_octant[next[w.octant[s - s0]]++] = s;
         }
-        for (unsigned oc = 0; oc < 8; ++oc) {
-          if (!(present >> oc & 1)) continue;
+        for (unsigned left = present; left != 0; left &= left - 1) {  // the octants present
+          const unsigned oc = unsigned(std::countr_zero(left));
           const Vector3f half = Vector3f::Constant(kernel.half_m);
           w.part.Filter(bricks, weight.data(), around[b], lo[oc] - half, hi[oc] + half);
           for (uint32_t at = first[oc]; at != first[oc + 1]; ++at) {
