@@ -738,8 +738,19 @@ __attribute__((always_inline)) inline size_t SquaredDistancesWithin(const CellIn
 }
 
 // Over the m (a whole number of lane blocks) squared distances: how many lie
-// within r2, and the sum of their roots.
+// within r2, and the sum of their roots. The count by the masks' populations:
+// the vectoriser's sum across the lanes at the end of every count lay on the
+// path from one count to the next.
+HAZMAP_AVX512 inline size_t CountWithinAvx512(const float* d2, size_t m, float r2) {
+  const __m512 r = _mm512_set1_ps(r2);
+  size_t n = 0;
+  for (size_t j = 0; j < m; j += kLanes)
+    n += size_t(_mm_popcnt_u32(_mm512_cmp_ps_mask(_mm512_loadu_ps(d2 + j), r, _CMP_LE_OQ)));
+  return n;
+}
+
 __attribute__((always_inline)) inline size_t CountWithin(const float* d2, size_t m, float r2) {
+  if (UseAvx512()) return CountWithinAvx512(d2, m, r2);
   uint32_t n = 0;  // 32-bit lanes: twice as many per vector as size_t
   for (size_t j = 0; j < m; ++j) n += d2[j] <= r2;
   return n;
