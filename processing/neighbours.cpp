@@ -1025,12 +1025,14 @@ struct NoCellSettled {};
 // (near: the candidates of its 27 cells, gathered only for points not skipped)
 // says true, are not searched. Where the 125 cells around a point hold fewer
 // than k within the reach r they surely cover, bound(i, found, r) may settle
-// it before the coarse search: its others lie beyond r.
+// it before the coarse search: its others lie beyond r. A point that settle
+// leaves has fewer than k others within unsettled_sparse_m (0: nothing is
+// known).
 template <typename Skip, typename SettleCell, typename Settle, typename Select, typename Bound,
           typename Emit>
 Status KNearestSearch::ForEach(const Interrupter& interrupter, Skip&& skip,
                                SettleCell&& settle_cell, Settle&& settle, Select&& select,
-                               Bound&& bound, Emit&& emit) const {
+                               Bound&& bound, Emit&& emit, float unsettled_sparse_m) const {
   if (!fine_) return Status::Ok();  // no points
   const KNearestOptions& o = options_;
   const CellIndex& grid = *fine_;
@@ -1068,8 +1070,13 @@ Status KNearestSearch::ForEach(const Interrupter& interrupter, Skip&& skip,
             0.0f,
             std::min((p - lo).minCoeff(), (lo + Vector3f::Constant(float(cell)) - p).minCoeff()));
         const float reach = std::min(float(cell) + to_face, float(o.search_radius_m));
-        Found found = select(grid, near, p, s, reach * reach, guess, k, scratch);
         const float wide_reach = std::min(2 * float(cell) + to_face, float(o.search_radius_m));
+        // Where settle has found fewer than k within the reach, the 27
+        // cells cannot hold them: the 125 come first. Of the points the
+        // outlier removal searches, 99 % went on to the 125.
+        Found found;
+        if (!(reach <= unsettled_sparse_m && reach < wide_reach))
+          found = select(grid, near, p, s, reach * reach, guess, k, scratch);
         if (found.count < k && reach < wide_reach) {
           if (!wide_gathered) wide.Gather(wide_sweep, c), wide_gathered = true;
           found = select(grid, wide, p, s, wide_reach * wide_reach, 0, k, scratch);
@@ -1131,7 +1138,11 @@ Status KNearestSearch::MarkMeanBeyond(float threshold_m, const Interrupter& inte
       interrupter, [](uint32_t) { return false; },
       [&](const CellIndex& grid, const Candidates& near, size_t c) {
         // k + 1 within the threshold of all of the cell's points: each has k
-        // others within it, and their mean is too.
+        // others within it, and their mean is too. A cell of few points is
+        // left to their own tests, which decide the same: of a lone point the
+        // cell's test is its own, and a cell of 2 or 3 passed it only a third
+        // of the time, its count then wasted.
+        if (grid.end(c) - grid.begin(c) <= 3) return false;
         Vector3f lo = Vector3f::Constant(std::numeric_limits<float>::max()), hi = -lo;
         for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) {
           const Vector3f p(grid.x()[s], grid.y()[s], grid.z()[s]);
@@ -1158,7 +1169,8 @@ Status KNearestSearch::MarkMeanBeyond(float threshold_m, const Interrupter& inte
       },
       [&](uint32_t i, const Vector3f&, const Found& f) {
         beyond[i] = MeanDistance(f, options_) > threshold_m;
-      });
+      },
+      threshold_m);
 }
 
 Status VisitKNearest(

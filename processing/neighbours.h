@@ -199,7 +199,8 @@ class KNearestSearch {
   template <typename Skip, typename SettleCell, typename Settle, typename Select, typename Bound,
             typename Emit>
   Status ForEach(const Interrupter& interrupter, Skip&& skip, SettleCell&& settle_cell,
-                 Settle&& settle, Select&& select, Bound&& bound, Emit&& emit) const;
+                 Settle&& settle, Select&& select, Bound&& bound, Emit&& emit,
+                 float unsettled_sparse_m = 0) const;
 
   KNearestOptions options_;
   size_t points_ = 0;
