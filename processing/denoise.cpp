@@ -1018,14 +1018,33 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
   else
     HAZMAP_RETURN_IF_ERROR(search->MarkMeanBeyond(float(stats.threshold_m), interrupter, beyond));
   // Kept points move down in place, with every attribute the cloud has (no
-  // second cloud to allocate).
+  // second cloud to allocate), a chunk at a time in parallel: each chunk's
+  // move down within it, but the first few, bound for the chunk before (which
+  // may still be reading them), wait in a stash, as many as were removed
+  // before the chunk. One chunk after another took 1.7 ms of the bench
+  // cloud's outlier removal.
   const size_t n = cloud.size();
+  constexpr size_t kChunks = 16;
+  auto chunk_begin = [&](size_t c) { return c * n / kChunks; };
+  std::array<size_t, kChunks + 1> kept_before{};  // of chunk c: where its kept points go
+  tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+    for (size_t i = chunk_begin(c); i != chunk_begin(c + 1); ++i) kept_before[c + 1] += !beyond[i];
+  });
+  for (size_t c = 0; c < kChunks; ++c) kept_before[c + 1] += kept_before[c];
   auto compact = [&](auto& attribute) {
     if (attribute.size() != n) return;
-    size_t w = 0;
-    for (size_t i = 0; i < n; ++i)
-      if (!beyond[i]) attribute[w++] = attribute[i];
-    attribute.resize(w);
+    std::array<std::vector<typename std::decay_t<decltype(attribute)>::value_type>, kChunks> stash;
+    tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+      const size_t begin = chunk_begin(c), end = chunk_begin(c + 1);
+      size_t i = begin, w = kept_before[c];
+      for (; i != end && w < begin; ++i)
+        if (!beyond[i]) stash[c].push_back(attribute[i]), ++w;
+      for (; i != end; ++i) attribute[w] = attribute[i], w += !beyond[i];  // w <= i
+    });
+    tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+      std::copy(stash[c].begin(), stash[c].end(), attribute.begin() + ptrdiff_t(kept_before[c]));
+    });
+    attribute.resize(kept_before[kChunks]);
   };
   compact(cloud.intensity), compact(cloud.t_s), compact(cloud.count), compact(cloud.normal);
   compact(cloud.rgb), compact(cloud.label), compact(cloud.label_confidence);

@@ -616,6 +616,54 @@ TEST(OutlierTest, AThinningCloudLosesExactlyWhatBruteForceSays) {
   ExpectBruteForceOutliers(c, 8);
 }
 
+// Outliers all through the cloud, not only at its end: every attribute a
+// kept point has stays with it, in the cloud's order, whichever chunk of the
+// cloud it moves down from.
+TEST(OutlierTest, KeptPointsKeepTheirAttributesInOrder) {
+  const PointCloud plane = NoisyPlane(0.005, 5, 0.03);
+  sim::Rng rng(31);
+  PointCloud c;
+  for (const Vector3f& p : plane.xyz_m) {
+    c.xyz_m.push_back(p);
+    if (rng.Chance(0.02))  // a spurious return next to it in the cloud's order
+      c.xyz_m.emplace_back(p.x(), p.y(), float(0.73 + (rng.Chance(0.5) ? 1 : -1) * 0.4));
+  }
+  const size_t n = c.size();
+  for (size_t i = 0; i < n; ++i) {
+    c.intensity.push_back(float(i));
+    c.t_s.push_back(1e-3f * float(i));
+    c.count.push_back(uint32_t(i));
+    c.normal.emplace_back(float(i), 0.0f, 1.0f);
+    c.rgb.push_back({uint8_t(i), uint8_t(i >> 8), uint8_t(i >> 16)});
+    c.label.push_back(uint16_t(i));
+    c.label_confidence.push_back(float(i) / float(n));
+  }
+  const PointCloud before = c;
+  Result<OutlierStats> s = RemoveStatisticalOutliers(c, {});
+  ASSERT_TRUE(s.ok());
+  EXPECT_GT(s->removed, n / 100) << "the spurious returns go";
+  ASSERT_EQ(c.size(), n - s->removed);
+  for (const auto* a : {&c.intensity, &c.t_s, &c.label_confidence}) ASSERT_EQ(a->size(), c.size());
+  ASSERT_EQ(c.count.size(), c.size());
+  ASSERT_EQ(c.normal.size(), c.size());
+  ASSERT_EQ(c.rgb.size(), c.size());
+  ASSERT_EQ(c.label.size(), c.size());
+  for (size_t j = 0; j < c.size(); ++j) {
+    const size_t i = c.count[j];
+    if (j > 0) {
+      ASSERT_LT(c.count[j - 1], i) << "the cloud's order";
+    }
+    ASSERT_EQ(c.xyz_m[j], before.xyz_m[i]);
+    EXPECT_EQ(c.intensity[j], before.intensity[i]);
+    EXPECT_EQ(c.t_s[j], before.t_s[i]);
+    EXPECT_EQ(c.normal[j], before.normal[i]);
+    EXPECT_EQ(c.rgb[j], before.rgb[i]);
+    EXPECT_EQ(c.label[j], before.label[i]);
+    EXPECT_EQ(c.label_confidence[j], before.label_confidence[i]);
+    EXPECT_LT(std::abs(c.xyz_m[j].z() - 0.73f), 0.2f) << "a spurious return stayed";
+  }
+}
+
 TEST(OutlierTest, RejectsAStatisticsStepBelowOne) {
   PointCloud c = NoisyPlane(0.01, 2);
   const size_t before = c.size();
