@@ -1018,15 +1018,15 @@ Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierO
   else
     HAZMAP_RETURN_IF_ERROR(search->MarkMeanBeyond(float(stats.threshold_m), interrupter, beyond));
   // Kept points move down in place, with every attribute the cloud has (no
-  // second cloud to allocate), a chunk at a time in parallel: each chunk's
-  // move down within it, but the first few, bound for the chunk before (which
-  // may still be reading them), wait in a stash, as many as were removed
-  // before the chunk. One chunk after another took 1.7 ms of the bench
-  // cloud's outlier removal.
+  // second cloud to allocate), the chunks in parallel: a chunk's points move
+  // down within it, but the first few, bound for the chunk before (which may
+  // still be reading them), wait in a stash: as many as were removed before
+  // the chunk. One chunk after another took 1.7 ms of the bench cloud's
+  // outlier removal.
   const size_t n = cloud.size();
   constexpr size_t kChunks = 16;
   auto chunk_begin = [&](size_t c) { return c * n / kChunks; };
-  std::array<size_t, kChunks + 1> kept_before{};  // of chunk c: where its kept points go
+  std::array<size_t, kChunks + 1> kept_before{};  // [c]: where chunk c's kept points go
   tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
     for (size_t i = chunk_begin(c); i != chunk_begin(c + 1); ++i) kept_before[c + 1] += !beyond[i];
   });
