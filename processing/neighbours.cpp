@@ -418,9 +418,10 @@ namespace {
 // From a, which no key of the row from lo precedes: a place at most 16
 // before the row's first key (or where it would be). Where the row lies
 // farther ahead (a new row of cells, or a sweep that skipped cells), it is
-// found by galloping from a: the 125 cells' sweep, called for a few cells in
-// a hundred, moves its cursors a little at each call, and searching the
-// rest of the keys for each of its 25 rows was a sixth of the sweeps' time.
+// found by galloping from a: the 125 cells' sweep, called only for cells
+// with sparse points, finds its cursors behind at most calls, and searching
+// the rest of the keys for each of its 25 rows was a sixth of the sweeps'
+// time (profiled).
 inline size_t CatchUp(const uint64_t* keys, size_t n, uint64_t lo, size_t a) {
   if (a + 16 >= n || keys[a + 16] >= lo) return a;
   size_t behind = a + 16, step = 32;  // keys[behind] < lo
