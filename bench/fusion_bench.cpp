@@ -33,13 +33,15 @@ Result<json> RunFusionBench(const FusionBenchOptions& o, const Progress& say) {
     if (world.normal.size() != world.size())
       return InvalidArgument(o.maps[k].string() +
                              ": the map has no normals (re-run hazmap process)");
-    Result<sim::Truth> truth = sim::LoadTruth(o.sessions[k]);
-    if (!truth.ok()) return truth.status();
+    HAZMAP_ASSIGN_OR_RETURN(sim::Truth truth, sim::LoadTruth(o.sessions[k]));
 
     const Clock::time_point t0 = Clock::now();
     pipeline::ImageFusionStats stats;
-    Result<FusedPoints> fused =
-        pipeline::FuseSessionImages(o.sessions[k], frames, o.maps[k], world, o.fusion, {}, &stats);
+    HAZMAP_ASSIGN_OR_RETURN(pipeline::SessionPoses poses,
+                            pipeline::LoadSessionPoses(o.sessions[k], frames, o.maps[k]));
+    HAZMAP_ASSIGN_OR_RETURN(pipeline::SessionCameras cameras, pipeline::LoadSessionCameras(poses));
+    Result<fusion::FusedPoints> fused =
+        pipeline::FuseSessionImages(poses, cameras, world, o.fusion, {}, &stats);
     if (!fused.ok()) return fused.status();
     const double secs = Seconds(t0);
     seconds.push_back(secs);
@@ -51,13 +53,13 @@ Result<json> RunFusionBench(const FusionBenchOptions& o, const Progress& say) {
     for (size_t i = 0; i < world.size(); ++i) {
       const Eigen::Vector3d p = world.xyz_m[i].cast<double>();
       const std::optional<uint32_t> shown =
-          eval::ShownPrimitive(truth->scene, p, world.normal[i], o.surface_tolerance_m);
+          eval::ShownPrimitive(truth.scene, p, world.normal[i], o.surface_tolerance_m);
       if (!shown) continue;
       ++scored;
-      const sim::Primitive& prim = truth->scene.primitives[*shown];
+      const sim::Primitive& prim = truth.scene.primitives[*shown];
       if (fused->views[i] == 0) continue;  // no image saw it: not the fusion's to score
       fused_conf.Add(prim.class_id, fused->label[i]);
-      truth_rgb.push_back(eval::SrgbOfAlbedo(truth->scene.ColorAt(*shown, p)));
+      truth_rgb.push_back(eval::SrgbOfAlbedo(truth.scene.ColorAt(*shown, p)));
       const auto f = [](const std::array<uint8_t, 3>& c) {
         return Eigen::Vector3f(c[0], c[1], c[2]);
       };
@@ -67,7 +69,7 @@ Result<json> RunFusionBench(const FusionBenchOptions& o, const Progress& say) {
     }
     // The masks against the true class images, over the same images.
     eval::LabelConfusion mask_conf;
-    for (const std::string& name : truth->label_images) {
+    for (const std::string& name : truth.label_images) {
       const cv::Mat t =
           cv::imread((o.sessions[k] / "truth/labels" / name).string(), cv::IMREAD_UNCHANGED);
       const cv::Mat m =

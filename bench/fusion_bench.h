@@ -10,7 +10,7 @@
 
 #include "bench/common.h"
 #include "pipeline/image_fusion.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::bench {
 

@@ -28,7 +28,7 @@ std::vector<Method> Methods() {
   // the hottest voxel is the source. No lag compensation, no walls.
   pipeline::GasOptions seed;
   seed.compensate_lag = false;
-  seed.map.method = GasMethod::kSeedWeights;
+  seed.map.method = gas::GasMethod::kSeedWeights;
   seed.hotspots.fit_source = false;
   return {{"ours", ours, true},
           {"ours_no_walls", ours, false},
@@ -87,22 +87,22 @@ Result<json> RunGasBench(const GasBenchOptions& o, const Progress& say) {
       std::vector<eval::GasDetection> found;
       json hot = json::array();
       for (const pipeline::SpeciesLayer& sp : layer->species) {
-        // The seed's map has no scale to threshold against: its hot region is
+        // The ship-mapping paper's map has no scale to threshold against: its hot region is
         // within half of its maximum.
-        std::vector<GasHotspot> spots = sp.hotspots;
-        if (m.options.map.method == GasMethod::kSeedWeights) {
+        std::vector<gas::GasHotspot> spots = sp.hotspots;
+        if (m.options.map.method == gas::GasMethod::kSeedWeights) {
           float top = 0;
           for (float v : sp.map.mean) top = std::max(top, v);
-          HotspotOptions h = m.options.hotspots;
+          gas::HotspotOptions h = m.options.hotspots;
           h.threshold = 0.5 * top;
           h.min_confidence = 0;
-          Result<std::vector<GasHotspot>> r =
-              top > 0 ? FindHotspots(sp.map, layer->inlet_world_m, sp.value, nullptr, h)
-                      : Result<std::vector<GasHotspot>>(std::vector<GasHotspot>{});
+          Result<std::vector<gas::GasHotspot>> r =
+              top > 0 ? gas::FindHotspots(sp.map, layer->inlet_world_m, sp.value, nullptr, h)
+                      : Result<std::vector<gas::GasHotspot>>(std::vector<gas::GasHotspot>{});
           if (!r.ok()) return r.status();
           spots = std::move(r).value();
         }
-        for (const GasHotspot& h : spots) {
+        for (const gas::GasHotspot& h : spots) {
           found.push_back({sp.name, h.source_m});
           hot.push_back({{"species", sp.name},
                          {"source_m", {h.source_m.x(), h.source_m.y(), h.source_m.z()}},

@@ -1,5 +1,5 @@
 // hazmap-bench gas: source localisation on simulated sessions, ours (Kernel
-// DM+V with walls, lag compensation and a plume fit) against the seed's
+// DM+V with walls, lag compensation and a plume fit) against the ship-mapping paper's
 // weight map on the same sessions, with and without lag compensation; and
 // the time gas mapping takes.
 #pragma once
@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "bench/common.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::bench {
 

@@ -347,7 +347,7 @@ int main(int argc, char** argv) {
   auto* gas = app.add_subcommand(
       "gas",
       "gas source localisation: Kernel DM+V with walls, lag compensation and a plume fit "
-      "vs the seed's weight map");
+      "vs the ship-mapping paper's weight map");
   gas->add_option("--session", gas_opt.sessions, "simulated sessions (repeat)")->required();
   gas->add_option("--map", gas_opt.maps, "their maps, in the same order (repeat)")->required();
   gas->add_flag("!--no-score", gas_opt.score, "timing only (no truth/ needed)");

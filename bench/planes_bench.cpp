@@ -5,7 +5,7 @@
 #include <unordered_map>
 
 #include "pipeline/process_session.h"
-#include "processing/voxel_key.h"
+#include "processing/core/voxel_key.h"
 #include "storage/point_grid.h"
 
 namespace hazmap::bench {
@@ -32,12 +32,12 @@ struct Moments {
 
 Result<std::unordered_map<uint64_t, Moments>> PatchesOf(const std::filesystem::path& grid_file,
                                                         double patch_m) {
-  Result<std::shared_ptr<const storage::PointGrid>> grid = storage::PointGrid::Open(grid_file);
-  if (!grid.ok()) return grid.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid,
+                          storage::PointGrid::Open(grid_file));
   std::unordered_map<uint64_t, Moments> patches;
   const Region everything =
       *Region::FromAxisAligned({Eigen::Vector3d::Constant(-1e6), Eigen::Vector3d::Constant(1e6)});
-  (*grid)->VisitRegion(everything, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
+  grid->VisitRegion(everything, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
     for (const auto& p : c.xyz_m) patches[VoxelKeyOf(p, patch_m)].Add(p.cast<double>());
     return true;
   });

@@ -13,9 +13,9 @@
 #include "pipeline/deck_planning.h"
 #include "pipeline/map_render.h"
 #include "pipeline/process_session.h"
-#include "processing/collision.h"
-#include "processing/delaunay.h"
-#include "processing/path_planner.h"
+#include "processing/planning/collision.h"
+#include "processing/planning/path_planner.h"
+#include "processing/spatial/delaunay.h"
 #include "sim/truth.h"
 
 namespace hazmap::bench {
@@ -31,13 +31,13 @@ using Cgal = CGAL::Delaunay_triangulation_2<Kernel>;
 Result<json> Compare(const std::string& name, const std::vector<Eigen::Vector2d>& input,
                      double resolution, int repeats, const Progress& say) {
   say(name + ": " + std::to_string(input.size()) + " points");
-  DelaunayOptions options;
+  spatial::DelaunayOptions options;
   options.resolution = resolution;
   std::vector<double> ours_s, cgal_s;
-  Result<Triangulation> t = InvalidArgument("no run");
+  Result<spatial::Triangulation> t = InvalidArgument("no run");
   for (int r = 0; r < repeats; ++r) {
     const auto t0 = Clock::now();
-    t = Delaunay(input, options, {});
+    t = spatial::Delaunay(input, options, {});
     ours_s.push_back(Seconds(t0));
     if (!t.ok()) return t.status();
   }
@@ -57,7 +57,7 @@ Result<json> Compare(const std::string& name, const std::vector<Eigen::Vector2d>
     cgal_vertices = dt.number_of_vertices();
     if (r + 1 < repeats) continue;
     // CGAL's triangles under our exact in-circle test: both must be Delaunay.
-    Triangulation c;
+    spatial::Triangulation c;
     c.cells = t->cells;
     c.points = t->points;
     std::map<std::pair<double, double>, uint32_t> index;
@@ -75,14 +75,14 @@ Result<json> Compare(const std::string& name, const std::vector<Eigen::Vector2d>
       std::array<int32_t, 3> n;
       for (int i = 0; i < 3; ++i) {
         const auto it = face_index.find(f->neighbor(i));
-        n[i] = it == face_index.end() ? Triangulation::kHull : it->second;
+        n[i] = it == face_index.end() ? spatial::Triangulation::kHull : it->second;
       }
       c.neighbours.push_back(n);
     }
-    const DelaunayCheck cc = CheckDelaunay(c);
+    const spatial::DelaunayCheck cc = spatial::CheckDelaunay(c);
     cgal_violations = cc.empty_circle_violations + cc.bad_triangles;
   }
-  const DelaunayCheck check = CheckDelaunay(*t);
+  const spatial::DelaunayCheck check = spatial::CheckDelaunay(*t);
   const double ours = Median(ours_s), cgal = Median(cgal_s);
   return json{{"points", input.size()},
               {"distinct_points", input.size() - t->duplicates},
@@ -134,16 +134,15 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
   delaunay.push_back(*r);
 
   for (const std::string& pcd : o.real_pcds) {
-    Result<PointCloud> cloud = ingest::ReadPcd(pcd, std::filesystem::path(pcd).filename().string());
-    if (!cloud.ok()) return cloud.status();
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud cloud,
+                            ingest::ReadPcd(pcd, std::filesystem::path(pcd).filename().string()));
     std::vector<Eigen::Vector2d> band;
-    for (const Eigen::Vector3f& p : cloud->xyz_m)
+    for (const Eigen::Vector3f& p : cloud.xyz_m)
       if (p.allFinite() && std::abs(p.z()) <= 0.5) band.emplace_back(p.x(), p.y());
-    Result<json> real = Compare(pcd, band, 0.01, o.repeats, say);
-    if (!real.ok()) return real.status();
-    (*real)["name"] = "real lidar frame " + std::filesystem::path(pcd).filename().string() +
-                      ", |z| <= 0.5 m at 1 cm";
-    delaunay.push_back(*real);
+    HAZMAP_ASSIGN_OR_RETURN(json real, Compare(pcd, band, 0.01, o.repeats, say));
+    real["name"] = "real lidar frame " + std::filesystem::path(pcd).filename().string() +
+                   ", |z| <= 0.5 m at 1 cm";
+    delaunay.push_back(real);
   }
   if (!o.server.empty() && o.session_id.empty())
     return InvalidArgument("planning: --server needs --server-session (a session with a map)");
@@ -156,8 +155,7 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
   std::vector<double> leads, contact_leads, check_ms, clearance_errors;
   json misjudged = json::array();
   for (size_t k = 0; k < o.sessions.size(); ++k) {
-    Result<sim::Truth> truth = sim::LoadTruth(o.sessions[k]);
-    if (!truth.ok()) return truth.status();
+    HAZMAP_ASSIGN_OR_RETURN(sim::Truth truth, sim::LoadTruth(o.sessions[k]));
     Result<std::shared_ptr<const storage::PointGrid>> grid =
         storage::PointGrid::Open(std::filesystem::path(o.maps[k]) / pipeline::kPointsGrid);
     if (!grid.ok()) return grid.status();
@@ -165,48 +163,48 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
         ingest::ReadTumTrajectory(std::filesystem::path(o.maps[k]) / pipeline::kRefinedTrajectory);
     if (!walk.ok()) return walk.status();
     say("structure distance field of " + o.maps[k]);
-    const StructureDistance field((*grid)->ReadAll(), o.field);
+    const planning::StructureDistance field((*grid)->ReadAll(), o.field);
     // Compartments the walk entered: only openings between two of them can be
     // seen from both sides.
-    std::vector<uint8_t> visited(truth->scene.compartments.size(), 0);
-    for (const StampedPose& p : truth->trajectory) {
-      const int c = truth->scene.CompartmentAt(p.T_world_lidar.translation());
+    std::vector<uint8_t> visited(truth.scene.compartments.size(), 0);
+    for (const StampedPose& p : truth.trajectory) {
+      const int c = truth.scene.CompartmentAt(p.T_world_lidar.translation());
       if (c >= 0) visited[size_t(c)] = 1;
     }
     // Decks: the floors of the truth's compartments.
     std::map<int, double> floors;
-    for (const sim::Compartment& c : truth->scene.compartments)
+    for (const sim::Compartment& c : truth.scene.compartments)
       floors[c.deck] = floors.count(c.deck) ? std::min(floors[c.deck], c.lo_m.z()) : c.lo_m.z();
     for (const auto& [deck, floor_z] : floors) {
       // Only decks the walk went through.
       uint64_t frames_on_deck = 0;
-      for (const StampedPose& p : truth->trajectory) {
+      for (const StampedPose& p : truth.trajectory) {
         const double z = p.T_world_lidar.translation().z();
         frames_on_deck += z >= floor_z && z < floor_z + 2.9;
       }
-      if (frames_on_deck < truth->trajectory.size() / 10) continue;
+      if (frames_on_deck < truth.trajectory.size() / 10) continue;
       pipeline::DeckPlanOptions po;
       po.slice.floor_z_m = floor_z;
       const std::string name = std::filesystem::path(o.sessions[k]).filename().string() + " deck " +
                                std::to_string(deck + 1);
       say(name + ": slice, skeleton, compartments");
-      Result<pipeline::DeckPlan> plan = pipeline::PlanDeck(**grid, *walk, po, {});
-      if (!plan.ok()) return plan.status();
+      HAZMAP_ASSIGN_OR_RETURN(pipeline::DeckPlan plan, pipeline::PlanDeck(**grid, *walk, po, {}));
       // The deck's sites against CGAL too.
       std::vector<Eigen::Vector2d> sites;
-      for (int y = 0; y < plan->grid.height; ++y)
-        for (int x = 0; x < plan->grid.width; ++x)
-          if (plan->grid.at(x, y) == DeckGrid::kOccupied) sites.push_back(plan->grid.Center(x, y));
-      Result<json> cmp = Compare(name, sites, plan->grid.cell_m / 16, o.repeats, say);
-      if (!cmp.ok()) return cmp.status();
-      (*cmp)["name"] = name + " structure cells";
-      delaunay.push_back(*cmp);
+      for (int y = 0; y < plan.grid.height; ++y)
+        for (int x = 0; x < plan.grid.width; ++x)
+          if (plan.grid.at(x, y) == planning::DeckGrid::kOccupied)
+            sites.push_back(plan.grid.Center(x, y));
+      HAZMAP_ASSIGN_OR_RETURN(json cmp,
+                              Compare(name, sites, plan.grid.cell_m / 16, o.repeats, say));
+      cmp["name"] = name + " structure cells";
+      delaunay.push_back(cmp);
       // Doors and manholes on this deck, found within 0.5 m; a detection is
       // false when no true opening of any kind is within 0.6 m.
       const double deck_top = floor_z + 2.9;
       uint64_t truth_n = 0, found = 0, false_n = 0, unvisited = 0;
       json missed = json::array();
-      for (const sim::Opening& t : truth->scene.openings) {
+      for (const sim::Opening& t : truth.scene.openings) {
         if (t.kind != "door" && t.kind != "manhole") continue;
         if (t.center_m.z() < floor_z || t.center_m.z() > deck_top) continue;
         if (t.from < 0 || t.to < 0 || !visited[size_t(t.from)] || !visited[size_t(t.to)]) {
@@ -215,15 +213,15 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
         }
         ++truth_n;
         bool hit = false;
-        for (const DeckOpening& d : plan->compartments.openings)
+        for (const planning::DeckOpening& d : plan.compartments.openings)
           hit = hit || (d.xy_m - t.center_m.head<2>()).norm() <= 0.5;
         found += hit;
         if (!hit) missed.push_back({t.kind, t.center_m.x(), t.center_m.y()});
       }
       json false_at = json::array();
-      for (const DeckOpening& d : plan->compartments.openings) {
+      for (const planning::DeckOpening& d : plan.compartments.openings) {
         bool real = false;
-        for (const sim::Opening& t : truth->scene.openings)
+        for (const sim::Opening& t : truth.scene.openings)
           real =
               real || (t.kind != "stair" && t.center_m.z() >= floor_z &&
                        t.center_m.z() <= deck_top && (d.xy_m - t.center_m.head<2>()).norm() <= 0.6);
@@ -234,16 +232,16 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
       }
       truth_total += truth_n;
       found_total += found;
-      detected_total += plan->compartments.openings.size();
+      detected_total += plan.compartments.openings.size();
       false_total += false_n;
       // Paths between random well-clear free points, checked against the scene.
-      const ClearanceMap clearance = ComputeClearance(plan->grid);
+      const planning::ClearanceMap clearance = planning::ComputeClearance(plan.grid);
       std::vector<Eigen::Vector2d> ends;
-      for (int y = 0; y < plan->grid.height; ++y)
-        for (int x = 0; x < plan->grid.width; ++x)
-          if (clearance.clearance_m[size_t(y) * size_t(plan->grid.width) + size_t(x)] >=
+      for (int y = 0; y < plan.grid.height; ++y)
+        for (int x = 0; x < plan.grid.width; ++x)
+          if (clearance.clearance_m[size_t(y) * size_t(plan.grid.width) + size_t(x)] >=
               o.path_clearance_m + 0.1)
-            ends.push_back(plan->grid.Center(x, y));
+            ends.push_back(plan.grid.Center(x, y));
       std::mt19937 pick(o.seed + uint32_t(k));
       uint64_t planned = 0, unreachable = 0, violating = 0;
       double worst_margin = INFINITY, path_ms_max = 0;
@@ -253,10 +251,11 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
            ++attempt) {
         const Eigen::Vector2d a = ends[pick() % ends.size()], b = ends[pick() % ends.size()];
         if ((a - b).norm() < 3) continue;
-        PathOptions popt;
+        planning::PathOptions popt;
         popt.clearance_m = o.path_clearance_m;
         const auto p0 = Clock::now();
-        Result<PlannedPath> path = PlanPath(plan->grid, clearance, plan->skeleton, a, b, popt);
+        Result<planning::PlannedPath> path =
+            planning::PlanPath(plan.grid, clearance, plan.skeleton, a, b, popt);
         path_ms.push_back(1e3 * Seconds(p0));
         if (!path.ok()) {
           ++unreachable;
@@ -269,8 +268,8 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
           const int steps = std::max(1, int(std::ceil((v - u).norm() / 0.02)));
           for (int t = 0; t <= steps; ++t)
             margin =
-                std::min(margin, TrueClearance(truth->scene, u + (v - u) * (double(t) / steps),
-                                               plan->grid.slice_min_z_m, plan->grid.slice_max_z_m) -
+                std::min(margin, TrueClearance(truth.scene, u + (v - u) * (double(t) / steps),
+                                               plan.grid.slice_min_z_m, plan.grid.slice_max_z_m) -
                                      o.path_clearance_m);
         }
         worst_margin = std::min(worst_margin, margin);
@@ -284,14 +283,14 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
       {
         std::uniform_real_distribution<double> unit(0, 1);
         std::vector<Eigen::Vector2d> walls;
-        for (int y = 1; y + 1 < plan->grid.height; ++y)
-          for (int x = 1; x + 1 < plan->grid.width; ++x)
-            if (plan->grid.at(x, y) == DeckGrid::kOccupied &&
-                (plan->grid.at(x + 1, y) == DeckGrid::kFree ||
-                 plan->grid.at(x - 1, y) == DeckGrid::kFree ||
-                 plan->grid.at(x, y + 1) == DeckGrid::kFree ||
-                 plan->grid.at(x, y - 1) == DeckGrid::kFree))
-              walls.push_back(plan->grid.Center(x, y));
+        for (int y = 1; y + 1 < plan.grid.height; ++y)
+          for (int x = 1; x + 1 < plan.grid.width; ++x)
+            if (plan.grid.at(x, y) == planning::DeckGrid::kOccupied &&
+                (plan.grid.at(x + 1, y) == planning::DeckGrid::kFree ||
+                 plan.grid.at(x - 1, y) == planning::DeckGrid::kFree ||
+                 plan.grid.at(x, y + 1) == planning::DeckGrid::kFree ||
+                 plan.grid.at(x, y - 1) == planning::DeckGrid::kFree))
+              walls.push_back(plan.grid.Center(x, y));
         const double r = o.trajectory_radius_m, z = floor_z + 1.0, speed = o.trajectory_speed_mps;
         // Quotas by the truth: half too close (breaching no sooner than 2 s
         // in, so a warning can come in time), half clear.
@@ -306,24 +305,25 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
           const double miss = close_made < quota && (clear_made >= quota || attempt % 2 == 0)
                                   ? -0.2 + unit(pick) * (o.safe_distance_m + 0.2)
                                   : o.safe_distance_m + unit(pick) * 0.6;
-          Eigen::Vector2d closest = target + w * (r + miss + 0.5 * plan->grid.cell_m);
-          if (plan->grid.StateAt(closest) != DeckGrid::kFree)
-            closest = target - w * (r + miss + 0.5 * plan->grid.cell_m);
+          Eigen::Vector2d closest = target + w * (r + miss + 0.5 * plan.grid.cell_m);
+          if (plan.grid.StateAt(closest) != planning::DeckGrid::kFree)
+            closest = target - w * (r + miss + 0.5 * plan.grid.cell_m);
           const Eigen::Vector2d start = closest - u * 2.5, end = closest + u * 1.0;
-          if (plan->grid.StateAt(closest) != DeckGrid::kFree || clearance.At(start) < r + 0.3)
+          if (plan.grid.StateAt(closest) != planning::DeckGrid::kFree ||
+              clearance.At(start) < r + 0.3)
             continue;
-          std::vector<PoseSample> samples;
+          std::vector<planning::PoseSample> samples;
           std::optional<double> true_breach, true_contact;
           double true_min = INFINITY;
           const double length = (end - start).norm();
           for (double t = 0; t * speed <= length; t += 0.1) {
-            PoseSample ps;
+            planning::PoseSample ps;
             ps.t_s = t;
             const Eigen::Vector2d xy = start + u * (t * speed);
             ps.T_world_machine.translation() = Eigen::Vector3d(xy.x(), xy.y(), z);
             samples.push_back(ps);
             const std::optional<sim::Scene::Nearest> near =
-                truth->scene.NearestSurface(ps.T_world_machine.translation(), 5.0);
+                truth.scene.NearestSurface(ps.T_world_machine.translation(), 5.0);
             const double c = (near ? near->distance_m : 5.0) - r;
             true_min = std::min(true_min, c);
             if (!true_breach && c < o.safe_distance_m) true_breach = t;
@@ -332,13 +332,14 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
           if (true_breach ? (close_made >= quota || *true_breach < 2.0) : clear_made >= quota)
             continue;
           (true_breach ? close_made : clear_made)++;
-          Envelope sphere;
+          planning::Envelope sphere;
           sphere.radius_m = r;
-          CollisionOptions copt;
+          planning::CollisionOptions copt;
           copt.safe_distance_m = o.safe_distance_m;
           copt.horizon_s = o.horizon_s;
           const auto c0 = Clock::now();
-          Result<TrajectoryCheck> check = CheckTrajectory(field, sphere, samples, copt);
+          Result<planning::TrajectoryCheck> check =
+              planning::CheckTrajectory(field, sphere, samples, copt);
           check_ms.push_back(1e3 * Seconds(c0) / double(samples.size()) * 100.0);
           if (!check.ok()) return check.status();
           const bool truly = bool(true_breach), warned = !check->clear;
@@ -355,44 +356,44 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
                  {"map_min_clearance_m", check->min_clearance_m},
                  // How far the map's nearest structure is from any true surface.
                  {"map_nearest_off_true_surface_m",
-                  truth->scene.NearestSurface(check->samples[check->min_sample].nearest_m, 1.0)
+                  truth.scene.NearestSurface(check->samples[check->min_sample].nearest_m, 1.0)
                       .value_or(sim::Scene::Nearest{1.0, 0})
                       .distance_m}});
         }
       }
       uint64_t true_rooms = 0;
-      for (const sim::Compartment& c : truth->scene.compartments) true_rooms += c.deck == deck;
+      for (const sim::Compartment& c : truth.scene.compartments) true_rooms += c.deck == deck;
       if (!o.png_dir.empty()) {
         std::filesystem::create_directories(o.png_dir);
         const std::string png = (std::filesystem::path(o.png_dir) /
                                  (std::filesystem::path(o.sessions[k]).filename().string() +
                                   "_deck" + std::to_string(deck + 1) + ".png"))
                                     .string();
-        Result<pipeline::RenderResult> drawn = pipeline::RenderDeck(*plan, png, {});
+        Result<pipeline::RenderResult> drawn = pipeline::RenderDeck(plan, png, {});
         if (!drawn.ok()) return drawn.status();
       }
       decks.push_back({{"name", name},
                        {"floor_z_m", floor_z},
-                       {"points_read", plan->points_read},
-                       {"cells", plan->grid.cells.size()},
-                       {"sites", plan->skeleton.sites},
-                       {"skeleton_nodes", plan->skeleton.nodes.size()},
-                       {"skeleton_edges", plan->skeleton.edges.size()},
-                       {"pruned_edges", plan->skeleton.pruned_edges},
-                       {"compartments", plan->compartments.compartments.size()},
+                       {"points_read", plan.points_read},
+                       {"cells", plan.grid.cells.size()},
+                       {"sites", plan.skeleton.sites},
+                       {"skeleton_nodes", plan.skeleton.nodes.size()},
+                       {"skeleton_edges", plan.skeleton.edges.size()},
+                       {"pruned_edges", plan.skeleton.pruned_edges},
+                       {"compartments", plan.compartments.compartments.size()},
                        {"true_compartments", true_rooms},
                        {"doors_and_manholes", truth_n},
                        {"doors_and_manholes_not_walked_through", unvisited},
                        {"found", found},
-                       {"openings_detected", plan->compartments.openings.size()},
+                       {"openings_detected", plan.compartments.openings.size()},
                        {"false_openings", false_n},
                        {"missed", missed},
                        {"false_at", false_at},
-                       {"read_s", plan->read_s},
-                       {"slice_s", plan->slice_s},
-                       {"skeleton_s", plan->skeleton_s},
-                       {"delaunay_s", plan->skeleton.delaunay_s},
-                       {"compartments_s", plan->compartments_s},
+                       {"read_s", plan.read_s},
+                       {"slice_s", plan.slice_s},
+                       {"skeleton_s", plan.skeleton_s},
+                       {"delaunay_s", plan.skeleton.delaunay_s},
+                       {"compartments_s", plan.compartments_s},
                        {"paths_planned", planned},
                        {"paths_unreachable", unreachable},
                        {"paths_violating_clearance", violating},
@@ -417,9 +418,8 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
     co.server = o.server;
     co.token = o.token;
     client::Client c(co);
-    Result<pb::Session> session = c.GetSession(o.session_id);
-    if (!session.ok()) return session.status();
-    const pb::Vec3 &lo = session->map().bounds_min_m(), &hi = session->map().bounds_max_m();
+    HAZMAP_ASSIGN_OR_RETURN(pb::Session session, c.GetSession(o.session_id));
+    const pb::Vec3 &lo = session.map().bounds_min_m(), &hi = session.map().bounds_max_m();
     std::uniform_real_distribution<double> u(0, 1);
     auto trajectory = [&](std::mt19937& g) {
       pb::CheckTrajectoryRequest req;
@@ -458,7 +458,7 @@ Result<json> RunPlanningBench(const PlanningBenchOptions& o, const Progress& say
     }
     rpc = {{"server", o.server},
            {"session", o.session_id},
-           {"map_points", session->map().point_count()},
+           {"map_points", session.map().point_count()},
            {"calls", o.rpc_calls},
            {"samples_per_call", 100},
            {"first_call_s", first_s},

@@ -10,8 +10,8 @@
 #include <vector>
 
 #include "bench/common.h"
-#include "processing/collision.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
+#include "processing/planning/collision.h"
 
 namespace hazmap::bench {
 
@@ -35,7 +35,7 @@ struct PlanningBenchOptions {
   double trajectory_speed_mps = 0.5;
   double safe_distance_m = 0.4;
   double horizon_s = 3.0;
-  StructureDistanceOptions field;  // the map's distance field, as the server builds it
+  planning::StructureDistanceOptions field;  // the map's distance field, as the server builds it
   // CheckTrajectory latency through gRPC: a running hazmapd and a session
   // with a map; random 100-sample trajectories inside the map's bounds.
   std::string server, token, session_id;

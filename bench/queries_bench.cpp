@@ -13,7 +13,7 @@
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "pipeline/label_layer.h"
 #include "pipeline/process_session.h"
-#include "processing/label_index.h"
+#include "processing/fusion/label_index.h"
 #include "storage/point_grid.h"
 
 namespace hazmap::bench {
@@ -82,21 +82,19 @@ Result<json> RunQueriesBench(const QueriesBenchOptions& o, const Progress& say) 
   co.server = o.server;
   co.token = o.token;
   client::Client c(co);
-  Result<pb::Session> session = c.GetSession(o.session_id);
-  if (!session.ok()) return session.status();
+  HAZMAP_ASSIGN_OR_RETURN(pb::Session session, c.GetSession(o.session_id));
   say("loading the label layer of session " + o.session_id);
   pb::ClassSummaryRequest sreq;
   sreq.set_session_id(o.session_id);
   sreq.set_instances(true);
   const auto load0 = Clock::now();
-  Result<pb::ClassSummaryResponse> summary = c.ClassSummary(sreq);
-  if (!summary.ok()) return summary.status();
+  HAZMAP_ASSIGN_OR_RETURN(pb::ClassSummaryResponse summary, c.ClassSummary(sreq));
   const double first_call_s = Seconds(load0);
-  if (summary->instances_size() == 0)
+  if (summary.instances_size() == 0)
     return FailedPrecondition("queries: the session's label layer has no instances");
   // Box centres on labelled surfaces: a random instance's voxel region.
   std::vector<Eigen::Vector3d> lo, hi;
-  for (const pb::LabelInstance& i : summary->instances()) {
+  for (const pb::LabelInstance& i : summary.instances()) {
     lo.emplace_back(i.bounds().min_m().x(), i.bounds().min_m().y(), i.bounds().min_m().z());
     hi.emplace_back(i.bounds().max_m().x(), i.bounds().max_m().y(), i.bounds().max_m().z());
   }
@@ -118,7 +116,7 @@ Result<json> RunQueriesBench(const QueriesBenchOptions& o, const Progress& say) 
     return req;
   };
   uint64_t total_voxels = 0;
-  for (const pb::ClassTotals& t : summary->classes()) total_voxels += t.voxels();
+  for (const pb::ClassTotals& t : summary.classes()) total_voxels += t.voxels();
 
   say("latency: " + std::to_string(o.latency_calls) + " sequential LabelsInRegion calls");
   std::vector<double> ms;
@@ -127,13 +125,12 @@ Result<json> RunQueriesBench(const QueriesBenchOptions& o, const Progress& say) 
   for (int i = 0; i < o.latency_calls; ++i) {
     const pb::LabelsInRegionRequest req = box_request(rng);
     const auto t0 = Clock::now();
-    Result<pb::LabelsInRegionResponse> r = c.LabelsInRegion(req);
-    if (!r.ok()) return r.status();
+    HAZMAP_ASSIGN_OR_RETURN(pb::LabelsInRegionResponse r, c.LabelsInRegion(req));
     ms.push_back(Ms(t0));
     uint64_t n = 0;
-    for (const pb::ClassCount& k : r->classes()) n += k.voxels();
+    for (const pb::ClassCount& k : r.classes()) n += k.voxels();
     voxels.push_back(double(n));
-    classes.push_back(double(r->classes_size()));
+    classes.push_back(double(r.classes_size()));
   }
   json latency = Stats(ms, 0);
   latency.erase("qps");
@@ -145,9 +142,10 @@ Result<json> RunQueriesBench(const QueriesBenchOptions& o, const Progress& say) 
     // The same boxes in process: the index against counting the points' labels.
     say("in process: label index vs a plain scan of the points, " + std::to_string(o.scan_calls) +
         " boxes");
-    Result<LabelMap> map = pipeline::ReadLabelGridsOf(o.map_dir);
+    Result<fusion::LabelMap> map = pipeline::ReadLabelGridsOf(o.map_dir);
     if (!map.ok()) return map.status();
-    const LabelIndex index(std::make_shared<const LabelMap>(std::move(map).value()));
+    const fusion::LabelIndex index(
+        std::make_shared<const fusion::LabelMap>(std::move(map).value()));
     Result<std::shared_ptr<const storage::PointGrid>> grid =
         storage::PointGrid::Open(std::filesystem::path(o.map_dir) / pipeline::kPointsGrid);
     if (!grid.ok()) return grid.status();
@@ -159,7 +157,7 @@ Result<json> RunQueriesBench(const QueriesBenchOptions& o, const Progress& say) 
           *Region::FromAxisAligned({{b.min_m().x(), b.min_m().y(), b.min_m().z()},
                                     {b.max_m().x(), b.max_m().y(), b.max_m().z()}});
       auto t0 = Clock::now();
-      const LabelQueryResult q = index.Query(region, {});
+      const fusion::LabelQueryResult q = index.Query(region, {});
       index_ms.push_back(Ms(t0));
       t0 = Clock::now();
       std::vector<uint64_t> per_class(65536, 0);
@@ -195,8 +193,7 @@ Result<json> RunQueriesBench(const QueriesBenchOptions& o, const Progress& say) 
                   : Status{StatusCode::kUnavailable, "health check: " + s.error_message()};
   };
   say("throughput: no-op RPC (health check), " + std::to_string(o.clients) + " clients");
-  Result<json> noop_load = Load(o, noop);
-  if (!noop_load.ok()) return noop_load.status();
+  HAZMAP_ASSIGN_OR_RETURN(json noop_load, Load(o, noop));
   say("throughput: LabelsInRegion, " + std::to_string(o.clients) + " clients");
   Result<json> labels_load = Load(o, [&](client::Client& cl, std::mt19937& r) -> Status {
     Result<pb::LabelsInRegionResponse> resp = cl.LabelsInRegion(box_request(r));
@@ -204,16 +201,16 @@ Result<json> RunQueriesBench(const QueriesBenchOptions& o, const Progress& say) 
   });
   if (!labels_load.ok()) return labels_load.status();
   const double ratio =
-      (*labels_load)["qps"].get<double>() / std::max(1e-9, (*noop_load)["qps"].get<double>());
+      (*labels_load)["qps"].get<double>() / std::max(1e-9, noop_load["qps"].get<double>());
   return json{{"server", o.server},
               {"session", o.session_id},
-              {"map_points", session->map().point_count()},
+              {"map_points", session.map().point_count()},
               {"label_voxels", total_voxels},
-              {"instances", summary->instances_size()},
+              {"instances", summary.instances_size()},
               {"box_m", o.box_m},
               {"first_call_s", first_call_s},
               {"latency", latency},
-              {"noop", *noop_load},
+              {"noop", noop_load},
               {"labels", *labels_load},
               {"labels_to_noop_qps", ratio},
               {"in_process", in_process}};

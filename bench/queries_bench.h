@@ -8,7 +8,7 @@
 #include <string>
 
 #include "bench/common.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::bench {
 

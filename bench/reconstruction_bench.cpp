@@ -19,10 +19,10 @@
 #include "eval/metrics.h"
 #include "ingest/pcd.h"
 #include "ingest/session.h"
-#include "processing/denoise.h"
-#include "processing/deskew.h"
-#include "processing/refine.h"
-#include "processing/voxel_key.h"
+#include "processing/core/voxel_key.h"
+#include "processing/reconstruction/denoise.h"
+#include "processing/reconstruction/deskew.h"
+#include "processing/reconstruction/refine.h"
 #include "sim/truth.h"
 
 namespace hazmap::bench {
@@ -40,13 +40,12 @@ struct Session {
 Result<Session> Load(const std::filesystem::path& dir) {
   ingest::ValidateOptions vo;
   vo.verify_checksums = false;
-  Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(dir, vo);
-  if (!info.ok()) return info.status();
+  HAZMAP_ASSIGN_OR_RETURN(ingest::SessionInfo info, ingest::ValidateSessionDir(dir, vo));
   Result<sim::Truth> truth = sim::LoadTruth(dir);
   if (!truth.ok()) return truth.status();
-  if (truth->trajectory.size() != info->frame_paths.size())
+  if (truth->trajectory.size() != info.frame_paths.size())
     return FailedPrecondition("truth/trajectory.txt does not match the session's frames");
-  return Session{info->frame_paths, truth->trajectory, std::move(truth).value()};
+  return Session{info.frame_paths, truth->trajectory, std::move(truth).value()};
 }
 
 // Frame k in its sensor frame, deskewed with the true trajectory.
@@ -54,7 +53,7 @@ Result<PointCloud> TrueFrame(const std::filesystem::path& dir, const Session& s,
                              const TrajectoryInterpolator& truth, size_t k) {
   Result<PointCloud> f = ingest::ReadPcd(dir / s.frame_paths[k], s.frame_paths[k]);
   if (!f.ok()) return f.status();
-  DeskewFrame(*f, s.true_poses[k].stamp_s, truth);
+  reconstruction::DeskewFrame(*f, s.true_poses[k].stamp_s, truth);
   return f;
 }
 
@@ -117,9 +116,9 @@ Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const P
                            std::to_string(o.gicp_frames) + " do not fit the session's " +
                            std::to_string(n) + " frames with " + std::to_string(o.map_frames) +
                            " map frames before them");
-  RefineOptions ro;
+  reconstruction::RefineOptions ro;
   ro.map_window_frames = o.map_frames;  // the same target frames as PCL's
-  LocalMapRefiner ours(ro);
+  reconstruction::LocalMapRefiner ours(ro);
   // The target is per frame on one core; PCL's GICP runs on one too.
   tbb::task_arena one_core(1);
   std::deque<std::vector<Eigen::Vector3f>> recent;  // the target frames, world frame
@@ -133,17 +132,15 @@ Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const P
     if (recent.size() > static_cast<size_t>(o.map_frames)) recent.pop_front();
   };
   for (size_t k = first - o.map_frames; k < first; ++k) {
-    Result<PointCloud> f = TrueFrame(o.session_dir, s, truth, k);
-    if (!f.ok()) return f.status();
-    add_to_maps(k, *f);
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud f, TrueFrame(o.session_dir, s, truth, k));
+    add_to_maps(k, f);
   }
   std::vector<double> ours_s, pcl_s;
   std::vector<PoseError> ours_e, pcl_e, guess_e;
   int ours_rejected = 0, pcl_unconverged = 0;
   for (int j = 0; j < o.gicp_frames; ++j) {
     const size_t k = first + j;
-    Result<PointCloud> f = TrueFrame(o.session_dir, s, truth, k);
-    if (!f.ok()) return f.status();
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud f, TrueFrame(o.session_dir, s, truth, k));
     const Eigen::Isometry3d& T_true = s.true_poses[k].T_world_lidar;
     const Eigen::Vector3d travel =
         (s.true_poses[std::min(n - 1, k + 1)].T_world_lidar.translation() -
@@ -153,8 +150,8 @@ Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const P
     guess_e.push_back(ErrorOf(guess, T_true));
 
     auto t0 = Clock::now();
-    RefineResult fit;
-    one_core.execute([&] { fit = ours.Refine(*f, guess); });
+    reconstruction::RefineResult fit;
+    one_core.execute([&] { fit = ours.Refine(f, guess); });
     ours_s.push_back(Seconds(t0));
     ours_rejected += !fit.accepted;
     ours_e.push_back(ErrorOf(fit.T_world_lidar, T_true, travel));
@@ -163,7 +160,7 @@ Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const P
     std::vector<Eigen::Vector3f> target_pts;
     for (const auto& w : recent) target_pts.insert(target_pts.end(), w.begin(), w.end());
     PclCloud::Ptr target = ToPcl(target_pts, 0.05);
-    PclCloud::Ptr source = ToPcl(f->xyz_m, ro.source_voxel_m);
+    PclCloud::Ptr source = ToPcl(f.xyz_m, ro.source_voxel_m);
     pcl::GeneralizedIterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ> gicp;
     gicp.setMaximumIterations(50);
     gicp.setMaxCorrespondenceDistance(1.0);
@@ -182,7 +179,7 @@ Result<json> Gicp(const ReconstructionBenchOptions& o, const Session& s, const P
       say("gicp: frame " + std::to_string(k) + ": ours " + std::to_string(1e3 * ours_s.back()) +
           " ms, " + std::to_string(ours_e.back().m) + " m; PCL " +
           std::to_string(1e3 * pcl_s.back()) + " ms, " + std::to_string(pcl_e.back().m) + " m");
-    add_to_maps(k, *f);
+    add_to_maps(k, f);
   }
   json guess_summary = Summary(std::vector<double>(guess_e.size(), 0.0), guess_e);
   guess_summary.erase("median_ms");
@@ -220,14 +217,13 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
   std::vector<Cell> cells;
   uint64_t returns = 0;
   for (size_t k = first; k < last; ++k) {
-    Result<PointCloud> f = TrueFrame(o.session_dir, s, truth, k);
-    if (!f.ok()) return f.status();
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud f, TrueFrame(o.session_dir, s, truth, k));
     const Eigen::Isometry3d& T = s.true_poses[k].T_world_lidar;
-    std::vector<bool> flagged(f->size(), false);
+    std::vector<bool> flagged(f.size(), false);
     for (uint32_t i : outliers[k])
-      if (i < f->size()) flagged[i] = true;
-    for (size_t i = 0; i < f->size(); ++i) {
-      const Eigen::Vector3d w = T * f->xyz_m[i].cast<double>();
+      if (i < f.size()) flagged[i] = true;
+    for (size_t i = 0; i < f.size(); ++i) {
+      const Eigen::Vector3d w = T * f.xyz_m[i].cast<double>();
       const uint64_t key = o.voxel_m > 0 ? VoxelKeyOf(w, o.voxel_m) : returns;
       auto [it, fresh] = cell_of.try_emplace(key, static_cast<uint32_t>(cells.size()));
       if (fresh) cells.emplace_back();
@@ -281,10 +277,12 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
   auto ours = [&]() -> Result<Run> {
     PointCloud c = cloud;
     const auto t0 = Clock::now();
-    Result<DenoiseStats> d = DenoiseByDensityGradient(c, DenoiseOptions{});
+    Result<reconstruction::DenoiseStats> d =
+        reconstruction::DenoiseByDensityGradient(c, reconstruction::DenoiseOptions{});
     if (!d.ok()) return d.status();
     const double denoise_s = Seconds(t0);
-    Result<OutlierStats> r = RemoveStatisticalOutliers(c, OutlierOptions{});
+    Result<reconstruction::OutlierStats> r =
+        reconstruction::RemoveStatisticalOutliers(c, reconstruction::OutlierOptions{});
     if (!r.ok()) return r.status();
     Run run{Seconds(t0), std::vector<bool>(points, true), json::object()};
     for (float idx : c.intensity) run.removed[static_cast<size_t>(idx)] = false;
@@ -324,17 +322,16 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
   std::map<std::string, std::vector<double>> runs_s;
   for (int round = 0; round < o.sor_repeats; ++round)
     for (const auto& [name, method] : methods) {
-      Result<Run> run = method();
-      if (!run.ok()) return run.status();
+      HAZMAP_ASSIGN_OR_RETURN(Run run, method());
       std::vector<double>& times = runs_s[name];
-      times.push_back(run->seconds);
-      say("sor: " + std::string(name) + " " + std::to_string(run->seconds) + " s");
-      if (run->seconds > *std::min_element(times.begin(), times.end())) continue;
+      times.push_back(run.seconds);
+      say("sor: " + std::string(name) + " " + std::to_string(run.seconds) + " s");
+      if (run.seconds > *std::min_element(times.begin(), times.end())) continue;
       json& m = out[name];
-      m = score(run->removed);
-      m.update(run->extra);
-      m["seconds"] = run->seconds;
-      m["points_per_s"] = points / run->seconds;
+      m = score(run.removed);
+      m.update(run.extra);
+      m["seconds"] = run.seconds;
+      m["points_per_s"] = points / run.seconds;
     }
   for (const auto& [name, times] : runs_s) out[name]["runs_s"] = times;
   const double faster = std::max(out["pcl_sor"]["points_per_s"].get<double>(),
@@ -348,18 +345,15 @@ Result<json> Sor(const ReconstructionBenchOptions& o, const Session& s, const Pr
 Result<json> RunReconstructionBench(const ReconstructionBenchOptions& o, const Progress& say) {
   if (o.sor && o.sor_repeats < 1)
     return InvalidArgument("reconstruction bench: --sor-repeats must be at least 1");
-  Result<Session> s = Load(o.session_dir);
-  if (!s.ok()) return s.status();
+  HAZMAP_ASSIGN_OR_RETURN(Session s, Load(o.session_dir));
   json out = {{"benchmark", "reconstruction"}, {"session", o.session_dir.string()}};
   if (o.gicp) {
-    Result<json> g = Gicp(o, *s, say);
-    if (!g.ok()) return g.status();
-    out["gicp"] = *g;
+    HAZMAP_ASSIGN_OR_RETURN(json g, Gicp(o, s, say));
+    out["gicp"] = g;
   }
   if (o.sor) {
-    Result<json> r = Sor(o, *s, say);
-    if (!r.ok()) return r.status();
-    out["sor"] = *r;
+    HAZMAP_ASSIGN_OR_RETURN(json r, Sor(o, s, say));
+    out["sor"] = r;
   }
   return out;
 }

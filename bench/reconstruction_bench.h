@@ -8,7 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "bench/common.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::bench {
 

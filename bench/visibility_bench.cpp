@@ -1,4 +1,4 @@
-// hazmap-bench visibility: the visible volume (processing/visibility.h) side by
+// hazmap-bench visibility: the visible volume (processing/visibility/visibility.h) side by
 // side with Open3D's hidden point removal (Katz et al.) on the same clouds and
 // poses, for accuracy against the simulator's exact ray-cast visibility and
 // for speed on a cloud of >= 20 M points.
@@ -33,11 +33,10 @@ using nlohmann::json;
 Result<std::vector<storage::FrameRecord>> FramesOf(const std::filesystem::path& session_dir) {
   ingest::ValidateOptions vo;
   vo.verify_checksums = false;  // validated when it was written; 8 GB of hashing otherwise
-  Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(session_dir, vo);
-  if (!info.ok()) return info.status();
+  HAZMAP_ASSIGN_OR_RETURN(ingest::SessionInfo info, ingest::ValidateSessionDir(session_dir, vo));
   std::vector<storage::FrameRecord> frames;
-  for (size_t i = 0; i < info->frame_paths.size(); ++i)
-    frames.push_back({static_cast<uint32_t>(i), info->frame_paths[i], info->trajectory[i]});
+  for (size_t i = 0; i < info.frame_paths.size(); ++i)
+    frames.push_back({static_cast<uint32_t>(i), info.frame_paths[i], info.trajectory[i]});
   return frames;
 }
 
@@ -60,7 +59,7 @@ struct HprRun {
   double seconds = 0;
 };
 
-// Open3D's hidden point removal from the sensor position, as the seed and the
+// Open3D's hidden point removal from the sensor position, as the ship-mapping paper and the
 // Open3D documentation call it.
 HprRun Hpr(const std::vector<Eigen::Vector3f>& cloud, const Eigen::Vector3d& eye, double radius) {
   open3d::geometry::PointCloud pcd;
@@ -85,7 +84,7 @@ double RecommendedRadius(const std::vector<Eigen::Vector3f>& cloud) {
 // field of view and range before scoring, which can only help it.
 std::vector<uint8_t> InFov(const std::vector<Eigen::Vector3f>& cloud,
                            const std::vector<size_t>& kept, const Eigen::Isometry3d& T_world_lidar,
-                           const LidarFov& fov) {
+                           const visibility::LidarFov& fov) {
   std::vector<uint8_t> out(cloud.size(), 0);
   const Eigen::Isometry3d T = T_world_lidar.inverse();
   for (size_t i : kept) {
@@ -116,8 +115,9 @@ Score ScoreAgainst(const std::vector<uint8_t>& ours, const std::vector<uint8_t>&
 }
 
 // Classifies on all threads of the arena.
-size_t ClassifyParallel(const VisibleVolume& v, const std::vector<Eigen::Vector3f>& cloud,
-                        const Eigen::Isometry3d& T, std::vector<uint8_t>& visible) {
+size_t ClassifyParallel(const visibility::VisibleVolume& v,
+                        const std::vector<Eigen::Vector3f>& cloud, const Eigen::Isometry3d& T,
+                        std::vector<uint8_t>& visible) {
   visible.resize(cloud.size());
   return tbb::parallel_reduce(
       tbb::blocked_range<size_t>(0, cloud.size(), 1 << 16), size_t{0},
@@ -132,37 +132,34 @@ size_t ClassifyParallel(const VisibleVolume& v, const std::vector<Eigen::Vector3
 // its refined poses, which adds the map's own errors (drift between passes
 // moves points by more than the exact test's 5 cm tolerance).
 Result<json> Accuracy(const VisibilityBenchOptions& o, bool on_truth, const Progress& say) {
-  Result<std::vector<storage::FrameRecord>> frames = FramesOf(o.session_dir);
-  if (!frames.ok()) return frames.status();
-  Result<sim::Truth> truth = sim::LoadTruth(o.session_dir);
-  if (!truth.ok()) return truth.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::FrameRecord> frames, FramesOf(o.session_dir));
+  HAZMAP_ASSIGN_OR_RETURN(sim::Truth truth, sim::LoadTruth(o.session_dir));
   Result<std::shared_ptr<const storage::PointGrid>> grid =
       storage::PointGrid::Open(o.map_dir / pipeline::kPointsGrid);
   if (!grid.ok()) return grid.status();
-  Result<LidarFov> fov = ingest::ReadLidarFov(o.session_dir);
-  if (!fov.ok()) return fov.status();
-  if (truth->trajectory.size() != frames->size())
+  HAZMAP_ASSIGN_OR_RETURN(visibility::LidarFov fov, ingest::ReadLidarFov(o.session_dir));
+  if (truth.trajectory.size() != frames.size())
     return FailedPrecondition("truth/trajectory.txt and trajectory.txt differ in length");
 
   std::filesystem::path volume_map_dir = o.map_dir;
   if (on_truth) {
-    for (size_t i = 0; i < frames->size(); ++i) (*frames)[i].pose = truth->trajectory[i];
+    for (size_t i = 0; i < frames.size(); ++i) frames[i].pose = truth.trajectory[i];
     volume_map_dir.clear();  // deskew with the true trajectory, not the refined one
   }
   json poses = json::array();
   std::vector<double> ours_p, ours_r, ours_s, seed_p, seed_r, rec_p, rec_r;
-  const size_t n = frames->size();
+  const size_t n = frames.size();
   for (int i = 0; i < o.poses; ++i) {
     const uint32_t k = static_cast<uint32_t>(n * (0.05 + 0.9 * (i + 0.5) / o.poses));
     Result<pipeline::PoseVolume> pv =
-        pipeline::LoadPoseVolume(o.session_dir, *frames, volume_map_dir,
+        pipeline::LoadPoseVolume(o.session_dir, frames, volume_map_dir,
                                  pipeline::PoseSelector{k, std::nullopt}, 0.0, o.volume);
     if (!pv.ok()) return pv.status();
     const Eigen::Isometry3d& T_map = pv->T_world_lidar;
     const AxisAlignedBox cube = CubeAround(T_map.translation(), o.box_m);
     std::vector<Eigen::Vector3f> cloud;
     if (on_truth) {
-      for (const Eigen::Vector3f& p : truth->observed_surface_m)
+      for (const Eigen::Vector3f& p : truth.observed_surface_m)
         if ((p.cast<double>().array() >= cube.min_m.array()).all() &&
             (p.cast<double>().array() <= cube.max_m.array()).all())
           cloud.push_back(p);
@@ -171,13 +168,13 @@ Result<json> Accuracy(const VisibilityBenchOptions& o, bool on_truth, const Prog
     }
     // Exact visibility: the map's points brought into the true world frame by
     // the local drift at this pose, ray-cast against the true scene.
-    const Eigen::Isometry3d& T_true = truth->trajectory[k].T_world_lidar;
+    const Eigen::Isometry3d& T_true = truth.trajectory[k].T_world_lidar;
     const Eigen::Isometry3d to_true = T_true * T_map.inverse();
     std::vector<uint8_t> exact(cloud.size());
     tbb::parallel_for(tbb::blocked_range<size_t>(0, cloud.size(), 4096),
                       [&](const tbb::blocked_range<size_t>& r) {
                         for (size_t j = r.begin(); j < r.end(); ++j)
-                          exact[j] = sim::IsVisible(truth->scene, truth->lidar, T_true,
+                          exact[j] = sim::IsVisible(truth.scene, truth.lidar, T_true,
                                                     to_true * cloud[j].cast<double>());
                       });
     std::vector<uint8_t> ours;
@@ -199,7 +196,7 @@ Result<json> Accuracy(const VisibilityBenchOptions& o, bool on_truth, const Prog
       const char* names[2] = {"hpr_seed_radius", "hpr_recommended_radius"};
       for (int m = 0; m < 2; ++m) {
         const HprRun run = Hpr(cloud, T_map.translation(), radii[m]);
-        const Score sh = ScoreAgainst(InFov(cloud, run.kept, T_map, *fov), exact);
+        const Score sh = ScoreAgainst(InFov(cloud, run.kept, T_map, fov), exact);
         pose[names[m]] = {{"radius", radii[m]},     {"kept_all", run.kept.size()},
                           {"kept_in_fov", sh.kept}, {"precision", sh.precision},
                           {"recall", sh.recall},    {"seconds", run.seconds}};
@@ -233,16 +230,15 @@ Result<json> Accuracy(const VisibilityBenchOptions& o, bool on_truth, const Prog
 }
 
 Result<json> Speed(const VisibilityBenchOptions& o, const Progress& say) {
-  Result<std::vector<storage::FrameRecord>> frames = FramesOf(o.speed_session_dir);
-  if (!frames.ok()) return frames.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::FrameRecord> frames, FramesOf(o.speed_session_dir));
   Result<std::shared_ptr<const storage::PointGrid>> grid =
       storage::PointGrid::Open(o.speed_map_dir / pipeline::kPointsGrid);
   if (!grid.ok()) return grid.status();
   const uint32_t k = o.speed_frame >= 0 ? static_cast<uint32_t>(o.speed_frame)
-                                        : static_cast<uint32_t>(frames->size() / 2);
+                                        : static_cast<uint32_t>(frames.size() / 2);
   auto t0 = Clock::now();
   Result<pipeline::PoseVolume> pv =
-      pipeline::LoadPoseVolume(o.speed_session_dir, *frames, o.speed_map_dir,
+      pipeline::LoadPoseVolume(o.speed_session_dir, frames, o.speed_map_dir,
                                pipeline::PoseSelector{k, std::nullopt}, 0.0, o.volume);
   if (!pv.ok()) return pv.status();
   const double load_s = Seconds(t0);
@@ -257,14 +253,14 @@ Result<json> Speed(const VisibilityBenchOptions& o, const Progress& say) {
       " m cube around frame " + std::to_string(k));
 
   // The volume alone (hull + direction lookup), from the deskewed frame.
-  Result<PointCloud> frame = ingest::ReadPcd(o.speed_session_dir / (*frames)[k].path, "frame");
-  if (!frame.ok()) return frame.status();
+  HAZMAP_ASSIGN_OR_RETURN(PointCloud frame,
+                          ingest::ReadPcd(o.speed_session_dir / frames[k].path, "frame"));
   double build_s = 1e9;
   for (int rep = 0; rep < 3; ++rep) {
     t0 = Clock::now();
-    VisibleVolumeOptions vo = o.volume;
+    visibility::VisibleVolumeOptions vo = o.volume;
     vo.fov = pv->volume_fov;
-    Result<VisibleVolume> v = VisibleVolume::Build(frame->xyz_m, vo);
+    Result<visibility::VisibleVolume> v = visibility::VisibleVolume::Build(frame.xyz_m, vo);
     if (!v.ok()) return v.status();
     build_s = std::min(build_s, Seconds(t0));
   }
@@ -338,9 +334,8 @@ Result<json> Latency(const VisibilityBenchOptions& o, const Progress& say) {
   co.server = o.latency_server;
   co.token = o.latency_token;
   client::Client c(co);
-  Result<hazmap::v1::Session> session = c.GetSession(o.latency_session_id);
-  if (!session.ok()) return session.status();
-  const uint32_t frames = session->frame_count();
+  HAZMAP_ASSIGN_OR_RETURN(hazmap::v1::Session session, c.GetSession(o.latency_session_id));
+  const uint32_t frames = session.frame_count();
   std::vector<double> ms, first_ms;
   std::vector<uint64_t> counts;
   double rss_before = ServerMemoryMiB(o.latency_server_pid, "VmRSS:"), rss_peak = 0;
@@ -388,20 +383,17 @@ Result<json> RunVisibilityBench(const VisibilityBenchOptions& o, const Progress&
   if (!o.session_dir.empty()) {
     for (bool on_truth : {true, false}) {
       if (on_truth ? !o.on_truth_surface : !o.on_map) continue;
-      Result<json> a = Accuracy(o, on_truth, say);
-      if (!a.ok()) return a.status();
-      out[on_truth ? "accuracy_truth_surface" : "accuracy_map"] = *a;
+      HAZMAP_ASSIGN_OR_RETURN(json a, Accuracy(o, on_truth, say));
+      out[on_truth ? "accuracy_truth_surface" : "accuracy_map"] = a;
     }
   }
   if (!o.latency_server.empty()) {
-    Result<json> l = Latency(o, say);
-    if (!l.ok()) return l.status();
-    out["latency"] = *l;
+    HAZMAP_ASSIGN_OR_RETURN(json l, Latency(o, say));
+    out["latency"] = l;
   }
   if (!o.speed_session_dir.empty()) {
-    Result<json> s = Speed(o, say);
-    if (!s.ok()) return s.status();
-    out["speed"] = *s;
+    HAZMAP_ASSIGN_OR_RETURN(json s, Speed(o, say));
+    out["speed"] = s;
   }
   return out;
 }

@@ -6,8 +6,8 @@
 #include <string>
 
 #include "bench/common.h"
-#include "processing/status.h"
-#include "processing/visibility.h"
+#include "processing/core/status.h"
+#include "processing/visibility/visibility.h"
 
 namespace hazmap::bench {
 
@@ -16,8 +16,9 @@ struct VisibilityBenchOptions {
   std::filesystem::path session_dir, map_dir;
   int poses = 20;      // frames spread over the session
   int hpr_poses = 20;  // of those, how many also run hidden point removal
-  double box_m = 20;   // the cloud: map points in a cube this wide around the pose (the seed's)
-  VisibleVolumeOptions volume;   // ours: margin, smoothing (fov comes from calibration)
+  double box_m =
+      20;  // the cloud: map points in a cube this wide around the pose (the ship-mapping paper's)
+  visibility::VisibleVolumeOptions volume;  // ours: margin, smoothing (fov comes from calibration)
   bool on_truth_surface = true;  // the truth's surface points at the true poses (the method)
   bool on_map = true;            // the processed map at its refined poses (end to end)
   // Speed: a large session and map (the ship preset); a cube around the frame

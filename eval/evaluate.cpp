@@ -55,7 +55,7 @@ json IouByClassName(const LabelConfusion& confusion) {
 }
 
 // The fused labels and colours against the class and the albedo of the true
-// surface each point shows (ShownPrimitive). Scored on the points an image saw
+// surface each point shows ShownPrimitive. Scored on the points an image saw
 // (a colour other than black; without colours, a label other than 0), of the
 // surface metrics' even subsample.
 void FusedLayerMetrics(Report& r, const sim::Scene& scene, const MapProducts& map,
@@ -159,9 +159,9 @@ GasScore ScoreGas(const sim::Scene& scene, const sim::GasField& field,
 
 Result<MapProducts> LoadMapDir(const fs::path& map_dir) {
   MapProducts m;
-  Result<std::shared_ptr<const storage::PointGrid>> grid = pipeline::OpenMapPoints(map_dir);
-  if (!grid.ok()) return grid.status();
-  PointCloud cloud = (*grid)->ReadAll();
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid,
+                          pipeline::OpenMapPoints(map_dir));
+  PointCloud cloud = grid->ReadAll();
   m.points_m = std::move(cloud.xyz_m);
   m.normal = std::move(cloud.normal);
   m.rgb = std::move(cloud.rgb);
@@ -206,13 +206,12 @@ Result<MapProducts> LoadMapDir(const fs::path& map_dir) {
 }
 
 Result<json> Evaluate(const fs::path& session_dir, const MapProducts& map, const EvalOptions& o) {
-  Result<sim::Truth> truth = sim::LoadTruth(session_dir);
-  if (!truth.ok()) return truth.status();
-  const sim::Scene& scene = truth->scene;
+  HAZMAP_ASSIGN_OR_RETURN(sim::Truth truth, sim::LoadTruth(session_dir));
+  const sim::Scene& scene = truth.scene;
   Report r;
-  r.Set("truth", "preset", truth->preset);
-  r.Set("truth", "seed", truth->seed);
-  r.Set("truth", "frames", truth->trajectory.size());
+  r.Set("truth", "preset", truth.preset);
+  r.Set("truth", "seed", truth.seed);
+  r.Set("truth", "frames", truth.trajectory.size());
 
   // Geometry.
   if (map.points_m.empty()) {
@@ -231,24 +230,22 @@ Result<json> Evaluate(const fs::path& session_dir, const MapProducts& map, const
                       ")");
   }
   r.Set("", "completeness",
-        Completeness(truth->observed_surface_m, map.points_m, o.completeness_radius_m));
+        Completeness(truth.observed_surface_m, map.points_m, o.completeness_radius_m));
   r.Set("", "completeness_radius_m", o.completeness_radius_m);
   if (map.denoised && !map.raw_points_m.empty())
     r.Set("raw", "completeness",
-          Completeness(truth->observed_surface_m, map.raw_points_m, o.completeness_radius_m));
+          Completeness(truth.observed_surface_m, map.raw_points_m, o.completeness_radius_m));
 
   // Trajectories.
-  Result<std::string> traj_text = ReadText(session_dir / "trajectory.txt");
-  if (!traj_text.ok()) return traj_text.status();
-  Result<std::vector<StampedPose>> input = ingest::ParseTumTrajectory(*traj_text, "trajectory.txt");
-  if (!input.ok()) return input.status();
-  Result<TrajectoryError> ate_in = AbsoluteTrajectoryError(truth->trajectory, *input);
-  if (!ate_in.ok()) return ate_in.status();
-  r.Set("trajectory", "ate_input_m", ate_in->rmse_m);
-  r.Set("trajectory", "ate_input_max_m", ate_in->max_m);
+  HAZMAP_ASSIGN_OR_RETURN(std::string traj_text, ReadText(session_dir / "trajectory.txt"));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<StampedPose> input,
+                          ingest::ParseTumTrajectory(traj_text, "trajectory.txt"));
+  HAZMAP_ASSIGN_OR_RETURN(TrajectoryError ate_in, AbsoluteTrajectoryError(truth.trajectory, input));
+  r.Set("trajectory", "ate_input_m", ate_in.rmse_m);
+  r.Set("trajectory", "ate_input_max_m", ate_in.max_m);
   if (map.refined_trajectory) {
     Result<TrajectoryError> ate =
-        AbsoluteTrajectoryError(truth->trajectory, *map.refined_trajectory);
+        AbsoluteTrajectoryError(truth.trajectory, *map.refined_trajectory);
     if (!ate.ok()) return ate.status();
     r.Set("trajectory", "ate_refined_m", ate->rmse_m);
     r.Set("trajectory", "ate_refined_max_m", ate->max_m);
@@ -257,11 +254,11 @@ Result<json> Evaluate(const fs::path& session_dir, const MapProducts& map, const
   }
 
   // Label masks of the session against the true class images.
-  if (truth->label_images.empty()) {
+  if (truth.label_images.empty()) {
     r.Unavailable("labels", "miou_masks", "the session has no camera or label masks");
   } else {
     LabelConfusion confusion;
-    for (const std::string& name : truth->label_images) {
+    for (const std::string& name : truth.label_images) {
       const cv::Mat t =
           cv::imread((session_dir / "truth/labels" / name).string(), cv::IMREAD_UNCHANGED);
       const cv::Mat p = cv::imread((session_dir / "labels" / name).string(), cv::IMREAD_UNCHANGED);
@@ -280,10 +277,10 @@ Result<json> Evaluate(const fs::path& session_dir, const MapProducts& map, const
                 "a query's answer, not a map layer: hazmap-bench visibility scores it");
   r.Unavailable("visibility", "recall",
                 "a query's answer, not a map layer: hazmap-bench visibility scores it");
-  if (truth->has_gas) {
-    r.Set("gas", "sources", truth->gas.sources.size());
+  if (truth.has_gas) {
+    r.Set("gas", "sources", truth.gas.sources.size());
     if (map.gas_hotspots) {
-      const GasScore g = ScoreGas(truth->scene, truth->gas, *map.gas_hotspots);
+      const GasScore g = ScoreGas(truth.scene, truth.gas, *map.gas_hotspots);
       std::vector<double> errors = g.source_error_m;
       std::sort(errors.begin(), errors.end());
       const double median = errors.empty() ? 0.0 : errors[errors.size() / 2];

@@ -9,8 +9,8 @@
 #include <optional>
 #include <vector>
 
-#include "processing/status.h"
-#include "processing/types.h"
+#include "processing/core/status.h"
+#include "processing/core/types.h"
 #include "sim/gas.h"
 #include "sim/scene.h"
 

@@ -1,6 +1,6 @@
 #include "eval/metrics.h"
 
-#include "processing/voxel_key.h"
+#include "processing/core/voxel_key.h"
 
 #include <tbb/parallel_for.h>
 

@@ -8,8 +8,8 @@
 #include <optional>
 #include <vector>
 
-#include "processing/status.h"
-#include "processing/types.h"
+#include "processing/core/status.h"
+#include "processing/core/types.h"
 #include "sim/scene.h"
 
 namespace hazmap::eval {
@@ -68,7 +68,7 @@ class LabelConfusion {
 std::optional<uint32_t> ShownPrimitive(const sim::Scene& scene, const Eigen::Vector3d& p_m,
                                        const Eigen::Vector3f& normal, double tolerance_m);
 
-// 8-bit sRGB of a linear albedo, as the simulator's camera encodes it (unlit).
+// 8-bit sRGB of a linear albedo, as the simulator's camera encodes it unlit.
 Eigen::Vector3f SrgbOfAlbedo(const Eigen::Vector3f& albedo);
 
 // Mean absolute colour error per channel, 0..255 scale.

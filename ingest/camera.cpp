@@ -158,16 +158,14 @@ Result<ImageSize> ReadImageSize(const fs::path& path, const std::string& name) {
 }
 
 Status ValidateCameraFiles(const fs::path& dir, const CameraModel& camera) {
-  Result<std::vector<CameraFrame>> frames = ReadCameraFrames(dir);
-  if (!frames.ok()) return frames.status();
-  for (const CameraFrame& f : *frames)
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<CameraFrame> frames, ReadCameraFrames(dir));
+  for (const CameraFrame& f : frames)
     for (const std::string* file : {&f.image, &f.label, &f.confidence}) {
       if (file->empty()) continue;
-      Result<ImageSize> size = ReadImageSize(dir / *file, *file);
-      if (!size.ok()) return size.status();
-      if (size->width != camera.width || size->height != camera.height)
+      HAZMAP_ASSIGN_OR_RETURN(ImageSize size, ReadImageSize(dir / *file, *file));
+      if (size.width != camera.width || size.height != camera.height)
         return InvalidArgument(
-            *file + ": " + std::to_string(size->width) + " x " + std::to_string(size->height) +
+            *file + ": " + std::to_string(size.width) + " x " + std::to_string(size.height) +
             " pixels, but calibration.json's camera is " + std::to_string(camera.width) + " x " +
             std::to_string(camera.height));
     }

@@ -8,8 +8,8 @@
 #include <string>
 #include <vector>
 
-#include "processing/camera.h"
-#include "processing/status.h"
+#include "processing/core/camera.h"
+#include "processing/core/status.h"
 
 namespace hazmap::ingest {
 

@@ -133,19 +133,16 @@ Result<std::optional<GasSession>> ReadGasSession(const fs::path& dir) {
     ss << in.rdbuf();
     return ss.str();
   };
-  Result<std::string> manifest_text = read(dir / "session.json");
-  if (!manifest_text.ok()) return manifest_text.status();
-  Result<SessionManifest> manifest = ParseSessionJson(*manifest_text, "session.json");
-  if (!manifest.ok()) return manifest.status();
-  Result<std::string> calib_text = read(dir / "calibration.json");
-  if (!calib_text.ok()) return calib_text.status();
-  Result<GasCalibration> calib = ParseGasCalibration(*calib_text, "calibration.json");
-  if (!calib.ok()) return calib.status();
-  Result<std::string> csv = read(dir / "gas.csv");
-  if (!csv.ok()) return csv.status();
-  Result<GasLog> log = ParseGasCsv(*csv, "gas.csv", manifest->gas_columns);
+  HAZMAP_ASSIGN_OR_RETURN(std::string manifest_text, read(dir / "session.json"));
+  HAZMAP_ASSIGN_OR_RETURN(SessionManifest manifest,
+                          ParseSessionJson(manifest_text, "session.json"));
+  HAZMAP_ASSIGN_OR_RETURN(std::string calib_text, read(dir / "calibration.json"));
+  HAZMAP_ASSIGN_OR_RETURN(GasCalibration calib,
+                          ParseGasCalibration(calib_text, "calibration.json"));
+  HAZMAP_ASSIGN_OR_RETURN(std::string csv, read(dir / "gas.csv"));
+  Result<GasLog> log = ParseGasCsv(csv, "gas.csv", manifest.gas_columns);
   if (!log.ok()) return log.status();
-  return std::optional<GasSession>(GasSession{*calib, std::move(log).value()});
+  return std::optional<GasSession>(GasSession{calib, std::move(log).value()});
 }
 
 }  // namespace hazmap::ingest

@@ -6,8 +6,8 @@
 #include <map>
 #include <nlohmann/json.hpp>
 
-#include "processing/hazard_materials.h"
-#include "processing/text_words.h"
+#include "processing/core/text_words.h"
+#include "processing/ihm/hazard_materials.h"
 
 namespace hazmap::ingest {
 namespace {
@@ -173,22 +173,23 @@ std::string NormalisePart(std::string_view text) {
 
 std::string KnownMaterials() {
   std::string out;
-  for (const HazardMaterial& m : HazardMaterials()) out += (out.empty() ? "" : ", ") + m.key;
+  for (const ihm::HazardMaterial& m : ihm::HazardMaterials())
+    out += (out.empty() ? "" : ", ") + m.key;
   return out;
 }
 
 // Fills and checks one item from its raw values; problems go to `errors`.
-void CheckItem(IhmItem& item, const std::string& part_text, const std::string& quantity_text,
+void CheckItem(ihm::IhmItem& item, const std::string& part_text, const std::string& quantity_text,
                const std::string& status_text, std::vector<IhmRowError>& errors) {
   auto fail = [&](const char* column, std::string message) {
     errors.push_back({item.row, column, std::move(message)});
   };
   if (item.name.empty()) fail("Name", "no name of the item");
   if (item.location.empty()) fail("Location", "no location");
-  const HazardMaterial* m = nullptr;
+  const ihm::HazardMaterial* m = nullptr;
   if (item.material_text.empty()) {
     fail("Materials", "no material");
-  } else if (m = FindMaterial(item.material_text); m == nullptr) {
+  } else if (m = ihm::FindMaterial(item.material_text); m == nullptr) {
     fail("Materials", "'" + item.material_text +
                           "' is not a hazardous material of the IHM guidelines (known: " +
                           KnownMaterials() + ")");
@@ -252,10 +253,9 @@ Result<Eigen::Vector3d> Vec3(const json& j, const std::string& what) {
 }  // namespace
 
 Result<IhmDocument> ParseIhmCsv(std::string_view text) {
-  Result<std::vector<CsvRecord>> records = ReadCsv(text);
-  if (!records.ok()) return records.status();
-  if (records->empty()) return InvalidArgument("the IHM file is empty");
-  const CsvRecord& header = records->front();
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<CsvRecord> records, ReadCsv(text));
+  if (records.empty()) return InvalidArgument("the IHM file is empty");
+  const CsvRecord& header = records.front();
   std::vector<Column> columns;
   for (const std::string& h : header.fields) columns.push_back(ColumnOf(h));
   for (auto [c, name] :
@@ -265,10 +265,10 @@ Result<IhmDocument> ParseIhmCsv(std::string_view text) {
       return InvalidArgument("the IHM file's header (line " + std::to_string(header.line) +
                              ") has no '" + name + "' column");
   IhmDocument doc;
-  for (size_t r = 1; r < records->size(); ++r) {
-    const CsvRecord& rec = (*records)[r];
+  for (size_t r = 1; r < records.size(); ++r) {
+    const CsvRecord& rec = records[r];
     ++doc.rows;
-    IhmItem item;
+    ihm::IhmItem item;
     item.row = rec.line;
     std::string part, quantity, status;
     if (rec.fields.size() > columns.size()) {
@@ -341,7 +341,7 @@ Result<IhmDocument> ParseIhmJson(std::string_view text) {
   for (size_t k = 0; k < items->size(); ++k) {
     const json& e = (*items)[k];
     ++doc.rows;
-    IhmItem item;
+    ihm::IhmItem item;
     item.row = k + 1;
     if (!e.is_object()) {
       doc.errors.push_back({item.row, "", "not an object"});
@@ -364,7 +364,7 @@ Result<IhmDocument> ParseIhmJson(std::string_view text) {
   return doc;
 }
 
-Result<ShipDefinition> ParseShipDefinition(std::string_view text) {
+Result<ihm::ShipDefinition> ParseShipDefinition(std::string_view text) {
   json j;
   try {
     j = json::parse(text);
@@ -372,22 +372,23 @@ Result<ShipDefinition> ParseShipDefinition(std::string_view text) {
     return InvalidArgument(std::string("the ship definition is not JSON: ") + e.what());
   }
   if (!j.is_object()) return InvalidArgument("the ship definition is not a JSON object");
-  ShipDefinition d;
+  ihm::ShipDefinition d;
   try {
     d.name = j.value("ship", "");
-    std::vector<FrameSpacing> spacing;
+    std::vector<ihm::FrameSpacing> spacing;
     for (const json& s : j.value("frame_spacing", json::array()))
       spacing.push_back({s.at("from_frame").get<int>(), s.at("spacing_m").get<double>()});
-    std::vector<ShipDeck> decks;
+    std::vector<ihm::ShipDeck> decks;
     for (const json& e : j.value("decks", json::array()))
       decks.push_back({e.at("name").get<std::string>(),
                        e.value("aliases", std::vector<std::string>{}), e.at("z_m").get<double>()});
-    Result<ShipFrame> frame = ShipFrame::Make(j.value("frame0_x_m", 0.0), std::move(spacing),
-                                              std::move(decks), j.value("top_deck_height_m", 3.0));
-    if (!frame.ok()) return frame.status();
-    d.frame = *frame;
+    HAZMAP_ASSIGN_OR_RETURN(
+        ihm::ShipFrame frame,
+        ihm::ShipFrame::Make(j.value("frame0_x_m", 0.0), std::move(spacing), std::move(decks),
+                             j.value("top_deck_height_m", 3.0)));
+    d.frame = frame;
     for (const json& c : j.value("compartments", json::array())) {
-      ShipCompartment sc;
+      ihm::ShipCompartment sc;
       sc.name = Trim(c.at("name").get<std::string>());
       sc.deck = c.at("deck").get<std::string>();
       const std::string what = "compartment '" + sc.name + "'";
@@ -408,17 +409,17 @@ Result<ShipDefinition> ParseShipDefinition(std::string_view text) {
       sc.z_lo_m = z[0].get<double>();
       sc.z_hi_m = z[1].get<double>();
       sc.source = c.value("source", "drawing");
-      for (const ShipCompartment& o : d.compartments)
+      for (const ihm::ShipCompartment& o : d.compartments)
         if (Squash(o.name) == Squash(sc.name) && o.deck == sc.deck)
           return InvalidArgument("two compartments '" + sc.name + "' on " + sc.deck);
       d.compartments.push_back(std::move(sc));
     }
     for (const json& r : j.value("reference_points", json::array())) {
-      ReferencePoint p;
+      ihm::ReferencePoint p;
       p.name = r.at("name").get<std::string>();
-      Result<Eigen::Vector3d> v = Vec3(r.at("ship_m"), "reference point '" + p.name + "' ship_m");
-      if (!v.ok()) return v.status();
-      p.ship_m = *v;
+      HAZMAP_ASSIGN_OR_RETURN(Eigen::Vector3d v,
+                              Vec3(r.at("ship_m"), "reference point '" + p.name + "' ship_m"));
+      p.ship_m = v;
       d.reference_points.push_back(std::move(p));
     }
   } catch (const json::exception& e) {
@@ -427,17 +428,17 @@ Result<ShipDefinition> ParseShipDefinition(std::string_view text) {
   return d;
 }
 
-std::string ShipDefinitionJson(const ShipDefinition& d) {
+std::string ShipDefinitionJson(const ihm::ShipDefinition& d) {
   json j;
   j["ship"] = d.name;
   j["frame0_x_m"] = d.frame.frame0_x_m();
   j["top_deck_height_m"] = d.frame.top_deck_height_m();
-  for (const FrameSpacing& s : d.frame.spacing())
+  for (const ihm::FrameSpacing& s : d.frame.spacing())
     j["frame_spacing"].push_back({{"from_frame", s.first_frame}, {"spacing_m", s.spacing_m}});
-  for (const ShipDeck& k : d.frame.decks())
+  for (const ihm::ShipDeck& k : d.frame.decks())
     j["decks"].push_back({{"name", k.name}, {"aliases", k.aliases}, {"z_m", k.z_m}});
   j["compartments"] = json::array();
-  for (const ShipCompartment& c : d.compartments) {
+  for (const ihm::ShipCompartment& c : d.compartments) {
     json outline = json::array();
     for (const Eigen::Vector2d& v : c.xy_m) outline.push_back({v.x(), v.y()});
     j["compartments"].push_back({{"name", c.name},
@@ -447,7 +448,7 @@ std::string ShipDefinitionJson(const ShipDefinition& d) {
                                  {"source", c.source}});
   }
   j["reference_points"] = json::array();
-  for (const ReferencePoint& p : d.reference_points)
+  for (const ihm::ReferencePoint& p : d.reference_points)
     j["reference_points"].push_back(
         {{"name", p.name}, {"ship_m", {p.ship_m.x(), p.ship_m.y(), p.ship_m.z()}}});
   return j.dump(1);

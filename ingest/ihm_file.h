@@ -8,9 +8,9 @@
 #include <string_view>
 #include <vector>
 
-#include "processing/ihm_item.h"
-#include "processing/ship_frame.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
+#include "processing/ihm/ihm_item.h"
+#include "processing/ihm/ship_frame.h"
 
 namespace hazmap::ingest {
 
@@ -21,7 +21,7 @@ struct IhmRowError {
 };
 
 struct IhmDocument {
-  std::vector<IhmItem> items;  // the good rows
+  std::vector<ihm::IhmItem> items;  // the good rows
   std::vector<IhmRowError> errors;
   size_t rows = 0;  // data rows read
 };
@@ -42,7 +42,7 @@ Result<IhmDocument> ParseIhmJson(std::string_view text);
 //  "decks": [{"name", "aliases", "z_m"}], "top_deck_height_m",
 //  "compartments": [{"name", "deck", "outline_m": [[x, y], ...], "z_m": [lo, hi]}],
 //  "reference_points": [{"name", "ship_m": [x, y, z]}]}. Errors name the entry.
-Result<ShipDefinition> ParseShipDefinition(std::string_view json_text);
-std::string ShipDefinitionJson(const ShipDefinition& ship);
+Result<ihm::ShipDefinition> ParseShipDefinition(std::string_view json_text);
+std::string ShipDefinitionJson(const ihm::ShipDefinition& ship);
 
 }  // namespace hazmap::ingest

@@ -133,9 +133,8 @@ Status ImportGicpPair(const fs::path& dir, const fs::path& out_dir) {
   std::vector<double> m;
   std::string line;
   for (int line_no = 1; std::getline(in, line); ++line_no) {
-    Result<std::vector<double>> v = ReadNumbers(rel, 0, line_no, line);
-    if (!v.ok()) return v.status();
-    m.insert(m.end(), v->begin(), v->end());
+    HAZMAP_ASSIGN_OR_RETURN(std::vector<double> v, ReadNumbers(rel, 0, line_no, line));
+    m.insert(m.end(), v.begin(), v.end());
   }
   if (m.size() != 16) return InvalidArgument(rel.filename().string() + ": expected a 4x4 matrix");
   const std::vector<fs::path> pcds = Sorted(dir, {".pcd"});
@@ -149,9 +148,8 @@ Status ImportGicpPair(const fs::path& dir, const fs::path& out_dir) {
   traj[1].stamp_s = 0.1;
   traj[1].T_world_lidar.matrix() = T;  // world = the target scan's frame
   for (int i = 0; i < 2; ++i) {
-    Result<PointCloud> c = ReadPcd(pcds[i], pcds[i].filename().string());
-    if (!c.ok()) return c.status();
-    HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), Finite(*c)));
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud c, ReadPcd(pcds[i], pcds[i].filename().string()));
+    HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), Finite(c)));
   }
   const json calib = {
       {"lidar",
@@ -175,8 +173,7 @@ Status ImportPcdFrames(const std::vector<fs::path>& files, const fs::path& out_d
   int width = 0, height = 0;
   for (size_t i = 0; i < files.size(); ++i) {
     const std::string name = files[i].filename().string();
-    Result<PointCloud> c = ReadPcd(files[i], name);
-    if (!c.ok()) return c.status();
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud c, ReadPcd(files[i], name));
     StampedPose p;
     std::smatch m;
     if (std::regex_match(name, m, stamp_re)) {
@@ -196,7 +193,7 @@ Status ImportPcdFrames(const std::vector<fs::path>& files, const fs::path& out_d
                              ": its time is not after the previous file's; give the files "
                              "in recording order");
     traj.push_back(p);
-    HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), Finite(*c)));
+    HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), Finite(c)));
     Result<PcdColors> colors = ReadPcdColors(files[i], name);
     if (colors.ok() && colors->height > 1) {  // an organized RGB-D cloud: keep its image
       std::vector<uint8_t> bgr(colors->rgb.size());
@@ -250,9 +247,8 @@ Status ImportRgbdSequence(const fs::path& dir, const fs::path& out_dir, const Rg
       if (!std::getline(in, line))
         return InvalidArgument("scene/key.log: the matrix after line " + std::to_string(line_no) +
                                " is incomplete");
-      Result<std::vector<double>> row = ReadNumbers(log, 4, line_no + r + 1, line);
-      if (!row.ok()) return row.status();
-      for (int c = 0; c < 4; ++c) T(r, c) = (*row)[c];
+      HAZMAP_ASSIGN_OR_RETURN(std::vector<double> row, ReadNumbers(log, 4, line_no + r + 1, line));
+      for (int c = 0; c < 4; ++c) T(r, c) = row[c];
     }
     line_no += 4;
     poses.push_back(T);
@@ -291,16 +287,15 @@ Status ImportRgbdSequence(const fs::path& dir, const fs::path& out_dir, const Rg
                                  float(z));
       }
     HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), cloud));
-    Result<double> ts = stamp_of(depths[i]), is = stamp_of(images[i]);
-    if (!ts.ok()) return ts.status();
-    if (!is.ok()) return is.status();
+    HAZMAP_ASSIGN_OR_RETURN(const double depth_stamp_s, stamp_of(depths[i]));
+    HAZMAP_ASSIGN_OR_RETURN(const double image_stamp_s, stamp_of(images[i]));
     StampedPose p;
-    p.stamp_s = *ts;
+    p.stamp_s = depth_stamp_s;
     p.T_world_lidar.matrix() = poses[i];
     p.T_world_lidar.linear() =
         Eigen::Quaterniond(poses[i].topLeftCorner<3, 3>()).normalized().toRotationMatrix();
     traj.push_back(p);
-    image_stamps.push_back(*is);
+    image_stamps.push_back(image_stamp_s);
     fs::copy_file(images[i],
                   out_dir / NumberedPath("camera", i, images[i].extension().string().c_str()), ec);
     if (ec) return Internal("copy " + images[i].string() + ": " + ec.message());
@@ -334,9 +329,8 @@ Status ImportDronePilotGas(const fs::path& csv, const fs::path& out_dir) {
   for (int line_no = 2; std::getline(in, line); ++line_no) {
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
     std::replace(line.begin(), line.end(), ',', ' ');
-    Result<std::vector<double>> v = ReadNumbers(csv, 6, line_no, line);
-    if (!v.ok()) return v.status();
-    Row r{(*v)[0] * 1e-3, (*v)[1], (*v)[2], (*v)[3], (*v)[4], (*v)[5]};
+    HAZMAP_ASSIGN_OR_RETURN(std::vector<double> v, ReadNumbers(csv, 6, line_no, line));
+    Row r{v[0] * 1e-3, v[1], v[2], v[3], v[4], v[5]};
     if (!rows.empty() && !(r.t > rows.back().t))
       return InvalidArgument(csv.filename().string() + " line " + std::to_string(line_no) +
                              ": Time does not increase");
@@ -378,22 +372,21 @@ Status ImportGlimDump(const fs::path& dir, const fs::path& out_dir, const Interr
   if (!in) return NotFound((dir / "traj_lidar.txt").string() + ": missing (GLIM trajectory)");
   std::stringstream ss;
   ss << in.rdbuf();
-  Result<std::vector<StampedPose>> traj = ParseTumTrajectory(ss.str(), "traj_lidar.txt");
-  if (!traj.ok()) return traj.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<StampedPose> traj,
+                          ParseTumTrajectory(ss.str(), "traj_lidar.txt"));
   const fs::path frames_dir = fs::is_directory(dir / "frames") ? dir / "frames" : dir;
   const std::vector<fs::path> frames = Sorted(frames_dir, {".pcd", ".bin"});
-  if (frames.size() != traj->size())
+  if (frames.size() != traj.size())
     return InvalidArgument(frames_dir.string() + ": " + std::to_string(frames.size()) +
-                           " clouds for " + std::to_string(traj->size()) +
+                           " clouds for " + std::to_string(traj.size()) +
                            " poses in traj_lidar.txt; there must be one per pose");
   HAZMAP_RETURN_IF_ERROR(PrepareOut(out_dir));
   for (size_t i = 0; i < frames.size(); ++i) {
     if (intr.cancelled()) return Cancelled("import cancelled");
-    Result<PointCloud> c = frames[i].extension() == ".bin"
-                               ? ReadBin(frames[i], 3, false)
-                               : ReadPcd(frames[i], frames[i].filename().string());
-    if (!c.ok()) return c.status();
-    HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), Finite(*c)));
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud c, frames[i].extension() == ".bin"
+                                              ? ReadBin(frames[i], 3, false)
+                                              : ReadPcd(frames[i], frames[i].filename().string()));
+    HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), Finite(c)));
     intr.progress(double(i + 1) / frames.size(), frames[i].filename().string());
   }
   const json calib = {{"lidar", {{"model", "unknown (GLIM dump)"}}}};
@@ -401,8 +394,8 @@ Status ImportGlimDump(const fs::path& dir, const fs::path& out_dir, const Interr
   manifest.ship = "glim-dump";
   manifest.session = dir.filename().string();
   manifest.rig = "GLIM";
-  manifest.started = Iso8601Utc(traj->front().stamp_s);
-  return Finish(out_dir, *traj, calib, manifest);
+  manifest.started = Iso8601Utc(traj.front().stamp_s);
+  return Finish(out_dir, traj, calib, manifest);
 }
 
 Status ImportKitti(const fs::path& seq, const fs::path& poses_file, const fs::path& out_dir,
@@ -416,9 +409,9 @@ Status ImportKitti(const fs::path& seq, const fs::path& poses_file, const fs::pa
     bool found = false;
     for (int line_no = 1; std::getline(in, line); ++line_no) {
       if (line.rfind("Tr:", 0) != 0) continue;
-      Result<std::vector<double>> v = ReadNumbers(seq / "calib.txt", 12, line_no, line.substr(3));
-      if (!v.ok()) return v.status();
-      for (int i = 0; i < 12; ++i) Tr(i / 4, i % 4) = (*v)[i];
+      HAZMAP_ASSIGN_OR_RETURN(std::vector<double> v,
+                              ReadNumbers(seq / "calib.txt", 12, line_no, line.substr(3)));
+      for (int i = 0; i < 12; ++i) Tr(i / 4, i % 4) = v[i];
       found = true;
     }
     if (!found) return InvalidArgument("calib.txt: no 'Tr:' line (velodyne to camera)");
@@ -430,9 +423,9 @@ Status ImportKitti(const fs::path& seq, const fs::path& poses_file, const fs::pa
     std::string line;
     for (int line_no = 1; std::getline(in, line); ++line_no) {
       if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-      Result<std::vector<double>> v = ReadNumbers(seq / "times.txt", 1, line_no, line);
-      if (!v.ok()) return v.status();
-      times.push_back((*v)[0]);
+      HAZMAP_ASSIGN_OR_RETURN(std::vector<double> v,
+                              ReadNumbers(seq / "times.txt", 1, line_no, line));
+      times.push_back(v[0]);
     }
   }
   std::vector<StampedPose> traj;
@@ -442,10 +435,9 @@ Status ImportKitti(const fs::path& seq, const fs::path& poses_file, const fs::pa
     std::string line;
     for (int line_no = 1; std::getline(in, line); ++line_no) {
       if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-      Result<std::vector<double>> v = ReadNumbers(poses_file, 12, line_no, line);
-      if (!v.ok()) return v.status();
+      HAZMAP_ASSIGN_OR_RETURN(std::vector<double> v, ReadNumbers(poses_file, 12, line_no, line));
       Eigen::Matrix4d P = Eigen::Matrix4d::Identity();
-      for (int i = 0; i < 12; ++i) P(i / 4, i % 4) = (*v)[i];
+      for (int i = 0; i < 12; ++i) P(i / 4, i % 4) = v[i];
       if (traj.size() >= times.size())
         return InvalidArgument(poses_file.filename().string() + " has more poses than times.txt");
       StampedPose p;
@@ -464,9 +456,8 @@ Status ImportKitti(const fs::path& seq, const fs::path& poses_file, const fs::pa
   HAZMAP_RETURN_IF_ERROR(PrepareOut(out_dir));
   for (size_t i = 0; i < scans.size(); ++i) {
     if (intr.cancelled()) return Cancelled("import cancelled");
-    Result<PointCloud> c = ReadBin(scans[i], 4, true);
-    if (!c.ok()) return c.status();
-    HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), *c));
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud c, ReadBin(scans[i], 4, true));
+    HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), c));
     intr.progress(double(i + 1) / scans.size(), scans[i].filename().string());
   }
   const json calib = {

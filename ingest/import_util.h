@@ -3,7 +3,7 @@
 
 #include <filesystem>
 
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::ingest::detail {
 

@@ -89,9 +89,8 @@ Status ImportBalm(const fs::path& balm_dir, const fs::path& out_dir,
       return InvalidArgument(path.filename().string() + ": no pose block " + std::to_string(k) +
                              " in alidarPose.csv (" + std::to_string(poses.size()) + " poses)");
     }
-    Result<PointCloud> cloud = ReadPcd(path, path.filename().string());
-    if (!cloud.ok()) return cloud.status();
-    HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), *cloud));
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud cloud, ReadPcd(path, path.filename().string()));
+    HAZMAP_RETURN_IF_ERROR(WritePcdBinary(out_dir / FrameName(i), cloud));
     trajectory.push_back(poses[k]);
     interrupter.progress(double(i + 1) / double(frames.size()), path.filename().string());
   }

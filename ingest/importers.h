@@ -6,8 +6,8 @@
 #include <filesystem>
 #include <vector>
 
-#include "processing/status.h"
-#include "processing/types.h"
+#include "processing/core/status.h"
+#include "processing/core/types.h"
 
 namespace hazmap::ingest {
 

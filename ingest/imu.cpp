@@ -62,18 +62,18 @@ Result<std::vector<ImuSample>> ParseImuCsv(const std::string& text, const std::s
   return out;
 }
 
-Result<std::optional<std::vector<ImuMotionSample>>> ReadImuInLidarAxes(const fs::path& dir) {
+Result<std::optional<std::vector<reconstruction::ImuMotionSample>>> ReadImuInLidarAxes(
+    const fs::path& dir) {
   std::error_code ec;
-  if (!fs::exists(dir / "imu.csv", ec)) return std::optional<std::vector<ImuMotionSample>>();
-  Result<std::string> csv = ReadText(dir / "imu.csv", "imu.csv");
-  if (!csv.ok()) return csv.status();
-  Result<std::vector<ImuSample>> imu = ParseImuCsv(*csv, "imu.csv");
-  if (!imu.ok()) return imu.status();
+  if (!fs::exists(dir / "imu.csv", ec))
+    return std::optional<std::vector<reconstruction::ImuMotionSample>>();
+  HAZMAP_ASSIGN_OR_RETURN(std::string csv, ReadText(dir / "imu.csv", "imu.csv"));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<ImuSample> imu, ParseImuCsv(csv, "imu.csv"));
   Eigen::Matrix3d R_lidar_imu = Eigen::Matrix3d::Identity();
-  Result<std::string> calib = ReadText(dir / "calibration.json", "calibration.json");
-  if (!calib.ok()) return calib.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::string calib,
+                          ReadText(dir / "calibration.json", "calibration.json"));
   try {
-    const json j = json::parse(*calib);
+    const json j = json::parse(calib);
     if (j.contains("T_lidar_imu")) {
       const json& t = j["T_lidar_imu"];  // 4x4 row-major, checked at validation
       for (int r = 0; r < 3; ++r)
@@ -82,11 +82,11 @@ Result<std::optional<std::vector<ImuMotionSample>>> ReadImuInLidarAxes(const fs:
   } catch (const json::exception& e) {
     return InvalidArgument(std::string("calibration.json: T_lidar_imu: ") + e.what());
   }
-  std::vector<ImuMotionSample> out;
-  out.reserve(imu->size());
-  for (const ImuSample& s : *imu)
+  std::vector<reconstruction::ImuMotionSample> out;
+  out.reserve(imu.size());
+  for (const ImuSample& s : imu)
     out.push_back({s.stamp_s, R_lidar_imu * s.gyro_rad_s, R_lidar_imu * s.accel_mps2});
-  return std::optional<std::vector<ImuMotionSample>>(std::move(out));
+  return std::optional<std::vector<reconstruction::ImuMotionSample>>(std::move(out));
 }
 
 }  // namespace hazmap::ingest

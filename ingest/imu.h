@@ -6,8 +6,8 @@
 #include <string>
 #include <vector>
 
-#include "processing/deskew.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
+#include "processing/reconstruction/deskew.h"
 
 namespace hazmap::ingest {
 
@@ -25,7 +25,7 @@ Result<std::vector<ImuSample>> ParseImuCsv(const std::string& text, const std::s
 // T_lidar_imu; identity when absent), for deskewing; nullopt when the session
 // has no imu.csv. The lever arm is left out: at a few centimetres it adds
 // well under a millimetre over one frame.
-Result<std::optional<std::vector<ImuMotionSample>>> ReadImuInLidarAxes(
+Result<std::optional<std::vector<reconstruction::ImuMotionSample>>> ReadImuInLidarAxes(
     const std::filesystem::path& session_dir);
 
 }  // namespace hazmap::ingest

@@ -185,17 +185,16 @@ Result<PcdHeader> ReadPcdHeader(const std::filesystem::path& path, const std::st
 }
 
 Result<PointCloud> ReadPcd(const std::filesystem::path& path, const std::string& name) {
-  Result<PcdHeader> header = ReadPcdHeader(path, name);
-  if (!header.ok()) return header.status();
+  HAZMAP_ASSIGN_OR_RETURN(PcdHeader header, ReadPcdHeader(path, name));
   pcl::PCLPointCloud2 blob;
   pcl::PCDReader reader;
   if (reader.read(path.string(), blob) < 0) {
     return InvalidArgument(name + ": PCL could not read the point data (corrupt body)");
   }
   const size_t n = static_cast<size_t>(blob.width) * blob.height;
-  if (n != header->points) {
+  if (n != header.points) {
     return InvalidArgument(name + ": body holds " + std::to_string(n) + " points, header says " +
-                           std::to_string(header->points));
+                           std::to_string(header.points));
   }
   auto field = [&](const std::string& f) -> const pcl::PCLPointField* {
     for (const auto& pf : blob.fields) {

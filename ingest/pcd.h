@@ -7,8 +7,8 @@
 #include <string>
 #include <vector>
 
-#include "processing/status.h"
-#include "processing/types.h"
+#include "processing/core/status.h"
+#include "processing/core/types.h"
 
 namespace hazmap::ingest {
 

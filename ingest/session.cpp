@@ -68,9 +68,8 @@ Status ValidateRelativePath(const std::string& path) {
 }
 
 Result<SessionManifest> ParseSessionJson(const std::string& text, const std::string& name) {
-  Result<json> parsed = ParseJson(text, name);
-  if (!parsed.ok()) return parsed.status();
-  const json& j = *parsed;
+  HAZMAP_ASSIGN_OR_RETURN(json parsed, ParseJson(text, name));
+  const json& j = parsed;
   if (!j.is_object()) return InvalidArgument(name + ": top level must be an object");
   if (!j.contains("format") || j["format"] != kSessionFormat) {
     return InvalidArgument(name + ": \"format\" must be \"" + kSessionFormat + "\"");
@@ -113,9 +112,8 @@ Result<SessionManifest> ParseSessionJson(const std::string& text, const std::str
 }
 
 Status ValidateCalibrationJson(const std::string& text, const std::string& name) {
-  Result<json> parsed = ParseJson(text, name);
-  if (!parsed.ok()) return parsed.status();
-  const json& j = *parsed;
+  HAZMAP_ASSIGN_OR_RETURN(json parsed, ParseJson(text, name));
+  const json& j = parsed;
   if (!j.is_object() || !j.contains("lidar") || !j["lidar"].is_object()) {
     return InvalidArgument(name + ": needs a \"lidar\" object");
   }
@@ -138,25 +136,23 @@ Status ValidateCalibrationJson(const std::string& text, const std::string& name)
   return Status::Ok();
 }
 
-Result<LidarFov> ReadLidarFov(const fs::path& session_dir) {
+Result<visibility::LidarFov> ReadLidarFov(const fs::path& session_dir) {
   const std::string name = "calibration.json";
-  Result<std::string> text = ReadText(session_dir / name, name);
-  if (!text.ok()) return text.status();
-  return ParseLidarFov(*text, name);
+  HAZMAP_ASSIGN_OR_RETURN(std::string text, ReadText(session_dir / name, name));
+  return ParseLidarFov(text, name);
 }
 
 Result<std::vector<StampedPose>> ReadTumTrajectory(const fs::path& path) {
   const std::string name = path.filename().string();
-  Result<std::string> text = ReadText(path, name);
-  if (!text.ok()) return text.status();
-  return ParseTumTrajectory(*text, name);
+  HAZMAP_ASSIGN_OR_RETURN(std::string text, ReadText(path, name));
+  return ParseTumTrajectory(text, name);
 }
 
-Result<LidarFov> ParseLidarFov(const std::string& text, const std::string& name) {
+Result<visibility::LidarFov> ParseLidarFov(const std::string& text, const std::string& name) {
   HAZMAP_RETURN_IF_ERROR(ValidateCalibrationJson(text, name));
   const json j = json::parse(text);
   const json& lidar = j["lidar"];
-  LidarFov fov;
+  visibility::LidarFov fov;
   auto number = [&](const json& obj, const char* key, double* out, const std::string& where) {
     if (!obj.contains(key)) return Status::Ok();
     if (!obj[key].is_number())
@@ -261,9 +257,8 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
     }
   }
 
-  Result<std::string> session_text = ReadText(dir / "session.json", "session.json");
-  if (!session_text.ok()) return session_text.status();
-  Result<SessionManifest> manifest = ParseSessionJson(*session_text, "session.json");
+  HAZMAP_ASSIGN_OR_RETURN(std::string session_text, ReadText(dir / "session.json", "session.json"));
+  Result<SessionManifest> manifest = ParseSessionJson(session_text, "session.json");
   if (!manifest.ok()) return manifest.status();
   info.manifest = std::move(manifest).value();
 
@@ -276,9 +271,8 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
     if (auto known = options.known_sha256.find(path); known != options.known_sha256.end()) {
       actual = known->second;
     } else {
-      Result<std::string> h = Sha256File(dir / path);
-      if (!h.ok()) return h.status();
-      actual = *h;
+      HAZMAP_ASSIGN_OR_RETURN(std::string h, Sha256File(dir / path));
+      actual = h;
     }
     if (actual != sha) {
       return InvalidArgument(path + ": sha256 " + actual + " does not match session.json's " + sha);
@@ -290,39 +284,37 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
     }
   }
 
-  Result<std::string> calib = ReadText(dir / "calibration.json", "calibration.json");
-  if (!calib.ok()) return calib.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::string calib,
+                          ReadText(dir / "calibration.json", "calibration.json"));
   // The parts processing reads later are checked now, so a bad one fails the
   // commit with its reason rather than the job.
-  HAZMAP_RETURN_IF_ERROR(ParseLidarFov(*calib, "calibration.json").status());
-  Result<std::optional<CameraModel>> camera = ParseCameraModel(*calib, "calibration.json");
-  if (!camera.ok()) return camera.status();
+  HAZMAP_RETURN_IF_ERROR(ParseLidarFov(calib, "calibration.json").status());
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<CameraModel> camera,
+                          ParseCameraModel(calib, "calibration.json"));
   if (present.count("camera/stamps.csv")) {
-    if (!*camera)
+    if (!camera)
       return InvalidArgument(
           "camera/stamps.csv: the session has images but calibration.json "
           "has no \"camera\"");
-    HAZMAP_RETURN_IF_ERROR(ValidateCameraFiles(dir, **camera));
+    HAZMAP_RETURN_IF_ERROR(ValidateCameraFiles(dir, *camera));
   }
   if (present.count("gas.csv")) {
-    Result<GasCalibration> gas_calib = ParseGasCalibration(*calib, "calibration.json");
+    Result<GasCalibration> gas_calib = ParseGasCalibration(calib, "calibration.json");
     if (!gas_calib.ok()) return gas_calib.status();
-    Result<std::string> gas = ReadText(dir / "gas.csv", "gas.csv");
-    if (!gas.ok()) return gas.status();
-    Result<GasLog> log = ParseGasCsv(*gas, "gas.csv", info.manifest.gas_columns);
+    HAZMAP_ASSIGN_OR_RETURN(std::string gas, ReadText(dir / "gas.csv", "gas.csv"));
+    Result<GasLog> log = ParseGasCsv(gas, "gas.csv", info.manifest.gas_columns);
     if (!log.ok()) return log.status();
   }
 
   if (present.count("imu.csv")) {
-    Result<std::string> imu = ReadText(dir / "imu.csv", "imu.csv");
-    if (!imu.ok()) return imu.status();
-    Result<std::vector<ImuSample>> samples = ParseImuCsv(*imu, "imu.csv");
+    HAZMAP_ASSIGN_OR_RETURN(std::string imu, ReadText(dir / "imu.csv", "imu.csv"));
+    Result<std::vector<ImuSample>> samples = ParseImuCsv(imu, "imu.csv");
     if (!samples.ok()) return samples.status();
   }
 
-  Result<std::string> traj_text = ReadText(dir / "trajectory.txt", "trajectory.txt");
-  if (!traj_text.ok()) return traj_text.status();
-  Result<std::vector<StampedPose>> traj = ParseTumTrajectory(*traj_text, "trajectory.txt");
+  HAZMAP_ASSIGN_OR_RETURN(std::string traj_text,
+                          ReadText(dir / "trajectory.txt", "trajectory.txt"));
+  Result<std::vector<StampedPose>> traj = ParseTumTrajectory(traj_text, "trajectory.txt");
   if (!traj.ok()) return traj.status();
   info.trajectory = std::move(traj).value();
 
@@ -347,9 +339,8 @@ Result<SessionInfo> ValidateSessionDir(const fs::path& dir, const ValidateOption
                            " lidar frames; format v1 needs one pose per frame");
   }
   for (const std::string& path : info.frame_paths) {
-    Result<PcdHeader> h = ReadPcdHeader(dir / path, path);
-    if (!h.ok()) return h.status();
-    info.total_points += h->points;
+    HAZMAP_ASSIGN_OR_RETURN(PcdHeader h, ReadPcdHeader(dir / path, path));
+    info.total_points += h.points;
   }
   return info;
 }
@@ -366,9 +357,8 @@ Status WriteSessionJson(const fs::path& dir, const SessionManifest& manifest) {
     }
     if (!it->is_regular_file()) continue;
     if (rel == "session.json") continue;
-    Result<std::string> h = Sha256File(it->path());
-    if (!h.ok()) return h.status();
-    files[rel] = *h;
+    HAZMAP_ASSIGN_OR_RETURN(std::string h, Sha256File(it->path()));
+    files[rel] = h;
   }
   if (ec) return Internal("listing " + dir.string() + ": " + ec.message());
   json j = {{"format", kSessionFormat},    {"ship", manifest.ship},
@@ -400,7 +390,7 @@ std::vector<double> RowMajor16(const Eigen::Isometry3d& T) {
   return m;
 }
 
-Status WriteTumTrajectory(const fs::path& path, const std::vector<StampedPose>& trajectory) {
+std::string FormatTumTrajectory(const std::vector<StampedPose>& trajectory) {
   std::ostringstream out;
   out << "# stamp x y z qx qy qz qw (world <- lidar)\n" << std::setprecision(17);
   for (const StampedPose& p : trajectory) {
@@ -410,7 +400,11 @@ Status WriteTumTrajectory(const fs::path& path, const std::vector<StampedPose>& 
         << std::setprecision(17) << ' ' << t.x() << ' ' << t.y() << ' ' << t.z() << ' ' << q.x()
         << ' ' << q.y() << ' ' << q.z() << ' ' << q.w() << '\n';
   }
-  return storage::WriteFileAtomic(path, out.str());
+  return out.str();
+}
+
+Status WriteTumTrajectory(const fs::path& path, const std::vector<StampedPose>& trajectory) {
+  return storage::WriteFileAtomic(path, FormatTumTrajectory(trajectory));
 }
 
 }  // namespace hazmap::ingest

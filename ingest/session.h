@@ -8,9 +8,9 @@
 #include <string>
 #include <vector>
 
-#include "processing/status.h"
-#include "processing/types.h"
-#include "processing/visibility.h"
+#include "processing/core/status.h"
+#include "processing/core/types.h"
+#include "processing/visibility/visibility.h"
 
 namespace hazmap::ingest {
 
@@ -56,8 +56,8 @@ Status ValidateCalibrationJson(const std::string& text, const std::string& name)
 // The lidar's field of view and range limits from calibration.json ("lidar":
 // "fov_deg" {vertical_min, vertical_max, horizontal}, "range_m" {min, max});
 // missing entries keep LidarFov's defaults.
-Result<LidarFov> ParseLidarFov(const std::string& text, const std::string& name);
-Result<LidarFov> ReadLidarFov(const std::filesystem::path& session_dir);
+Result<visibility::LidarFov> ParseLidarFov(const std::string& text, const std::string& name);
+Result<visibility::LidarFov> ReadLidarFov(const std::filesystem::path& session_dir);
 // TUM: "stamp x y z qx qy qz qw" per line; '#' comments. Stamps strictly
 // increasing, all values finite, quaternions of unit norm (1e-3).
 Result<std::vector<StampedPose>> ParseTumTrajectory(const std::string& text,
@@ -89,6 +89,9 @@ std::vector<double> RowMajor16(const Eigen::Isometry3d& T);
 // "dir/NNNNNN<suffix>", the numbered file names of lidar/, camera/ and labels/.
 std::string NumberedPath(const char* dir, size_t index, const char* suffix);
 
+// A trajectory in TUM format (stamps to the microsecond, 17 digits for the
+// pose), as WriteTumTrajectory writes it; ParseTumTrajectory reads it back.
+std::string FormatTumTrajectory(const std::vector<StampedPose>& trajectory);
 // Writes trajectory.txt in TUM format.
 Status WriteTumTrajectory(const std::filesystem::path& path,
                           const std::vector<StampedPose>& trajectory);

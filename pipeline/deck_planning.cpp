@@ -11,14 +11,15 @@ double Since(std::chrono::steady_clock::time_point t0) {
 
 }  // namespace
 
-Result<PointCloud> ReadDeckPoints(const storage::PointGrid& points, const DeckSliceOptions& slice) {
-  HAZMAP_RETURN_IF_ERROR(CheckDeckSliceOptions(slice));
+Result<PointCloud> ReadDeckPoints(const storage::PointGrid& points,
+                                  const planning::DeckSliceOptions& slice) {
+  HAZMAP_RETURN_IF_ERROR(planning::CheckDeckSliceOptions(slice));
   double z_lo, z_hi;
-  DeckSliceZRange(slice, &z_lo, &z_hi);
-  Result<Region> band = Region::FromAxisAligned({{-1e7, -1e7, z_lo}, {1e7, 1e7, z_hi}});
-  if (!band.ok()) return band.status();
+  planning::DeckSliceZRange(slice, &z_lo, &z_hi);
+  HAZMAP_ASSIGN_OR_RETURN(Region band,
+                          Region::FromAxisAligned({{-1e7, -1e7, z_lo}, {1e7, 1e7, z_hi}}));
   PointCloud out;
-  points.VisitRegion(*band, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
+  points.VisitRegion(band, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
     out.xyz_m.insert(out.xyz_m.end(), chunk.xyz_m.begin(), chunk.xyz_m.end());
     return true;
   });
@@ -29,9 +30,8 @@ Result<DeckPlan> PlanDeck(const storage::PointGrid& points, const std::vector<St
                           const DeckPlanOptions& o, const Interrupter& interrupter) {
   DeckPlan plan;
   auto t0 = std::chrono::steady_clock::now();
-  Result<PointCloud> deck_points = ReadDeckPoints(points, o.slice);
-  if (!deck_points.ok()) return deck_points.status();
-  const PointCloud& deck = *deck_points;
+  HAZMAP_ASSIGN_OR_RETURN(PointCloud deck_points, ReadDeckPoints(points, o.slice));
+  const PointCloud& deck = deck_points;
   plan.points_read = deck.size();
   plan.read_s = Since(t0);
   t0 = std::chrono::steady_clock::now();
@@ -42,17 +42,17 @@ Result<DeckPlan> PlanDeck(const storage::PointGrid& points, const std::vector<St
     if (t.z() > o.slice.floor_z_m && t.z() < o.slice.floor_z_m + o.slice.overhead_max_above_floor_m)
       walk_xy.push_back(t.head<2>());
   }
-  Result<DeckGrid> grid = SliceDeck(deck, walk_xy, o.slice);
+  Result<planning::DeckGrid> grid = planning::SliceDeck(deck, walk_xy, o.slice);
   if (!grid.ok()) return grid.status();
   plan.grid = std::move(grid).value();
   plan.slice_s = Since(t0);
   t0 = std::chrono::steady_clock::now();
-  Result<Skeleton> skeleton = BuildSkeleton(plan.grid, o.skeleton, interrupter);
+  Result<planning::Skeleton> skeleton = planning::BuildSkeleton(plan.grid, o.skeleton, interrupter);
   if (!skeleton.ok()) return skeleton.status();
   plan.skeleton = std::move(skeleton).value();
   plan.skeleton_s = Since(t0);
   t0 = std::chrono::steady_clock::now();
-  plan.compartments = FindCompartments(plan.grid, plan.skeleton, o.compartments);
+  plan.compartments = planning::FindCompartments(plan.grid, plan.skeleton, o.compartments);
   plan.compartments_s = Since(t0);
   return plan;
 }

@@ -5,33 +5,34 @@
 #include <filesystem>
 #include <vector>
 
-#include "processing/compartments.h"
-#include "processing/deck_slice.h"
-#include "processing/skeleton.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
+#include "processing/planning/compartments.h"
+#include "processing/planning/deck_slice.h"
+#include "processing/planning/skeleton.h"
 #include "storage/point_grid.h"
 
 namespace hazmap::pipeline {
 
 struct DeckPlanOptions {
-  DeckSliceOptions slice;
-  SkeletonOptions skeleton;
-  CompartmentOptions compartments;
+  planning::DeckSliceOptions slice;
+  planning::SkeletonOptions skeleton;
+  planning::CompartmentOptions compartments;
 };
 
 struct DeckPlan {
-  DeckGrid grid;
-  Skeleton skeleton;
-  DeckCompartments compartments;
+  planning::DeckGrid grid;
+  planning::Skeleton skeleton;
+  planning::DeckCompartments compartments;
   uint64_t points_read = 0;
   double read_s = 0, slice_s = 0, skeleton_s = 0, compartments_s = 0;
 };
 
 // The map points in the deck's z band; INVALID_ARGUMENT for bad slice options.
-Result<PointCloud> ReadDeckPoints(const storage::PointGrid& points, const DeckSliceOptions& slice);
+Result<PointCloud> ReadDeckPoints(const storage::PointGrid& points,
+                                  const planning::DeckSliceOptions& slice);
 
 // `walk` is the session's (refined) trajectory; its poses on this deck seed
-// the free space (SliceDeck).
+// the free space SliceDeck.
 Result<DeckPlan> PlanDeck(const storage::PointGrid& points, const std::vector<StampedPose>& walk,
                           const DeckPlanOptions& options, const Interrupter& interrupter);
 

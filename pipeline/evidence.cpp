@@ -9,32 +9,11 @@
 
 namespace hazmap::pipeline {
 
-Result<SessionCameras> LoadSessionCameras(const std::filesystem::path& raw_dir,
-                                          const std::vector<storage::FrameRecord>& frames,
-                                          const std::filesystem::path& map_dir) {
-  Result<std::optional<CameraModel>> camera = ingest::ReadCameraModel(raw_dir);
-  if (!camera.ok()) return camera.status();
-  if (!*camera) return InvalidArgument("calibration.json has no camera: the session has no images");
-  if (frames.empty()) return FailedPrecondition("the session has no lidar frames to place images");
-  SessionCameras out;
-  out.camera = **camera;
-  Result<std::vector<ingest::CameraFrame>> images = ingest::ReadCameraFrames(raw_dir);
-  if (!images.ok()) return images.status();
-  out.frames = std::move(images).value();
-  // The same trajectory the fusion placed the images with.
-  Result<SessionPoses> poses = LoadSessionPoses(raw_dir, frames, map_dir);
-  if (!poses.ok()) return poses.status();
-  const TrajectoryInterpolator& trajectory = *poses->trajectory;
-  for (const ingest::CameraFrame& f : out.frames)
-    out.T_world_camera.push_back(trajectory.At(f.stamp_s) * out.camera.T_lidar_camera);
-  return out;
-}
-
-Result<std::vector<std::vector<ImageEvidence>>> CollectEvidence(
-    const std::filesystem::path& raw_dir, const SessionCameras& cameras, const LabelMap& map,
-    const std::vector<std::vector<uint32_t>>& selections, const EvidenceOptions& options,
-    const Interrupter& interrupter) {
-  std::vector<std::vector<ImageEvidence>> out(selections.size());
+Result<std::vector<std::vector<fusion::ImageEvidence>>> CollectEvidence(
+    const std::filesystem::path& raw_dir, const SessionCameras& cameras,
+    const fusion::LabelMap& map, const std::vector<std::vector<uint32_t>>& selections,
+    const EvidenceOptions& options, const Interrupter& interrupter) {
+  std::vector<std::vector<fusion::ImageEvidence>> out(selections.size());
   if (map.views_per_voxel == 0) return out;  // fusion recorded no views
   const size_t K = size_t(map.views_per_voxel);
   // Per selection, the images that list most of its voxels among their best views.
@@ -87,7 +66,7 @@ Result<std::vector<std::vector<ImageEvidence>>> CollectEvidence(
       interrupter.progress(double(p) / double(picks.size()), "evidence: " + frame.image);
     }
     const Eigen::Isometry3d T_camera_world = cameras.T_world_camera[size_t(pick.image)].inverse();
-    ImageEvidence e;
+    fusion::ImageEvidence e;
     e.image = pick.image;
     e.image_path = frame.image;
     e.stamp_s = frame.stamp_s;
@@ -125,10 +104,11 @@ Result<std::vector<std::vector<ImageEvidence>>> CollectEvidence(
     e.mask_share = float(best) / float(projected);
     out[pick.selection].push_back(e);
   }
-  for (std::vector<ImageEvidence>& list : out)
-    std::sort(list.begin(), list.end(), [](const ImageEvidence& a, const ImageEvidence& b) {
-      return a.voxels != b.voxels ? a.voxels > b.voxels : a.image < b.image;
-    });
+  for (std::vector<fusion::ImageEvidence>& list : out)
+    std::sort(list.begin(), list.end(),
+              [](const fusion::ImageEvidence& a, const fusion::ImageEvidence& b) {
+                return a.voxels != b.voxels ? a.voxels > b.voxels : a.image < b.image;
+              });
   return out;
 }
 

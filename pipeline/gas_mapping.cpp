@@ -5,7 +5,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "processing/deskew.h"
+#include "processing/core/trajectory.h"
 #include "storage/files.h"
 #include "storage/gas_grid.h"
 
@@ -20,7 +20,7 @@ Eigen::Vector3d VecOf(const json& j) {
   return {j.at(0).get<double>(), j.at(1).get<double>(), j.at(2).get<double>()};
 }
 
-json HotspotJson(const GasHotspot& h) {
+json HotspotJson(const gas::GasHotspot& h) {
   return {{"threshold", h.threshold},
           {"peak_value", h.peak_value},
           {"mean_value", h.mean_value},
@@ -37,8 +37,8 @@ json HotspotJson(const GasHotspot& h) {
           {"confidence", h.confidence}};
 }
 
-GasHotspot HotspotOf(const json& j, const std::string& species) {
-  GasHotspot h;
+gas::GasHotspot HotspotOf(const json& j, const std::string& species) {
+  gas::GasHotspot h;
   h.species = species;
   h.threshold = j.at("threshold");
   h.peak_value = j.at("peak_value");
@@ -72,7 +72,7 @@ Result<GasLayer> MapGas(const ingest::GasSession& gas, const std::vector<Stamped
   GasLayer layer;
   layer.options = o;
   layer.t90_s = o.compensate_lag ? gas.calibration.t90_s : 0.0;
-  layer.walls = WallGrid(o.wall_voxel_m);
+  layer.walls = gas::WallGrid(o.wall_voxel_m);
   if (structure) layer.walls.Insert(structure->xyz_m);
   const TrajectoryInterpolator traj(trajectory);
   const double t0 = trajectory.front().stamp_s - o.max_extrapolation_s,
@@ -91,10 +91,11 @@ Result<GasLayer> MapGas(const ingest::GasSession& gas, const std::vector<Stamped
   kernel_progress.on_progress = [&](double f, std::string_view m) {
     interrupter.progress(0.8 * f, m);
   };
-  Result<GasKernel> kernel = GasKernel::Build(
-      layer.inlet_world_m, structure ? &layer.walls : nullptr, o.map, kernel_progress);
-  if (!kernel.ok()) return kernel.status();
-  LagOptions lag;
+  HAZMAP_ASSIGN_OR_RETURN(
+      gas::GasKernel kernel,
+      gas::GasKernel::Build(layer.inlet_world_m, structure ? &layer.walls : nullptr, o.map,
+                            kernel_progress));
+  gas::LagOptions lag;
   lag.t90_s = layer.t90_s;
   lag.smoothing_sigma_s = o.lag_smoothing_sigma_s;
   for (const ingest::GasColumn& column : gas.log.columns) {
@@ -104,15 +105,15 @@ Result<GasLayer> MapGas(const ingest::GasSession& gas, const std::vector<Stamped
     s.name = column.name;
     s.unit = column.unit;
     for (size_t i : kept) s.raw.push_back(column.value[i]);
-    double noise = EstimateReadingNoise(s.raw);
+    double noise = gas::EstimateReadingNoise(s.raw);
     s.value = s.raw;
     if (layer.t90_s > 0) {
-      LagCompensated c = CompensateLag(layer.stamp_s, s.raw, lag);
+      gas::LagCompensated c = gas::CompensateLag(layer.stamp_s, s.raw, lag);
       s.value = std::move(c.value);
       noise *= c.noise_gain;
     }
-    s.map = kernel->Map(s.name, s.value, noise);
-    Result<std::vector<GasHotspot>> hot = FindHotspots(
+    s.map = kernel.Map(s.name, s.value, noise);
+    Result<std::vector<gas::GasHotspot>> hot = gas::FindHotspots(
         s.map, layer.inlet_world_m, s.value, structure ? &layer.walls : nullptr, o.hotspots);
     if (!hot.ok()) return hot.status();
     s.hotspots = std::move(hot).value();
@@ -125,12 +126,12 @@ Result<GasLayer> MapGas(const ingest::GasSession& gas, const std::vector<Stamped
 }
 
 Status WriteGasLayer(const std::filesystem::path& map_dir, const GasLayer& layer) {
-  std::vector<GasMap> maps;
+  std::vector<gas::GasMap> maps;
   json species = json::array();
   for (const SpeciesLayer& s : layer.species) {
     maps.push_back(s.map);
     json hot = json::array();
-    for (const GasHotspot& h : s.hotspots) hot.push_back(HotspotJson(h));
+    for (const gas::GasHotspot& h : s.hotspots) hot.push_back(HotspotJson(h));
     species.push_back({{"name", s.name},
                        {"unit", s.unit},
                        {"background", s.map.background},
@@ -149,7 +150,7 @@ Status WriteGasLayer(const std::filesystem::path& map_dir, const GasLayer& layer
       {"grids", kGasGrids},
       {"t90_s", layer.t90_s},
       {"options",
-       {{"method", o.map.method == GasMethod::kKernelDmv ? "kernel_dmv" : "seed_weights"},
+       {{"method", o.map.method == gas::GasMethod::kKernelDmv ? "kernel_dmv" : "seed_weights"},
         {"cell_m", o.map.cell_m},
         {"kernel_sigma_m", o.map.kernel_sigma_m},
         {"kernel_reach_sigmas", o.map.kernel_reach_sigmas},
@@ -174,15 +175,14 @@ Result<std::optional<GasLayer>> ReadGasLayer(const std::filesystem::path& map_di
   std::ifstream in(map_dir / kGasManifest);
   std::stringstream text;
   text << in.rdbuf();
-  Result<storage::GasGrids> grids = storage::ReadGasGrids(map_dir / kGasGrids);
-  if (!grids.ok()) return grids.status();
+  HAZMAP_ASSIGN_OR_RETURN(storage::GasGrids grids, storage::ReadGasGrids(map_dir / kGasGrids));
   GasLayer layer;
   try {
     const json j = json::parse(text.str());
     layer.t90_s = j.at("t90_s");
     const json& o = j.at("options");
     layer.options.map.method =
-        o.at("method") == "kernel_dmv" ? GasMethod::kKernelDmv : GasMethod::kSeedWeights;
+        o.at("method") == "kernel_dmv" ? gas::GasMethod::kKernelDmv : gas::GasMethod::kSeedWeights;
     layer.options.map.cell_m = o.at("cell_m");
     layer.options.map.kernel_sigma_m = o.at("kernel_sigma_m");
     layer.options.map.kernel_reach_sigmas = o.at("kernel_reach_sigmas");
@@ -207,7 +207,7 @@ Result<std::optional<GasLayer>> ReadGasLayer(const std::filesystem::path& map_di
       sp.value = s.at("value").get<std::vector<double>>();
       for (const json& h : s.at("hotspots")) sp.hotspots.push_back(HotspotOf(h, sp.name));
       bool found = false;
-      for (GasMap& m : grids->maps)
+      for (gas::GasMap& m : grids.maps)
         if (m.species == sp.name) sp.map = std::move(m), found = true;
       if (!found)
         return DataLoss((map_dir / kGasGrids).string() + ": no grids for species '" + sp.name +
@@ -221,7 +221,7 @@ Result<std::optional<GasLayer>> ReadGasLayer(const std::filesystem::path& map_di
   } catch (const json::exception& e) {
     return DataLoss((map_dir / kGasManifest).string() + ": " + e.what());
   }
-  layer.walls = std::move(grids->walls);
+  layer.walls = std::move(grids.walls);
   return std::optional<GasLayer>(std::move(layer));
 }
 

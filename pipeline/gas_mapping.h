@@ -1,5 +1,5 @@
 // A session's gas layer: the readings placed at the sensor inlet along the
-// trajectory, lag-compensated, mapped per species (processing/gas_map.h),
+// trajectory, lag-compensated, mapped per species (processing/gas/gas_map.h),
 // their hotspots, and the files that keep them beside the map (gas.vdb,
 // gas.json). No RPC.
 #pragma once
@@ -9,17 +9,17 @@
 #include <vector>
 
 #include "ingest/gas.h"
-#include "processing/gas_map.h"
-#include "processing/status.h"
-#include "processing/types.h"
+#include "processing/core/status.h"
+#include "processing/core/types.h"
+#include "processing/gas/gas_map.h"
 
 namespace hazmap::pipeline {
 
 struct GasOptions {
   bool compensate_lag = true;  // with calibration.json's gas.t90_s (none when 0)
-  double lag_smoothing_sigma_s = LagOptions{}.smoothing_sigma_s;
-  GasMapOptions map;
-  HotspotOptions hotspots;
+  double lag_smoothing_sigma_s = gas::LagOptions{}.smoothing_sigma_s;
+  gas::GasMapOptions map;
+  gas::HotspotOptions hotspots;
   double wall_voxel_m = 0.1;  // occupancy of the structure that blocks the kernel
   // Readings further than this outside the trajectory's time span are dropped.
   double max_extrapolation_s = 1.0;
@@ -29,8 +29,8 @@ struct SpeciesLayer {
   std::string name, unit;     // gas.csv's column and its unit
   std::vector<double> raw;    // as read, one per kept reading
   std::vector<double> value;  // lag-compensated (or raw)
-  GasMap map;
-  std::vector<GasHotspot> hotspots;
+  gas::GasMap map;
+  std::vector<gas::GasHotspot> hotspots;
 };
 
 struct GasLayer {
@@ -38,7 +38,7 @@ struct GasLayer {
   std::vector<double> stamp_s;
   std::vector<Eigen::Vector3d> inlet_world_m;  // one per kept reading
   std::vector<SpeciesLayer> species;           // concentration columns only
-  WallGrid walls;
+  gas::WallGrid walls;
   GasOptions options;
 
   const SpeciesLayer* Find(const std::string& species) const;  // as GasLog::Find

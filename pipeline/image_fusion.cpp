@@ -11,29 +11,22 @@
 
 #include "ingest/camera.h"
 #include "pipeline/visible_points.h"
-#include "processing/neighbours.h"
+#include "processing/spatial/neighbours.h"
 
 namespace hazmap::pipeline {
 
-Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
-                                      const std::vector<storage::FrameRecord>& frames,
-                                      const std::filesystem::path& map_dir, const PointCloud& world,
-                                      const ImageFusionOptions& options,
-                                      const Interrupter& interrupter, ImageFusionStats* stats,
-                                      const ImageObserver& observe) {
-  Result<std::optional<CameraModel>> camera = ingest::ReadCameraModel(raw_dir);
-  if (!camera.ok()) return camera.status();
-  if (!*camera) return InvalidArgument("calibration.json has no camera: nothing to fuse");
-  Result<std::vector<ingest::CameraFrame>> images = ingest::ReadCameraFrames(raw_dir);
-  if (!images.ok()) return images.status();
-  Result<SessionPoses> poses = LoadSessionPoses(raw_dir, frames, map_dir);
-  if (!poses.ok()) return poses.status();
+Result<fusion::FusedPoints> FuseSessionImages(
+    const SessionPoses& poses, const SessionCameras& cameras, const PointCloud& world,
+    const ImageFusionOptions& options, const Interrupter& interrupter, ImageFusionStats* stats,
+    const ImageObserver& observe) {
+  const std::filesystem::path& raw_dir = poses.raw_dir;
+  const std::vector<ingest::CameraFrame>& images = cameras.frames;
+  const CameraModel& cam = cameras.camera;
   // Cells of 1 m: an image's candidate box selects whole cells, then the
   // volume decides point by point. Their points' positions are held in cell
   // order, so an image reads them contiguously, not scattered over the map.
-  const CellIndex cells(world.xyz_m, 1.0);
-  MultiViewFusion fusion(world, **camera, options.fusion);
-  const CameraModel& cam = **camera;
+  const spatial::CellIndex cells(world.xyz_m, 1.0);
+  fusion::MultiViewFusion fusion(world, cam, options.fusion);
 
   // The image's viewing cone, widened by a fifth for the lens distortion.
   struct Frustum {
@@ -63,10 +56,10 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
   };
   tbb::enumerable_thread_specific<Scratch> scratches;
   auto prepare = [&](Prepared& p) {
-    const ingest::CameraFrame& frame = (*images)[p.k];
+    const ingest::CameraFrame& frame = images[p.k];
     PoseSelector at;
     at.stamp_s = frame.stamp_s;
-    Result<PoseVolume> pose = LoadPoseVolume(*poses, at, 0.0);
+    Result<PoseVolume> pose = LoadPoseVolume(poses, at, 0.0);
     ImageVisibility visibility = options.visibility;
     Eigen::Isometry3d T_world_lidar = Eigen::Isometry3d::Identity();
     if (pose.ok()) {
@@ -75,7 +68,7 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
       // The nearest frame spans no volume (an RGB-D import's depth frames,
       // nothing in the lidar's field of view): the camera's own depth test.
       visibility = ImageVisibility::kCameraDepth;
-      T_world_lidar = poses->trajectory->At(frame.stamp_s);
+      T_world_lidar = poses.trajectory->At(frame.stamp_s);
       p.depth_fallback = true;
     } else {
       // Outside the walk: that image cannot be placed; skip it.
@@ -197,7 +190,7 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
       tokens, tbb::make_filter<void, std::shared_ptr<Prepared>>(
                   tbb::filter_mode::serial_in_order,
                   [&](tbb::flow_control& fc) -> std::shared_ptr<Prepared> {
-                    if (next >= images->size() || !failure.ok()) {
+                    if (next >= images.size() || !failure.ok()) {
                       fc.stop();
                       return nullptr;
                     }
@@ -227,7 +220,7 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
                           ++s.skipped;
                           return;
                         }
-                        FusionImage image;
+                        fusion::FusionImage image;
                         image.rgb = p->rgb.ptr<uint8_t>();
                         image.label = p->label.empty() ? nullptr : p->label.ptr<uint16_t>();
                         image.label_confidence = p->conf.empty() ? nullptr : p->conf.ptr<uint8_t>();
@@ -237,13 +230,13 @@ Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
                         if (observe) observe(p->k, cam, p->T_world_camera, p->visible);
                         s.visible += p->visible.size();
                         ++s.images;
-                        interrupter.progress(double(p->k + 1) / double(images->size()),
+                        interrupter.progress(double(p->k + 1) / double(images.size()),
                                              "image " + std::to_string(p->k + 1) + "/" +
-                                                 std::to_string(images->size()));
+                                                 std::to_string(images.size()));
                       }));
   if (cancelled) return Cancelled("fusion cancelled at image " + std::to_string(next));
   if (!failure.ok()) return failure;
-  FusedPoints fused = fusion.Finish();
+  fusion::FusedPoints fused = fusion.Finish();
   for (uint16_t v : fused.views) s.seen += v > 0;
   if (stats) *stats = s;
   return fused;

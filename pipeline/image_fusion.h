@@ -1,21 +1,22 @@
 // A session's images fused onto its map points: for each image, the map
 // points the nearest lidar frame's visible volume holds at the image's pose
-// (visible_points.h), then processing/fusion.h. No RPC.
+// (visible_points.h), then processing/fusion/fusion.h. No RPC.
 #pragma once
 
 #include <filesystem>
 #include <functional>
 #include <vector>
 
-#include "processing/fusion.h"
-#include "processing/status.h"
+#include "pipeline/visible_points.h"
+#include "processing/core/status.h"
+#include "processing/fusion/fusion.h"
 #include "storage/catalog.h"
 
 namespace hazmap::pipeline {
 
 // Which map points an image can see.
 enum class ImageVisibility {
-  // The nearest lidar frame's visible volume at the image's pose (seed 1). It
+  // The nearest lidar frame's visible volume at the image's pose (the ship-mapping paper). It
   // knows only what the lidar saw: the MID-360 sees no floor near the rig.
   // Images whose frame spans no volume fall back to kCameraDepth.
   kLidarVolume,
@@ -25,7 +26,7 @@ enum class ImageVisibility {
 };
 
 struct ImageFusionOptions {
-  FusionOptions fusion;
+  fusion::FusionOptions fusion;
   ImageVisibility visibility = ImageVisibility::kLidarVolume;
   double max_range_m = 15.0;        // points further from the camera are not fused
   double depth_tolerance_m = 0.03;  // plus 1 % of the depth
@@ -45,15 +46,12 @@ using ImageObserver = std::function<void(size_t image, const CameraModel& camera
                                          const Eigen::Isometry3d& T_world_camera,
                                          const std::vector<uint32_t>& visible)>;
 
-// world: the map's points (with normals for the view weights). The session's
-// camera calibration, camera/ and labels/ come from raw_dir; the refined
-// trajectory from map_dir. INVALID_ARGUMENT when the session has no camera.
-Result<FusedPoints> FuseSessionImages(const std::filesystem::path& raw_dir,
-                                      const std::vector<storage::FrameRecord>& frames,
-                                      const std::filesystem::path& map_dir, const PointCloud& world,
-                                      const ImageFusionOptions& options,
-                                      const Interrupter& interrupter,
-                                      ImageFusionStats* stats = nullptr,
-                                      const ImageObserver& observe = {});
+// world: the map's points (with normals for the view weights), `session`
+// its frames and trajectory, `cameras` its camera and images (both loaded
+// once by the caller; visible_points.h).
+Result<fusion::FusedPoints> FuseSessionImages(
+    const SessionPoses& session, const SessionCameras& cameras, const PointCloud& world,
+    const ImageFusionOptions& options, const Interrupter& interrupter,
+    ImageFusionStats* stats = nullptr, const ImageObserver& observe = {});
 
 }  // namespace hazmap::pipeline

@@ -18,15 +18,15 @@ Eigen::Vector3d VecOf(const json& j) {
   return Eigen::Vector3d(j.at(0).get<double>(), j.at(1).get<double>(), j.at(2).get<double>());
 }
 
-json EvidenceJson(const ImageEvidence& e) {
+json EvidenceJson(const fusion::ImageEvidence& e) {
   return {{"image", e.image},           {"path", e.image_path},
           {"stamp_s", e.stamp_s},       {"box_px", {e.u_min, e.v_min, e.u_max, e.v_max}},
           {"voxels", e.voxels},         {"mask_label", e.mask_label},
           {"mask_share", e.mask_share}, {"mask_confidence", e.mask_confidence}};
 }
 
-ImageEvidence EvidenceOf(const json& j) {
-  ImageEvidence e;
+fusion::ImageEvidence EvidenceOf(const json& j) {
+  fusion::ImageEvidence e;
   e.image = j.at("image");
   e.image_path = j.at("path");
   e.stamp_s = j.at("stamp_s");
@@ -47,7 +47,7 @@ std::string ClassName(const std::vector<ingest::SurfaceClass>& classes, uint16_t
   return "class " + std::to_string(label);
 }
 
-Status WriteLabelLayer(const std::filesystem::path& map_dir, const LabelMap& map,
+Status WriteLabelLayer(const std::filesystem::path& map_dir, const fusion::LabelMap& map,
                        const LabelManifest& m) {
   HAZMAP_RETURN_IF_ERROR(storage::WriteLabelGrids(map_dir / kLabelGrids, map));
   json classes = json::array();
@@ -58,7 +58,7 @@ Status WriteLabelLayer(const std::filesystem::path& map_dir, const LabelMap& map
     const storage::InstanceRecord& r = m.instances[k];
     json evidence = json::array();
     if (k < m.evidence.size())
-      for (const ImageEvidence& e : m.evidence[k]) evidence.push_back(EvidenceJson(e));
+      for (const fusion::ImageEvidence& e : m.evidence[k]) evidence.push_back(EvidenceJson(e));
     instances.push_back({{"id", r.instance.id},
                          {"label", r.instance.label},
                          {"class", r.class_name},
@@ -108,7 +108,7 @@ Result<std::optional<LabelManifest>> ReadLabelManifest(const std::filesystem::pa
       r.instance.voxels = i.at("voxels");
       r.instance.mean_confidence = i.at("mean_confidence");
       m.instances.push_back(std::move(r));
-      std::vector<ImageEvidence> evidence;
+      std::vector<fusion::ImageEvidence> evidence;
       for (const json& e : i.at("evidence")) evidence.push_back(EvidenceOf(e));
       m.evidence.push_back(std::move(evidence));
     }
@@ -118,7 +118,7 @@ Result<std::optional<LabelManifest>> ReadLabelManifest(const std::filesystem::pa
   return std::optional<LabelManifest>(std::move(m));
 }
 
-Result<LabelMap> ReadLabelGridsOf(const std::filesystem::path& map_dir) {
+Result<fusion::LabelMap> ReadLabelGridsOf(const std::filesystem::path& map_dir) {
   std::error_code ec;
   if (!std::filesystem::exists(map_dir / kLabelGrids, ec))
     return FailedPrecondition("the map has no label layer (" + std::string(kLabelGrids) +
@@ -126,9 +126,9 @@ Result<LabelMap> ReadLabelGridsOf(const std::filesystem::path& map_dir) {
   return storage::ReadLabelGrids(map_dir / kLabelGrids);
 }
 
-std::vector<ClassTotals> SummariseClasses(const LabelMap& map) {
+std::vector<ClassTotals> SummariseClasses(const fusion::LabelMap& map) {
   std::map<uint16_t, ClassTotals> by;
-  for (const LabelVoxel& v : map.voxels) {
+  for (const fusion::LabelVoxel& v : map.voxels) {
     if (v.label == 0) continue;
     ClassTotals& t = by[v.label];
     const Eigen::Vector3d c = map.Center(v), half = Eigen::Vector3d::Constant(0.5 * map.voxel_m);
@@ -140,7 +140,7 @@ std::vector<ClassTotals> SummariseClasses(const LabelMap& map) {
     t.bounds_m.min_m = t.bounds_m.min_m.cwiseMin(c - half);
     t.bounds_m.max_m = t.bounds_m.max_m.cwiseMax(c + half);
   }
-  for (const LabelInstance& i : map.instances)
+  for (const fusion::LabelInstance& i : map.instances)
     if (by.count(i.label)) ++by[i.label].instances;
   std::vector<ClassTotals> out;
   for (auto& [label, t] : by) {

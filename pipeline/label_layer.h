@@ -10,8 +10,8 @@
 #include <vector>
 
 #include "ingest/camera.h"
-#include "processing/label_map.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
+#include "processing/fusion/label_map.h"
 #include "storage/catalog.h"
 
 namespace hazmap::pipeline {
@@ -24,18 +24,18 @@ struct LabelManifest {
   double voxel_m = 0.05;
   std::vector<ingest::SurfaceClass> classes;  // the session's classes.json
   std::vector<storage::InstanceRecord> instances;
-  std::vector<std::vector<ImageEvidence>> evidence;  // per instance, best first
+  std::vector<std::vector<fusion::ImageEvidence>> evidence;  // per instance, best first
 };
 
 // A class's name from `classes`, or "class N".
 std::string ClassName(const std::vector<ingest::SurfaceClass>& classes, uint16_t label);
 
-Status WriteLabelLayer(const std::filesystem::path& map_dir, const LabelMap& map,
+Status WriteLabelLayer(const std::filesystem::path& map_dir, const fusion::LabelMap& map,
                        const LabelManifest& manifest);
 // nullopt when the map has no label layer.
 Result<std::optional<LabelManifest>> ReadLabelManifest(const std::filesystem::path& map_dir);
 // The grids; FAILED_PRECONDITION when the map has no label layer.
-Result<LabelMap> ReadLabelGridsOf(const std::filesystem::path& map_dir);
+Result<fusion::LabelMap> ReadLabelGridsOf(const std::filesystem::path& map_dir);
 
 // Per class over the whole map: voxels, points, instances, extent.
 struct ClassTotals {
@@ -45,6 +45,6 @@ struct ClassTotals {
   double mean_confidence = 0;
   AxisAlignedBox bounds_m;
 };
-std::vector<ClassTotals> SummariseClasses(const LabelMap& map);
+std::vector<ClassTotals> SummariseClasses(const fusion::LabelMap& map);
 
 }  // namespace hazmap::pipeline

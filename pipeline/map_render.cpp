@@ -10,7 +10,7 @@
 #include "pipeline/gas_mapping.h"
 #include "pipeline/label_layer.h"
 #include "pipeline/process_session.h"
-#include "processing/path_planner.h"
+#include "processing/planning/path_planner.h"
 #include "storage/point_grid.h"
 
 namespace hazmap::pipeline {
@@ -90,30 +90,28 @@ Result<RenderResult> RenderSkeleton(const std::filesystem::path& map_dir,
     return InvalidArgument("render: the skeleton layer needs the deck's floor height (--floor Z)");
   if (!o.path_ends_m.empty() && o.path_ends_m.size() != 2)
     return InvalidArgument("render: a path needs a start and a goal");
-  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMapPoints(map_dir);
-  if (!grid.ok()) return grid.status();
-  Result<std::vector<StampedPose>> walk = ingest::ReadTumTrajectory(map_dir / kRefinedTrajectory);
-  if (!walk.ok()) return walk.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMapPoints(map_dir));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<StampedPose> walk,
+                          ingest::ReadTumTrajectory(map_dir / kRefinedTrajectory));
   DeckPlanOptions po;
   po.slice.floor_z_m = o.floor_z_m;
-  Result<DeckPlan> plan = PlanDeck(**grid, *walk, po, {});
-  if (!plan.ok()) return plan.status();
+  HAZMAP_ASSIGN_OR_RETURN(DeckPlan plan, PlanDeck(*grid, walk, po, {}));
   std::vector<Eigen::Vector2d> path;
   double length = 0;
   if (o.path_ends_m.size() == 2) {
-    const ClearanceMap clearance = ComputeClearance(plan->grid);
-    PathOptions path_options;
+    const planning::ClearanceMap clearance = planning::ComputeClearance(plan.grid);
+    planning::PathOptions path_options;
     path_options.clearance_m = o.path_clearance_m;
-    Result<PlannedPath> p = PlanPath(plan->grid, clearance, plan->skeleton, o.path_ends_m[0],
-                                     o.path_ends_m[1], path_options);
-    if (!p.ok()) return p.status();
-    path = p->waypoints_m;
-    length = p->length_m;
+    HAZMAP_ASSIGN_OR_RETURN(planning::PlannedPath p,
+                            planning::PlanPath(plan.grid, clearance, plan.skeleton,
+                                               o.path_ends_m[0], o.path_ends_m[1], path_options));
+    path = p.waypoints_m;
+    length = p.length_m;
   }
-  Result<RenderResult> r = RenderDeck(*plan, out_png, path, o.pixels_per_m);
+  Result<RenderResult> r = RenderDeck(plan, out_png, path, o.pixels_per_m);
   if (!r.ok()) return r.status();
-  r->compartments = int(plan->compartments.compartments.size());
-  r->openings = int(plan->compartments.openings.size());
+  r->compartments = int(plan.compartments.compartments.size());
+  r->openings = int(plan.compartments.openings.size());
   r->path_length_m = length;
   return r;
 }
@@ -132,18 +130,16 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
   if (std::isfinite(o.slab_lo_m) && std::isfinite(o.slab_hi_m) && !(o.slab_lo_m < o.slab_hi_m))
     return InvalidArgument("render: the slab's low end must be below its high end");
   // The points first: a directory without a map has no layers either.
-  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMapPoints(map_dir);
-  if (!grid.ok()) return grid.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMapPoints(map_dir));
   std::optional<GasLayer> gas;
   const SpeciesLayer* species = nullptr;
   if (o.layer == "gas") {
-    Result<std::optional<GasLayer>> g = ReadGasLayer(map_dir);
-    if (!g.ok()) return g.status();
-    if (!*g)
+    HAZMAP_ASSIGN_OR_RETURN(std::optional<GasLayer> g, ReadGasLayer(map_dir));
+    if (!g)
       return FailedPrecondition(map_dir.string() +
                                 " has no gas layer (gas.json): the session had no gas.csv or was "
                                 "processed with --no-gas; try --layer structure");
-    gas = std::move(*g);
+    gas = std::move(g);
     if (!o.species.empty()) {
       species = gas->Find(o.species);
       if (!species)
@@ -154,17 +150,16 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
       if (!species) return FailedPrecondition(map_dir.string() + ": the gas layer maps no species");
     }
   }
-  std::optional<LabelMap> labels;
+  std::optional<fusion::LabelMap> labels;
   std::vector<ingest::SurfaceClass> classes;
   if (label_layer) {
-    Result<std::optional<LabelManifest>> manifest = ReadLabelManifest(map_dir);
-    if (!manifest.ok()) return manifest.status();
-    if (!*manifest)
+    HAZMAP_ASSIGN_OR_RETURN(std::optional<LabelManifest> manifest, ReadLabelManifest(map_dir));
+    if (!manifest)
       return FailedPrecondition(map_dir.string() +
                                 " has no label layer (labels.json): the session had no camera "
                                 "images or was processed with --no-fusion; try --layer structure");
-    classes = (*manifest)->classes;
-    Result<LabelMap> m = ReadLabelGridsOf(map_dir);
+    classes = manifest->classes;
+    Result<fusion::LabelMap> m = ReadLabelGridsOf(map_dir);
     if (!m.ok()) return m.status();
     labels = std::move(m).value();
   }
@@ -181,7 +176,7 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
     ext_lo = ext_lo.cwiseMin(q);
     ext_hi = ext_hi.cwiseMax(q);
   };
-  (*grid)->VisitRegion(slab, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
+  grid->VisitRegion(slab, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
     for (const Eigen::Vector3f& p : c.xyz_m) grow(p.cast<double>());
     return true;
   });
@@ -204,7 +199,7 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
   r.pixels_per_m = f.ppm;
   // Structure: point density, log-scaled to grey.
   cv::Mat count(f.height, f.width, CV_32FC1, cv::Scalar(0));
-  (*grid)->VisitRegion(slab, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
+  grid->VisitRegion(slab, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
     for (const Eigen::Vector3f& p : c.xyz_m) {
       const cv::Point2d px = f.Pixel(p.cast<double>()) - cv::Point2d(kMargin_px, kTitle_px);
       const int x = int(px.x), y = int(px.y);
@@ -246,7 +241,7 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
              (std::isfinite(o.slab_lo_m) ? Fixed(o.slab_lo_m, 2) : "-") + " .. " +
              (std::isfinite(o.slab_hi_m) ? Fixed(o.slab_hi_m, 2) : "+") + " m";
   if (gas) {
-    const GasMap& m = species->map;
+    const gas::GasMap& m = species->map;
     r.species = species->name;
     // Highest mean per pixel over the slab's confident cells.
     cv::Mat value(f.height, f.width, CV_32FC1, cv::Scalar(-1e30f));
@@ -290,7 +285,7 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
       walk.emplace_back(int(px.x), int(px.y));
     }
     if (walk.size() > 1) cv::polylines(img, walk, false, cv::Scalar(200, 120, 40), 1, cv::LINE_AA);
-    for (const GasHotspot& h : species->hotspots) {
+    for (const gas::GasHotspot& h : species->hotspots) {
       if (h.source_m[f.slab_axis] < lo[f.slab_axis] - 1 ||
           h.source_m[f.slab_axis] > hi[f.slab_axis] + 1)
         continue;
@@ -311,7 +306,7 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
   if (labels) {
     // The voxel nearest the viewer per pixel: highest z from the top, lowest y
     // in a section looking along +y.
-    const LabelMap& m = *labels;
+    const fusion::LabelMap& m = *labels;
     const double sign = o.view == RenderView::kTop ? 1.0 : -1.0;
     cv::Mat depth(f.height, f.width, CV_32FC1, cv::Scalar(-1e30f));
     cv::Mat which(f.height, f.width, CV_32SC1, cv::Scalar(-1));
@@ -349,7 +344,7 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
       for (int x = 0; x < f.width; ++x) {
         const int32_t i = which.at<int32_t>(y, x);
         if (i < 0) continue;
-        const LabelVoxel& v = m.voxels[size_t(i)];
+        const fusion::LabelVoxel& v = m.voxels[size_t(i)];
         if (!counted[size_t(i)]) counted[size_t(i)] = true, ++r.voxels_drawn;
         cv::Vec3b& px = map_area.at<cv::Vec3b>(y, x);
         if (o.layer == "colour") {
@@ -402,7 +397,7 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
 
 Result<RenderResult> RenderDeck(const DeckPlan& plan, const std::filesystem::path& out_png,
                                 const std::vector<Eigen::Vector2d>& path_m, double pixels_per_m) {
-  const DeckGrid& g = plan.grid;
+  const planning::DeckGrid& g = plan.grid;
   const int max_side = 4000;
   const double ppm =
       std::min(pixels_per_m, double(max_side) / (std::max(g.width, g.height) * g.cell_m));
@@ -423,14 +418,14 @@ Result<RenderResult> RenderDeck(const DeckPlan& plan, const std::filesystem::pat
   for (int y = 0; y < g.height; ++y)
     for (int x = 0; x < g.width; ++x) {
       const uint8_t c = g.at(x, y);
-      cv::Vec3b colour = c == DeckGrid::kOccupied ? cv::Vec3b(50, 50, 50)
-                         : c == DeckGrid::kFree   ? cv::Vec3b(250, 250, 250)
-                                                  : cv::Vec3b(200, 200, 200);
+      cv::Vec3b colour = c == planning::DeckGrid::kOccupied ? cv::Vec3b(50, 50, 50)
+                         : c == planning::DeckGrid::kFree   ? cv::Vec3b(250, 250, 250)
+                                                            : cv::Vec3b(200, 200, 200);
       const uint32_t room =
           plan.compartments.cell_compartment.empty()
               ? 0
               : plan.compartments.cell_compartment[size_t(y) * size_t(g.width) + size_t(x)];
-      if (c == DeckGrid::kFree && room != 0) colour = tint(room);
+      if (c == planning::DeckGrid::kFree && room != 0) colour = tint(room);
       const cv::Point2d p0 = pixel(g.origin_m + g.cell_m * Eigen::Vector2d(x, y + 1));
       cv::rectangle(img, cv::Point(int(p0.x), int(p0.y)),
                     cv::Point(int(std::ceil(p0.x + g.cell_m * ppm)) - 1,
@@ -438,17 +433,18 @@ Result<RenderResult> RenderDeck(const DeckPlan& plan, const std::filesystem::pat
                     cv::Scalar(colour[0], colour[1], colour[2]), cv::FILLED);
     }
   double widest = 0.5;
-  for (const SkeletonNode& n : plan.skeleton.nodes) widest = std::max(widest, n.clearance_m);
-  for (const SkeletonEdge& e : plan.skeleton.edges) {
+  for (const planning::SkeletonNode& n : plan.skeleton.nodes)
+    widest = std::max(widest, n.clearance_m);
+  for (const planning::SkeletonEdge& e : plan.skeleton.edges) {
     const cv::Vec3b c = ConfidenceColour(e.clearance_m / widest);
     cv::line(img, pixel(plan.skeleton.nodes[e.a].xy_m), pixel(plan.skeleton.nodes[e.b].xy_m),
              cv::Scalar(c[0], c[1], c[2]), 2, cv::LINE_AA);
   }
-  for (const DeckCompartment& c : plan.compartments.compartments)
+  for (const planning::DeckCompartment& c : plan.compartments.compartments)
     Text(img, std::to_string(c.id), pixel(c.centroid_m), 0.5);
   for (size_t i = 1; i < path_m.size(); ++i)
     cv::line(img, pixel(path_m[i - 1]), pixel(path_m[i]), cv::Scalar(220, 90, 20), 3, cv::LINE_AA);
-  for (const DeckOpening& o : plan.compartments.openings) {
+  for (const planning::DeckOpening& o : plan.compartments.openings) {
     cv::circle(img, pixel(o.xy_m), 7, cv::Scalar(30, 30, 220), 2, cv::LINE_AA);
     Text(img, Fixed(o.width_m, 2) + " m", pixel(o.xy_m) + cv::Point2d(9, -6), 0.4,
          cv::Scalar(30, 30, 200));

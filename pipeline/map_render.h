@@ -1,6 +1,6 @@
 // PNG pictures of a map directory for people: the structure in grey (point
 // density of a slab), with a layer over it — the gas concentration heat map
-// with a colour bar, the walk and the hotspots' sources (seed 1, Fig. 7); or
+// with a colour bar, the walk and the hotspots' sources (the ship-mapping paper, Fig. 7); or
 // the fused label grid's surface nearest the viewer in true colour, by class
 // (with a legend) or by label confidence (with a colour bar); or a deck's
 // plan: slice, skeleton, compartments, openings and a path.
@@ -11,7 +11,7 @@
 #include <string>
 
 #include "pipeline/deck_planning.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::pipeline {
 

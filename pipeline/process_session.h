@@ -8,56 +8,12 @@
 #include <string_view>
 #include <vector>
 
-#include "pipeline/evidence.h"
-#include "pipeline/gas_mapping.h"
-#include "pipeline/image_fusion.h"
-#include "processing/accumulate.h"
-#include "processing/denoise.h"
-#include "processing/deskew.h"
-#include "processing/label_map.h"
-#include "processing/normals.h"
-#include "processing/refine.h"
-#include "processing/status.h"
+#include "pipeline/process_options.h"
+#include "processing/core/status.h"
 #include "storage/catalog.h"
 #include "storage/point_grid.h"
 
 namespace hazmap::pipeline {
-
-// The stages in order; each can be switched off (JSON keys in brackets).
-struct ProcessOptions {
-  bool deskew = true;  // per-point motion compensation with the trajectory ["deskew"]
-  DeskewOptions deskew_options;
-  bool refine = true;  // GICP of each frame against the map so far ["refine", "refine_*"]
-  RefineOptions refine_options;
-  AccumulateOptions accumulate;  // ["voxel_size_m", "min_range_m", "max_range_m"]
-  bool denoise = true;           // density-gradient denoising ["denoise", "denoise_*"]
-  DenoiseOptions denoise_options;
-  bool remove_outliers = true;  // statistical outlier removal ["outliers", "outlier_*"]
-  OutlierOptions outliers;
-  bool normals = true;  // a unit normal per point, facing the trajectory ["normals", "normal_k"]
-  NormalOptions normal_options;
-  // Image colours and mask labels fused onto the points, when the session has
-  // a camera ["fusion", "fusion_distance_share"]: the weighted-mean colour is stored.
-  bool fusion = true;
-  ImageFusionOptions fusion_options;
-  // With fusion: the 5 cm label and colour grids, instances and their evidence
-  // images (labels.vdb, labels.json) ["label_voxel_m", "evidence"].
-  LabelMapOptions labels;
-  bool evidence = true;
-  EvidenceOptions evidence_options;
-  // Gas maps and hotspots from gas.csv, when the session has one ["gas", "gas_*"].
-  bool gas = true;
-  GasOptions gas_options;
-  // Also write the accumulated cloud before denoising, points_raw.vdb ["keep_raw"].
-  bool keep_raw = true;
-  storage::PointGridOptions grid;  // ["grid_voxel_size_m"]
-};
-
-// The options as the JSON recorded with each job, and back. Unknown keys are
-// an error naming the key; keys not given keep their value in `base`.
-std::string ProcessOptionsToJson(const ProcessOptions& options);
-Result<ProcessOptions> ProcessOptionsFromJson(const std::string& json,
-                                              const ProcessOptions& base = {});
 
 // Progress over the whole job: stage name, fraction of the job in [0, 1].
 struct JobProgress {

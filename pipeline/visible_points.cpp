@@ -7,7 +7,7 @@
 #include "ingest/pcd.h"
 #include "ingest/session.h"
 #include "pipeline/process_session.h"
-#include "processing/deskew.h"
+#include "processing/reconstruction/deskew.h"
 
 namespace hazmap::pipeline {
 namespace {
@@ -47,24 +47,43 @@ Result<SessionPoses> LoadSessionPoses(const std::filesystem::path& raw_dir,
     for (const storage::FrameRecord& f : frames) poses.push_back(f.pose);
   }
   out.trajectory = std::make_shared<const TrajectoryInterpolator>(std::move(poses));
-  Result<LidarFov> fov = ingest::ReadLidarFov(raw_dir);
-  if (!fov.ok()) return fov.status();
-  out.fov = *fov;
+  HAZMAP_ASSIGN_OR_RETURN(visibility::LidarFov fov, ingest::ReadLidarFov(raw_dir));
+  out.fov = fov;
   return out;
+}
+
+Result<SessionCameras> LoadSessionCameras(const SessionPoses& session) {
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<CameraModel> camera,
+                          ingest::ReadCameraModel(session.raw_dir));
+  if (!camera) return InvalidArgument("calibration.json has no camera: the session has no images");
+  SessionCameras out;
+  out.camera = *camera;
+  HAZMAP_ASSIGN_OR_RETURN(out.frames, ingest::ReadCameraFrames(session.raw_dir));
+  for (const ingest::CameraFrame& f : out.frames)
+    out.T_world_camera.push_back(session.trajectory->At(f.stamp_s) * out.camera.T_lidar_camera);
+  return out;
+}
+
+Result<SessionCameras> LoadSessionCameras(const std::filesystem::path& raw_dir,
+                                          const std::vector<storage::FrameRecord>& frames,
+                                          const std::filesystem::path& map_dir) {
+  if (frames.empty()) return FailedPrecondition("the session has no lidar frames to place images");
+  HAZMAP_ASSIGN_OR_RETURN(SessionPoses poses, LoadSessionPoses(raw_dir, frames, map_dir));
+  return LoadSessionCameras(poses);
 }
 
 Result<PoseVolume> LoadPoseVolume(const std::filesystem::path& raw_dir,
                                   const std::vector<storage::FrameRecord>& frames,
                                   const std::filesystem::path& map_dir,
                                   const PoseSelector& selector, double max_range_m,
-                                  const VisibleVolumeOptions& options) {
-  Result<SessionPoses> session = LoadSessionPoses(raw_dir, frames, map_dir);
-  if (!session.ok()) return session.status();
-  return LoadPoseVolume(*session, selector, max_range_m, options);
+                                  const visibility::VisibleVolumeOptions& options) {
+  HAZMAP_ASSIGN_OR_RETURN(SessionPoses session, LoadSessionPoses(raw_dir, frames, map_dir));
+  return LoadPoseVolume(session, selector, max_range_m, options);
 }
 
 Result<PoseVolume> LoadPoseVolume(const SessionPoses& session, const PoseSelector& selector,
-                                  double max_range_m, const VisibleVolumeOptions& options) {
+                                  double max_range_m,
+                                  const visibility::VisibleVolumeOptions& options) {
   const std::vector<storage::FrameRecord>& frames = session.frames;
   const std::filesystem::path& raw_dir = session.raw_dir;
   if (frames.empty()) return FailedPrecondition("the session has no lidar frames");
@@ -92,19 +111,19 @@ Result<PoseVolume> LoadPoseVolume(const SessionPoses& session, const PoseSelecto
   PoseVolume out;
   out.refined_trajectory = session.refined_trajectory;
   const TrajectoryInterpolator& trajectory = *session.trajectory;
-  VisibleVolumeOptions vo = options;
+  visibility::VisibleVolumeOptions vo = options;
   vo.fov = session.fov;
   if (max_range_m > 0) vo.fov.max_range_m = std::min(vo.fov.max_range_m, max_range_m);
   if (!(vo.fov.max_range_m > vo.fov.min_range_m))
     return InvalidArgument("max_range_m " + std::to_string(max_range_m) +
                            " is below the lidar's minimum range");
 
-  Result<PointCloud> frame = ingest::ReadPcd(raw_dir / frames[k].path, frames[k].path);
-  if (!frame.ok()) return frame.status();
+  HAZMAP_ASSIGN_OR_RETURN(PointCloud frame,
+                          ingest::ReadPcd(raw_dir / frames[k].path, frames[k].path));
   out.frame_index = static_cast<uint32_t>(k);
   out.frame_stamp_s = frames[k].pose.stamp_s;
-  DeskewFrame(*frame, out.frame_stamp_s, trajectory);
-  Result<VisibleVolume> volume = VisibleVolume::Build(frame->xyz_m, vo);
+  reconstruction::DeskewFrame(frame, out.frame_stamp_s, trajectory);
+  Result<visibility::VisibleVolume> volume = visibility::VisibleVolume::Build(frame.xyz_m, vo);
   if (!volume.ok())
     return FailedPrecondition("frame " + std::to_string(k) + " (" + frames[k].path +
                               "): " + volume.status().message());
@@ -122,9 +141,8 @@ Result<PoseVolume> LoadPoseVolume(const SessionPoses& session, const PoseSelecto
   obb.center_m = out.T_world_lidar * box.center().cast<double>();
   obb.half_extents_m = 0.5 * box.sizes().cast<double>();
   obb.rotation = Eigen::Quaterniond(out.T_world_lidar.rotation());
-  Result<Region> region = Region::FromOriented(obb);
-  if (!region.ok()) return region.status();
-  out.candidates = *region;
+  HAZMAP_ASSIGN_OR_RETURN(Region region, Region::FromOriented(obb));
+  out.candidates = region;
   return out;
 }
 

@@ -1,6 +1,6 @@
 // The map points a pose of a session saw: the pose's stored lidar frame,
 // deskewed with the session's trajectory, gives the visible volume
-// (processing/visibility.h); the map's points inside it are the answer. Used
+// (processing/visibility/visibility.h); the map's points inside it are the answer. Used
 // by hazmapd's VisiblePoints and by the offline tools. No RPC.
 #pragma once
 
@@ -11,11 +11,13 @@
 #include <optional>
 #include <vector>
 
-#include "processing/deskew.h"
-#include "processing/region.h"
-#include "processing/status.h"
-#include "processing/types.h"
-#include "processing/visibility.h"
+#include "ingest/camera.h"
+#include "processing/core/camera.h"
+#include "processing/core/region.h"
+#include "processing/core/status.h"
+#include "processing/core/trajectory.h"
+#include "processing/core/types.h"
+#include "processing/visibility/visibility.h"
 #include "storage/catalog.h"
 #include "storage/point_grid.h"
 
@@ -30,13 +32,13 @@ struct PoseSelector {
 };
 
 struct PoseVolume {
-  VisibleVolume volume;
+  visibility::VisibleVolume volume;
   uint32_t frame_index = 0;
   double frame_stamp_s = 0;
   double stamp_s = 0;                // of the pose asked for
   Eigen::Isometry3d T_world_lidar;   // where the volume is placed
   bool refined_trajectory = false;   // the map's, else the uploaded one
-  LidarFov volume_fov;               // as the volume was built (calibration, max range)
+  visibility::LidarFov volume_fov;   // as the volume was built (calibration, max range)
   std::optional<Region> candidates;  // the map points worth testing
 };
 
@@ -48,14 +50,28 @@ struct SessionPoses {
   std::vector<storage::FrameRecord> frames;
   std::shared_ptr<const TrajectoryInterpolator> trajectory;
   bool refined_trajectory = false;
-  LidarFov fov;  // from raw_dir/calibration.json
+  visibility::LidarFov fov;  // from raw_dir/calibration.json
 };
 Result<SessionPoses> LoadSessionPoses(const std::filesystem::path& raw_dir,
                                       const std::vector<storage::FrameRecord>& frames,
                                       const std::filesystem::path& map_dir);
+// A session's camera and images placed on its trajectory.
+struct SessionCameras {
+  CameraModel camera;
+  std::vector<ingest::CameraFrame> frames;        // camera/stamps.csv rows
+  std::vector<Eigen::Isometry3d> T_world_camera;  // per frame
+};
+// The camera and images of `session.raw_dir`, placed on `session`'s
+// trajectory. INVALID_ARGUMENT when the session has no camera.
+Result<SessionCameras> LoadSessionCameras(const SessionPoses& session);
+// As above, loading the session's poses first (LoadSessionPoses).
+Result<SessionCameras> LoadSessionCameras(const std::filesystem::path& raw_dir,
+                                          const std::vector<storage::FrameRecord>& frames,
+                                          const std::filesystem::path& map_dir);
 // As below, from loaded session poses; safe to call from many threads.
 Result<PoseVolume> LoadPoseVolume(const SessionPoses& session, const PoseSelector& selector,
-                                  double max_range_m, const VisibleVolumeOptions& options = {});
+                                  double max_range_m,
+                                  const visibility::VisibleVolumeOptions& options = {});
 
 // `frames`: the session's frames (catalog order); `map_dir` may hold the
 // refined trajectory. The field of view comes from raw_dir/calibration.json;
@@ -64,7 +80,7 @@ Result<PoseVolume> LoadPoseVolume(const std::filesystem::path& raw_dir,
                                   const std::vector<storage::FrameRecord>& frames,
                                   const std::filesystem::path& map_dir,
                                   const PoseSelector& selector, double max_range_m,
-                                  const VisibleVolumeOptions& options = {});
+                                  const visibility::VisibleVolumeOptions& options = {});
 
 struct VisibleCounts {
   uint64_t tested = 0;   // map points in the candidate box

@@ -7,7 +7,7 @@
 #include <string>
 #include <string_view>
 
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::server {
 

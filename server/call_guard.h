@@ -5,7 +5,7 @@
 #include <exception>
 #include <string>
 
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::server {
 

@@ -5,7 +5,7 @@
 #include <cstdint>
 #include <string>
 
-#include "processing/status.h"
+#include "processing/core/status.h"
 #include "server/core.h"
 
 namespace hazmap::server {

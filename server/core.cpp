@@ -127,9 +127,8 @@ Status Core::RecoverAfterCrash() {
       HAZMAP_RETURN_IF_ERROR(storage::RemoveAll(entry.path()));
     }
   }
-  Result<std::vector<storage::JobRecord>> running = catalog_->ListJobs("running");
-  if (!running.ok()) return running.status();
-  for (storage::JobRecord job : *running) {
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::JobRecord> running, catalog_->ListJobs("running"));
+  for (storage::JobRecord job : running) {
     constexpr uint32_t kMaxAttempts = 3;
     if (job.attempts >= kMaxAttempts) {
       job.state = "failed";
@@ -190,11 +189,11 @@ Result<UploadState> Core::StartUpload(const std::vector<storage::UploadFileRecor
   }
   const std::string digest = ManifestDigest(manifest);
   std::lock_guard lock(start_upload_mu_);
-  Result<std::optional<storage::UploadRecord>> existing = catalog_->FindOpenUpload(digest);
-  if (!existing.ok()) return existing.status();
-  if (*existing) {
-    HAZMAP_RETURN_IF_ERROR(VerifyArrivedFiles(**existing));
-    return StateOf(std::move(**existing), /*resumed=*/true);
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::UploadRecord> existing,
+                          catalog_->FindOpenUpload(digest));
+  if (existing) {
+    HAZMAP_RETURN_IF_ERROR(VerifyArrivedFiles(*existing));
+    return StateOf(std::move(*existing), /*resumed=*/true);
   }
 
   storage::UploadRecord record;
@@ -262,12 +261,11 @@ Status Core::VerifyReceivedFile(const std::string& upload_id,
                                 const storage::UploadFileRecord& file) {
   const fs::path target = dir_.upload(upload_id) / file.path;
   HAZMAP_RETURN_IF_ERROR(storage::FsyncPath(target));
-  Result<std::string> sha = ingest::Sha256File(target);
-  if (!sha.ok()) return sha.status();
-  if (*sha != file.sha256) {
+  HAZMAP_ASSIGN_OR_RETURN(std::string sha, ingest::Sha256File(target));
+  if (sha != file.sha256) {
     std::error_code ec;
     fs::remove(target, ec);
-    return InvalidArgument(file.path + ": sha256 of the received bytes is " + *sha +
+    return InvalidArgument(file.path + ": sha256 of the received bytes is " + sha +
                            " but the manifest says " + file.sha256 +
                            "; the file was discarded, send it again");
   }
@@ -292,18 +290,17 @@ Status Core::VerifyArrivedFiles(storage::UploadRecord& record) {
 Result<CommitResult> Core::CommitUpload(const std::string& upload_id) {
   auto mu = UploadLock(upload_id);
   std::lock_guard lock(*mu);
-  Result<storage::UploadRecord> upload = catalog_->GetUpload(upload_id);
-  if (!upload.ok()) return upload.status();
-  if (upload->state == "committed") {
+  HAZMAP_ASSIGN_OR_RETURN(storage::UploadRecord upload, catalog_->GetUpload(upload_id));
+  if (upload.state == "committed") {
     return FailedPrecondition("upload " + upload_id + " is already committed as session " +
                               upload_id);
   }
-  if (upload->state == "failed") {
-    return FailedPrecondition("upload " + upload_id + " failed: " + upload->error);
+  if (upload.state == "failed") {
+    return FailedPrecondition("upload " + upload_id + " failed: " + upload.error);
   }
   size_t missing = 0;
   std::string first_missing;
-  for (const auto& f : upload->files) {
+  for (const auto& f : upload.files) {
     if (f.complete) continue;
     if (missing++ == 0) {
       first_missing = f.path + " has " +
@@ -313,13 +310,13 @@ Result<CommitResult> Core::CommitUpload(const std::string& upload_id) {
   }
   if (missing > 0) {
     return FailedPrecondition("upload " + upload_id + " is incomplete: " + std::to_string(missing) +
-                              " of " + std::to_string(upload->files.size()) +
+                              " of " + std::to_string(upload.files.size()) +
                               " files are missing bytes (first: " + first_missing + ")");
   }
   HAZMAP_RETURN_IF_ERROR(jobs_->CheckCapacity());
 
   ingest::ValidateOptions validate;
-  for (const auto& f : upload->files) validate.known_sha256[f.path] = f.sha256;
+  for (const auto& f : upload.files) validate.known_sha256[f.path] = f.sha256;
   Result<ingest::SessionInfo> info = ingest::ValidateSessionDir(dir_.upload(upload_id), validate);
   if (!info.ok()) {
     const std::string error = "session validation failed: " + info.status().message();
@@ -362,20 +359,20 @@ Result<CommitResult> Core::CommitUpload(const std::string& upload_id) {
 }
 
 Status Core::RunJob(const storage::JobRecord& job, const pipeline::JobProgress& progress) {
-  Result<pipeline::ProcessOptions> options = pipeline::ProcessOptionsFromJson(job.options_json);
-  if (!options.ok()) return options.status();
-  Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(job.session_id);
-  if (!frames.ok()) return frames.status();
+  HAZMAP_ASSIGN_OR_RETURN(pipeline::ProcessOptions options,
+                          pipeline::ProcessOptionsFromJson(job.options_json));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::FrameRecord> frames,
+                          catalog_->ListFrames(job.session_id));
   Result<storage::MapRecord> map =
-      pipeline::ProcessSession(dir_.session_raw(job.session_id), *frames,
-                               dir_.session_map(job.session_id), *options, progress);
+      pipeline::ProcessSession(dir_.session_raw(job.session_id), frames,
+                               dir_.session_map(job.session_id), options, progress);
   if (!map.ok()) return map.status();
   map->session_id = job.session_id;
   EvictMap(job.session_id);
   Result<std::optional<pipeline::GasLayer>> gas =
       pipeline::ReadGasLayer(dir_.session_map(job.session_id));
   if (!gas.ok()) return gas.status();
-  std::vector<GasHotspot> hotspots;
+  std::vector<gas::GasHotspot> hotspots;
   if (*gas)
     for (const pipeline::SpeciesLayer& s : (*gas)->species)
       hotspots.insert(hotspots.end(), s.hotspots.begin(), s.hotspots.end());
@@ -385,15 +382,15 @@ Status Core::RunJob(const storage::JobRecord& job, const pipeline::JobProgress& 
   if (!labels.ok()) return labels.status();
   HAZMAP_RETURN_IF_ERROR(catalog_->PutLabelInstances(
       job.session_id, *labels ? (*labels)->instances : std::vector<storage::InstanceRecord>{},
-      *labels ? (*labels)->evidence : std::vector<std::vector<ImageEvidence>>{}));
+      *labels ? (*labels)->evidence : std::vector<std::vector<fusion::ImageEvidence>>{}));
   return catalog_->PutMap(*map);
 }
 
 Result<std::vector<SessionView>> Core::ListSessions(const std::string& ship) {
-  Result<std::vector<storage::SessionRecord>> sessions = catalog_->ListSessions(ship);
-  if (!sessions.ok()) return sessions.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::SessionRecord> sessions,
+                          catalog_->ListSessions(ship));
   std::vector<SessionView> out;
-  for (auto& s : *sessions) {
+  for (auto& s : sessions) {
     Result<SessionView> view = GetSession(s.id);
     if (view.ok()) out.push_back(std::move(view).value());
   }
@@ -443,14 +440,13 @@ Result<std::shared_ptr<const storage::PointGrid>> Core::OpenMap(
     std::lock_guard lock(maps_mu_);
     if (auto hit = LruFind(maps_, session_id)) return hit;
   }
-  Result<std::optional<storage::MapRecord>> record = catalog_->GetMap(session_id);
-  if (!record.ok()) return record.status();
-  if (!*record) {
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> record, catalog_->GetMap(session_id));
+  if (!record) {
     return FailedPrecondition("session " + session_id + " has no map yet (state " + session.state +
                               "); wait for its job with 'hazmap jobs watch'");
   }
   Result<std::shared_ptr<const storage::PointGrid>> grid =
-      storage::PointGrid::Open(dir_.session(session_id) / (*record)->file);
+      storage::PointGrid::Open(dir_.session(session_id) / record->file);
   if (!grid.ok()) return grid.status();
   std::lock_guard lock(maps_mu_);
   LruPut(maps_, session_id, *grid, options_.map_cache_size);
@@ -467,16 +463,14 @@ void Core::EvictMap(const std::string& session_id) {
 }
 
 Result<std::shared_ptr<const pipeline::GasLayer>> Core::OpenGas(const std::string& session_id) {
-  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
-  if (!session.ok()) return session.status();
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
   {
     std::lock_guard lock(maps_mu_);
     if (auto hit = LruFind(gas_, session_id)) return hit;
   }
-  Result<std::optional<storage::MapRecord>> record = catalog_->GetMap(session_id);
-  if (!record.ok()) return record.status();
-  if (!*record)
-    return FailedPrecondition("session " + session_id + " has no map yet (state " + session->state +
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> record, catalog_->GetMap(session_id));
+  if (!record)
+    return FailedPrecondition("session " + session_id + " has no map yet (state " + session.state +
                               "); wait for its job with 'hazmap jobs watch'");
   Result<std::optional<pipeline::GasLayer>> layer =
       pipeline::ReadGasLayer(dir_.session_map(session_id));
@@ -517,29 +511,29 @@ Result<GasQuery> Core::GasHotspots(const std::string& session_id, const std::str
   if (threshold && !std::isfinite(*threshold))
     return InvalidArgument("threshold must be a finite concentration");
   if (min_volume_m3 && !(*min_volume_m3 >= 0)) return InvalidArgument("min_volume_m3 must be >= 0");
-  Result<std::shared_ptr<const pipeline::GasLayer>> layer = OpenGas(session_id);
-  if (!layer.ok()) return layer.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const pipeline::GasLayer> layer, OpenGas(session_id));
   GasQuery q;
-  q.layer = *layer;
-  Result<std::vector<const pipeline::SpeciesLayer*>> chosen = SelectSpecies(
-      *q.layer, session_id, species.empty() ? std::vector<std::string>{} : std::vector{species});
-  if (!chosen.ok()) return chosen.status();
-  q.species = *chosen;
+  q.layer = layer;
+  HAZMAP_ASSIGN_OR_RETURN(
+      std::vector<const pipeline::SpeciesLayer*> chosen,
+      SelectSpecies(*q.layer, session_id,
+                    species.empty() ? std::vector<std::string>{} : std::vector{species}));
+  q.species = chosen;
   if (!threshold && !min_volume_m3) {
-    Result<std::vector<GasHotspot>> rows = catalog_->ListGasHotspots(session_id, "");
-    if (!rows.ok()) return rows.status();
+    HAZMAP_ASSIGN_OR_RETURN(std::vector<gas::GasHotspot> rows,
+                            catalog_->ListGasHotspots(session_id, ""));
     for (const pipeline::SpeciesLayer* s : q.species)
-      for (const GasHotspot& h : *rows)
+      for (const gas::GasHotspot& h : rows)
         if (h.species == s->name) q.hotspots.push_back(h);
     return q;
   }
-  HotspotOptions o = q.layer->options.hotspots;
+  gas::HotspotOptions o = q.layer->options.hotspots;
   if (threshold) o.threshold = *threshold;
   if (min_volume_m3) o.min_volume_m3 = *min_volume_m3;
   for (const pipeline::SpeciesLayer* s : q.species) {
-    Result<std::vector<GasHotspot>> found =
-        FindHotspots(s->map, q.layer->inlet_world_m, s->value,
-                     q.layer->walls.size() ? &q.layer->walls : nullptr, o);
+    Result<std::vector<gas::GasHotspot>> found =
+        gas::FindHotspots(s->map, q.layer->inlet_world_m, s->value,
+                          q.layer->walls.size() ? &q.layer->walls : nullptr, o);
     if (!found.ok()) return found.status();
     q.hotspots.insert(q.hotspots.end(), found->begin(), found->end());
   }
@@ -557,17 +551,16 @@ Result<std::vector<GasSamples>> Core::SampleGas(const std::string& session_id,
   for (size_t i = 0; i < points.size(); ++i)
     if (!points[i].allFinite())
       return InvalidArgument("point " + std::to_string(i) + " is not finite");
-  Result<std::shared_ptr<const pipeline::GasLayer>> layer = OpenGas(session_id);
-  if (!layer.ok()) return layer.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const pipeline::GasLayer> layer, OpenGas(session_id));
   Result<std::vector<const pipeline::SpeciesLayer*>> chosen =
-      SelectSpecies(**layer, session_id, species);
+      SelectSpecies(*layer, session_id, species);
   if (!chosen.ok()) return chosen.status();
   std::vector<GasSamples> out;
   for (const pipeline::SpeciesLayer* s : *chosen) {
-    const GasMapSampler sampler(s->map);
+    const gas::GasMapSampler sampler(s->map);
     GasSamples g{s->name, s->unit, {}, {}, {}};
     for (const Eigen::Vector3d& p : points) {
-      const GasMapSampler::Sample v = sampler.At(p);
+      const gas::GasMapSampler::Sample v = sampler.At(p);
       g.mean.push_back(v.mean);
       g.variance.push_back(v.variance);
       g.confidence.push_back(v.confidence);
@@ -579,12 +572,10 @@ Result<std::vector<GasSamples>> Core::SampleGas(const std::string& session_id,
 
 Result<PointsQuery> Core::PreparePointsQuery(const std::string& session_id, const Region& region,
                                              uint64_t client_max_points) {
-  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
-  if (!session.ok()) return session.status();
-  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMap(*session);
-  if (!grid.ok()) return grid.status();
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMap(session));
   PointsQuery q;
-  q.grid = *grid;
+  q.grid = grid;
   q.total_points = q.grid->CountInRegion(region);
   const uint64_t limit = options_.max_result_points;
   const bool client_binds = client_max_points != 0 && client_max_points <= limit;
@@ -601,16 +592,14 @@ Result<PointsQuery> Core::PreparePointsQuery(const std::string& session_id, cons
 Result<VisibleQuery> Core::PrepareVisibleQuery(const std::string& session_id,
                                                const pipeline::PoseSelector& pose,
                                                double max_range_m) {
-  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
-  if (!session.ok()) return session.status();
-  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMap(*session);
-  if (!grid.ok()) return grid.status();
-  Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(session_id);
-  if (!frames.ok()) return frames.status();
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMap(session));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::FrameRecord> frames,
+                          catalog_->ListFrames(session_id));
   Result<pipeline::PoseVolume> volume = pipeline::LoadPoseVolume(
-      dir_.session_raw(session_id), *frames, dir_.session_map(session_id), pose, max_range_m);
+      dir_.session_raw(session_id), frames, dir_.session_map(session_id), pose, max_range_m);
   if (!volume.ok()) return volume.status();
-  return VisibleQuery{*grid, std::move(volume).value()};
+  return VisibleQuery{grid, std::move(volume).value()};
 }
 
 Result<std::shared_ptr<const LabelLayerView>> Core::OpenLabels(const std::string& session_id) {
@@ -618,31 +607,29 @@ Result<std::shared_ptr<const LabelLayerView>> Core::OpenLabels(const std::string
     std::lock_guard lock(maps_mu_);
     if (auto hit = LruFind(labels_, session_id)) return hit;
   }
-  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
-  if (!session.ok()) return session.status();
-  Result<std::optional<storage::MapRecord>> record = catalog_->GetMap(session_id);
-  if (!record.ok()) return record.status();
-  if (!*record)
-    return FailedPrecondition("session " + session_id + " has no map yet (state " + session->state +
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> record, catalog_->GetMap(session_id));
+  if (!record)
+    return FailedPrecondition("session " + session_id + " has no map yet (state " + session.state +
                               "); wait for its job with 'hazmap jobs watch'");
   const std::filesystem::path map_dir = dir_.session_map(session_id);
-  Result<std::optional<pipeline::LabelManifest>> manifest = pipeline::ReadLabelManifest(map_dir);
-  if (!manifest.ok()) return manifest.status();
-  if (!*manifest)
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<pipeline::LabelManifest> manifest,
+                          pipeline::ReadLabelManifest(map_dir));
+  if (!manifest)
     return FailedPrecondition("session " + session_id +
                               " has no label layer: its upload had no camera images, or it was "
                               "processed with fusion off");
-  Result<LabelMap> map = pipeline::ReadLabelGridsOf(map_dir);
+  Result<fusion::LabelMap> map = pipeline::ReadLabelGridsOf(map_dir);
   if (!map.ok()) return map.status();
   auto view = std::make_shared<LabelLayerView>();
-  view->classes = (*manifest)->classes;
+  view->classes = manifest->classes;
   view->totals = pipeline::SummariseClasses(*map);
-  view->index =
-      std::make_shared<const LabelIndex>(std::make_shared<const LabelMap>(std::move(map).value()));
-  Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(session_id);
-  if (!frames.ok()) return frames.status();
+  view->index = std::make_shared<const fusion::LabelIndex>(
+      std::make_shared<const fusion::LabelMap>(std::move(map).value()));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::FrameRecord> frames,
+                          catalog_->ListFrames(session_id));
   Result<pipeline::SessionCameras> cameras =
-      pipeline::LoadSessionCameras(dir_.session_raw(session_id), *frames, map_dir);
+      pipeline::LoadSessionCameras(dir_.session_raw(session_id), frames, map_dir);
   if (cameras.ok())
     view->cameras = std::move(cameras).value();
   else
@@ -673,12 +660,11 @@ Result<LabelsAnswer> Core::LabelsInRegion(const std::string& session_id, const R
     return ResourceExhausted("max_voxels " + std::to_string(max_voxels) +
                              " is over the server's limit of " +
                              std::to_string(options_.max_label_voxels) + "; ask for fewer");
-  LabelQueryOptions o;
+  fusion::LabelQueryOptions o;
   o.max_voxels = max_voxels;
   for (const std::string& name : classes) {
-    Result<uint16_t> id = ResolveClass(**layer, name);
-    if (!id.ok()) return id.status();
-    o.classes.push_back(*id);
+    HAZMAP_ASSIGN_OR_RETURN(uint16_t id, ResolveClass(**layer, name));
+    o.classes.push_back(id);
   }
   LabelsAnswer out;
   out.result = (*layer)->index->Query(region, o);
@@ -696,18 +682,17 @@ Result<EvidenceAnswer> Core::Evidence(const std::string& session_id, const Evide
           int(target.region.has_value()) !=
       1)
     return InvalidArgument("evidence needs exactly one target: an instance, a point or a region");
-  Result<std::shared_ptr<const LabelLayerView>> layer = OpenLabels(session_id);
-  if (!layer.ok()) return layer.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const LabelLayerView> layer, OpenLabels(session_id));
   EvidenceAnswer out;
-  out.layer = *layer;
-  const LabelMap& map = (*layer)->index->map();
+  out.layer = layer;
+  const fusion::LabelMap& map = layer->index->map();
   if (target.instance) {
     if (*target.instance == 0 || *target.instance > map.instances.size())
       return NotFound("instance " + std::to_string(*target.instance) + " does not exist: session " +
                       session_id + " has instances 1.." + std::to_string(map.instances.size()));
     out.instances.push_back(*target.instance);
     out.target_voxels = map.instances[*target.instance - 1].voxels;
-    Result<std::vector<ImageEvidence>> rows =
+    Result<std::vector<fusion::ImageEvidence>> rows =
         catalog_->ListInstanceEvidence(session_id, *target.instance);
     if (!rows.ok()) return rows.status();
     out.images = std::move(rows).value();
@@ -720,14 +705,14 @@ Result<EvidenceAnswer> Core::Evidence(const std::string& session_id, const Evide
     if (!(target.radius_m > 0 && target.radius_m <= 10))
       return InvalidArgument("radius_m must be in (0, 10] m");
     const Eigen::Vector3d r = Eigen::Vector3d::Constant(target.radius_m);
-    Result<Region> around = Region::FromAxisAligned({*target.point_m - r, *target.point_m + r});
-    if (!around.ok()) return around.status();
-    region = *around;
+    HAZMAP_ASSIGN_OR_RETURN(Region around,
+                            Region::FromAxisAligned({*target.point_m - r, *target.point_m + r}));
+    region = around;
   }
-  LabelQueryOptions o;
+  fusion::LabelQueryOptions o;
   o.max_voxels = options_.max_evidence_voxels;
-  const LabelQueryResult q = (*layer)->index->Query(*region, o);
-  for (const LabelCount& c : q.instances)
+  const fusion::LabelQueryResult q = layer->index->Query(*region, o);
+  for (const fusion::LabelCount& c : q.instances)
     if (c.instance != 0) out.instances.push_back(c.instance);
   std::sort(out.instances.begin(), out.instances.end());
   out.instances.erase(std::unique(out.instances.begin(), out.instances.end()), out.instances.end());
@@ -737,15 +722,15 @@ Result<EvidenceAnswer> Core::Evidence(const std::string& session_id, const Evide
       selection.push_back(v);
   out.target_voxels = selection.size();
   if (selection.empty()) return out;
-  if (!(*layer)->cameras)
+  if (!layer->cameras)
     return FailedPrecondition("the session's images cannot be placed: " +
-                              (*layer)->cameras_status.message());
+                              layer->cameras_status.message());
   pipeline::EvidenceOptions eo;
   eo.max_images = max_images;
-  Result<std::vector<std::vector<ImageEvidence>>> images = pipeline::CollectEvidence(
-      dir_.session_raw(session_id), *(*layer)->cameras, map, {selection}, eo, {});
-  if (!images.ok()) return images.status();
-  out.images = std::move((*images)[0]);
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<std::vector<fusion::ImageEvidence>> images,
+                          pipeline::CollectEvidence(dir_.session_raw(session_id), *layer->cameras,
+                                                    map, {selection}, eo, {}));
+  out.images = std::move(images[0]);
   return out;
 }
 

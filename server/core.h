@@ -20,12 +20,12 @@
 #include "pipeline/label_layer.h"
 #include "pipeline/process_session.h"
 #include "pipeline/visible_points.h"
-#include "processing/collision.h"
-#include "processing/ihm_location.h"
-#include "processing/label_index.h"
-#include "processing/path_planner.h"
-#include "processing/refine.h"
-#include "processing/region.h"
+#include "processing/core/region.h"
+#include "processing/fusion/label_index.h"
+#include "processing/ihm/ihm_location.h"
+#include "processing/planning/collision.h"
+#include "processing/planning/path_planner.h"
+#include "processing/reconstruction/refine.h"
 #include "server/job_queue.h"
 #include "storage/catalog.h"
 #include "storage/files.h"
@@ -87,7 +87,7 @@ struct VisibleQuery {
 struct GasQuery {
   std::shared_ptr<const pipeline::GasLayer> layer;
   std::vector<const pipeline::SpeciesLayer*> species;  // asked for, in layer
-  std::vector<GasHotspot> hotspots;                    // of those species, hottest first each
+  std::vector<gas::GasHotspot> hotspots;               // of those species, hottest first each
 };
 
 struct GasSamples {
@@ -97,7 +97,7 @@ struct GasSamples {
 
 // A session's label layer as queries use it, cached beside its map.
 struct LabelLayerView {
-  std::shared_ptr<const LabelIndex> index;
+  std::shared_ptr<const fusion::LabelIndex> index;
   std::vector<ingest::SurfaceClass> classes;
   std::vector<pipeline::ClassTotals> totals;
   std::optional<pipeline::SessionCameras> cameras;  // when the raw session has them
@@ -107,7 +107,7 @@ struct LabelLayerView {
 
 struct LabelsAnswer {
   std::shared_ptr<const LabelLayerView> layer;
-  LabelQueryResult result;
+  fusion::LabelQueryResult result;
 };
 
 // Exactly one of instance, point_m or region.
@@ -121,14 +121,14 @@ struct EvidenceTarget {
 struct EvidenceAnswer {
   std::shared_ptr<const LabelLayerView> layer;
   std::vector<uint32_t> instances;  // ids
-  std::vector<ImageEvidence> images;
+  std::vector<fusion::ImageEvidence> images;
   uint64_t target_voxels = 0;
 };
 
 // A deck's plan as planning queries use it, cached beside the session's map.
 struct DeckView {
   pipeline::DeckPlan plan;
-  ClearanceMap clearance;  // over plan.grid (a DeckView is never copied)
+  planning::ClearanceMap clearance;  // over plan.grid (a DeckView is never copied)
 };
 
 // A planned cut: a polyline on a surface, what must stay clear around it.
@@ -150,8 +150,8 @@ struct CutPlan {
 
 struct CutReport {
   std::shared_ptr<const LabelLayerView> layer;  // null when the session has no label layer
-  std::vector<LabelCount> classes;              // within the margin
-  std::vector<LabelCount> instances;            // within the margin, voxels summed per segment
+  std::vector<fusion::LabelCount> classes;      // within the margin
+  std::vector<fusion::LabelCount> instances;    // within the margin, voxels summed per segment
   std::vector<uint16_t> hazard_labels;          // the hazard classes asked, resolved
   std::vector<GasSamples> gas;                  // along the cut, per sample
   std::vector<Eigen::Vector3d> samples_m;       // the cut's sample points
@@ -166,12 +166,12 @@ struct CutReport {
 struct RegisterOptions {
   // Picked in the session's map (map_m); ship_m given, or taken from the
   // ship's reference point of the same name.
-  std::vector<ReferencePoint> points;
+  std::vector<ihm::ReferencePoint> points;
   // Align the map to this registered session's map instead; the points, if
   // any, give the first guess (else the two maps' frames are taken as close).
   std::string reference_session;
-  PointRegistrationOptions fit;
-  MapAlignmentOptions alignment;
+  ihm::PointRegistrationOptions fit;
+  reconstruction::MapAlignmentOptions alignment;
 };
 
 struct IhmImport {
@@ -194,14 +194,14 @@ struct Observation {
   double peak_value = 0;
   Eigen::Vector3d position_ship_m = Eigen::Vector3d::Zero();  // centroid, or the gas source
   AxisAlignedBox bounds_ship_m{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
-  int compartment = -1;               // into the ship's compartments
-  std::string where;                  // as an IHM would write it
-  std::vector<ImageEvidence> images;  // best first
+  int compartment = -1;                       // into the ship's compartments
+  std::string where;                          // as an IHM would write it
+  std::vector<fusion::ImageEvidence> images;  // best first
 };
 
 struct ItemAnswer {
-  IhmItem item;
-  ResolvedLocation location;  // a hand link to a compartment or region overrides the text
+  ihm::IhmItem item;
+  ihm::ResolvedLocation location;  // a hand link to a compartment or region overrides the text
   std::vector<storage::IhmLinkRecord> links;
   std::vector<Observation> evidence;  // what its active instance and hotspot links point at
   bool scanned = false;               // a registered session's map has points in the place
@@ -218,7 +218,7 @@ struct HazardQuery {
 };
 
 struct HazardAnswer {
-  ShipDefinition ship;
+  ihm::ShipDefinition ship;
   std::vector<ItemAnswer> items;
   std::vector<Observation> unlisted;  // in the query's place: hazards seen that no item links
   std::vector<storage::IhmDocumentRecord> documents;
@@ -292,32 +292,34 @@ class Core {
   // Deck, and its compartments and openings stored in the catalog.
   Result<std::shared_ptr<const DeckView>> Compartments(const std::string& session_id,
                                                        const pipeline::DeckPlanOptions& options);
-  Result<PlannedPath> PlanPath(const std::string& session_id, const pipeline::DeckPlanOptions& deck,
-                               const Eigen::Vector2d& start_m, const Eigen::Vector2d& goal_m,
-                               const PathOptions& options);
+  Result<planning::PlannedPath> PlanPath(const std::string& session_id,
+                                         const pipeline::DeckPlanOptions& deck,
+                                         const Eigen::Vector2d& start_m,
+                                         const Eigen::Vector2d& goal_m,
+                                         const planning::PathOptions& options);
   // The goal on another deck, through where the walk went between them.
-  Result<MultiDeckPath> PlanPathAcrossDecks(const std::string& session_id,
-                                            const pipeline::DeckPlanOptions& from,
-                                            const pipeline::DeckPlanOptions& to,
-                                            const Eigen::Vector2d& start_m,
-                                            const Eigen::Vector2d& goal_m,
-                                            const PathOptions& options);
-  Result<TrajectoryCheck> CheckTrajectory(const std::string& session_id, const Envelope& envelope,
-                                          const std::vector<PoseSample>& samples,
-                                          const CollisionOptions& options);
+  Result<planning::MultiDeckPath> PlanPathAcrossDecks(const std::string& session_id,
+                                                      const pipeline::DeckPlanOptions& from,
+                                                      const pipeline::DeckPlanOptions& to,
+                                                      const Eigen::Vector2d& start_m,
+                                                      const Eigen::Vector2d& goal_m,
+                                                      const planning::PathOptions& options);
+  Result<planning::TrajectoryCheck> CheckTrajectory(
+      const std::string& session_id, const planning::Envelope& envelope,
+      const std::vector<planning::PoseSample>& samples, const planning::CollisionOptions& options);
   Result<CutReport> CheckCut(const std::string& session_id, const CutPlan& plan);
 
   // IHM linking (server/core_ihm.cpp). `by` names who asked (kept with links).
-  Status PutShip(const ShipDefinition& ship);
-  Result<ShipDefinition> GetShip(const std::string& ship);
+  Status PutShip(const ihm::ShipDefinition& ship);
+  Result<ihm::ShipDefinition> GetShip(const std::string& ship);
   Result<storage::RegistrationRecord> RegisterSession(const std::string& session_id,
                                                       const RegisterOptions& options,
                                                       const std::string& by);
   // Names compartment `id` of the session's deck at floor_z_m (PlanningService
   // Compartments) as a ship compartment standing on `deck`.
-  Result<ShipCompartment> NameCompartment(const std::string& session_id, double floor_z_m,
-                                          uint32_t id, const std::string& name,
-                                          const std::string& deck);
+  Result<ihm::ShipCompartment> NameCompartment(const std::string& session_id, double floor_z_m,
+                                               uint32_t id, const std::string& name,
+                                               const std::string& deck);
   // format csv | json. all_or_nothing: any bad row and nothing is imported
   // (INVALID_ARGUMENT naming the rows); else the good rows are.
   Result<IhmImport> ImportIhm(const std::string& ship, const std::string& format,
@@ -344,13 +346,14 @@ class Core {
   Result<std::vector<const pipeline::SpeciesLayer*>> SelectSpecies(
       const pipeline::GasLayer& layer, const std::string& session_id,
       const std::vector<std::string>& names) const;
-  Result<std::shared_ptr<const StructureDistance>> OpenStructure(const std::string& session_id);
+  Result<std::shared_ptr<const planning::StructureDistance>> OpenStructure(
+      const std::string& session_id);
   // Every observation of the ship's registered sessions, in the ship frame.
   Result<std::vector<Observation>> Observations(
-      const ShipDefinition& ship, const std::vector<storage::RegistrationRecord>& regs);
+      const ihm::ShipDefinition& ship, const std::vector<storage::RegistrationRecord>& regs);
   Result<std::vector<storage::RegistrationRecord>> Registrations(const std::string& ship);
   // Items with their places, links and evidence.
-  Result<std::vector<ItemAnswer>> Items(const ShipDefinition& ship,
+  Result<std::vector<ItemAnswer>> Items(const ihm::ShipDefinition& ship,
                                         const std::vector<Observation>& observations);
   // A session's map points, one per voxel (map alignment).
   Result<PointCloud> MapSample(const std::string& session_id, double voxel_m);
@@ -376,10 +379,10 @@ class Core {
 
   std::mutex maps_mu_;  // LRU of open maps, most recent first
   Lru<storage::PointGrid> maps_;
-  Lru<pipeline::GasLayer> gas_;       // same LRU
-  Lru<LabelLayerView> labels_;        // same LRU
-  Lru<StructureDistance> structure_;  // same LRU
-  Lru<DeckView> decks_;               // by session and deck
+  Lru<pipeline::GasLayer> gas_;                 // same LRU
+  Lru<LabelLayerView> labels_;                  // same LRU
+  Lru<planning::StructureDistance> structure_;  // same LRU
+  Lru<DeckView> decks_;                         // by session and deck
 };
 
 // 16 random hex characters.

@@ -9,8 +9,8 @@
 #include <unordered_set>
 
 #include "ingest/sha256.h"
-#include "processing/hazard_materials.h"
-#include "processing/voxel_key.h"
+#include "processing/core/voxel_key.h"
+#include "processing/ihm/hazard_materials.h"
 #include "server/core.h"
 
 namespace hazmap::server {
@@ -34,15 +34,15 @@ AxisAlignedBox TransformBox(const Eigen::Isometry3d& T, const AxisAlignedBox& b)
 // In z it may reach kDeckPlating_m above the deckhead, never below the floor:
 // what hangs under a deck belongs to the space below.
 constexpr double kDeckPlating_m = 0.05;
-int AssignCompartment(const Eigen::Vector3d& p, const std::vector<ShipCompartment>& cs,
+int AssignCompartment(const Eigen::Vector3d& p, const std::vector<ihm::ShipCompartment>& cs,
                       double margin_m) {
-  const int inside = CompartmentAt(p, cs);
+  const int inside = ihm::CompartmentAt(p, cs);
   if (inside >= 0) return inside;
   int best = -1;
   double best_d = margin_m;
   for (size_t k = 0; k < cs.size(); ++k) {
     if (p.z() < cs[k].z_lo_m || p.z() > cs[k].z_hi_m + kDeckPlating_m) continue;
-    const double d = OutlineDistance(cs[k].xy_m, p.head<2>());
+    const double d = ihm::OutlineDistance(cs[k].xy_m, p.head<2>());
     if (d <= best_d) {
       best = int(k);
       best_d = d;
@@ -64,37 +64,33 @@ std::string Lower(std::string s) {
 
 }  // namespace
 
-Status Core::PutShip(const ShipDefinition& ship) {
+Status Core::PutShip(const ihm::ShipDefinition& ship) {
   if (ship.name.empty()) return InvalidArgument("the ship has no name");
-  for (const ShipCompartment& c : ship.compartments)
+  for (const ihm::ShipCompartment& c : ship.compartments)
     if (ship.frame.FindDeck(c.deck) < 0)
       return InvalidArgument("compartment '" + c.name + "' stands on deck '" + c.deck +
                              "', which the ship does not have");
   return catalog_->PutShipDefinition(ship);
 }
 
-Result<ShipDefinition> Core::GetShip(const std::string& ship) {
-  Result<std::optional<ShipDefinition>> d = catalog_->GetShipDefinition(ship);
-  if (!d.ok()) return d.status();
-  if (!*d)
+Result<ihm::ShipDefinition> Core::GetShip(const std::string& ship) {
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<ihm::ShipDefinition> d, catalog_->GetShipDefinition(ship));
+  if (!d)
     return NotFound("ship '" + ship +
                     "' has no frame defined; send its definition first (hazmap ihm ship FILE)");
-  return std::move(**d);
+  return std::move(*d);
 }
 
 Result<PointCloud> Core::MapSample(const std::string& session_id, double voxel_m) {
-  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
-  if (!session.ok()) return session.status();
-  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMap(*session);
-  if (!grid.ok()) return grid.status();
-  Result<std::optional<storage::MapRecord>> rec = catalog_->GetMap(session_id);
-  if (!rec.ok()) return rec.status();
-  if (!*rec) return FailedPrecondition("session " + session_id + " has no map yet");
-  Result<Region> all = Region::FromAxisAligned({(*rec)->bounds_min_m, (*rec)->bounds_max_m});
-  if (!all.ok()) return all.status();
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMap(session));
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> rec, catalog_->GetMap(session_id));
+  if (!rec) return FailedPrecondition("session " + session_id + " has no map yet");
+  HAZMAP_ASSIGN_OR_RETURN(Region all,
+                          Region::FromAxisAligned({rec->bounds_min_m, rec->bounds_max_m}));
   PointCloud out;
   std::unordered_set<uint64_t> seen;
-  (*grid)->VisitRegion(*all, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
+  grid->VisitRegion(all, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
     for (const Eigen::Vector3f& p : chunk.xyz_m)
       if (seen.insert(VoxelKeyOf(p.cast<double>(), voxel_m)).second) out.xyz_m.push_back(p);
     return true;
@@ -105,16 +101,14 @@ Result<PointCloud> Core::MapSample(const std::string& session_id, double voxel_m
 Result<storage::RegistrationRecord> Core::RegisterSession(const std::string& session_id,
                                                           const RegisterOptions& options,
                                                           const std::string& by) {
-  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
-  if (!session.ok()) return session.status();
-  Result<ShipDefinition> ship = GetShip(session->ship);
-  if (!ship.ok()) return ship.status();
-  std::vector<ReferencePoint> points = options.points;
-  for (ReferencePoint& p : points) {
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition ship, GetShip(session.ship));
+  std::vector<ihm::ReferencePoint> points = options.points;
+  for (ihm::ReferencePoint& p : points) {
     if (!p.ship_m.isZero()) continue;
-    const auto it = std::find_if(ship->reference_points.begin(), ship->reference_points.end(),
-                                 [&](const ReferencePoint& r) { return r.name == p.name; });
-    if (it == ship->reference_points.end())
+    const auto it = std::find_if(ship.reference_points.begin(), ship.reference_points.end(),
+                                 [&](const ihm::ReferencePoint& r) { return r.name == p.name; });
+    if (it == ship.reference_points.end())
       return InvalidArgument("reference point '" + p.name +
                              "' has no ship coordinates and the ship has no mark of that name");
     p.ship_m = it->ship_m;
@@ -123,13 +117,12 @@ Result<storage::RegistrationRecord> Core::RegisterSession(const std::string& ses
   rec.session_id = session_id;
   rec.registered_by = by;
   if (options.reference_session.empty()) {
-    Result<Registration> fit = RegisterByPoints(points, options.fit);
-    if (!fit.ok()) return fit.status();
-    rec.T_ship_map = fit->T_ship_map;
+    HAZMAP_ASSIGN_OR_RETURN(ihm::Registration fit, ihm::RegisterByPoints(points, options.fit));
+    rec.T_ship_map = fit.T_ship_map;
     rec.method = "points";
     rec.points = uint32_t(points.size());
-    rec.rms_m = fit->rms_m;
-    rec.max_m = fit->max_m;
+    rec.rms_m = fit.rms_m;
+    rec.max_m = fit.max_m;
   } else {
     if (options.reference_session == session_id)
       return InvalidArgument("a session cannot be aligned to itself");
@@ -139,70 +132,63 @@ Result<storage::RegistrationRecord> Core::RegisterSession(const std::string& ses
     if (!*ref)
       return FailedPrecondition("reference session " + options.reference_session +
                                 " is not registered to the ship yet");
-    Result<storage::SessionRecord> ref_session = catalog_->GetSession(options.reference_session);
-    if (!ref_session.ok()) return ref_session.status();
-    if (ref_session->ship != session->ship)
+    HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord ref_session,
+                            catalog_->GetSession(options.reference_session));
+    if (ref_session.ship != session.ship)
       return InvalidArgument("reference session " + options.reference_session + " is of ship '" +
-                             ref_session->ship + "', not '" + session->ship + "'");
+                             ref_session.ship + "', not '" + session.ship + "'");
     // T_ref_map guess: from the points if given, else the frames taken as one.
     Eigen::Isometry3d guess = Eigen::Isometry3d::Identity();
     if (!points.empty()) {
-      Result<Registration> fit = RegisterByPoints(points, options.fit);
-      if (!fit.ok()) return fit.status();
-      guess = (*ref)->T_ship_map.inverse() * fit->T_ship_map;
+      HAZMAP_ASSIGN_OR_RETURN(ihm::Registration fit, ihm::RegisterByPoints(points, options.fit));
+      guess = (*ref)->T_ship_map.inverse() * fit.T_ship_map;
     }
     const double voxel = options.alignment.source_voxel_m;
-    Result<PointCloud> source = MapSample(session_id, voxel);
-    if (!source.ok()) return source.status();
-    Result<PointCloud> target = MapSample(options.reference_session, voxel);
-    if (!target.ok()) return target.status();
-    Result<MapAlignment> a = AlignMaps(*source, *target, guess, options.alignment);
-    if (!a.ok()) return a.status();
-    rec.T_ship_map = (*ref)->T_ship_map * a->T_target_source;
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud source, MapSample(session_id, voxel));
+    HAZMAP_ASSIGN_OR_RETURN(PointCloud target, MapSample(options.reference_session, voxel));
+    HAZMAP_ASSIGN_OR_RETURN(reconstruction::MapAlignment a,
+                            reconstruction::AlignMaps(source, target, guess, options.alignment));
+    rec.T_ship_map = (*ref)->T_ship_map * a.T_target_source;
     rec.method = "map";
     rec.reference_session = options.reference_session;
-    rec.points = uint32_t(source->size());
-    rec.rms_m = a->rms_residual_m;
+    rec.points = uint32_t(source.size());
+    rec.rms_m = a.rms_residual_m;
     rec.max_m = options.alignment.residuals_m.back();
   }
   HAZMAP_RETURN_IF_ERROR(catalog_->PutRegistration(rec));
-  Result<std::optional<storage::RegistrationRecord>> stored = catalog_->GetRegistration(session_id);
-  if (!stored.ok()) return stored.status();
-  return **stored;
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::RegistrationRecord> stored,
+                          catalog_->GetRegistration(session_id));
+  return *stored;
 }
 
-Result<ShipCompartment> Core::NameCompartment(const std::string& session_id, double floor_z_m,
-                                              uint32_t id, const std::string& name,
-                                              const std::string& deck) {
+Result<ihm::ShipCompartment> Core::NameCompartment(const std::string& session_id, double floor_z_m,
+                                                   uint32_t id, const std::string& name,
+                                                   const std::string& deck) {
   if (name.empty()) return InvalidArgument("the compartment needs a name");
-  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
-  if (!session.ok()) return session.status();
-  Result<ShipDefinition> ship = GetShip(session->ship);
-  if (!ship.ok()) return ship.status();
-  const int deck_index = ship->frame.FindDeck(deck);
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition ship, GetShip(session.ship));
+  const int deck_index = ship.frame.FindDeck(deck);
   if (deck_index < 0) return InvalidArgument("the ship has no deck '" + deck + "'");
-  Result<std::optional<storage::RegistrationRecord>> reg = catalog_->GetRegistration(session_id);
-  if (!reg.ok()) return reg.status();
-  if (!*reg)
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::RegistrationRecord> reg,
+                          catalog_->GetRegistration(session_id));
+  if (!reg)
     return FailedPrecondition("session " + session_id +
                               " is not registered to the ship; register it first");
-  Result<std::vector<storage::DeckRecord>> decks = catalog_->ListDecks(session_id);
-  if (!decks.ok()) return decks.status();
-  for (const storage::DeckRecord& d : *decks) {
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::DeckRecord> decks, catalog_->ListDecks(session_id));
+  for (const storage::DeckRecord& d : decks) {
     if (std::abs(d.floor_z_m - floor_z_m) > 1e-6) continue;
-    for (const DeckCompartment& c : d.deck.compartments) {
+    for (const planning::DeckCompartment& c : d.deck.compartments) {
       if (c.id != id) continue;
-      ShipCompartment out;
+      ihm::ShipCompartment out;
       out.name = name;
-      out.deck = ship->frame.decks()[size_t(deck_index)].name;
+      out.deck = ship.frame.decks()[size_t(deck_index)].name;
       out.source = "planning";
       for (const Eigen::Vector2d& v :
            {Eigen::Vector2d(c.lo_m.x(), c.lo_m.y()), Eigen::Vector2d(c.hi_m.x(), c.lo_m.y()),
             Eigen::Vector2d(c.hi_m.x(), c.hi_m.y()), Eigen::Vector2d(c.lo_m.x(), c.hi_m.y())})
-        out.xy_m.push_back(
-            ((*reg)->T_ship_map * Eigen::Vector3d(v.x(), v.y(), floor_z_m)).head<2>());
-      std::tie(out.z_lo_m, out.z_hi_m) = ship->frame.DeckBand(deck_index);
-      return catalog_->PutCompartment(session->ship, out);
+        out.xy_m.push_back((reg->T_ship_map * Eigen::Vector3d(v.x(), v.y(), floor_z_m)).head<2>());
+      std::tie(out.z_lo_m, out.z_hi_m) = ship.frame.DeckBand(deck_index);
+      return catalog_->PutCompartment(session.ship, out);
     }
     return NotFound("deck at " + std::to_string(floor_z_m) + " m of session " + session_id +
                     " has no compartment " + std::to_string(id));
@@ -243,38 +229,38 @@ Result<IhmImport> Core::ImportIhm(const std::string& ship, const std::string& fo
   rec.sha256 = ingest::Sha256Hex(content);
   rec.rows = doc->rows;
   rec.imported_by = by;
-  Result<int64_t> id = catalog_->AddIhmDocument(ship, rec, doc->items);
-  if (!id.ok()) return id.status();
-  out.document_id = *id;
+  HAZMAP_ASSIGN_OR_RETURN(int64_t id, catalog_->AddIhmDocument(ship, rec, doc->items));
+  out.document_id = id;
   out.imported = doc->items.size();
-  Result<ShipDefinition> defined = GetShip(ship);
-  for (const IhmItem& item : doc->items)
-    out.unresolved += !defined.ok() ||
-                      !ResolveLocation(item.location, defined->frame, defined->compartments).place;
+  Result<ihm::ShipDefinition> defined = GetShip(ship);
+  for (const ihm::IhmItem& item : doc->items)
+    out.unresolved +=
+        !defined.ok() ||
+        !ihm::ResolveLocation(item.location, defined->frame, defined->compartments).place;
   return out;
 }
 
 Result<std::vector<storage::RegistrationRecord>> Core::Registrations(const std::string& ship) {
-  Result<std::vector<storage::SessionRecord>> sessions = catalog_->ListSessions(ship);
-  if (!sessions.ok()) return sessions.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::SessionRecord> sessions,
+                          catalog_->ListSessions(ship));
   std::vector<storage::RegistrationRecord> out;
-  for (const storage::SessionRecord& s : *sessions) {
-    Result<std::optional<storage::RegistrationRecord>> r = catalog_->GetRegistration(s.id);
-    if (!r.ok()) return r.status();
-    if (*r) out.push_back(**r);
+  for (const storage::SessionRecord& s : sessions) {
+    HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::RegistrationRecord> r,
+                            catalog_->GetRegistration(s.id));
+    if (r) out.push_back(*r);
   }
   return out;
 }
 
 Result<std::vector<Observation>> Core::Observations(
-    const ShipDefinition& ship, const std::vector<storage::RegistrationRecord>& regs) {
+    const ihm::ShipDefinition& ship, const std::vector<storage::RegistrationRecord>& regs) {
   std::vector<Observation> out;
   for (const storage::RegistrationRecord& reg : regs) {
     Result<std::vector<storage::InstanceRecord>> instances =
         catalog_->ListLabelInstances(reg.session_id, 0);
     if (!instances.ok()) return instances.status();
     for (const storage::InstanceRecord& r : *instances) {
-      if (!IsSuspectClass(r.class_name)) continue;
+      if (!ihm::IsSuspectClass(r.class_name)) continue;
       Observation o;
       o.kind = "instance";
       o.session_id = reg.session_id;
@@ -286,10 +272,10 @@ Result<std::vector<Observation>> Core::Observations(
       o.bounds_ship_m = TransformBox(reg.T_ship_map, r.instance.bounds_m);
       out.push_back(std::move(o));
     }
-    Result<std::vector<GasHotspot>> hotspots = catalog_->ListGasHotspots(reg.session_id, "");
-    if (!hotspots.ok()) return hotspots.status();
+    HAZMAP_ASSIGN_OR_RETURN(std::vector<gas::GasHotspot> hotspots,
+                            catalog_->ListGasHotspots(reg.session_id, ""));
     std::map<std::string, uint32_t> rank;
-    for (const GasHotspot& h : *hotspots) {
+    for (const gas::GasHotspot& h : hotspots) {
       Observation o;
       o.kind = "hotspot";
       o.session_id = reg.session_id;
@@ -304,7 +290,7 @@ Result<std::vector<Observation>> Core::Observations(
   }
   for (Observation& o : out) {
     o.compartment = AssignCompartment(o.position_ship_m, ship.compartments, 0.3);
-    o.where = DescribeLocation(o.position_ship_m, ship.frame, ship.compartments);
+    o.where = ihm::DescribeLocation(o.position_ship_m, ship.frame, ship.compartments);
   }
   return out;
 }
@@ -312,8 +298,8 @@ Result<std::vector<Observation>> Core::Observations(
 namespace {
 
 // Does observation `o` fall in the item's place, by the rules of its material?
-const char* RuleMatch(const HazardMaterial& m, const ResolvedLocation& loc, const Observation& o,
-                      double margin_m, double gas_margin_m) {
+const char* RuleMatch(const ihm::HazardMaterial& m, const ihm::ResolvedLocation& loc,
+                      const Observation& o, double margin_m, double gas_margin_m) {
   if (!loc.place) return nullptr;
   const bool in_compartment = loc.parsed.compartment < 0 || o.compartment == loc.parsed.compartment;
   if (o.kind == "instance") {
@@ -339,25 +325,24 @@ bool SameTarget(const storage::IhmLinkRecord& l, const Observation& o) {
 
 }  // namespace
 
-Result<std::vector<ItemAnswer>> Core::Items(const ShipDefinition& ship,
+Result<std::vector<ItemAnswer>> Core::Items(const ihm::ShipDefinition& ship,
                                             const std::vector<Observation>& observations) {
-  Result<std::vector<IhmItem>> items = catalog_->ListIhmItems(ship.name);
-  if (!items.ok()) return items.status();
-  Result<std::vector<storage::IhmLinkRecord>> links = catalog_->ListLinks(ship.name);
-  if (!links.ok()) return links.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<ihm::IhmItem> items, catalog_->ListIhmItems(ship.name));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::IhmLinkRecord> links,
+                          catalog_->ListLinks(ship.name));
   std::map<int64_t, std::vector<storage::IhmLinkRecord>> by_item;
-  for (const storage::IhmLinkRecord& l : *links) by_item[l.item_id].push_back(l);
+  for (const storage::IhmLinkRecord& l : links) by_item[l.item_id].push_back(l);
   std::vector<ItemAnswer> out;
-  for (IhmItem& item : *items) {
+  for (ihm::IhmItem& item : items) {
     ItemAnswer a;
-    a.location = ResolveLocation(item.location, ship.frame, ship.compartments);
+    a.location = ihm::ResolveLocation(item.location, ship.frame, ship.compartments);
     a.links = by_item[item.id];
     for (const storage::IhmLinkRecord& l : a.links) {
       if (l.state != "active") continue;
       if (l.kind == "compartment") {
         for (size_t c = 0; c < ship.compartments.size(); ++c)
           if (ship.compartments[c].id == l.target) {
-            ShipPlace p;
+            ihm::ShipPlace p;
             p.xy_m = ship.compartments[c].xy_m;
             p.lo_m.z() = ship.compartments[c].z_lo_m;
             p.hi_m.z() = ship.compartments[c].z_hi_m;
@@ -367,7 +352,7 @@ Result<std::vector<ItemAnswer>> Core::Items(const ShipDefinition& ship,
             a.location.reason = "placed by hand (" + l.linked_by + ")";
           }
       } else if (l.kind == "region") {
-        ShipPlace p;
+        ihm::ShipPlace p;
         p.lo_m = l.region_ship_m.min_m;
         p.hi_m = l.region_ship_m.max_m;
         a.location.place = p;
@@ -386,19 +371,15 @@ Result<std::vector<ItemAnswer>> Core::Items(const ShipDefinition& ship,
 }
 
 Result<uint64_t> Core::LinkByRules(const std::string& ship_name, const std::string& by) {
-  Result<ShipDefinition> ship = GetShip(ship_name);
-  if (!ship.ok()) return ship.status();
-  Result<std::vector<storage::RegistrationRecord>> regs = Registrations(ship_name);
-  if (!regs.ok()) return regs.status();
-  Result<std::vector<Observation>> obs = Observations(*ship, *regs);
-  if (!obs.ok()) return obs.status();
-  Result<std::vector<ItemAnswer>> items = Items(*ship, *obs);
-  if (!items.ok()) return items.status();
+  HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition ship, GetShip(ship_name));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::RegistrationRecord> regs, Registrations(ship_name));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<Observation> obs, Observations(ship, regs));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<ItemAnswer> items, Items(ship, obs));
   uint64_t added = 0;
-  for (const ItemAnswer& a : *items) {
-    const HazardMaterial* m = MaterialByKey(a.item.material);
+  for (const ItemAnswer& a : items) {
+    const ihm::HazardMaterial* m = ihm::MaterialByKey(a.item.material);
     if (m == nullptr || !a.location.place || a.item.status == "removed") continue;
-    for (const Observation& o : *obs) {
+    for (const Observation& o : obs) {
       if (o.kind == "instance" && o.points < options_.min_link_points) continue;  // label noise
       const char* how =
           RuleMatch(*m, a.location, o, options_.link_margin_m, options_.gas_link_margin_m);
@@ -412,27 +393,23 @@ Result<uint64_t> Core::LinkByRules(const std::string& ship_name, const std::stri
       l.method = "rule";
       l.rule = m->key + "~" + (o.kind == "instance" ? o.class_name : o.species);
       l.linked_by = by;
-      Result<int64_t> id = catalog_->PutLink(l, /*keep_existing=*/true);
-      if (!id.ok()) return id.status();
-      if (*id != 0) ++added;
+      HAZMAP_ASSIGN_OR_RETURN(int64_t id, catalog_->PutLink(l, /*keep_existing=*/true));
+      if (id != 0) ++added;
     }
   }
   return added;
 }
 
 Result<int64_t> Core::LinkItem(const std::string& ship_name, storage::IhmLinkRecord link) {
-  Result<ShipDefinition> ship = GetShip(ship_name);
-  if (!ship.ok()) return ship.status();
-  Result<std::vector<IhmItem>> items = catalog_->ListIhmItems(ship_name);
-  if (!items.ok()) return items.status();
-  if (std::none_of(items->begin(), items->end(),
-                   [&](const IhmItem& i) { return i.id == link.item_id; }))
+  HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition ship, GetShip(ship_name));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<ihm::IhmItem> items, catalog_->ListIhmItems(ship_name));
+  if (std::none_of(items.begin(), items.end(),
+                   [&](const ihm::IhmItem& i) { return i.id == link.item_id; }))
     return NotFound("ship '" + ship_name + "' has no IHM item " + std::to_string(link.item_id));
   if (link.kind == "instance" || link.kind == "hotspot") {
-    Result<storage::SessionRecord> s = catalog_->GetSession(link.session_id);
-    if (!s.ok()) return s.status();
-    if (s->ship != ship_name)
-      return InvalidArgument("session " + link.session_id + " is of ship '" + s->ship + "'");
+    HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord s, catalog_->GetSession(link.session_id));
+    if (s.ship != ship_name)
+      return InvalidArgument("session " + link.session_id + " is of ship '" + s.ship + "'");
     if (link.kind == "instance") {
       Result<std::vector<storage::InstanceRecord>> inst =
           catalog_->ListLabelInstances(link.session_id, 0);
@@ -443,15 +420,15 @@ Result<int64_t> Core::LinkItem(const std::string& ship_name, storage::IhmLinkRec
         return NotFound("session " + link.session_id + " has no label instance " +
                         std::to_string(link.target));
     } else {
-      Result<std::vector<GasHotspot>> h = catalog_->ListGasHotspots(link.session_id, link.species);
-      if (!h.ok()) return h.status();
-      if (link.target < 0 || link.target >= int64_t(h->size()))
+      HAZMAP_ASSIGN_OR_RETURN(std::vector<gas::GasHotspot> h,
+                              catalog_->ListGasHotspots(link.session_id, link.species));
+      if (link.target < 0 || link.target >= int64_t(h.size()))
         return NotFound("session " + link.session_id + " has no " + link.species + " hotspot " +
                         std::to_string(link.target));
     }
   } else if (link.kind == "compartment") {
-    if (std::none_of(ship->compartments.begin(), ship->compartments.end(),
-                     [&](const ShipCompartment& c) { return c.id == link.target; }))
+    if (std::none_of(ship.compartments.begin(), ship.compartments.end(),
+                     [&](const ihm::ShipCompartment& c) { return c.id == link.target; }))
       return NotFound("ship '" + ship_name + "' has no compartment " + std::to_string(link.target));
     link.session_id.clear();
   } else if (link.kind == "region") {
@@ -476,12 +453,11 @@ Status Core::SetLinkState(int64_t link_id, const std::string& state, const std::
 
 Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
   HazardAnswer out;
-  Result<ShipDefinition> ship = GetShip(q.ship);
-  if (!ship.ok()) return ship.status();
-  out.ship = *ship;
-  const ShipFrame& frame = out.ship.frame;
+  HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition ship, GetShip(q.ship));
+  out.ship = ship;
+  const ihm::ShipFrame& frame = out.ship.frame;
   // The query's place.
-  ShipPlace place;
+  ihm::ShipPlace place;
   int q_compartment = -1, q_deck = -1;
   if (!q.deck.empty()) {
     q_deck = frame.FindDeck(q.deck);
@@ -489,7 +465,7 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
     std::tie(place.lo_m.z(), place.hi_m.z()) = frame.DeckBand(q_deck);
   }
   if (!q.compartment.empty()) {
-    const ResolvedLocation r = ResolveLocation(
+    const ihm::ResolvedLocation r = ihm::ResolveLocation(
         q.compartment + (q.deck.empty() ? "" : ", " + q.deck), frame, out.ship.compartments);
     if (r.parsed.compartment < 0 || !r.place)
       return NotFound("compartment '" + q.compartment +
@@ -512,35 +488,32 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
   const bool placed = q_deck >= 0 || q_compartment >= 0 || q.frame_lo || q.region_ship_m;
   std::vector<std::string> materials;
   for (const std::string& m : q.materials) {
-    const HazardMaterial* hm = FindMaterial(m);
+    const ihm::HazardMaterial* hm = ihm::FindMaterial(m);
     if (hm == nullptr) return NotFound("'" + m + "' is not a hazardous material hazmap knows");
     materials.push_back(hm->key);
   }
   std::vector<std::string> classes;
   for (const std::string& c : q.classes) classes.push_back(Lower(c));
 
-  Result<std::vector<storage::RegistrationRecord>> regs = Registrations(q.ship);
-  if (!regs.ok()) return regs.status();
-  out.registrations = *regs;
-  Result<std::vector<storage::IhmDocumentRecord>> docs = catalog_->ListIhmDocuments(q.ship);
-  if (!docs.ok()) return docs.status();
-  out.documents = *docs;
-  Result<std::vector<Observation>> obs = Observations(out.ship, *regs);
-  if (!obs.ok()) return obs.status();
-  Result<std::vector<ItemAnswer>> items = Items(out.ship, *obs);
-  if (!items.ok()) return items.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::RegistrationRecord> regs, Registrations(q.ship));
+  out.registrations = regs;
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::IhmDocumentRecord> docs,
+                          catalog_->ListIhmDocuments(q.ship));
+  out.documents = docs;
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<Observation> obs, Observations(out.ship, regs));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<ItemAnswer> items, Items(out.ship, obs));
 
   auto obs_in_place = [&](const Observation& o) {
     if (q_compartment >= 0 && o.compartment != q_compartment) return false;
     return place.Contains(o.position_ship_m, 0);
   };
   std::set<std::tuple<std::string, std::string, std::string, int64_t>> linked;
-  for (const ItemAnswer& a : *items)
+  for (const ItemAnswer& a : items)
     for (const storage::IhmLinkRecord& l : a.links)
       if (l.state == "active") linked.insert({l.kind, l.session_id, l.species, l.target});
 
-  for (ItemAnswer& a : *items) {
-    const HazardMaterial* m = MaterialByKey(a.item.material);
+  for (ItemAnswer& a : items) {
+    const ihm::HazardMaterial* m = ihm::MaterialByKey(a.item.material);
     if (!materials.empty() &&
         std::find(materials.begin(), materials.end(), a.item.material) == materials.end())
       continue;
@@ -563,7 +536,7 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
       if (!Overlaps(ib, qb)) continue;
       if (q_compartment >= 0 && a.location.parsed.compartment < 0) {
         // A deck-and-frames item: meets the compartment when its box does.
-        ShipPlace cp;
+        ihm::ShipPlace cp;
         cp.xy_m = place.xy_m;
         if (!Overlaps(ib, cp.Bounds())) continue;
       }
@@ -571,14 +544,14 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
     // Images of the evidence, and whether the place was scanned at all.
     for (Observation& o : a.evidence)
       if (o.kind == "instance") {
-        Result<std::vector<ImageEvidence>> imgs =
+        Result<std::vector<fusion::ImageEvidence>> imgs =
             catalog_->ListInstanceEvidence(o.session_id, o.instance);
         if (imgs.ok())
           o.images.assign(imgs->begin(), imgs->begin() + std::min<size_t>(3, imgs->size()));
       }
     if (a.location.place && a.evidence.empty()) {
       const AxisAlignedBox b = a.location.place->Bounds();
-      for (const storage::RegistrationRecord& reg : *regs) {
+      for (const storage::RegistrationRecord& reg : regs) {
         if (!b.min_m.allFinite() || !b.max_m.allFinite()) {
           a.scanned = true;
           break;
@@ -602,8 +575,8 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
     out.items.push_back(std::move(a));
   }
   // Seen, but no item links it.
-  const std::vector<std::string>& sightings = HazardSightingClasses();
-  for (const Observation& o : *obs) {
+  const std::vector<std::string>& sightings = ihm::HazardSightingClasses();
+  for (const Observation& o : obs) {
     if (linked.count({o.kind, o.session_id, o.species,
                       o.kind == "instance" ? int64_t(o.instance) : int64_t(o.rank)}))
       continue;
@@ -617,7 +590,7 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
     if (placed && !obs_in_place(o)) continue;
     Observation u = o;
     if (u.kind == "instance") {
-      Result<std::vector<ImageEvidence>> imgs =
+      Result<std::vector<fusion::ImageEvidence>> imgs =
           catalog_->ListInstanceEvidence(u.session_id, u.instance);
       if (imgs.ok())
         u.images.assign(imgs->begin(), imgs->begin() + std::min<size_t>(3, imgs->size()));

@@ -3,7 +3,7 @@
 #include <cstdio>
 #include <map>
 
-#include "processing/hazard_materials.h"
+#include "processing/ihm/hazard_materials.h"
 #include "server/core.h"
 
 namespace hazmap::server {
@@ -32,17 +32,14 @@ Result<std::shared_ptr<const DeckView>> Core::Deck(const std::string& session_id
     std::lock_guard lock(maps_mu_);
     if (auto hit = LruFind(decks_, key)) return hit;
   }
-  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
-  if (!session.ok()) return session.status();
-  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMap(*session);
-  if (!grid.ok()) return grid.status();
-  Result<std::vector<StampedPose>> walk = Walk(session_id);
-  if (!walk.ok()) return walk.status();
-  Result<pipeline::DeckPlan> plan = pipeline::PlanDeck(**grid, *walk, options, {});
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMap(session));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<StampedPose> walk, Walk(session_id));
+  Result<pipeline::DeckPlan> plan = pipeline::PlanDeck(*grid, walk, options, {});
   if (!plan.ok()) return plan.status();
   auto view = std::make_shared<DeckView>();
   view->plan = std::move(plan).value();
-  view->clearance = ComputeClearance(view->plan.grid);
+  view->clearance = planning::ComputeClearance(view->plan.grid);
   std::lock_guard lock(maps_mu_);
   LruPut(decks_, key, std::shared_ptr<const DeckView>(view), options_.deck_cache_size);
   return std::shared_ptr<const DeckView>(view);
@@ -57,73 +54,68 @@ Result<std::shared_ptr<const DeckView>> Core::Compartments(
   return deck;
 }
 
-Result<PlannedPath> Core::PlanPath(const std::string& session_id,
-                                   const pipeline::DeckPlanOptions& deck_options,
-                                   const Eigen::Vector2d& start, const Eigen::Vector2d& goal,
-                                   const PathOptions& options) {
+Result<planning::PlannedPath> Core::PlanPath(const std::string& session_id,
+                                             const pipeline::DeckPlanOptions& deck_options,
+                                             const Eigen::Vector2d& start,
+                                             const Eigen::Vector2d& goal,
+                                             const planning::PathOptions& options) {
   if (!start.allFinite() || !goal.allFinite())
     return InvalidArgument("plan path: start and goal must be finite");
-  Result<std::shared_ptr<const DeckView>> deck = Deck(session_id, deck_options);
-  if (!deck.ok()) return deck.status();
-  return hazmap::PlanPath((*deck)->plan.grid, (*deck)->clearance, (*deck)->plan.skeleton, start,
-                          goal, options);
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> deck, Deck(session_id, deck_options));
+  return planning::PlanPath(deck->plan.grid, deck->clearance, deck->plan.skeleton, start, goal,
+                            options);
 }
 
 Result<std::vector<StampedPose>> Core::Walk(const std::string& session_id) {
-  Result<std::vector<storage::FrameRecord>> frames = catalog_->ListFrames(session_id);
-  if (!frames.ok()) return frames.status();
-  Result<pipeline::SessionPoses> poses = pipeline::LoadSessionPoses(
-      dir_.session_raw(session_id), *frames, dir_.session_map(session_id));
-  if (!poses.ok()) return poses.status();
-  return poses->trajectory->poses();
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::FrameRecord> frames,
+                          catalog_->ListFrames(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(pipeline::SessionPoses poses,
+                          pipeline::LoadSessionPoses(dir_.session_raw(session_id), frames,
+                                                     dir_.session_map(session_id)));
+  return poses.trajectory->poses();
 }
 
-Result<MultiDeckPath> Core::PlanPathAcrossDecks(const std::string& session_id,
-                                                const pipeline::DeckPlanOptions& from,
-                                                const pipeline::DeckPlanOptions& to,
-                                                const Eigen::Vector2d& start,
-                                                const Eigen::Vector2d& goal,
-                                                const PathOptions& options) {
+Result<planning::MultiDeckPath> Core::PlanPathAcrossDecks(const std::string& session_id,
+                                                          const pipeline::DeckPlanOptions& from,
+                                                          const pipeline::DeckPlanOptions& to,
+                                                          const Eigen::Vector2d& start,
+                                                          const Eigen::Vector2d& goal,
+                                                          const planning::PathOptions& options) {
   if (!start.allFinite() || !goal.allFinite())
     return InvalidArgument("plan path: start and goal must be finite");
-  Result<std::shared_ptr<const DeckView>> a = Deck(session_id, from);
-  if (!a.ok()) return a.status();
-  Result<std::shared_ptr<const DeckView>> b = Deck(session_id, to);
-  if (!b.ok()) return b.status();
-  Result<std::vector<StampedPose>> walk = Walk(session_id);
-  if (!walk.ok()) return walk.status();
-  return PlanAcrossDecks({&(*a)->plan.grid, &(*a)->clearance, &(*a)->plan.skeleton},
-                         {&(*b)->plan.grid, &(*b)->clearance, &(*b)->plan.skeleton}, *walk, start,
-                         goal, options);
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> a, Deck(session_id, from));
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> b, Deck(session_id, to));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<StampedPose> walk, Walk(session_id));
+  return planning::PlanAcrossDecks({&a->plan.grid, &a->clearance, &a->plan.skeleton},
+                                   {&b->plan.grid, &b->clearance, &b->plan.skeleton}, walk, start,
+                                   goal, options);
 }
 
-Result<std::shared_ptr<const StructureDistance>> Core::OpenStructure(
+Result<std::shared_ptr<const planning::StructureDistance>> Core::OpenStructure(
     const std::string& session_id) {
   {
     std::lock_guard lock(maps_mu_);
     if (auto hit = LruFind(structure_, session_id)) return hit;
   }
-  Result<storage::SessionRecord> session = catalog_->GetSession(session_id);
-  if (!session.ok()) return session.status();
-  Result<std::shared_ptr<const storage::PointGrid>> grid = OpenMap(*session);
-  if (!grid.ok()) return grid.status();
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMap(session));
   PointCloud xyz;
   const Region all =
       *Region::FromAxisAligned({Eigen::Vector3d::Constant(-1e7), Eigen::Vector3d::Constant(1e7)});
-  (*grid)->VisitRegion(all, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
+  grid->VisitRegion(all, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
     xyz.xyz_m.insert(xyz.xyz_m.end(), chunk.xyz_m.begin(), chunk.xyz_m.end());
     return true;
   });
-  auto field = std::make_shared<const StructureDistance>(xyz, StructureDistanceOptions{});
+  auto field = std::make_shared<const planning::StructureDistance>(
+      xyz, planning::StructureDistanceOptions{});
   std::lock_guard lock(maps_mu_);
   LruPut(structure_, session_id, field, options_.map_cache_size);
   return field;
 }
 
-Result<TrajectoryCheck> Core::CheckTrajectory(const std::string& session_id,
-                                              const Envelope& envelope,
-                                              const std::vector<PoseSample>& samples,
-                                              const CollisionOptions& options) {
+Result<planning::TrajectoryCheck> Core::CheckTrajectory(
+    const std::string& session_id, const planning::Envelope& envelope,
+    const std::vector<planning::PoseSample>& samples, const planning::CollisionOptions& options) {
   if (samples.size() > options_.max_trajectory_samples)
     return ResourceExhausted(std::to_string(samples.size()) +
                              " trajectory samples in one call; the server's limit is " +
@@ -131,9 +123,9 @@ Result<TrajectoryCheck> Core::CheckTrajectory(const std::string& session_id,
   for (size_t i = 0; i < samples.size(); ++i)
     if (!samples[i].T_world_machine.matrix().allFinite())
       return InvalidArgument("trajectory sample " + std::to_string(i) + " is not finite");
-  Result<std::shared_ptr<const StructureDistance>> field = OpenStructure(session_id);
-  if (!field.ok()) return field.status();
-  return hazmap::CheckTrajectory(**field, envelope, samples, options);
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const planning::StructureDistance> field,
+                          OpenStructure(session_id));
+  return planning::CheckTrajectory(*field, envelope, samples, options);
 }
 
 Result<CutReport> Core::CheckCut(const std::string& session_id, const CutPlan& plan) {
@@ -161,13 +153,13 @@ Result<CutReport> Core::CheckCut(const std::string& session_id, const CutPlan& p
                              " samples; use a coarser sample_step_m");
 
   // The tool's clearance along the cut.
-  Result<std::shared_ptr<const StructureDistance>> field = OpenStructure(session_id);
-  if (!field.ok()) return field.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const planning::StructureDistance> field,
+                          OpenStructure(session_id));
   const Eigen::Vector3d side = plan.tool_side.normalized();
   size_t worst = 0;
   for (size_t i = 0; i < out.samples_m.size(); ++i) {
     const double c =
-        (*field)->Distance(out.samples_m[i] + side * plan.tool_offset_m) - plan.tool_radius_m;
+        field->Distance(out.samples_m[i] + side * plan.tool_offset_m) - plan.tool_radius_m;
     out.tool_clearance_m.push_back(c);
     if (c < out.min_tool_clearance_m) {
       out.min_tool_clearance_m = c;
@@ -190,37 +182,37 @@ Result<CutReport> Core::CheckCut(const std::string& session_id, const CutPlan& p
   } else {
     out.layer = *layer;
     if (plan.hazard_classes.empty()) {
-      for (const std::string& name : HazardSightingClasses())
+      for (const std::string& name : ihm::HazardSightingClasses())
         if (Result<uint16_t> id = ResolveClass(**layer, name); id.ok())
           out.hazard_labels.push_back(*id);
     } else {
       for (const std::string& name : plan.hazard_classes) {
-        Result<uint16_t> id = ResolveClass(**layer, name);
-        if (!id.ok()) return id.status();
-        out.hazard_labels.push_back(*id);
+        HAZMAP_ASSIGN_OR_RETURN(uint16_t id, ResolveClass(**layer, name));
+        out.hazard_labels.push_back(id);
       }
     }
-    std::map<uint16_t, LabelCount> classes;
-    std::map<std::pair<uint32_t, uint16_t>, LabelCount> instances;
+    std::map<uint16_t, fusion::LabelCount> classes;
+    std::map<std::pair<uint32_t, uint16_t>, fusion::LabelCount> instances;
     for (size_t i = 1; i < plan.polyline_m.size(); ++i) {
       const Eigen::Vector3d a = plan.polyline_m[i - 1], b = plan.polyline_m[i];
       if ((b - a).norm() < 1e-9) continue;
-      Result<Region> box = Region::FromOriented(
-          {0.5 * (a + b),
-           Eigen::Vector3d(0.5 * (b - a).norm() + plan.margin_m, plan.margin_m, plan.margin_m),
-           Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitX(), b - a)});
-      if (!box.ok()) return box.status();
-      const LabelQueryResult q = (*layer)->index->Query(*box, {});
-      for (const LabelCount& c : q.classes) {
-        LabelCount& t = classes[c.label];
+      HAZMAP_ASSIGN_OR_RETURN(
+          Region box,
+          Region::FromOriented(
+              {0.5 * (a + b),
+               Eigen::Vector3d(0.5 * (b - a).norm() + plan.margin_m, plan.margin_m, plan.margin_m),
+               Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitX(), b - a)}));
+      const fusion::LabelQueryResult q = (*layer)->index->Query(box, {});
+      for (const fusion::LabelCount& c : q.classes) {
+        fusion::LabelCount& t = classes[c.label];
         t.confidence = (t.confidence * double(t.points) + c.confidence * double(c.points)) /
                        std::max<double>(1, double(t.points + c.points));
         t.label = c.label;
         t.voxels += c.voxels;
         t.points += c.points;
       }
-      for (const LabelCount& c : q.instances) {
-        LabelCount& t = instances[{c.instance, c.label}];
+      for (const fusion::LabelCount& c : q.instances) {
+        fusion::LabelCount& t = instances[{c.instance, c.label}];
         t.label = c.label;
         t.instance = c.instance;
         t.voxels += c.voxels;
@@ -234,7 +226,7 @@ Result<CutReport> Core::CheckCut(const std::string& session_id, const CutPlan& p
       const auto it = classes.find(h);
       if (it == classes.end()) continue;
       std::string ids;
-      for (const LabelCount& c : out.instances)
+      for (const fusion::LabelCount& c : out.instances)
         if (c.label == h && c.instance != 0)
           ids += (ids.empty() ? " #" : ", #") + std::to_string(c.instance);
       out.go = false;

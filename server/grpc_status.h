@@ -3,7 +3,7 @@
 
 #include <grpcpp/support/status.h>
 
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::server {
 

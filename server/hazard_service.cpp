@@ -15,7 +15,7 @@ void ToProto(const Eigen::Vector2d& v, pb::Vec2* out) {
   out->set_y(v.y());
 }
 
-void ToProto(const ShipCompartment& c, pb::ShipCompartment* out) {
+void ToProto(const ihm::ShipCompartment& c, pb::ShipCompartment* out) {
   out->set_id(c.id);
   out->set_name(c.name);
   out->set_deck(c.deck);
@@ -25,45 +25,45 @@ void ToProto(const ShipCompartment& c, pb::ShipCompartment* out) {
   out->set_source(c.source);
 }
 
-void ToProto(const ShipDefinition& d, pb::Ship* out) {
+void ToProto(const ihm::ShipDefinition& d, pb::Ship* out) {
   out->set_name(d.name);
   out->set_frame0_x_m(d.frame.frame0_x_m());
-  for (const FrameSpacing& s : d.frame.spacing()) {
+  for (const ihm::FrameSpacing& s : d.frame.spacing()) {
     pb::FrameSpacing* f = out->add_frame_spacing();
     f->set_from_frame(s.first_frame);
     f->set_spacing_m(s.spacing_m);
   }
-  for (const ShipDeck& k : d.frame.decks()) {
+  for (const ihm::ShipDeck& k : d.frame.decks()) {
     pb::Deck* deck = out->add_decks();
     deck->set_name(k.name);
     for (const std::string& a : k.aliases) deck->add_aliases(a);
     deck->set_z_m(k.z_m);
   }
   out->set_top_deck_height_m(d.frame.top_deck_height_m());
-  for (const ShipCompartment& c : d.compartments) ToProto(c, out->add_compartments());
-  for (const ReferencePoint& p : d.reference_points) {
+  for (const ihm::ShipCompartment& c : d.compartments) ToProto(c, out->add_compartments());
+  for (const ihm::ReferencePoint& p : d.reference_points) {
     pb::ReferencePoint* r = out->add_reference_points();
     r->set_name(p.name);
     ToProto(p.ship_m, r->mutable_ship_m());
   }
 }
 
-Result<ShipDefinition> FromProto(const pb::Ship& s) {
-  std::vector<FrameSpacing> spacing;
+Result<ihm::ShipDefinition> FromProto(const pb::Ship& s) {
+  std::vector<ihm::FrameSpacing> spacing;
   for (const pb::FrameSpacing& f : s.frame_spacing())
     spacing.push_back({f.from_frame(), f.spacing_m()});
-  std::vector<ShipDeck> decks;
+  std::vector<ihm::ShipDeck> decks;
   for (const pb::Deck& k : s.decks())
     decks.push_back({k.name(), {k.aliases().begin(), k.aliases().end()}, k.z_m()});
-  Result<ShipFrame> frame =
-      ShipFrame::Make(s.frame0_x_m(), std::move(spacing), std::move(decks),
-                      s.top_deck_height_m() > 0 ? s.top_deck_height_m() : 3.0);
+  Result<ihm::ShipFrame> frame =
+      ihm::ShipFrame::Make(s.frame0_x_m(), std::move(spacing), std::move(decks),
+                           s.top_deck_height_m() > 0 ? s.top_deck_height_m() : 3.0);
   if (!frame.ok()) return frame.status();
-  ShipDefinition d;
+  ihm::ShipDefinition d;
   d.name = s.name();
   d.frame = *frame;
   for (const pb::ShipCompartment& c : s.compartments()) {
-    ShipCompartment sc;
+    ihm::ShipCompartment sc;
     sc.name = c.name();
     sc.deck = c.deck();
     for (const pb::Vec2& v : c.outline_m()) sc.xy_m.emplace_back(v.x(), v.y());
@@ -77,7 +77,7 @@ Result<ShipDefinition> FromProto(const pb::Ship& s) {
     d.compartments.push_back(std::move(sc));
   }
   for (const pb::ReferencePoint& r : s.reference_points()) {
-    ReferencePoint p;
+    ihm::ReferencePoint p;
     p.name = r.name();
     p.ship_m = FromProto(r.ship_m());
     d.reference_points.push_back(p);
@@ -103,7 +103,7 @@ void ToProto(const AxisAlignedBox& b, pb::AxisAlignedBox* out, bool finite_only)
   ToProto(b, out);
 }
 
-void ToProto(const Observation& o, const ShipDefinition& ship, pb::Observation* out) {
+void ToProto(const Observation& o, const ihm::ShipDefinition& ship, pb::Observation* out) {
   out->set_kind(o.kind);
   out->set_session_id(o.session_id);
   out->set_instance(o.instance);
@@ -117,12 +117,12 @@ void ToProto(const Observation& o, const ShipDefinition& ship, pb::Observation* 
   ToProto(o.bounds_ship_m, out->mutable_bounds_ship_m());
   if (o.compartment >= 0) out->set_compartment(ship.compartments[size_t(o.compartment)].name);
   out->set_where(o.where);
-  for (const ImageEvidence& e : o.images) ToProto(e, "", out->add_images());
+  for (const fusion::ImageEvidence& e : o.images) ToProto(e, "", out->add_images());
 }
 
-void ToProto(const ItemAnswer& a, const ShipDefinition& ship, pb::HazardItem* out) {
+void ToProto(const ItemAnswer& a, const ihm::ShipDefinition& ship, pb::HazardItem* out) {
   pb::IhmItem* it = out->mutable_item();
-  const IhmItem& i = a.item;
+  const ihm::IhmItem& i = a.item;
   it->set_id(i.id);
   it->set_document_id(i.document_id);
   it->set_row(uint32_t(i.row));
@@ -141,7 +141,7 @@ void ToProto(const ItemAnswer& a, const ShipDefinition& ship, pb::HazardItem* ou
   it->set_source_page(i.source_page);
   it->set_remarks(i.remarks);
   pb::ItemLocation* loc = out->mutable_location();
-  const ResolvedLocation& r = a.location;
+  const ihm::ResolvedLocation& r = a.location;
   loc->set_resolved(r.place.has_value());
   loc->set_precision(r.precision);
   loc->set_reason(r.reason);
@@ -151,7 +151,7 @@ void ToProto(const ItemAnswer& a, const ShipDefinition& ship, pb::HazardItem* ou
   loc->set_has_frames(r.parsed.frame_lo.has_value());
   loc->set_frame_lo(r.parsed.frame_lo.value_or(0));
   loc->set_frame_hi(r.parsed.frame_hi.value_or(0));
-  loc->set_side(ShipSideName(r.parsed.side));
+  loc->set_side(ihm::ShipSideName(r.parsed.side));
   for (const std::string& w : r.parsed.unparsed) loc->add_unparsed(w);
   if (r.place) ToProto(r.place->Bounds(), loc->mutable_bounds_ship_m(), true);
   for (const storage::IhmLinkRecord& l : a.links) {
@@ -181,12 +181,10 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
   grpc::ServerUnaryReactor* PutShip(grpc::CallbackServerContext* ctx, const pb::Ship* req,
                                     pb::Ship* resp) override {
     return Run(ctx, "PutShip", Role::kUploader, [=, this](const Principal&) -> Status {
-      Result<ShipDefinition> d = FromProto(*req);
-      if (!d.ok()) return d.status();
-      HAZMAP_RETURN_IF_ERROR(core_.PutShip(*d));
-      Result<ShipDefinition> stored = core_.GetShip(d->name);
-      if (!stored.ok()) return stored.status();
-      ToProto(*stored, resp);
+      HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition d, FromProto(*req));
+      HAZMAP_RETURN_IF_ERROR(core_.PutShip(d));
+      HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition stored, core_.GetShip(d.name));
+      ToProto(stored, resp);
       return Status::Ok();
     });
   }
@@ -194,9 +192,8 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
   grpc::ServerUnaryReactor* GetShip(grpc::CallbackServerContext* ctx, const pb::GetShipRequest* req,
                                     pb::Ship* resp) override {
     return Run(ctx, "GetShip", Role::kReader, [=, this](const Principal&) -> Status {
-      Result<ShipDefinition> d = core_.GetShip(req->name());
-      if (!d.ok()) return d.status();
-      ToProto(*d, resp);
+      HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition d, core_.GetShip(req->name()));
+      ToProto(d, resp);
       return Status::Ok();
     });
   }
@@ -209,7 +206,7 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
       for (const pb::ReferencePoint& p : req->points()) {
         if (!p.has_map_m())
           return InvalidArgument("reference point '" + p.name() + "' has no map_m");
-        ReferencePoint r;
+        ihm::ReferencePoint r;
         r.name = p.name();
         r.map_m = FromProto(p.map_m());
         if (p.has_ship_m()) r.ship_m = FromProto(p.ship_m());
@@ -217,9 +214,9 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
       }
       o.reference_session = req->reference_session();
       if (req->max_rms_m() > 0) o.fit.max_rms_m = req->max_rms_m();
-      Result<storage::RegistrationRecord> r = core_.RegisterSession(req->session_id(), o, who.name);
-      if (!r.ok()) return r.status();
-      ToProto(*r, resp);
+      HAZMAP_ASSIGN_OR_RETURN(storage::RegistrationRecord r,
+                              core_.RegisterSession(req->session_id(), o, who.name));
+      ToProto(r, resp);
       return Status::Ok();
     });
   }
@@ -228,10 +225,11 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
                                             const pb::NameCompartmentRequest* req,
                                             pb::ShipCompartment* resp) override {
     return Run(ctx, "NameCompartment", Role::kUploader, [=, this](const Principal&) -> Status {
-      Result<ShipCompartment> c = core_.NameCompartment(
-          req->session_id(), req->floor_z_m(), req->compartment_id(), req->name(), req->deck());
-      if (!c.ok()) return c.status();
-      ToProto(*c, resp);
+      HAZMAP_ASSIGN_OR_RETURN(
+          ihm::ShipCompartment c,
+          core_.NameCompartment(req->session_id(), req->floor_z_m(), req->compartment_id(),
+                                req->name(), req->deck()));
+      ToProto(c, resp);
       return Status::Ok();
     });
   }
@@ -240,14 +238,14 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
                                       const pb::ImportIhmRequest* req,
                                       pb::ImportIhmResponse* resp) override {
     return Run(ctx, "ImportIhm", Role::kUploader, [=, this](const Principal& who) -> Status {
-      Result<IhmImport> r = core_.ImportIhm(req->ship(), req->format(), req->document_name(),
-                                            req->content(), !req->skip_bad_rows(), who.name);
-      if (!r.ok()) return r.status();
-      resp->set_document_id(r->document_id);
-      resp->set_rows(r->rows);
-      resp->set_imported(r->imported);
-      resp->set_unresolved(r->unresolved);
-      for (const ingest::IhmRowError& e : r->errors) {
+      HAZMAP_ASSIGN_OR_RETURN(IhmImport r,
+                              core_.ImportIhm(req->ship(), req->format(), req->document_name(),
+                                              req->content(), !req->skip_bad_rows(), who.name));
+      resp->set_document_id(r.document_id);
+      resp->set_rows(r.rows);
+      resp->set_imported(r.imported);
+      resp->set_unresolved(r.unresolved);
+      for (const ingest::IhmRowError& e : r.errors) {
         pb::IhmRowError* o = resp->add_errors();
         o->set_row(uint32_t(e.row));
         o->set_column(e.column);
@@ -261,9 +259,9 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
                                         const pb::LinkByRulesRequest* req,
                                         pb::LinkByRulesResponse* resp) override {
     return Run(ctx, "LinkByRules", Role::kUploader, [=, this](const Principal& who) -> Status {
-      Result<uint64_t> n = core_.LinkByRules(req->ship(), "rule (" + who.name + ")");
-      if (!n.ok()) return n.status();
-      resp->set_links_added(*n);
+      HAZMAP_ASSIGN_OR_RETURN(uint64_t n,
+                              core_.LinkByRules(req->ship(), "rule (" + who.name + ")"));
+      resp->set_links_added(n);
       return Status::Ok();
     });
   }
@@ -301,9 +299,8 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
               "a link needs a target: instance, hotspot, compartment_id or "
               "region_ship_m");
       }
-      Result<int64_t> id = core_.LinkItem(req->ship(), l);
-      if (!id.ok()) return id.status();
-      resp->set_link_id(*id);
+      HAZMAP_ASSIGN_OR_RETURN(int64_t id, core_.LinkItem(req->ship(), l));
+      resp->set_link_id(id);
       return Status::Ok();
     });
   }
@@ -335,12 +332,11 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
         q.region_ship_m = AxisAlignedBox{FromProto(req->region_ship_m().min_m()),
                                          FromProto(req->region_ship_m().max_m())};
       q.include_unresolved = req->include_unresolved();
-      Result<HazardAnswer> a = core_.QueryHazards(q);
-      if (!a.ok()) return a.status();
-      ToProto(a->ship, resp->mutable_ship());
-      for (const ItemAnswer& i : a->items) ToProto(i, a->ship, resp->add_items());
-      for (const Observation& o : a->unlisted) ToProto(o, a->ship, resp->add_unlisted());
-      for (const storage::IhmDocumentRecord& d : a->documents) {
+      HAZMAP_ASSIGN_OR_RETURN(HazardAnswer a, core_.QueryHazards(q));
+      ToProto(a.ship, resp->mutable_ship());
+      for (const ItemAnswer& i : a.items) ToProto(i, a.ship, resp->add_items());
+      for (const Observation& o : a.unlisted) ToProto(o, a.ship, resp->add_unlisted());
+      for (const storage::IhmDocumentRecord& d : a.documents) {
         pb::IhmDocument* o = resp->add_documents();
         o->set_id(d.id);
         o->set_name(d.name);
@@ -351,7 +347,7 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
         o->set_imported_by(d.imported_by);
         o->set_imported_at(d.imported_at);
       }
-      for (const storage::RegistrationRecord& r : a->registrations)
+      for (const storage::RegistrationRecord& r : a.registrations)
         ToProto(r, resp->add_registrations());
       return Status::Ok();
     });

@@ -15,11 +15,10 @@ JobQueue::JobQueue(storage::Catalog& catalog, size_t capacity, int workers, Runn
 JobQueue::~JobQueue() { Stop(); }
 
 Status JobQueue::Start() {
-  Result<std::vector<storage::JobRecord>> queued = catalog_.ListJobs("queued");
-  if (!queued.ok()) return queued.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::JobRecord> queued, catalog_.ListJobs("queued"));
   {
     std::lock_guard lock(mu_);
-    for (const auto& job : *queued) queue_.push_back(job.id);
+    for (const auto& job : queued) queue_.push_back(job.id);
   }
   for (int i = 0; i < workers_count_; ++i) workers_.emplace_back([this] { WorkerLoop(); });
   return Status::Ok();
@@ -64,24 +63,23 @@ Result<storage::JobRecord> JobQueue::Get(const std::string& job_id) {
 }
 
 Result<storage::JobRecord> JobQueue::Cancel(const std::string& job_id) {
-  Result<storage::JobRecord> job = catalog_.GetJob(job_id);
-  if (!job.ok()) return job.status();
+  HAZMAP_ASSIGN_OR_RETURN(storage::JobRecord job, catalog_.GetJob(job_id));
   {
     std::lock_guard lock(mu_);
     if (auto it = cancel_flags_.find(job_id); it != cancel_flags_.end()) {
       it->second->store(true);  // the worker records the cancellation
       const auto live = running_.find(job_id);
-      return live != running_.end() ? live->second : *job;
+      return live != running_.end() ? live->second : job;
     }
-    if (job->state != "queued") return *job;  // terminal already: nothing to do
+    if (job.state != "queued") return job;  // terminal already: nothing to do
     queue_.erase(std::remove(queue_.begin(), queue_.end(), job_id), queue_.end());
   }
-  job->state = "cancelled";
-  job->message = "cancelled before it started";
-  HAZMAP_RETURN_IF_ERROR(catalog_.UpdateJob(*job));
-  HAZMAP_RETURN_IF_ERROR(catalog_.SetSessionState(job->session_id, "failed"));
-  Publish(*job);
-  return *job;
+  job.state = "cancelled";
+  job.message = "cancelled before it started";
+  HAZMAP_RETURN_IF_ERROR(catalog_.UpdateJob(job));
+  HAZMAP_RETURN_IF_ERROR(catalog_.SetSessionState(job.session_id, "failed"));
+  Publish(job);
+  return job;
 }
 
 void JobQueue::CancelSessionAndWait(const std::string& session_id) {

@@ -35,17 +35,17 @@ Eigen::Isometry3d FromProto(const pb::TimedPose& p) {
   return T;
 }
 
-Result<Envelope> EnvelopeFromProto(const pb::Envelope& e) {
-  Envelope out;
+Result<planning::Envelope> EnvelopeFromProto(const pb::Envelope& e) {
+  planning::Envelope out;
   switch (e.shape()) {
     case pb::Envelope::SPHERE:
-      out.shape = Envelope::Shape::kSphere;
+      out.shape = planning::Envelope::Shape::kSphere;
       break;
     case pb::Envelope::CAPSULE:
-      out.shape = Envelope::Shape::kCapsule;
+      out.shape = planning::Envelope::Shape::kCapsule;
       break;
     case pb::Envelope::BOX:
-      out.shape = Envelope::Shape::kBox;
+      out.shape = planning::Envelope::Shape::kBox;
       break;
     default:
       return InvalidArgument("envelope.shape is SPHERE, CAPSULE or BOX");
@@ -69,12 +69,12 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
           core_.Deck(req->session_id(), DeckOptions(req->deck()));
       if (!deck.ok()) return deck.status();
       const pipeline::DeckPlan& plan = (*deck)->plan;
-      for (const SkeletonNode& n : plan.skeleton.nodes) {
+      for (const planning::SkeletonNode& n : plan.skeleton.nodes) {
         pb::SkeletonNode* out = resp->add_nodes();
         ToProto(n.xy_m, out->mutable_xy_m());
         out->set_clearance_m(n.clearance_m);
       }
-      for (const SkeletonEdge& e : plan.skeleton.edges) {
+      for (const planning::SkeletonEdge& e : plan.skeleton.edges) {
         pb::SkeletonEdge* out = resp->add_edges();
         out->set_a(e.a);
         out->set_b(e.b);
@@ -101,10 +101,10 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
         o.compartments.max_opening_width_m = req->max_opening_width_m();
       if (!(o.compartments.max_opening_width_m > 0))
         return InvalidArgument("max_opening_width_m must be > 0");
-      Result<std::shared_ptr<const DeckView>> deck = core_.Compartments(req->session_id(), o);
-      if (!deck.ok()) return deck.status();
+      HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> deck,
+                              core_.Compartments(req->session_id(), o));
       resp->set_floor_z_m(o.slice.floor_z_m);
-      for (const DeckCompartment& c : (*deck)->plan.compartments.compartments) {
+      for (const planning::DeckCompartment& c : deck->plan.compartments.compartments) {
         pb::Compartment* out = resp->add_compartments();
         out->set_id(c.id);
         out->set_area_m2(c.area_m2);
@@ -113,7 +113,7 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
         ToProto(c.centroid_m, out->mutable_centroid_m());
         out->set_max_clearance_m(c.max_clearance_m);
       }
-      for (const DeckOpening& op : (*deck)->plan.compartments.openings) {
+      for (const planning::DeckOpening& op : deck->plan.compartments.openings) {
         pb::Opening* out = resp->add_openings();
         out->set_id(op.id);
         ToProto(op.xy_m, out->mutable_xy_m());
@@ -131,28 +131,29 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
     return Run(ctx, "PlanPath", Role::kReader, [=, this]() -> Status {
       if (!req->has_start_m() || !req->has_goal_m())
         return InvalidArgument("give start_m and goal_m");
-      PathOptions o;
+      planning::PathOptions o;
       if (req->clearance_m() != 0) o.clearance_m = req->clearance_m();
       o.smooth = !req->keep_route();
       if (req->has_goal_deck()) {
-        Result<MultiDeckPath> across = core_.PlanPathAcrossDecks(
-            req->session_id(), DeckOptions(req->deck()), DeckOptions(req->goal_deck()),
-            FromProto(req->start_m()), FromProto(req->goal_m()), o);
-        if (!across.ok()) return across.status();
-        for (const Eigen::Vector3d& p : across->waypoints_m)
+        HAZMAP_ASSIGN_OR_RETURN(
+            planning::MultiDeckPath across,
+            core_.PlanPathAcrossDecks(req->session_id(), DeckOptions(req->deck()),
+                                      DeckOptions(req->goal_deck()), FromProto(req->start_m()),
+                                      FromProto(req->goal_m()), o));
+        for (const Eigen::Vector3d& p : across.waypoints_m)
           ::hazmap::server::ToProto(p, resp->add_waypoints_3d_m());
-        for (const Eigen::Vector2d& p : across->from_deck.waypoints_m)
+        for (const Eigen::Vector2d& p : across.from_deck.waypoints_m)
           ToProto(p, resp->add_waypoints_m());
-        for (const Eigen::Vector2d& p : across->to_deck.waypoints_m)
+        for (const Eigen::Vector2d& p : across.to_deck.waypoints_m)
           ToProto(p, resp->add_waypoints_m());
-        resp->set_length_m(across->length_m);
-        resp->set_climb_length_m(across->climb_length_m);
+        resp->set_length_m(across.length_m);
+        resp->set_climb_length_m(across.climb_length_m);
         resp->set_min_clearance_m(
-            std::min(across->from_deck.min_clearance_m, across->to_deck.min_clearance_m));
-        resp->set_nodes_expanded(across->from_deck.nodes_expanded + across->to_deck.nodes_expanded);
+            std::min(across.from_deck.min_clearance_m, across.to_deck.min_clearance_m));
+        resp->set_nodes_expanded(across.from_deck.nodes_expanded + across.to_deck.nodes_expanded);
         return Status::Ok();
       }
-      Result<PlannedPath> path =
+      Result<planning::PlannedPath> path =
           core_.PlanPath(req->session_id(), DeckOptions(req->deck()), FromProto(req->start_m()),
                          FromProto(req->goal_m()), o);
       if (!path.ok()) return path.status();
@@ -169,36 +170,36 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
                                             const pb::CheckTrajectoryRequest* req,
                                             pb::CheckTrajectoryResponse* resp) override {
     return Run(ctx, "CheckTrajectory", Role::kReader, [=, this]() -> Status {
-      Result<Envelope> envelope = EnvelopeFromProto(req->envelope());
-      if (!envelope.ok()) return envelope.status();
+      HAZMAP_ASSIGN_OR_RETURN(planning::Envelope envelope, EnvelopeFromProto(req->envelope()));
       if ((req->samples_size() > 0) == (req->chain_size() > 0))
         return InvalidArgument("give samples or a frame chain (with chain_times_s), not both");
-      std::vector<PoseSample> samples;
+      std::vector<planning::PoseSample> samples;
       if (req->samples_size() > 0) {
         for (const pb::TimedPose& p : req->samples()) samples.push_back({p.t_s(), FromProto(p)});
       } else {
-        std::vector<FrameLink> chain;
+        std::vector<planning::FrameLink> chain;
         for (const pb::FrameLink& l : req->chain()) {
-          FrameLink link{l.name(), {}};
+          planning::FrameLink link{l.name(), {}};
           for (const pb::TimedPose& p : l.motion())
             link.T_parent_child.push_back({p.t_s(), FromProto(p)});
           chain.push_back(std::move(link));
         }
         const std::vector<double> times(req->chain_times_s().begin(), req->chain_times_s().end());
-        Result<std::vector<PoseSample>> composed = ComposeFrameChain(chain, times);
+        Result<std::vector<planning::PoseSample>> composed =
+            planning::ComposeFrameChain(chain, times);
         if (!composed.ok()) return composed.status();
         samples = std::move(composed).value();
       }
-      CollisionOptions o;
+      planning::CollisionOptions o;
       if (req->safe_distance_m() != 0) o.safe_distance_m = req->safe_distance_m();
       if (req->horizon_s() != 0) o.horizon_s = req->horizon_s();
-      Result<TrajectoryCheck> check =
-          core_.CheckTrajectory(req->session_id(), *envelope, samples, o);
+      Result<planning::TrajectoryCheck> check =
+          core_.CheckTrajectory(req->session_id(), envelope, samples, o);
       if (!check.ok()) return check.status();
       resp->set_clear(check->clear);
       resp->set_min_clearance_m(check->min_clearance_m);
       resp->set_min_sample(uint32_t(check->min_sample));
-      for (const CollisionWarning& w : check->warnings) {
+      for (const planning::CollisionWarning& w : check->warnings) {
         pb::CollisionWarning* out = resp->add_warnings();
         out->set_warn_s(w.warn_s);
         out->set_breach_s(w.breach_s);
@@ -210,7 +211,7 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
         out->set_last_sample(uint32_t(w.last_sample));
       }
       if (req->per_sample())
-        for (const SampleClearance& s : check->samples) {
+        for (const planning::SampleClearance& s : check->samples) {
           pb::SampleClearance* out = resp->add_samples();
           out->set_t_s(s.t_s);
           out->set_clearance_m(s.clearance_m);
@@ -233,16 +234,15 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
       if (req->tool_radius_m() != 0) plan.tool_radius_m = req->tool_radius_m();
       plan.hazard_classes.assign(req->hazard_classes().begin(), req->hazard_classes().end());
       plan.gas_limit = req->gas_limit();
-      Result<CutReport> report = core_.CheckCut(req->session_id(), plan);
-      if (!report.ok()) return report.status();
-      resp->set_go(report->go);
-      for (const std::string& r : report->reasons) resp->add_reasons(r);
-      resp->set_length_m(report->length_m);
-      resp->set_min_tool_clearance_m(report->min_tool_clearance_m);
-      resp->set_samples(uint32_t(report->samples_m.size()));
-      if (report->layer) {
-        const LabelLayerView& layer = *report->layer;
-        for (const LabelCount& c : report->classes) {
+      HAZMAP_ASSIGN_OR_RETURN(CutReport report, core_.CheckCut(req->session_id(), plan));
+      resp->set_go(report.go);
+      for (const std::string& r : report.reasons) resp->add_reasons(r);
+      resp->set_length_m(report.length_m);
+      resp->set_min_tool_clearance_m(report.min_tool_clearance_m);
+      resp->set_samples(uint32_t(report.samples_m.size()));
+      if (report.layer) {
+        const LabelLayerView& layer = *report.layer;
+        for (const fusion::LabelCount& c : report.classes) {
           pb::ClassCount* out = resp->add_classes();
           out->set_label(c.label);
           out->set_name(layer.ClassName(c.label));
@@ -250,16 +250,16 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
           out->set_points(c.points);
           out->set_mean_confidence(c.confidence);
         }
-        const LabelMap& map = layer.index->map();
-        for (const LabelCount& c : report->instances) {
+        const fusion::LabelMap& map = layer.index->map();
+        for (const fusion::LabelCount& c : report.instances) {
           if (c.instance == 0 || c.instance > map.instances.size()) continue;
           pb::LabelInstance* out = resp->add_instances();
           ::hazmap::server::ToProto(map.instances[c.instance - 1], layer, out);
           out->set_voxels_in_region(c.voxels);
         }
-        for (uint16_t h : report->hazard_labels) resp->add_hazard_classes(layer.ClassName(h));
+        for (uint16_t h : report.hazard_labels) resp->add_hazard_classes(layer.ClassName(h));
       }
-      for (const GasSamples& g : report->gas) {
+      for (const GasSamples& g : report.gas) {
         pb::GasAlongCut* out = resp->add_gas();
         out->set_species(g.species);
         out->set_unit(g.unit);

@@ -58,7 +58,7 @@ void ToProto(const AxisAlignedBox& b, pb::AxisAlignedBox* out) {
   ToProto(b.max_m, out->mutable_max_m());
 }
 
-void ToProto(const LabelInstance& i, const LabelLayerView& layer, pb::LabelInstance* out) {
+void ToProto(const fusion::LabelInstance& i, const LabelLayerView& layer, pb::LabelInstance* out) {
   out->set_id(i.id);
   out->set_label(i.label);
   out->set_name(layer.ClassName(i.label));
@@ -69,7 +69,7 @@ void ToProto(const LabelInstance& i, const LabelLayerView& layer, pb::LabelInsta
   out->set_mean_confidence(i.mean_confidence);
 }
 
-void ToProto(const ImageEvidence& e, const std::string& mask_name, pb::ImageEvidence* out) {
+void ToProto(const fusion::ImageEvidence& e, const std::string& mask_name, pb::ImageEvidence* out) {
   out->set_image(e.image);
   out->set_path(e.image_path);
   out->set_stamp_s(e.stamp_s);

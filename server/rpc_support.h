@@ -11,7 +11,7 @@
 
 #include "hazmap/v1/common.pb.h"
 #include "hazmap/v1/map.pb.h"
-#include "processing/region.h"
+#include "processing/core/region.h"
 #include "server/auth.h"
 #include "server/call_guard.h"
 #include "server/core.h"
@@ -29,7 +29,7 @@ void Done(grpc::ServerUnaryReactor* reactor, std::string_view method, Clock::tim
           const Status& status);
 
 // work(principal), or work() for handlers that need not know who calls; an
-// exception it lets out is INTERNAL (StatusOfCall).
+// exception it lets out is INTERNAL StatusOfCall.
 template <typename Work>
 Status CallWork(const Work& work, const Principal& who) {
   return StatusOfCall([&] {
@@ -74,7 +74,7 @@ Eigen::Vector3d FromProto(const pb::Vec3& v);
 Result<Region> RegionFromProto(const pb::Region& r);
 uint32_t PackRgb(const std::array<uint8_t, 3>& c);
 void ToProto(const AxisAlignedBox& b, pb::AxisAlignedBox* out);
-void ToProto(const ImageEvidence& e, const std::string& mask_name, pb::ImageEvidence* out);
-void ToProto(const LabelInstance& i, const LabelLayerView& layer, pb::LabelInstance* out);
+void ToProto(const fusion::ImageEvidence& e, const std::string& mask_name, pb::ImageEvidence* out);
+void ToProto(const fusion::LabelInstance& i, const LabelLayerView& layer, pb::LabelInstance* out);
 
 }  // namespace hazmap::server

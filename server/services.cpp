@@ -93,7 +93,7 @@ void ToProto(const GasQuery& q, pb::GasHotspotsResponse* resp) {
     out->set_t90_s(layer.t90_s);
   }
   std::map<std::string, uint32_t> rank;
-  for (const GasHotspot& h : q.hotspots) {
+  for (const gas::GasHotspot& h : q.hotspots) {
     pb::GasHotspot* out = resp->add_hotspots();
     out->set_species(h.species);
     out->set_rank(rank[h.species]++);
@@ -135,9 +135,9 @@ void ToProto(const pipeline::ClassTotals& t, const LabelLayerView& layer, pb::Cl
 
 void ToProto(const LabelsAnswer& a, bool instances, pb::LabelsInRegionResponse* resp) {
   const LabelLayerView& layer = *a.layer;
-  const LabelMap& map = layer.index->map();
+  const fusion::LabelMap& map = layer.index->map();
   resp->set_voxel_m(map.voxel_m);
-  for (const LabelCount& c : a.result.classes) {
+  for (const fusion::LabelCount& c : a.result.classes) {
     pb::ClassCount* out = resp->add_classes();
     out->set_label(c.label);
     out->set_name(layer.ClassName(c.label));
@@ -146,7 +146,7 @@ void ToProto(const LabelsAnswer& a, bool instances, pb::LabelsInRegionResponse* 
     out->set_mean_confidence(c.confidence);
   }
   if (instances)
-    for (const LabelCount& c : a.result.instances) {
+    for (const fusion::LabelCount& c : a.result.instances) {
       if (c.instance == 0) {
         resp->set_unassigned_voxels(resp->unassigned_voxels() + c.voxels);
         continue;
@@ -156,7 +156,7 @@ void ToProto(const LabelsAnswer& a, bool instances, pb::LabelsInRegionResponse* 
       out->set_voxels_in_region(c.voxels);
     }
   for (uint32_t v : a.result.voxels) {
-    const LabelVoxel& vox = map.voxels[v];
+    const fusion::LabelVoxel& vox = map.voxels[v];
     pb::LabelVoxel* out = resp->add_voxels();
     ToProto(map.Center(vox), out->mutable_center_m());
     out->set_label(vox.label);
@@ -170,9 +170,9 @@ void ToProto(const LabelsAnswer& a, bool instances, pb::LabelsInRegionResponse* 
 
 void ToProto(const EvidenceAnswer& a, pb::EvidenceResponse* resp) {
   const LabelLayerView& layer = *a.layer;
-  const LabelMap& map = layer.index->map();
+  const fusion::LabelMap& map = layer.index->map();
   for (uint32_t id : a.instances) ToProto(map.instances[id - 1], layer, resp->add_instances());
-  for (const ImageEvidence& e : a.images)
+  for (const fusion::ImageEvidence& e : a.images)
     ToProto(e, e.mask_label ? layer.ClassName(e.mask_label) : "", resp->add_images());
   resp->set_target_voxels(a.target_voxels);
 }
@@ -254,11 +254,10 @@ class SessionServiceImpl final : public pb::SessionService::CallbackService {
       std::vector<storage::UploadFileRecord> manifest;
       for (const auto& f : req->files())
         manifest.push_back({f.path(), f.size_bytes(), f.sha256(), false});
-      Result<UploadState> state = core_.StartUpload(manifest);
-      if (!state.ok()) return state.status();
-      resp->set_upload_id(state->record.id);
-      resp->set_resumed(state->resumed);
-      ToProto(*state, resp->mutable_status());
+      HAZMAP_ASSIGN_OR_RETURN(UploadState state, core_.StartUpload(manifest));
+      resp->set_upload_id(state.record.id);
+      resp->set_resumed(state.resumed);
+      ToProto(state, resp->mutable_status());
       return Status::Ok();
     });
   }
@@ -283,11 +282,10 @@ class SessionServiceImpl final : public pb::SessionService::CallbackService {
                                          const pb::CommitUploadRequest* req,
                                          pb::CommitUploadResponse* resp) override {
     return RunOnPool(ctx, "CommitUpload", Role::kUploader, tokens_, pool_, [=, this]() -> Status {
-      Result<CommitResult> r = core_.CommitUpload(req->upload_id());
-      if (!r.ok()) return r.status();
-      resp->set_session_id(r->session_id);
-      resp->set_job_id(r->job_id);
-      Log(LogLevel::kInfo, "session.committed", {{"session", r->session_id}, {"job", r->job_id}});
+      HAZMAP_ASSIGN_OR_RETURN(CommitResult r, core_.CommitUpload(req->upload_id()));
+      resp->set_session_id(r.session_id);
+      resp->set_job_id(r.job_id);
+      Log(LogLevel::kInfo, "session.committed", {{"session", r.session_id}, {"job", r.job_id}});
       return Status::Ok();
     });
   }
@@ -704,10 +702,11 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
       std::vector<Eigen::Vector3d> points;
       points.reserve(size_t(req->points_m_size()));
       for (const pb::Vec3& p : req->points_m()) points.push_back(FromProto(p));
-      Result<std::vector<GasSamples>> r = core_.SampleGas(
-          req->session_id(), {req->species().begin(), req->species().end()}, points);
-      if (!r.ok()) return r.status();
-      for (const GasSamples& g : *r) {
+      HAZMAP_ASSIGN_OR_RETURN(
+          std::vector<GasSamples> r,
+          core_.SampleGas(req->session_id(), {req->species().begin(), req->species().end()},
+                          points));
+      for (const GasSamples& g : r) {
         pb::GasSamples* out = resp->add_samples();
         out->set_species(g.species);
         out->set_unit(g.unit);
@@ -723,10 +722,9 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
                                            const pb::LabelsInRegionRequest* req,
                                            pb::LabelsInRegionResponse* resp) override {
     return RunOnPool(ctx, "LabelsInRegion", Role::kReader, tokens_, pool_, [=, this]() -> Status {
-      Result<Region> region = RegionFromProto(req->region());
-      if (!region.ok()) return region.status();
+      HAZMAP_ASSIGN_OR_RETURN(Region region, RegionFromProto(req->region()));
       Result<LabelsAnswer> a =
-          core_.LabelsInRegion(req->session_id(), *region,
+          core_.LabelsInRegion(req->session_id(), region,
                                {req->classes().begin(), req->classes().end()}, req->max_voxels());
       if (a.ok()) ToProto(*a, req->instances(), resp);
       return a.status();
@@ -737,27 +735,25 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
                                          const pb::ClassSummaryRequest* req,
                                          pb::ClassSummaryResponse* resp) override {
     return RunOnPool(ctx, "ClassSummary", Role::kReader, tokens_, pool_, [=, this]() -> Status {
-      Result<std::shared_ptr<const LabelLayerView>> layer = core_.ClassSummary(req->session_id());
-      if (!layer.ok()) return layer.status();
+      HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const LabelLayerView> layer,
+                              core_.ClassSummary(req->session_id()));
       uint16_t only = 0;
       if (!req->instance_class().empty()) {
-        Result<uint16_t> id = core_.ResolveClass(**layer, req->instance_class());
-        if (!id.ok()) return id.status();
-        only = *id;
+        HAZMAP_ASSIGN_OR_RETURN(uint16_t id, core_.ResolveClass(*layer, req->instance_class()));
+        only = id;
       }
-      const LabelMap& map = (*layer)->index->map();
+      const fusion::LabelMap& map = layer->index->map();
       resp->set_voxel_m(map.voxel_m);
-      for (const pipeline::ClassTotals& t : (*layer)->totals)
-        ToProto(t, **layer, resp->add_classes());
-      for (const ingest::SurfaceClass& c : (*layer)->classes) {
+      for (const pipeline::ClassTotals& t : layer->totals) ToProto(t, *layer, resp->add_classes());
+      for (const ingest::SurfaceClass& c : layer->classes) {
         pipeline::ClassTotals empty;
         empty.label = c.id;
         empty.bounds_m = {Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
-        ToProto(empty, **layer, resp->add_known());
+        ToProto(empty, *layer, resp->add_known());
       }
       if (req->instances())
-        for (const LabelInstance& i : map.instances)
-          if (only == 0 || i.label == only) ToProto(i, **layer, resp->add_instances());
+        for (const fusion::LabelInstance& i : map.instances)
+          if (only == 0 || i.label == only) ToProto(i, *layer, resp->add_instances());
       return Status::Ok();
     });
   }
@@ -776,9 +772,8 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
           if (req->radius_m() != 0) target.radius_m = req->radius_m();
           break;
         case pb::EvidenceRequest::kRegion: {
-          Result<Region> region = RegionFromProto(req->region());
-          if (!region.ok()) return region.status();
-          target.region = *region;
+          HAZMAP_ASSIGN_OR_RETURN(Region region, RegionFromProto(req->region()));
+          target.region = region;
           break;
         }
         default:

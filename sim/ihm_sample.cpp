@@ -73,17 +73,17 @@ Status WriteSampleIhm(const Truth& truth, const std::filesystem::path& dir) {
     floor_z[c.deck] = floor_z.count(c.deck) ? std::min(floor_z[c.deck], c.lo_m.z()) : c.lo_m.z();
   if (floor_z.empty() || floor_z.rbegin()->first >= int(std::size(kDeckNames)))
     return InvalidArgument("the scene's decks do not fit the sample IHM's deck names");
-  std::vector<ShipDeck> decks;
+  std::vector<ihm::ShipDeck> decks;
   for (const auto& [d, z] : floor_z)
     decks.push_back({kDeckNames[d], kDeckAliases[size_t(d)], z + kDoubleBottom_m});
-  Result<ShipFrame> frame = ShipFrame::Make(0.0, {{-10, 0.6}, {20, 0.7}}, decks, 3.0);
-  if (!frame.ok()) return frame.status();
-  ShipDefinition ship;
+  HAZMAP_ASSIGN_OR_RETURN(ihm::ShipFrame frame,
+                          ihm::ShipFrame::Make(0.0, {{-10, 0.6}, {20, 0.7}}, decks, 3.0));
+  ihm::ShipDefinition ship;
   ship.name = "sim-" + truth.preset + "-" + std::to_string(truth.seed);  // the sessions' ship
-  ship.frame = *frame;
+  ship.frame = frame;
   std::map<std::string, int> name_count;
   for (const Compartment& c : scene.compartments) {
-    ShipCompartment sc;
+    ihm::ShipCompartment sc;
     sc.name = DrawingName(c.name);
     sc.deck = kDeckNames[c.deck];
     const Vector3d lo = WorldToShip(c.lo_m), hi = WorldToShip(c.hi_m);
@@ -103,7 +103,7 @@ Status WriteSampleIhm(const Truth& truth, const std::filesystem::path& dir) {
         {"ER fwd bulkhead / deckhead / stbd corner", {er.hi_m.x(), er.lo_m.y(), er.hi_m.z()}},
     };
     for (const auto& [name, p] : marks) {
-      ReferencePoint rp;
+      ihm::ReferencePoint rp;
       rp.name = name;
       rp.ship_m = WorldToShip(p);
       ship.reference_points.push_back(rp);
@@ -186,7 +186,7 @@ Status WriteSampleIhm(const Truth& truth, const std::filesystem::path& dir) {
     const Compartment& c = scene.compartments[size_t(g.compartment)];
     const std::string cname = DrawingName(c.name);
     const Vector3d lo = WorldToShip(g.lo), hi = WorldToShip(g.hi);
-    const double f0 = std::floor(frame->FrameAt(lo.x())), f1 = std::ceil(frame->FrameAt(hi.x()));
+    const double f0 = std::floor(frame.FrameAt(lo.x())), f1 = std::ceil(frame.FrameAt(hi.x()));
     char frames[64];
     const int style = int(k % std::size(kFrameStyles));
     std::snprintf(frames, sizeof frames, kFrameStyles[style], Num(f0).c_str(), Num(f1).c_str());
@@ -231,7 +231,7 @@ Status WriteSampleIhm(const Truth& truth, const std::filesystem::path& dir) {
       if (s.compartment < 0) continue;
       const Compartment& c = scene.compartments[size_t(s.compartment)];
       const Vector3d p = WorldToShip(s.position_m);
-      const double f = std::round(frame->FrameAt(p.x()));
+      const double f = std::round(frame.FrameAt(p.x()));
       const std::string location = DrawingName(c.name) + ", " + kDeckNames[c.deck] + ", Fr. " +
                                    Num(f - 2) + "-" + Num(f + 2);
       if (s.species == "CH4")

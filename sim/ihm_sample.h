@@ -10,7 +10,7 @@
 #include <filesystem>
 
 #include "ingest/session.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
 #include "sim/truth.h"
 
 namespace hazmap::sim {

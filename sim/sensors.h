@@ -6,7 +6,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "processing/types.h"
+#include "processing/core/types.h"
 #include "sim/scene.h"
 #include "sim/walk.h"
 

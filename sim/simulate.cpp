@@ -15,7 +15,7 @@
 #include "ingest/pcd.h"
 #include "ingest/png.h"
 #include "ingest/session.h"
-#include "processing/voxel_key.h"
+#include "processing/core/voxel_key.h"
 #include "sim/gas.h"
 #include "sim/ihm_sample.h"
 #include "sim/rng.h"

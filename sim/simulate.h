@@ -5,8 +5,8 @@
 #include <filesystem>
 #include <string>
 
-#include "processing/status.h"
-#include "processing/types.h"
+#include "processing/core/status.h"
+#include "processing/core/types.h"
 #include "sim/sensors.h"
 #include "sim/ship.h"
 #include "sim/walk.h"

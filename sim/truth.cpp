@@ -72,9 +72,8 @@ Status WriteSceneJson(const fs::path& path, const Scene& scene) {
 }
 
 Result<Scene> ReadSceneJson(const fs::path& path) {
-  Result<json> parsed = ReadJson(path);
-  if (!parsed.ok()) return parsed.status();
-  const json& j = *parsed;
+  HAZMAP_ASSIGN_OR_RETURN(json parsed, ReadJson(path));
+  const json& j = parsed;
   Scene s;
   try {
     if (j.at("format") != "hazmap-sim-scene/1")
@@ -129,17 +128,16 @@ std::string GasFieldJson(const GasField& f) {
 Result<Truth> LoadTruth(const fs::path& dir) {
   const fs::path t = dir / kTruthDir;
   Truth truth;
-  Result<json> sim = ReadJson(t / "simulation.json");
-  if (!sim.ok()) return sim.status();
+  HAZMAP_ASSIGN_OR_RETURN(json sim, ReadJson(t / "simulation.json"));
   try {
-    truth.preset = sim->at("preset");
-    truth.seed = sim->at("seed");
-    const json& l = sim->at("lidar");
+    truth.preset = sim.at("preset");
+    truth.seed = sim.at("seed");
+    const json& l = sim.at("lidar");
     truth.lidar.min_range_m = l.at("min_range_m");
     truth.lidar.max_range_m = l.at("max_range_m");
     truth.lidar.elevation_min_deg = l.at("elevation_min_deg");
     truth.lidar.elevation_max_deg = l.at("elevation_max_deg");
-    truth.observed_surface_voxel_m = sim->at("observed_surface_voxel_m");
+    truth.observed_surface_voxel_m = sim.at("observed_surface_voxel_m");
   } catch (const json::exception& e) {
     return InvalidArgument((t / "simulation.json").string() + ": " + e.what());
   }
@@ -174,15 +172,14 @@ Result<Truth> LoadTruth(const fs::path& dir) {
   truth.observed_surface_m = std::move(observed->xyz_m);
 
   if (fs::exists(t / "gas.json")) {
-    Result<json> g = ReadJson(t / "gas.json");
-    if (!g.ok()) return g.status();
+    HAZMAP_ASSIGN_OR_RETURN(json g, ReadJson(t / "gas.json"));
     try {
       truth.gas.background_ppm.clear();
-      for (const auto& [name, level] : g->at("background_ppm").items())
+      for (const auto& [name, level] : g.at("background_ppm").items())
         truth.gas.background_ppm.emplace_back(name, level.get<double>());
-      truth.gas.leak_factor = g->at("leak_factor");
-      truth.gas.fluctuation = g->at("fluctuation");
-      for (const json& s : g->at("sources")) {
+      truth.gas.leak_factor = g.at("leak_factor");
+      truth.gas.fluctuation = g.at("fluctuation");
+      for (const json& s : g.at("sources")) {
         GasSource src;
         src.species = s.at("species");
         src.position_m = Vec(s.at("position_m"));

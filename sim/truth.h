@@ -6,8 +6,8 @@
 #include <string>
 #include <vector>
 
-#include "processing/status.h"
-#include "processing/types.h"
+#include "processing/core/status.h"
+#include "processing/core/types.h"
 #include "sim/gas.h"
 #include "sim/scene.h"
 #include "sim/sensors.h"

@@ -367,9 +367,8 @@ Status Catalog::Migrate() {
 
 Result<int> Catalog::SchemaVersion() {
   std::lock_guard lock(mu_);
-  Result<std::string> v = db_->QueryText("SELECT version FROM schema_version");
-  if (!v.ok()) return v.status();
-  return std::stoi(*v);
+  HAZMAP_ASSIGN_OR_RETURN(std::string v, db_->QueryText("SELECT version FROM schema_version"));
+  return std::stoi(v);
 }
 
 Result<std::string> Catalog::IntegrityCheck() {
@@ -408,9 +407,8 @@ Result<UploadRecord> Catalog::GetUpload(const std::string& id) {
     HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT id, manifest_sha256, state, error, created_at FROM "
                                        "uploads WHERE id = ?"));
     s.Bind(1, id);
-    Result<bool> row = s.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) return NotFound("no upload with id '" + id + "'");
+    HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (!row) return NotFound("no upload with id '" + id + "'");
     u.id = s.Text(0);
     u.manifest_sha256 = s.Text(1);
     u.state = s.Text(2);
@@ -421,9 +419,8 @@ Result<UploadRecord> Catalog::GetUpload(const std::string& id) {
                                      "WHERE upload_id = ? ORDER BY path"));
   f.Bind(1, id);
   while (true) {
-    Result<bool> row = f.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) break;
+    HAZMAP_ASSIGN_OR_RETURN(bool row, f.Step());
+    if (!row) break;
     u.files.push_back({f.Text(0), static_cast<uint64_t>(f.Int(1)), f.Text(2), f.Int(3) != 0});
   }
   return u;
@@ -436,9 +433,8 @@ Result<std::optional<UploadRecord>> Catalog::FindOpenUpload(const std::string& m
     HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT id FROM uploads WHERE manifest_sha256 = ? AND "
                                        "state = 'open'"));
     s.Bind(1, manifest_sha256);
-    Result<bool> row = s.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) return std::optional<UploadRecord>();
+    HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (!row) return std::optional<UploadRecord>();
     id = s.Text(0);
   }
   Result<UploadRecord> u = GetUpload(id);
@@ -453,9 +449,8 @@ Result<std::pair<std::string, UploadFileRecord>> Catalog::GetUploadFile(const st
                                      "uploads u LEFT JOIN upload_files f ON f.upload_id = u.id "
                                      "AND f.path = ? WHERE u.id = ?"));
   s.Bind(1, path).Bind(2, id);
-  Result<bool> row = s.Step();
-  if (!row.ok()) return row.status();
-  if (!*row) return NotFound("no upload with id '" + id + "'");
+  HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+  if (!row) return NotFound("no upload with id '" + id + "'");
   if (s.IsNull(1)) return InvalidArgument(path + ": not in the manifest of upload " + id);
   return std::pair{
       s.Text(0), UploadFileRecord{path, static_cast<uint64_t>(s.Int(1)), s.Text(2), s.Int(3) != 0}};
@@ -564,9 +559,8 @@ Result<std::vector<SessionRecord>> Catalog::ListSessions(const std::string& ship
   s.Bind(1, ship_filter).Bind(2, ship_filter);
   std::vector<SessionRecord> out;
   while (true) {
-    Result<bool> row = s.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) break;
+    HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (!row) break;
     out.push_back(ReadSession(s));
   }
   return out;
@@ -576,9 +570,8 @@ Result<SessionRecord> Catalog::GetSession(const std::string& id) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(s, db_->Prepare(std::string(kSessionSelect) + "WHERE s.id = ?"));
   s.Bind(1, id);
-  Result<bool> row = s.Step();
-  if (!row.ok()) return row.status();
-  if (!*row) return NotFound("no session with id '" + id + "'");
+  HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+  if (!row) return NotFound("no session with id '" + id + "'");
   return ReadSession(s);
 }
 
@@ -610,9 +603,8 @@ Result<std::vector<FrameRecord>> Catalog::ListFrames(const std::string& session_
   s.Bind(1, session_id);
   std::vector<FrameRecord> out;
   while (true) {
-    Result<bool> row = s.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) break;
+    HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (!row) break;
     FrameRecord f;
     f.index = static_cast<uint32_t>(s.Int(0));
     f.path = s.Text(1);
@@ -629,9 +621,8 @@ Result<JobRecord> Catalog::GetJob(const std::string& id) {
   HAZMAP_ASSIGN_STMT(
       s, db_->Prepare(std::string("SELECT ") + kJobColumns + " FROM jobs WHERE id = ?"));
   s.Bind(1, id);
-  Result<bool> row = s.Step();
-  if (!row.ok()) return row.status();
-  if (!*row) return NotFound("no job with id '" + id + "'");
+  HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+  if (!row) return NotFound("no job with id '" + id + "'");
   return ReadJob(s);
 }
 
@@ -641,9 +632,8 @@ Result<std::optional<JobRecord>> Catalog::LatestJob(const std::string& session_i
                                      " FROM jobs WHERE session_id = ? ORDER BY created_at DESC, "
                                      "rowid DESC LIMIT 1"));
   s.Bind(1, session_id);
-  Result<bool> row = s.Step();
-  if (!row.ok()) return row.status();
-  if (!*row) return std::optional<JobRecord>();
+  HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+  if (!row) return std::optional<JobRecord>();
   return std::optional<JobRecord>(ReadJob(s));
 }
 
@@ -654,9 +644,8 @@ Result<std::vector<JobRecord>> Catalog::ListJobs(const std::string& state) {
   s.Bind(1, state);
   std::vector<JobRecord> out;
   while (true) {
-    Result<bool> row = s.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) break;
+    HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (!row) break;
     out.push_back(ReadJob(s));
   }
   return out;
@@ -717,9 +706,8 @@ Result<std::optional<MapRecord>> Catalog::GetMap(const std::string& session_id) 
                                      "max_x, max_y, max_z, attributes, file, created_at FROM maps "
                                      "WHERE session_id = ?"));
   s.Bind(1, session_id);
-  Result<bool> row = s.Step();
-  if (!row.ok()) return row.status();
-  if (!*row) return std::optional<MapRecord>();
+  HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+  if (!row) return std::optional<MapRecord>();
   MapRecord m;
   m.session_id = session_id;
   m.point_count = static_cast<uint64_t>(s.Int(0));
@@ -740,7 +728,7 @@ Result<std::optional<MapRecord>> Catalog::GetMap(const std::string& session_id) 
 namespace hazmap::storage {
 
 Status Catalog::PutGasHotspots(const std::string& session_id,
-                               const std::vector<GasHotspot>& hotspots) {
+                               const std::vector<gas::GasHotspot>& hotspots) {
   std::lock_guard lock(mu_);
   sqlite::Transaction tx(*db_);
   HAZMAP_RETURN_IF_ERROR(tx.begin_status());
@@ -752,7 +740,7 @@ Status Catalog::PutGasHotspots(const std::string& session_id,
       s, db_->Prepare("INSERT INTO gas_hotspots VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, "
                       "?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"));
   std::map<std::string, int> rank;
-  for (const GasHotspot& h : hotspots) {
+  for (const gas::GasHotspot& h : hotspots) {
     s.Reset();
     std::string readings;
     for (uint32_t r : h.readings) readings += (readings.empty() ? "" : ",") + std::to_string(r);
@@ -782,18 +770,17 @@ Status Catalog::PutGasHotspots(const std::string& session_id,
   return tx.Commit();
 }
 
-Result<std::vector<GasHotspot>> Catalog::ListGasHotspots(const std::string& session_id,
-                                                         const std::string& species) {
+Result<std::vector<gas::GasHotspot>> Catalog::ListGasHotspots(const std::string& session_id,
+                                                              const std::string& species) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT * FROM gas_hotspots WHERE session_id = ? AND (? = '' "
                                      "OR species = ?) ORDER BY species, rank"));
   s.Bind(1, session_id).Bind(2, species).Bind(3, species);
-  std::vector<GasHotspot> out;
+  std::vector<gas::GasHotspot> out;
   while (true) {
-    Result<bool> row = s.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) break;
-    GasHotspot h;
+    HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (!row) break;
+    gas::GasHotspot h;
     int k = 1;
     const auto vec = [&] {
       const Eigen::Vector3d v(s.Double(k), s.Double(k + 1), s.Double(k + 2));
@@ -825,7 +812,7 @@ Result<std::vector<GasHotspot>> Catalog::ListGasHotspots(const std::string& sess
 
 Status Catalog::PutLabelInstances(const std::string& session_id,
                                   const std::vector<InstanceRecord>& instances,
-                                  const std::vector<std::vector<ImageEvidence>>& evidence) {
+                                  const std::vector<std::vector<fusion::ImageEvidence>>& evidence) {
   if (!evidence.empty() && evidence.size() != instances.size())
     return InvalidArgument("evidence lists do not match the instances");
   std::lock_guard lock(mu_);
@@ -842,7 +829,7 @@ Status Catalog::PutLabelInstances(const std::string& session_id,
                      db_->Prepare("INSERT INTO instance_evidence VALUES (?, ?, ?, ?, ?, ?, ?, ?, "
                                   "?, ?, ?, ?, ?, ?)"));
   for (size_t n = 0; n < instances.size(); ++n) {
-    const LabelInstance& in = instances[n].instance;
+    const fusion::LabelInstance& in = instances[n].instance;
     s.Reset();
     int k = 1;
     const auto bind = [&](const auto& v) { s.Bind(k++, v); };
@@ -861,7 +848,7 @@ Status Catalog::PutLabelInstances(const std::string& session_id,
     HAZMAP_RETURN_IF_ERROR(s.Bind(k++, double(in.mean_confidence)).Run());
     if (evidence.empty()) continue;
     for (size_t r = 0; r < evidence[n].size(); ++r) {
-      const ImageEvidence& v = evidence[n][r];
+      const fusion::ImageEvidence& v = evidence[n][r];
       e.Reset();
       int j = 1;
       const auto ebind = [&](const auto& x) { e.Bind(j++, x); };
@@ -891,9 +878,8 @@ Result<std::vector<InstanceRecord>> Catalog::ListLabelInstances(const std::strin
   s.Bind(3, int64_t(label));
   std::vector<InstanceRecord> out;
   while (true) {
-    Result<bool> row = s.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) break;
+    HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (!row) break;
     InstanceRecord r;
     int k = 1;
     const auto vec = [&] {
@@ -916,7 +902,7 @@ Result<std::vector<InstanceRecord>> Catalog::ListLabelInstances(const std::strin
 }
 
 Status Catalog::PutDeck(const std::string& session_id, double floor_z_m,
-                        const DeckCompartments& deck) {
+                        const planning::DeckCompartments& deck) {
   std::lock_guard lock(mu_);
   sqlite::Transaction tx(*db_);
   HAZMAP_RETURN_IF_ERROR(tx.begin_status());
@@ -927,7 +913,7 @@ Status Catalog::PutDeck(const std::string& session_id, double floor_z_m,
   }
   HAZMAP_ASSIGN_STMT(c, db_->Prepare("INSERT INTO deck_compartments VALUES (?, ?, ?, ?, ?, ?, ?, "
                                      "?, ?, ?, ?)"));
-  for (const DeckCompartment& r : deck.compartments) {
+  for (const planning::DeckCompartment& r : deck.compartments) {
     c.Reset();
     int k = 1;
     const auto bind = [&](const auto& v) { c.Bind(k++, v); };
@@ -944,7 +930,7 @@ Status Catalog::PutDeck(const std::string& session_id, double floor_z_m,
     HAZMAP_RETURN_IF_ERROR(c.Bind(k++, r.max_clearance_m).Run());
   }
   HAZMAP_ASSIGN_STMT(o, db_->Prepare("INSERT INTO deck_openings VALUES (?, ?, ?, ?, ?, ?, ?, ?)"));
-  for (const DeckOpening& r : deck.openings) {
+  for (const planning::DeckOpening& r : deck.openings) {
     o.Reset();
     int k = 1;
     const auto bind = [&](const auto& v) { o.Bind(k++, v); };
@@ -967,12 +953,11 @@ Result<std::vector<DeckRecord>> Catalog::ListDecks(const std::string& session_id
                                      "ORDER BY floor_z, id"));
   c.Bind(1, session_id);
   while (true) {
-    Result<bool> row = c.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) break;
+    HAZMAP_ASSIGN_OR_RETURN(bool row, c.Step());
+    if (!row) break;
     DeckRecord& d = decks[c.Double(1)];
     d.floor_z_m = c.Double(1);
-    DeckCompartment r;
+    planning::DeckCompartment r;
     r.id = uint32_t(c.Int(2));
     r.area_m2 = c.Double(3);
     r.lo_m = {c.Double(4), c.Double(5)};
@@ -985,12 +970,11 @@ Result<std::vector<DeckRecord>> Catalog::ListDecks(const std::string& session_id
                                      "ORDER BY floor_z, id"));
   o.Bind(1, session_id);
   while (true) {
-    Result<bool> row = o.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) break;
+    HAZMAP_ASSIGN_OR_RETURN(bool row, o.Step());
+    if (!row) break;
     DeckRecord& d = decks[o.Double(1)];
     d.floor_z_m = o.Double(1);
-    DeckOpening r;
+    planning::DeckOpening r;
     r.id = uint32_t(o.Int(2));
     r.xy_m = {o.Double(3), o.Double(4)};
     r.width_m = o.Double(5);
@@ -1003,19 +987,18 @@ Result<std::vector<DeckRecord>> Catalog::ListDecks(const std::string& session_id
   return out;
 }
 
-Result<std::vector<ImageEvidence>> Catalog::ListInstanceEvidence(const std::string& session_id,
-                                                                 uint32_t instance) {
+Result<std::vector<fusion::ImageEvidence>> Catalog::ListInstanceEvidence(
+    const std::string& session_id, uint32_t instance) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT * FROM instance_evidence WHERE session_id = ? AND "
                                      "instance = ? ORDER BY rank"));
   s.Bind(1, session_id);
   s.Bind(2, int64_t(instance));
-  std::vector<ImageEvidence> out;
+  std::vector<fusion::ImageEvidence> out;
   while (true) {
-    Result<bool> row = s.Step();
-    if (!row.ok()) return row.status();
-    if (!*row) break;
-    ImageEvidence v;
+    HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (!row) break;
+    fusion::ImageEvidence v;
     int k = 3;  // after session_id, instance, rank
     v.image = int32_t(s.Int(k++));
     v.image_path = s.Text(k++);

@@ -10,13 +10,13 @@
 #include <string>
 #include <vector>
 
-#include "processing/compartments.h"
-#include "processing/gas_map.h"
-#include "processing/ihm_item.h"
-#include "processing/label_map.h"
-#include "processing/ship_frame.h"
-#include "processing/status.h"
-#include "processing/types.h"
+#include "processing/core/status.h"
+#include "processing/core/types.h"
+#include "processing/fusion/label_map.h"
+#include "processing/gas/gas_map.h"
+#include "processing/ihm/ihm_item.h"
+#include "processing/ihm/ship_frame.h"
+#include "processing/planning/compartments.h"
 
 namespace hazmap::sqlite {
 class Database;
@@ -77,11 +77,11 @@ struct JobRecord {
 // A deck's compartments and openings (cell_compartment is not stored).
 struct DeckRecord {
   double floor_z_m = 0;
-  DeckCompartments deck;
+  planning::DeckCompartments deck;
 };
 
 struct InstanceRecord {
-  LabelInstance instance;
+  fusion::LabelInstance instance;
   std::string class_name;
 };
 
@@ -179,38 +179,41 @@ class Catalog {
 
   // Gas hotspots: replaces the session's rows; lists them by species, hottest
   // first (species "" for all).
-  Status PutGasHotspots(const std::string& session_id, const std::vector<GasHotspot>& hotspots);
-  Result<std::vector<GasHotspot>> ListGasHotspots(const std::string& session_id,
-                                                  const std::string& species);
+  Status PutGasHotspots(const std::string& session_id,
+                        const std::vector<gas::GasHotspot>& hotspots);
+  Result<std::vector<gas::GasHotspot>> ListGasHotspots(const std::string& session_id,
+                                                       const std::string& species);
 
   // Label instances with their class names and evidence images: replaces the
   // session's rows. `evidence` is empty or one list per instance.
   Status PutLabelInstances(const std::string& session_id,
                            const std::vector<InstanceRecord>& instances,
-                           const std::vector<std::vector<ImageEvidence>>& evidence);
+                           const std::vector<std::vector<fusion::ImageEvidence>>& evidence);
   // label 0 = every class; ordered by id.
   Result<std::vector<InstanceRecord>> ListLabelInstances(const std::string& session_id,
                                                          uint16_t label);
   // Replaces the compartments and openings of the session's deck at floor_z_m.
-  Status PutDeck(const std::string& session_id, double floor_z_m, const DeckCompartments& deck);
+  Status PutDeck(const std::string& session_id, double floor_z_m,
+                 const planning::DeckCompartments& deck);
   // Every deck stored, by floor height.
   Result<std::vector<DeckRecord>> ListDecks(const std::string& session_id);
   // Ship frames and the IHM (storage/catalog_ihm.cpp).
   // Creates the ship if needed; replaces its frame spacing, decks, reference
   // points and drawn compartments (compartments keep their ids by name and deck).
-  Status PutShipDefinition(const ShipDefinition& ship);
+  Status PutShipDefinition(const ihm::ShipDefinition& ship);
   // nullopt when the ship is unknown or has no frame defined.
-  Result<std::optional<ShipDefinition>> GetShipDefinition(const std::string& ship);
+  Result<std::optional<ihm::ShipDefinition>> GetShipDefinition(const std::string& ship);
   // Adds or replaces (by name and deck) one compartment; returns it with its id.
-  Result<ShipCompartment> PutCompartment(const std::string& ship, ShipCompartment compartment);
+  Result<ihm::ShipCompartment> PutCompartment(const std::string& ship,
+                                              ihm::ShipCompartment compartment);
   Status PutRegistration(const RegistrationRecord& registration);
   Result<std::optional<RegistrationRecord>> GetRegistration(const std::string& session_id);
   // The document and its items in one transaction; returns the document id.
   Result<int64_t> AddIhmDocument(const std::string& ship, const IhmDocumentRecord& document,
-                                 const std::vector<IhmItem>& items);
+                                 const std::vector<ihm::IhmItem>& items);
   Result<std::vector<IhmDocumentRecord>> ListIhmDocuments(const std::string& ship);
   // By document, then row.
-  Result<std::vector<IhmItem>> ListIhmItems(const std::string& ship);
+  Result<std::vector<ihm::IhmItem>> ListIhmItems(const std::string& ship);
   // keep_existing: a link already there (even rejected) stays as it is, and 0
   // is returned; otherwise it is replaced. Returns the link's id.
   Result<int64_t> PutLink(const IhmLinkRecord& link, bool keep_existing);
@@ -220,8 +223,8 @@ class Catalog {
                       const std::string& note);
 
   // Best first.
-  Result<std::vector<ImageEvidence>> ListInstanceEvidence(const std::string& session_id,
-                                                          uint32_t instance);
+  Result<std::vector<fusion::ImageEvidence>> ListInstanceEvidence(const std::string& session_id,
+                                                                  uint32_t instance);
 
  private:
   explicit Catalog(std::unique_ptr<sqlite::Database> db);

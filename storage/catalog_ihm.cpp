@@ -69,7 +69,7 @@ constexpr const char* kLinkColumns =
 
 }  // namespace
 
-Status Catalog::PutShipDefinition(const ShipDefinition& d) {
+Status Catalog::PutShipDefinition(const ihm::ShipDefinition& d) {
   std::lock_guard lock(mu_);
   sqlite::Transaction tx(*db_);
   HAZMAP_RETURN_IF_ERROR(tx.begin_status());
@@ -93,19 +93,19 @@ Status Catalog::PutShipDefinition(const ShipDefinition& d) {
     HAZMAP_RETURN_IF_ERROR(s.Bind(1, ship).Run());
   }
   HAZMAP_ASSIGN_STMT(fs, db_->Prepare("INSERT INTO ship_frame_spacing VALUES (?, ?, ?)"));
-  for (const FrameSpacing& f : d.frame.spacing()) {
+  for (const ihm::FrameSpacing& f : d.frame.spacing()) {
     fs.Reset();
     HAZMAP_RETURN_IF_ERROR(
         fs.Bind(1, ship).Bind(2, int64_t(f.first_frame)).Bind(3, f.spacing_m).Run());
   }
   HAZMAP_ASSIGN_STMT(ds, db_->Prepare("INSERT INTO ship_decks VALUES (?, ?, ?, ?)"));
-  for (const ShipDeck& k : d.frame.decks()) {
+  for (const ihm::ShipDeck& k : d.frame.decks()) {
     ds.Reset();
     HAZMAP_RETURN_IF_ERROR(
         ds.Bind(1, ship).Bind(2, k.name).Bind(3, Join(k.aliases)).Bind(4, k.z_m).Run());
   }
   HAZMAP_ASSIGN_STMT(rs, db_->Prepare("INSERT INTO ship_reference_points VALUES (?, ?, ?, ?, ?)"));
-  for (const ReferencePoint& p : d.reference_points) {
+  for (const ihm::ReferencePoint& p : d.reference_points) {
     rs.Reset();
     HAZMAP_RETURN_IF_ERROR(rs.Bind(1, ship)
                                .Bind(2, p.name)
@@ -127,7 +127,7 @@ Status Catalog::PutShipDefinition(const ShipDefinition& d) {
                        "z_lo = excluded.z_lo, z_hi = excluded.z_hi, source = 'drawing' "
                        "RETURNING id"));
   HAZMAP_ASSIGN_STMT(ks, db_->Prepare("INSERT INTO kept VALUES (?)"));
-  for (const ShipCompartment& c : d.compartments) {
+  for (const ihm::ShipCompartment& c : d.compartments) {
     cs.Reset();
     cs.Bind(1, ship).Bind(2, c.name).Bind(3, c.deck).Bind(4, OutlineText(c.xy_m)).Bind(5, c.z_lo_m);
     cs.Bind(6, c.z_hi_m);
@@ -135,9 +135,8 @@ Status Catalog::PutShipDefinition(const ShipDefinition& d) {
     if (!r.ok()) return r.status();
     const int64_t id = cs.Int(0);
     while (true) {  // finish the RETURNING statement
-      Result<bool> more = cs.Step();
-      if (!more.ok()) return more.status();
-      if (!*more) break;
+      HAZMAP_ASSIGN_OR_RETURN(bool more, cs.Step());
+      if (!more) break;
     }
     ks.Reset();
     HAZMAP_RETURN_IF_ERROR(ks.Bind(1, id).Run());
@@ -150,32 +149,32 @@ Status Catalog::PutShipDefinition(const ShipDefinition& d) {
   return tx.Commit();
 }
 
-Result<std::optional<ShipDefinition>> Catalog::GetShipDefinition(const std::string& ship) {
+Result<std::optional<ihm::ShipDefinition>> Catalog::GetShipDefinition(const std::string& ship) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(
       s, db_->Prepare("SELECT id, frame0_x_m, top_deck_height_m FROM ships WHERE name = ?"));
   s.Bind(1, ship);
-  Result<bool> row = s.Step();
-  if (!row.ok()) return row.status();
-  if (!*row) return std::optional<ShipDefinition>();
+  HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+  if (!row) return std::optional<ihm::ShipDefinition>();
   const int64_t id = s.Int(0);
   const double frame0 = s.Double(1), top = s.Double(2);
-  std::vector<FrameSpacing> spacing;
+  std::vector<ihm::FrameSpacing> spacing;
   HAZMAP_ASSIGN_STMT(
       f, db_->Prepare("SELECT first_frame, spacing_m FROM ship_frame_spacing WHERE ship_id = ?"));
   f.Bind(1, id);
   for (Result<bool> r = f.Step(); r.ok() && *r; r = f.Step())
     spacing.push_back({int(f.Int(0)), f.Double(1)});
-  if (spacing.empty()) return std::optional<ShipDefinition>();
-  std::vector<ShipDeck> decks;
+  if (spacing.empty()) return std::optional<ihm::ShipDefinition>();
+  std::vector<ihm::ShipDeck> decks;
   HAZMAP_ASSIGN_STMT(k,
                      db_->Prepare("SELECT name, aliases, z_m FROM ship_decks WHERE ship_id = ?"));
   k.Bind(1, id);
   for (Result<bool> r = k.Step(); r.ok() && *r; r = k.Step())
     decks.push_back({k.Text(0), Split(k.Text(1)), k.Double(2)});
-  Result<ShipFrame> frame = ShipFrame::Make(frame0, std::move(spacing), std::move(decks), top);
+  Result<ihm::ShipFrame> frame =
+      ihm::ShipFrame::Make(frame0, std::move(spacing), std::move(decks), top);
   if (!frame.ok()) return DataLoss("ship '" + ship + "': " + frame.status().message());
-  ShipDefinition d;
+  ihm::ShipDefinition d;
   d.name = ship;
   d.frame = *frame;
   HAZMAP_ASSIGN_STMT(c, db_->Prepare("SELECT id, name, deck, outline, z_lo, z_hi, source FROM "
@@ -188,15 +187,16 @@ Result<std::optional<ShipDefinition>> Catalog::GetShipDefinition(const std::stri
       p, db_->Prepare("SELECT name, x, y, z FROM ship_reference_points WHERE ship_id = ?"));
   p.Bind(1, id);
   for (Result<bool> r = p.Step(); r.ok() && *r; r = p.Step()) {
-    ReferencePoint rp;
+    ihm::ReferencePoint rp;
     rp.name = p.Text(0);
     rp.ship_m = {p.Double(1), p.Double(2), p.Double(3)};
     d.reference_points.push_back(rp);
   }
-  return std::optional<ShipDefinition>(std::move(d));
+  return std::optional<ihm::ShipDefinition>(std::move(d));
 }
 
-Result<ShipCompartment> Catalog::PutCompartment(const std::string& ship, ShipCompartment c) {
+Result<ihm::ShipCompartment> Catalog::PutCompartment(const std::string& ship,
+                                                     ihm::ShipCompartment c) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(s, db_->Prepare("INSERT INTO ship_compartments (ship_id, name, deck, outline, "
                                      "z_lo, z_hi, source) VALUES ((SELECT id FROM ships WHERE "
@@ -236,9 +236,8 @@ Result<std::optional<RegistrationRecord>> Catalog::GetRegistration(const std::st
                                      "max_m, registered_by, registered_at FROM "
                                      "session_registrations WHERE session_id = ?"));
   s.Bind(1, session_id);
-  Result<bool> row = s.Step();
-  if (!row.ok()) return row.status();
-  if (!*row) return std::optional<RegistrationRecord>();
+  HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+  if (!row) return std::optional<RegistrationRecord>();
   RegistrationRecord g;
   g.session_id = session_id;
   g.T_ship_map = ParseMatrix(s.Text(0));
@@ -253,7 +252,7 @@ Result<std::optional<RegistrationRecord>> Catalog::GetRegistration(const std::st
 }
 
 Result<int64_t> Catalog::AddIhmDocument(const std::string& ship, const IhmDocumentRecord& doc,
-                                        const std::vector<IhmItem>& items) {
+                                        const std::vector<ihm::IhmItem>& items) {
   std::lock_guard lock(mu_);
   sqlite::Transaction tx(*db_);
   HAZMAP_RETURN_IF_ERROR(tx.begin_status());
@@ -280,7 +279,7 @@ Result<int64_t> Catalog::AddIhmDocument(const std::string& ship, const IhmDocume
                                   "location, material_text, material, parts_where_used, "
                                   "quantity, unit, status, source_document, source_page, "
                                   "remarks) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"));
-  for (const IhmItem& it : items) {
+  for (const ihm::IhmItem& it : items) {
     s.Reset();
     s.Bind(1, id).Bind(2, int64_t(it.row)).Bind(3, it.part).Bind(4, it.number).Bind(5, it.name);
     s.Bind(6, it.location)
@@ -309,16 +308,15 @@ Result<std::vector<IhmDocumentRecord>> Catalog::ListIhmDocuments(const std::stri
   s.Bind(1, ship);
   std::vector<IhmDocumentRecord> out;
   while (true) {
-    Result<bool> r = s.Step();
-    if (!r.ok()) return r.status();
-    if (!*r) break;
+    HAZMAP_ASSIGN_OR_RETURN(bool r, s.Step());
+    if (!r) break;
     out.push_back({s.Int(0), s.Text(1), s.Text(2), s.Text(3), uint64_t(s.Int(4)),
                    uint64_t(s.Int(5)), s.Text(6), s.Text(7)});
   }
   return out;
 }
 
-Result<std::vector<IhmItem>> Catalog::ListIhmItems(const std::string& ship) {
+Result<std::vector<ihm::IhmItem>> Catalog::ListIhmItems(const std::string& ship) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(
       s, db_->Prepare("SELECT i.id, i.document_id, i.row, i.part, i.number, i.name, i.location, "
@@ -327,12 +325,11 @@ Result<std::vector<IhmItem>> Catalog::ListIhmItems(const std::string& ship) {
                       "JOIN ihm_documents d ON d.id = i.document_id JOIN ships sh ON sh.id = "
                       "d.ship_id WHERE sh.name = ? ORDER BY i.document_id, i.row"));
   s.Bind(1, ship);
-  std::vector<IhmItem> out;
+  std::vector<ihm::IhmItem> out;
   while (true) {
-    Result<bool> r = s.Step();
-    if (!r.ok()) return r.status();
-    if (!*r) break;
-    IhmItem it;
+    HAZMAP_ASSIGN_OR_RETURN(bool r, s.Step());
+    if (!r) break;
+    ihm::IhmItem it;
     it.id = s.Int(0);
     it.document_id = s.Int(1);
     it.row = size_t(s.Int(2));
@@ -375,9 +372,8 @@ Result<int64_t> Catalog::PutLink(const IhmLinkRecord& l, bool keep_existing) {
   }
   s.Bind(12, l.method).Bind(13, l.rule).Bind(14, l.state).Bind(15, l.linked_by);
   s.Bind(16, l.linked_at.empty() ? NowIso8601() : l.linked_at).Bind(17, l.note);
-  Result<bool> r = s.Step();
-  if (!r.ok()) return r.status();
-  if (!*r) return int64_t{0};
+  HAZMAP_ASSIGN_OR_RETURN(bool r, s.Step());
+  if (!r) return int64_t{0};
   const int64_t id = s.Int(0);
   Result<bool> done = s.Step();
   if (!done.ok()) return done.status();
@@ -394,9 +390,8 @@ Result<std::vector<IhmLinkRecord>> Catalog::ListLinks(const std::string& ship) {
   s.Bind(1, ship);
   std::vector<IhmLinkRecord> out;
   while (true) {
-    Result<bool> r = s.Step();
-    if (!r.ok()) return r.status();
-    if (!*r) break;
+    HAZMAP_ASSIGN_OR_RETURN(bool r, s.Step());
+    if (!r) break;
     IhmLinkRecord l;
     l.id = s.Int(0);
     l.item_id = s.Int(1);

@@ -4,7 +4,7 @@
 
 #include <algorithm>
 
-#include "processing/voxel_key.h"
+#include "processing/core/voxel_key.h"
 #include "storage/vdb_files.h"
 
 namespace hazmap::storage {
@@ -16,12 +16,12 @@ constexpr const char* kNoise = "hazmap_noise";
 
 }  // namespace
 
-Status WriteGasGrids(const std::filesystem::path& path, const std::vector<GasMap>& maps,
-                     const WallGrid& walls) {
+Status WriteGasGrids(const std::filesystem::path& path, const std::vector<gas::GasMap>& maps,
+                     const gas::WallGrid& walls) {
   openvdb::initialize();
   try {
     openvdb::GridPtrVec grids;
-    for (const GasMap& m : maps) {
+    for (const gas::GasMap& m : maps) {
       const auto add = [&](const char* suffix, const std::vector<float>& v, float background) {
         auto g = openvdb::FloatGrid::create(background);
         g->setTransform(CellTransform(m.cell_m));
@@ -58,9 +58,8 @@ Result<GasGrids> ReadGasGrids(const std::filesystem::path& path) {
   openvdb::initialize();
   GasGrids out;
   try {
-    Result<openvdb::GridPtrVecPtr> loaded = ReadAllGrids(path);
-    if (!loaded.ok()) return loaded.status();
-    const openvdb::GridPtrVecPtr grids = *loaded;
+    HAZMAP_ASSIGN_OR_RETURN(openvdb::GridPtrVecPtr loaded, ReadAllGrids(path));
+    const openvdb::GridPtrVecPtr grids = loaded;
     auto find = [&](const std::string& name) -> openvdb::FloatGrid::Ptr {
       for (const auto& g : *grids)
         if (g->getName() == name) return openvdb::gridPtrCast<openvdb::FloatGrid>(g);
@@ -71,7 +70,7 @@ Result<GasGrids> ReadGasGrids(const std::filesystem::path& path) {
       if (name == kWalls) {
         auto mask = openvdb::gridPtrCast<openvdb::MaskGrid>(base);
         if (!mask) return DataLoss(path.string() + ": grid 'walls' is not a MaskGrid");
-        out.walls = WallGrid(mask->voxelSize()[0]);
+        out.walls = gas::WallGrid(mask->voxelSize()[0]);
         for (auto it = mask->cbeginValueOn(); it; ++it) {
           const openvdb::Coord c = it.getCoord();
           out.walls.InsertVoxel(PackVoxelKey(c.x(), c.y(), c.z()));
@@ -88,7 +87,7 @@ Result<GasGrids> ReadGasGrids(const std::filesystem::path& path) {
       if (!mean || !variance || !confidence)
         return DataLoss(path.string() + ": species '" + species +
                         "' lacks a float mean, variance or confidence grid");
-      GasMap m;
+      gas::GasMap m;
       m.species = species;
       m.cell_m = mean->voxelSize()[0];
       if (auto b = mean->getMetadata<openvdb::DoubleMetadata>(kBackground))
@@ -117,7 +116,7 @@ Result<GasGrids> ReadGasGrids(const std::filesystem::path& path) {
     return DataLoss("reading " + path.string() + ": " + e.what());
   }
   std::sort(out.maps.begin(), out.maps.end(),
-            [](const GasMap& a, const GasMap& b) { return a.species < b.species; });
+            [](const gas::GasMap& a, const gas::GasMap& b) { return a.species < b.species; });
   return out;
 }
 

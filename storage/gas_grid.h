@@ -6,17 +6,17 @@
 #include <filesystem>
 #include <vector>
 
-#include "processing/gas_map.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
+#include "processing/gas/gas_map.h"
 
 namespace hazmap::storage {
 
-Status WriteGasGrids(const std::filesystem::path& path, const std::vector<GasMap>& maps,
-                     const WallGrid& walls);
+Status WriteGasGrids(const std::filesystem::path& path, const std::vector<gas::GasMap>& maps,
+                     const gas::WallGrid& walls);
 
 struct GasGrids {
-  std::vector<GasMap> maps;
-  WallGrid walls;
+  std::vector<gas::GasMap> maps;
+  gas::WallGrid walls;
 };
 Result<GasGrids> ReadGasGrids(const std::filesystem::path& path);
 

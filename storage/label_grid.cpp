@@ -4,7 +4,7 @@
 
 #include <algorithm>
 
-#include "processing/voxel_key.h"
+#include "processing/core/voxel_key.h"
 #include "storage/vdb_files.h"
 
 namespace hazmap::storage {
@@ -34,7 +34,7 @@ typename GridT::Ptr Find(const openvdb::GridPtrVec& grids, const std::string& na
 
 }  // namespace
 
-Status WriteLabelGrids(const std::filesystem::path& path, const LabelMap& map) {
+Status WriteLabelGrids(const std::filesystem::path& path, const fusion::LabelMap& map) {
   openvdb::initialize();
   try {
     const double v = map.voxel_m;
@@ -54,7 +54,7 @@ Status WriteLabelGrids(const std::filesystem::path& path, const LabelMap& map) {
     auto ca = confidence->getAccessor();
     auto rgba = colour->getAccessor();
     for (size_t i = 0; i < map.voxels.size(); ++i) {
-      const LabelVoxel& vox = map.voxels[i];
+      const fusion::LabelVoxel& vox = map.voxels[i];
       const openvdb::Coord c = CoordOf(vox.key);
       pa.setValue(c, int32_t(vox.points));
       rgba.setValue(c, openvdb::Vec3s(float(vox.rgb[0]) / 255.f, float(vox.rgb[1]) / 255.f,
@@ -80,13 +80,12 @@ Status WriteLabelGrids(const std::filesystem::path& path, const LabelMap& map) {
   }
 }
 
-Result<LabelMap> ReadLabelGrids(const std::filesystem::path& path) {
+Result<fusion::LabelMap> ReadLabelGrids(const std::filesystem::path& path) {
   openvdb::initialize();
-  LabelMap map;
+  fusion::LabelMap map;
   try {
-    Result<openvdb::GridPtrVecPtr> loaded = ReadAllGrids(path);
-    if (!loaded.ok()) return loaded.status();
-    const openvdb::GridPtrVecPtr grids = *loaded;
+    HAZMAP_ASSIGN_OR_RETURN(openvdb::GridPtrVecPtr loaded, ReadAllGrids(path));
+    const openvdb::GridPtrVecPtr grids = loaded;
     auto points = Find<openvdb::Int32Grid>(*grids, "points");
     auto label = Find<openvdb::Int32Grid>(*grids, "label");
     auto label_points = Find<openvdb::Int32Grid>(*grids, "label_points");
@@ -105,13 +104,14 @@ Result<LabelMap> ReadLabelGrids(const std::filesystem::path& path) {
     map.voxels.reserve(points->activeVoxelCount());
     for (auto it = points->cbeginValueOn(); it; ++it) {
       const openvdb::Coord c = it.getCoord();
-      LabelVoxel v;
+      fusion::LabelVoxel v;
       v.key = PackVoxelKey(c.x(), c.y(), c.z());
       v.points = uint32_t(*it);
       map.voxels.push_back(v);
     }
-    std::sort(map.voxels.begin(), map.voxels.end(),
-              [](const LabelVoxel& a, const LabelVoxel& b) { return a.key < b.key; });
+    std::sort(
+        map.voxels.begin(), map.voxels.end(),
+        [](const fusion::LabelVoxel& a, const fusion::LabelVoxel& b) { return a.key < b.key; });
     auto la = label->getConstAccessor();
     auto lpa = label_points->getConstAccessor();
     auto ia = instance->getConstAccessor();
@@ -121,7 +121,7 @@ Result<LabelMap> ReadLabelGrids(const std::filesystem::path& path) {
     for (auto& g : views) va.push_back(g->getConstAccessor());
     map.views.resize(map.voxels.size() * views.size());
     for (size_t i = 0; i < map.voxels.size(); ++i) {
-      LabelVoxel& v = map.voxels[i];
+      fusion::LabelVoxel& v = map.voxels[i];
       const openvdb::Coord c = CoordOf(v.key);
       v.label = uint16_t(la.getValue(c));
       v.label_points = uint32_t(lpa.getValue(c));
@@ -135,7 +135,7 @@ Result<LabelMap> ReadLabelGrids(const std::filesystem::path& path) {
   } catch (const openvdb::Exception& e) {
     return DataLoss("reading " + path.string() + ": " + e.what());
   }
-  SummariseInstances(map);
+  fusion::SummariseInstances(map);
   return map;
 }
 

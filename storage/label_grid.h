@@ -6,13 +6,13 @@
 
 #include <filesystem>
 
-#include "processing/label_map.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
+#include "processing/fusion/label_map.h"
 
 namespace hazmap::storage {
 
-Status WriteLabelGrids(const std::filesystem::path& path, const LabelMap& map);
+Status WriteLabelGrids(const std::filesystem::path& path, const fusion::LabelMap& map);
 // The voxels in key order with the instance table rebuilt from them.
-Result<LabelMap> ReadLabelGrids(const std::filesystem::path& path);
+Result<fusion::LabelMap> ReadLabelGrids(const std::filesystem::path& path);
 
 }  // namespace hazmap::storage

@@ -9,9 +9,9 @@
 #include <string>
 #include <vector>
 
-#include "processing/region.h"
-#include "processing/status.h"
-#include "processing/types.h"
+#include "processing/core/region.h"
+#include "processing/core/status.h"
+#include "processing/core/types.h"
 
 namespace hazmap::storage {
 

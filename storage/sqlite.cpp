@@ -65,9 +65,8 @@ Result<bool> Statement::Step() {
 
 Status Statement::Run() {
   while (true) {
-    Result<bool> row = Step();
-    if (!row.ok()) return row.status();
-    if (!*row) return Status::Ok();
+    HAZMAP_ASSIGN_OR_RETURN(bool row, Step());
+    if (!row) return Status::Ok();
   }
 }
 
@@ -143,12 +142,10 @@ int64_t Database::LastInsertRowId() const { return sqlite3_last_insert_rowid(db_
 int64_t Database::Changes() const { return sqlite3_changes64(db_); }
 
 Result<std::string> Database::QueryText(std::string_view sql) {
-  Result<Statement> stmt = Prepare(sql);
-  if (!stmt.ok()) return stmt.status();
-  Result<bool> row = stmt->Step();
-  if (!row.ok()) return row.status();
-  if (!*row) return NotFound("query returned no row");
-  return stmt->Text(0);
+  HAZMAP_ASSIGN_OR_RETURN(Statement stmt, Prepare(sql));
+  HAZMAP_ASSIGN_OR_RETURN(bool row, stmt.Step());
+  if (!row) return NotFound("query returned no row");
+  return stmt.Text(0);
 }
 
 Transaction::Transaction(Database& db) : db_(db), begin_(db.Exec("BEGIN IMMEDIATE")) {}

@@ -6,13 +6,13 @@
 
 #include <filesystem>
 
-#include "processing/status.h"
+#include "processing/core/status.h"
 #include "storage/files.h"
 
 namespace hazmap::storage {
 
 // Index k's voxel centre at (k + 0.5) · voxel, as the floor-keyed voxels
-// (processing/voxel_key.h) have it.
+// (processing/core/voxel_key.h) have it.
 inline openvdb::math::Transform::Ptr CellTransform(double voxel_m) {
   auto t = openvdb::math::Transform::createLinearTransform(voxel_m);
   t->postTranslate(openvdb::Vec3d(0.5 * voxel_m));

@@ -59,23 +59,23 @@ std::string Fmt(const char* f, double v) {
   return buf;
 }
 
-pb::Ship ToProto(const ShipDefinition& d) {
+pb::Ship ToProto(const ihm::ShipDefinition& d) {
   pb::Ship s;
   s.set_name(d.name);
   s.set_frame0_x_m(d.frame.frame0_x_m());
   s.set_top_deck_height_m(d.frame.top_deck_height_m());
-  for (const FrameSpacing& f : d.frame.spacing()) {
+  for (const ihm::FrameSpacing& f : d.frame.spacing()) {
     pb::FrameSpacing* o = s.add_frame_spacing();
     o->set_from_frame(f.first_frame);
     o->set_spacing_m(f.spacing_m);
   }
-  for (const ShipDeck& k : d.frame.decks()) {
+  for (const ihm::ShipDeck& k : d.frame.decks()) {
     pb::Deck* o = s.add_decks();
     o->set_name(k.name);
     for (const std::string& a : k.aliases) o->add_aliases(a);
     o->set_z_m(k.z_m);
   }
-  for (const ShipCompartment& c : d.compartments) {
+  for (const ihm::ShipCompartment& c : d.compartments) {
     pb::ShipCompartment* o = s.add_compartments();
     o->set_name(c.name);
     o->set_deck(c.deck);
@@ -87,7 +87,7 @@ pb::Ship ToProto(const ShipDefinition& d) {
     o->set_z_lo_m(c.z_lo_m);
     o->set_z_hi_m(c.z_hi_m);
   }
-  for (const ReferencePoint& p : d.reference_points) {
+  for (const ihm::ReferencePoint& p : d.reference_points) {
     pb::ReferencePoint* o = s.add_reference_points();
     o->set_name(p.name);
     o->mutable_ship_m()->set_x(p.ship_m.x());
@@ -99,10 +99,9 @@ pb::Ship ToProto(const ShipDefinition& d) {
 
 // name,map_x,map_y,map_z[,ship_x,ship_y,ship_z] per line; '#' comments.
 Result<std::vector<pb::ReferencePoint>> ReadPoints(const std::string& path) {
-  Result<std::string> text = ReadText(path);
-  if (!text.ok()) return text.status();
+  HAZMAP_ASSIGN_OR_RETURN(std::string text, ReadText(path));
   std::vector<pb::ReferencePoint> out;
-  std::istringstream in(*text);
+  std::istringstream in(text);
   std::string line;
   int n = 0;
   while (std::getline(in, line)) {
@@ -186,7 +185,7 @@ pb::QueryHazardsRequest Query(const IhmCommands& o) {
 int RunShip(const IhmCommands& o, client::Client& c) {
   Result<std::string> text = ReadText(o.file);
   if (!text.ok()) return Fail(text.status());
-  Result<ShipDefinition> d = ingest::ParseShipDefinition(*text);
+  Result<ihm::ShipDefinition> d = ingest::ParseShipDefinition(*text);
   if (!d.ok()) return Fail(Status(d.status().code(), o.file + ": " + d.status().message()));
   pb::Ship ship = ToProto(*d);
   if (!o.ship_name.empty()) ship.set_name(o.ship_name);

@@ -154,16 +154,15 @@ int RunProcess(const OfflineCommands& c) {
 // per-query limit.
 Result<eval::MapProducts> FetchMap(const OfflineCommands& c) {
   client::Client cl(*c.connection);
-  Result<v1::Session> s = cl.GetSession(c.session_id);
-  if (!s.ok()) return s.status();
-  if (!s->map().available())
-    return FailedPrecondition("session " + c.session_id + " has no map yet (state " + s->state() +
+  HAZMAP_ASSIGN_OR_RETURN(v1::Session s, cl.GetSession(c.session_id));
+  if (!s.map().available())
+    return FailedPrecondition("session " + c.session_id + " has no map yet (state " + s.state() +
                               "); wait for its processing job");
   eval::MapProducts m;
-  m.stages.assign(s->map().stages().begin(), s->map().stages().end());
+  m.stages.assign(s.map().stages().begin(), s.map().stages().end());
   m.denoised = std::find(m.stages.begin(), m.stages.end(), "denoise") != m.stages.end();
-  const auto& lo = s->map().bounds_min_m();
-  const auto& hi = s->map().bounds_max_m();
+  const auto& lo = s.map().bounds_min_m();
+  const auto& hi = s.map().bounds_max_m();
   std::vector<std::array<double, 6>> boxes = {{lo.x() - 0.0137, lo.y() - 0.0137, lo.z() - 0.0137,
                                                hi.x() + 0.0137, hi.y() + 0.0137, hi.z() + 0.0137}};
   while (!boxes.empty()) {

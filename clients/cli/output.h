@@ -8,7 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::cli {
 

@@ -61,9 +61,9 @@ Result<std::vector<std::pair<std::string, pb::CheckCutRequest>>> ReadPlan(const 
     if (!c.contains("polyline_m") || !c["polyline_m"].is_array() || c["polyline_m"].size() < 2)
       return InvalidArgument(where + ": \"polyline_m\" needs two points or more");
     for (size_t k = 0; k < c["polyline_m"].size(); ++k) {
-      Result<pb::Vec3> v = Vec(c["polyline_m"][k], where + " point " + std::to_string(k + 1));
-      if (!v.ok()) return v.status();
-      *req.add_polyline_m() = *v;
+      HAZMAP_ASSIGN_OR_RETURN(pb::Vec3 v,
+                              Vec(c["polyline_m"][k], where + " point " + std::to_string(k + 1)));
+      *req.add_polyline_m() = v;
     }
     try {
       req.set_margin_m(c.value("margin_m", 0.0));
@@ -76,9 +76,8 @@ Result<std::vector<std::pair<std::string, pb::CheckCutRequest>>> ReadPlan(const 
       return InvalidArgument(where + ": " + e.what());
     }
     if (c.contains("tool_side")) {
-      Result<pb::Vec3> v = Vec(c["tool_side"], where + " tool_side");
-      if (!v.ok()) return v.status();
-      *req.mutable_tool_side() = *v;
+      HAZMAP_ASSIGN_OR_RETURN(pb::Vec3 v, Vec(c["tool_side"], where + " tool_side"));
+      *req.mutable_tool_side() = v;
     }
     out.emplace_back(c.value("name", "cut " + std::to_string(i + 1)), req);
   }

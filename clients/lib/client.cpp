@@ -94,12 +94,11 @@ Result<UploadResult> Client::Upload(const fs::path& dir, const UploadOptions& op
     }
     if (it->is_symlink()) return InvalidArgument(rel + ": symbolic links cannot be uploaded");
     if (!it->is_regular_file()) continue;
-    Result<std::string> sha = ingest::Sha256File(it->path());
-    if (!sha.ok()) return sha.status();
+    HAZMAP_ASSIGN_OR_RETURN(std::string sha, ingest::Sha256File(it->path()));
     auto* f = start.add_files();
     f->set_path(rel);
     f->set_size_bytes(it->file_size());
-    f->set_sha256(*sha);
+    f->set_sha256(sha);
   }
   if (ec) return Internal("listing " + dir.string() + ": " + ec.message());
 

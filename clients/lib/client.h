@@ -15,7 +15,7 @@
 #include "hazmap/v1/map.grpc.pb.h"
 #include "hazmap/v1/planning.grpc.pb.h"
 #include "hazmap/v1/session.grpc.pb.h"
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::client {
 

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "processing/status.h"
+#include "processing/core/status.h"
 
 namespace hazmap::client {
 

@@ -17,7 +17,7 @@
 #include "ingest/imu.h"
 #include "ingest/pcd.h"
 #include "ingest/session.h"
-#include "processing/ihm_location.h"
+#include "processing/ihm/ihm_location.h"
 
 namespace {
 
@@ -26,8 +26,8 @@ using namespace hazmap::ingest;
 
 // Two decks, two compartments, two frame spacings: enough for every branch of
 // the location parser.
-const ShipDefinition& Ship() {
-  static const ShipDefinition ship = ParseShipDefinition(R"({
+const ihm::ShipDefinition& Ship() {
+  static const ihm::ShipDefinition ship = ParseShipDefinition(R"({
     "ship": "fuzz", "frame0_x_m": 0, "top_deck_height_m": 3,
     "frame_spacing": [{"from_frame": -10, "spacing_m": 0.6}, {"from_frame": 20, "spacing_m": 0.7}],
     "decks": [{"name": "tank top", "aliases": ["TT"], "z_m": 1.2},
@@ -37,7 +37,7 @@ const ShipDefinition& Ship() {
        "z_m": [1.2, 4.15]},
       {"name": "Cabin P2", "deck": "2nd deck", "outline_m": [[3, 0], [8, 0], [8, 6], [3, 6]],
        "z_m": [4.2, 7.1]}]})")
-                                         .value();
+                                              .value();
   return ship;
 }
 
@@ -71,7 +71,7 @@ const Reader kReaders[] = {
       if (ReadPcdHeader(path, "lidar/000000.pcd").ok()) (void)ReadPcd(path, "lidar/000000.pcd");
     },
     [](const std::string& t) {  // 12
-      (void)ResolveLocation(t, Ship().frame, Ship().compartments);
+      (void)ihm::ResolveLocation(t, Ship().frame, Ship().compartments);
     },
     [](const std::string& t) { (void)ValidateRelativePath(t); },  // 13
     [](const std::string& t) {                                    // 14: PNG and JPEG headers

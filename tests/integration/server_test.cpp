@@ -19,8 +19,8 @@
 #include "ingest/sha256.h"
 #include "pipeline/process_session.h"
 #include "pipeline/visible_points.h"
-#include "processing/hazard_materials.h"
-#include "processing/voxel_key.h"
+#include "processing/core/voxel_key.h"
+#include "processing/ihm/hazard_materials.h"
 #include "sim/ihm_sample.h"
 #include "sim/truth.h"
 #include "tests/support/test_support.h"
@@ -344,7 +344,7 @@ TEST_F(ServerTest, GasHotspotsAndSamplesServeTheStoredGasLayer) {
   EXPECT_EQ(all->species(1).t90_s(), 15.0);
   ASSERT_EQ(all->hotspots_size(), 1) << "from the catalog, as processing found them";
   const pb::GasHotspot& h = all->hotspots(0);
-  const GasHotspot& want = h2->hotspots[0];
+  const gas::GasHotspot& want = h2->hotspots[0];
   EXPECT_EQ(h.species(), "H2_ppm");
   EXPECT_NEAR(h.source_m().x(), want.source_m.x(), 1e-9);
   EXPECT_NEAR(h.source_m().y(), want.source_m.y(), 1e-9);
@@ -931,7 +931,7 @@ TEST_F(ServerTest, IhmLinksTheSampleInventoryToTheScanJudgedByTruth) {
           << number << " evidence " << o.kind() << " " << o.instance() << " at " << o.where()
           << " is not in " << k->name;
       if (o.kind() == "instance") {
-        const HazardMaterial* m = MaterialByKey(h.item().material());
+        const ihm::HazardMaterial* m = ihm::MaterialByKey(h.item().material());
         ASSERT_NE(m, nullptr);
         EXPECT_NE(std::find(m->suspect_classes.begin(), m->suspect_classes.end(), o.class_name()),
                   m->suspect_classes.end())

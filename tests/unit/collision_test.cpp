@@ -4,7 +4,7 @@
 
 #include <random>
 
-#include "processing/collision.h"
+#include "processing/planning/collision.h"
 
 namespace hazmap {
 namespace {
@@ -14,10 +14,10 @@ TEST(Collision, DistanceMatchesBruteForceWithinAVoxel) {
   std::uniform_real_distribution<float> u(-3, 3);
   PointCloud c;
   for (int i = 0; i < 3000; ++i) c.xyz_m.emplace_back(u(rng), u(rng), 0.2f * u(rng));
-  StructureDistanceOptions every;  // a sparse cloud: every point is structure
+  planning::StructureDistanceOptions every;  // a sparse cloud: every point is structure
   every.min_points_per_voxel = 1;
   every.min_share_of_densest_neighbour = 0;
-  const StructureDistance field(c, every);
+  const planning::StructureDistance field(c, every);
   const double diag = std::sqrt(3.0) * 0.05;
   std::uniform_real_distribution<double> q(-5, 5);
   for (int i = 0; i < 300; ++i) {
@@ -42,13 +42,13 @@ TEST(Collision, NoiseBesideADenseSurfaceIsNotStructureButASparseStrutIs) {
     for (float z = 0.005f; z < 1; z += 0.0125f) c.xyz_m.emplace_back(0.07f, y, z);    // 16 / voxel
   for (float z = 0.005f; z < 1; z += 0.0125f) c.xyz_m.emplace_back(2.02f, 0.52f, z);  // 4 / voxel
   for (float z = 0.005f; z < 1; z += 0.0125f) c.xyz_m.emplace_back(2.03f, 0.53f, z);
-  StructureDistanceOptions o;
+  planning::StructureDistanceOptions o;
   o.min_points_per_voxel = 6;
-  const StructureDistance field(c, o);
+  const planning::StructureDistance field(c, o);
   EXPECT_NEAR(field.Distance({0.5, 0.5, 0.5}), 0.49, 0.03) << "the wall, not the layer at 0.07";
   EXPECT_NEAR(field.Distance({2.5, 0.525, 0.5}), 0.475, 0.03) << "the strut is kept";
   o.min_share_of_densest_neighbour = 0;
-  EXPECT_NEAR(StructureDistance(c, o).Distance({0.5, 0.5, 0.5}), 0.43, 0.03)
+  EXPECT_NEAR(planning::StructureDistance(c, o).Distance({0.5, 0.5, 0.5}), 0.43, 0.03)
       << "without the rule the layer counts";
 }
 
@@ -57,23 +57,23 @@ TEST(Collision, WarningsComeAHorizonBeforeTheBreachAndContactIsFound) {
   PointCloud wall;
   for (float y = -2; y <= 2; y += 0.02f)
     for (float z = -2; z <= 2; z += 0.02f) wall.xyz_m.emplace_back(5.0f, y, z);
-  const StructureDistance field(wall, {});
-  std::vector<PoseSample> path;
+  const planning::StructureDistance field(wall, {});
+  std::vector<planning::PoseSample> path;
   for (double t = 0; t <= 6; t += 0.1) {
-    PoseSample s;
+    planning::PoseSample s;
     s.t_s = t;
     s.T_world_machine.translation() = Eigen::Vector3d(t, 0.01, 0.01);
     path.push_back(s);
   }
-  Envelope sphere;
+  planning::Envelope sphere;
   sphere.radius_m = 0.3;
-  CollisionOptions o;
+  planning::CollisionOptions o;
   o.safe_distance_m = 0.5;
   o.horizon_s = 3.0;
-  Result<TrajectoryCheck> r = CheckTrajectory(field, sphere, path, o);
+  Result<planning::TrajectoryCheck> r = planning::CheckTrajectory(field, sphere, path, o);
   ASSERT_TRUE(r.ok()) << r.status().message();
   ASSERT_EQ(r->warnings.size(), 1u);
-  const CollisionWarning& w = r->warnings[0];
+  const planning::CollisionWarning& w = r->warnings[0];
   // The surface is voxelised: breach and contact within a voxel's travel (0.1 s).
   EXPECT_NEAR(w.breach_s, 4.2, 0.11);
   EXPECT_NEAR(w.lead_s, 3.0, 0.11);
@@ -81,47 +81,49 @@ TEST(Collision, WarningsComeAHorizonBeforeTheBreachAndContactIsFound) {
   EXPECT_FALSE(r->clear);
   // Stopping at 3.5 m: clear all the way.
   path.resize(36);
-  r = CheckTrajectory(field, sphere, path, o);
+  r = planning::CheckTrajectory(field, sphere, path, o);
   ASSERT_TRUE(r.ok());
   EXPECT_TRUE(r->clear);
   EXPECT_NEAR(r->min_clearance_m, 5.0 - 3.5 - 0.3, 0.05);
   // A capsule pointing at the wall reaches it earlier by its length.
-  Envelope capsule;
-  capsule.shape = Envelope::Shape::kCapsule;
+  planning::Envelope capsule;
+  capsule.shape = planning::Envelope::Shape::kCapsule;
   capsule.radius_m = 0.3;
   capsule.length_m = 0.5;
-  r = CheckTrajectory(field, capsule, path, o);
+  r = planning::CheckTrajectory(field, capsule, path, o);
   ASSERT_TRUE(r.ok());
   EXPECT_NEAR(r->min_clearance_m, 5.0 - 4.0 - 0.3, 0.05);
   // Bad input is named.
-  std::vector<PoseSample> back = {path[3], path[2]};
-  EXPECT_NE(CheckTrajectory(field, sphere, back, o).status().message().find("sample 1"),
+  std::vector<planning::PoseSample> back = {path[3], path[2]};
+  EXPECT_NE(planning::CheckTrajectory(field, sphere, back, o).status().message().find("sample 1"),
             std::string::npos);
-  Envelope flat;
-  flat.shape = Envelope::Shape::kBox;
-  EXPECT_EQ(CheckTrajectory(field, flat, path, o).status().code(), StatusCode::kInvalidArgument);
+  planning::Envelope flat;
+  flat.shape = planning::Envelope::Shape::kBox;
+  EXPECT_EQ(planning::CheckTrajectory(field, flat, path, o).status().code(),
+            StatusCode::kInvalidArgument);
 }
 
 TEST(Collision, FrameChainsComposeJointsOverTime) {
   // Base at (1, 0, 0); a joint turning about z at 90 deg/s; a tool 0.5 m out.
-  FrameLink base{"base", {{0.0, Eigen::Isometry3d(Eigen::Translation3d(1, 0, 0))}}};
-  FrameLink joint{
+  planning::FrameLink base{"base", {{0.0, Eigen::Isometry3d(Eigen::Translation3d(1, 0, 0))}}};
+  planning::FrameLink joint{
       "joint",
       {{0.0, Eigen::Isometry3d::Identity()},
        {1.0, Eigen::Isometry3d(Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitZ()))}}};
-  FrameLink tool{"tool", {{0.0, Eigen::Isometry3d(Eigen::Translation3d(0.5, 0, 0))}}};
-  const std::vector<FrameLink> chain = {base, joint, tool};
+  planning::FrameLink tool{"tool", {{0.0, Eigen::Isometry3d(Eigen::Translation3d(0.5, 0, 0))}}};
+  const std::vector<planning::FrameLink> chain = {base, joint, tool};
   const std::vector<double> times = {0.0, 0.5, 1.0};
-  Result<std::vector<PoseSample>> poses = ComposeFrameChain(chain, times);
+  Result<std::vector<planning::PoseSample>> poses = planning::ComposeFrameChain(chain, times);
   ASSERT_TRUE(poses.ok()) << poses.status().message();
   EXPECT_TRUE((*poses)[0].T_world_machine.translation().isApprox(Eigen::Vector3d(1.5, 0, 0), 1e-9));
   const double h = 0.5 * std::sqrt(0.5);
   EXPECT_TRUE(
       (*poses)[1].T_world_machine.translation().isApprox(Eigen::Vector3d(1 + h, h, 0), 1e-9));
   EXPECT_TRUE((*poses)[2].T_world_machine.translation().isApprox(Eigen::Vector3d(1, 0.5, 0), 1e-9));
-  FrameLink empty{"arm", {}};
-  const std::vector<FrameLink> broken = {base, empty};
-  EXPECT_NE(ComposeFrameChain(broken, times).status().message().find("'arm'"), std::string::npos);
+  planning::FrameLink empty{"arm", {}};
+  const std::vector<planning::FrameLink> broken = {base, empty};
+  EXPECT_NE(planning::ComposeFrameChain(broken, times).status().message().find("'arm'"),
+            std::string::npos);
 }
 
 }  // namespace

@@ -8,7 +8,7 @@
 #include <random>
 #include <set>
 
-#include "processing/delaunay.h"
+#include "processing/spatial/delaunay.h"
 
 namespace hazmap {
 namespace {
@@ -17,11 +17,11 @@ using Kernel = CGAL::Exact_predicates_inexact_constructions_kernel;
 using Cgal = CGAL::Delaunay_triangulation_2<Kernel>;
 
 // Every point against every triangle's circumcircle, exactly.
-uint64_t BruteForceViolations(const Triangulation& t) {
+uint64_t BruteForceViolations(const spatial::Triangulation& t) {
   uint64_t bad = 0;
   for (const auto& tri : t.triangles)
     for (uint32_t p = 0; p < t.points.size(); ++p)
-      if (t.vertex_of[p] == p && InCircle(t, tri[0], tri[1], tri[2], p) > 0) ++bad;
+      if (t.vertex_of[p] == p && spatial::InCircle(t, tri[0], tri[1], tri[2], p) > 0) ++bad;
   return bad;
 }
 
@@ -34,11 +34,11 @@ Key TriangleKey(std::array<std::pair<double, double>, 3> k) {
   return k;
 }
 
-std::pair<double, double> Cell(const Triangulation& t, uint32_t i) {
+std::pair<double, double> Cell(const spatial::Triangulation& t, uint32_t i) {
   return {double(t.cells[i][0]), double(t.cells[i][1])};
 }
 
-std::set<Key> CgalTriangles(const Triangulation& t) {
+std::set<Key> CgalTriangles(const spatial::Triangulation& t) {
   std::vector<Kernel::Point_2> pts;
   for (uint32_t i = 0; i < t.cells.size(); ++i)
     pts.emplace_back(Cell(t, i).first, Cell(t, i).second);
@@ -52,7 +52,7 @@ std::set<Key> CgalTriangles(const Triangulation& t) {
   return out;
 }
 
-std::set<Key> OurTriangles(const Triangulation& t) {
+std::set<Key> OurTriangles(const spatial::Triangulation& t) {
   std::set<Key> out;
   for (const auto& tri : t.triangles)
     out.insert(TriangleKey({Cell(t, tri[0]), Cell(t, tri[1]), Cell(t, tri[2])}));
@@ -64,10 +64,10 @@ TEST(Delaunay, RandomPointsHaveEmptyCircumcirclesAndMatchCgal) {
   std::uniform_real_distribution<double> u(-50, 50);
   std::vector<Eigen::Vector2d> pts(600);
   for (auto& p : pts) p = {u(rng), u(rng)};
-  Result<Triangulation> t = Delaunay(pts, {}, {});
+  Result<spatial::Triangulation> t = spatial::Delaunay(pts, {}, {});
   ASSERT_TRUE(t.ok()) << t.status().message();
   EXPECT_EQ(BruteForceViolations(*t), 0u);
-  const DelaunayCheck check = CheckDelaunay(*t);
+  const spatial::DelaunayCheck check = spatial::CheckDelaunay(*t);
   EXPECT_EQ(check.bad_triangles, 0u);
   EXPECT_EQ(check.empty_circle_violations, 0u);
   EXPECT_EQ(check.missing_points, 0u);
@@ -83,12 +83,12 @@ TEST(Delaunay, GridsWithCocircularPointsDuplicatesAndCollinearHullsStayValid) {
     for (int x = 0; x < 30; ++x) pts.emplace_back(0.05 * x, 0.05 * y);
   pts.push_back(pts[17]);
   pts.push_back(pts[300]);
-  Result<Triangulation> t = Delaunay(pts, {}, {});
+  Result<spatial::Triangulation> t = spatial::Delaunay(pts, {}, {});
   ASSERT_TRUE(t.ok()) << t.status().message();
   EXPECT_EQ(t->duplicates, 2u);
   EXPECT_EQ(t->vertex_of[pts.size() - 1], 300u);
   EXPECT_EQ(BruteForceViolations(*t), 0u);
-  EXPECT_EQ(CheckDelaunay(*t).bad_triangles, 0u);
+  EXPECT_EQ(spatial::CheckDelaunay(*t).bad_triangles, 0u);
   // 750 distinct points, 29 * 24 squares of two triangles: the whole hull.
   EXPECT_EQ(t->triangles.size(), size_t(2 * 29 * 24));
   EXPECT_GT(t->exact_incircle, 0u) << "cocircular points need the exact predicate";
@@ -100,9 +100,9 @@ TEST(Delaunay, LargeRandomSetsAgreeWithCgal) {
   std::uniform_real_distribution<double> u(0, 200);
   std::vector<Eigen::Vector2d> pts(200'000);
   for (auto& p : pts) p = {u(rng), u(rng)};
-  Result<Triangulation> t = Delaunay(pts, {}, {});
+  Result<spatial::Triangulation> t = spatial::Delaunay(pts, {}, {});
   ASSERT_TRUE(t.ok()) << t.status().message();
-  const DelaunayCheck check = CheckDelaunay(*t);
+  const spatial::DelaunayCheck check = spatial::CheckDelaunay(*t);
   EXPECT_EQ(check.bad_triangles, 0u);
   EXPECT_EQ(check.empty_circle_violations, 0u);
   EXPECT_EQ(OurTriangles(*t), CgalTriangles(*t));
@@ -110,15 +110,15 @@ TEST(Delaunay, LargeRandomSetsAgreeWithCgal) {
 
 TEST(Delaunay, BadInputIsNamed) {
   std::vector<Eigen::Vector2d> line = {{0, 0}, {1, 1}, {2, 2}, {3, 3}};
-  Result<Triangulation> t = Delaunay(line, {}, {});
+  Result<spatial::Triangulation> t = spatial::Delaunay(line, {}, {});
   ASSERT_FALSE(t.ok());
   EXPECT_NE(t.status().message().find("collinear"), std::string::npos);
   std::vector<Eigen::Vector2d> nan = {{0, 0}, {1, 0}, {0, NAN}};
-  t = Delaunay(nan, {}, {});
+  t = spatial::Delaunay(nan, {}, {});
   ASSERT_FALSE(t.ok());
   EXPECT_NE(t.status().message().find("point 2"), std::string::npos);
   std::vector<Eigen::Vector2d> wide = {{0, 0}, {1e4, 0}, {0, 1}};
-  t = Delaunay(wide, {}, {});
+  t = spatial::Delaunay(wide, {}, {});
   ASSERT_FALSE(t.ok());
   EXPECT_NE(t.status().message().find("coarser"), std::string::npos);
   Interrupter stop;
@@ -127,7 +127,7 @@ TEST(Delaunay, BadInputIsNamed) {
   std::mt19937 rng(1);
   std::uniform_real_distribution<double> u(0, 10);
   for (auto& p : many) p = {u(rng), u(rng)};
-  EXPECT_EQ(Delaunay(many, {}, stop).status().code(), StatusCode::kCancelled);
+  EXPECT_EQ(spatial::Delaunay(many, {}, stop).status().code(), StatusCode::kCancelled);
 }
 
 }  // namespace

@@ -5,8 +5,8 @@
 
 #include <random>
 
-#include "processing/camera.h"
-#include "processing/fusion.h"
+#include "processing/core/camera.h"
+#include "processing/fusion/fusion.h"
 #include "sim/sensors.h"
 
 namespace hazmap {
@@ -51,7 +51,7 @@ struct View {
   std::vector<uint8_t> rgb;
   std::vector<uint16_t> label;
   std::vector<uint8_t> conf;
-  FusionImage image;
+  fusion::FusionImage image;
 };
 View Uniform(const CameraModel& cam, double distance_m, std::array<uint8_t, 3> colour,
              uint16_t label, uint8_t conf) {
@@ -75,9 +75,9 @@ TEST(MultiViewFusionTest, MeanMedianWeightedMeanAndTheWeightedMode) {
   PointCloud cloud;
   cloud.xyz_m = {{0, 0, 0}, {0.1f, 0.05f, 0}, {0, 0, 0}};
   cloud.normal.assign(3, Eigen::Vector3f(0, 0, -1));
-  FusionOptions o;
+  fusion::FusionOptions o;
   o.distance_share = 1.0;  // distance only: every view here is square on
-  MultiViewFusion f(cloud, cam, o);
+  fusion::MultiViewFusion f(cloud, cam, o);
   // w_dist at 2.5 m is 1.0; at 7.5 m it is 0.1; at 5 m it is 0.55.
   View a = Uniform(cam, 2.5, {200, 100, 0}, 7, 255);
   View b = Uniform(cam, 7.5, {0, 0, 100}, 9, 255);
@@ -86,7 +86,7 @@ TEST(MultiViewFusionTest, MeanMedianWeightedMeanAndTheWeightedMode) {
   f.Add(a.image, seen);
   f.Add(b.image, seen);
   f.Add(c.image, seen);
-  const FusedPoints r = f.Finish();
+  const fusion::FusedPoints r = f.Finish();
   ASSERT_EQ(r.views, (std::vector<uint16_t>{3, 3, 0}));
   EXPECT_EQ(r.colour_mean[0], (std::array<uint8_t, 3>{100, 47, 117}));
   EXPECT_EQ(r.colour_median[0], (std::array<uint8_t, 3>{100, 40, 100}));
@@ -100,7 +100,7 @@ TEST(MultiViewFusionTest, MeanMedianWeightedMeanAndTheWeightedMode) {
   EXPECT_EQ(r.colour_mean[2], (std::array<uint8_t, 3>{0, 0, 0}));
 
   // Confidence scales votes: a sure far view beats an unsure near one.
-  MultiViewFusion g(cloud, cam, o);
+  fusion::MultiViewFusion g(cloud, cam, o);
   View near = Uniform(cam, 2.5, {0, 0, 0}, 7, 25);
   View far = Uniform(cam, 5.0, {0, 0, 0}, 9, 255);
   g.Add(near.image, seen);
@@ -114,10 +114,10 @@ TEST(MultiViewFusionTest, ObliqueViewsWeighLessAndTheReservoirKeepsAMedian) {
   PointCloud cloud;
   cloud.xyz_m = {{0, 0, 0}};
   cloud.normal = {Eigen::Vector3f(0, 0, -1)};
-  FusionOptions o;
+  fusion::FusionOptions o;
   o.distance_share = 0.0;  // angle only
   o.median_samples = 4;
-  MultiViewFusion f(cloud, cam, o);
+  fusion::MultiViewFusion f(cloud, cam, o);
   View square = Uniform(cam, 2.5, {250, 250, 250}, 1, 255);
   View oblique = Uniform(cam, 2.5, {10, 10, 10}, 2, 255);
   // Tilted 60 degrees about x, still looking at the point: |n . z_cam| = 0.5.
@@ -125,7 +125,7 @@ TEST(MultiViewFusionTest, ObliqueViewsWeighLessAndTheReservoirKeepsAMedian) {
   oblique.image.T_world_camera = tilt * Eigen::Translation3d(0, 0, -2.5);
   for (int k = 0; k < 3; ++k) f.Add(square.image, {0});
   for (int k = 0; k < 5; ++k) f.Add(oblique.image, {0});
-  const FusedPoints r = f.Finish();
+  const fusion::FusedPoints r = f.Finish();
   EXPECT_EQ(r.views[0], 8);
   // (3 * 1.0 * 250 + 5 * 0.5 * 10) / 5.5
   EXPECT_EQ(r.colour_weighted[0][0], 141);

@@ -11,8 +11,8 @@
 #include "pipeline/gas_mapping.h"
 #include "pipeline/map_render.h"
 #include "pipeline/process_session.h"
-#include "processing/gas_map.h"
-#include "processing/voxel_key.h"
+#include "processing/core/voxel_key.h"
+#include "processing/gas/gas_map.h"
 #include "sim/sensors.h"
 #include "storage/gas_grid.h"
 #include "storage/point_grid.h"
@@ -54,7 +54,7 @@ double Rms(const std::vector<double>& a, const std::vector<double>& b) {
 
 TEST(LagTest, CompensationRecoversTheConcentrationTheSensorLagsBehind) {
   const Lagged p = PulseThroughSensor(0.5, 1);
-  const LagCompensated c = CompensateLag(p.stamp_s, p.reading, {});
+  const gas::LagCompensated c = gas::CompensateLag(p.stamp_s, p.reading, {});
   const double raw_error = Rms(p.reading, p.truth), compensated_error = Rms(c.value, p.truth);
   EXPECT_GT(raw_error, 15.0) << "a 6 s pulse through a 15 s sensor is badly smeared";
   EXPECT_LT(compensated_error, 0.25 * raw_error);
@@ -74,11 +74,11 @@ TEST(LagTest, ReadingNoiseComesFromTheCleanHalfAndIgnoresSlowChanges) {
   std::normal_distribution<double> n(0.0, 0.5);
   std::vector<double> v;
   for (int i = 0; i < 2000; ++i) v.push_back(5.0 + 3.0 * std::sin(i / 40.0) + n(rng));
-  EXPECT_NEAR(EstimateReadingNoise(v), 0.5, 0.05);
+  EXPECT_NEAR(gas::EstimateReadingNoise(v), 0.5, 0.05);
 }
 
 // Occupied voxels by brute force: sample the segment every 0.5 mm.
-bool BlockedBySampling(const WallGrid& walls, const Vector3d& a, const Vector3d& b) {
+bool BlockedBySampling(const gas::WallGrid& walls, const Vector3d& a, const Vector3d& b) {
   const uint64_t ka = VoxelKeyOf(a, walls.voxel_m()), kb = VoxelKeyOf(b, walls.voxel_m());
   const int steps = int((b - a).norm() / 0.0005) + 1;
   for (int i = 0; i <= steps; ++i) {
@@ -89,8 +89,8 @@ bool BlockedBySampling(const WallGrid& walls, const Vector3d& a, const Vector3d&
   return false;
 }
 
-WallGrid WallAtX(double x_m) {
-  WallGrid walls(0.1);
+gas::WallGrid WallAtX(double x_m) {
+  gas::WallGrid walls(0.1);
   std::vector<Eigen::Vector3f> pts;
   for (double y = -3; y <= 3; y += 0.02)
     for (double z = 0; z <= 3; z += 0.02) pts.emplace_back(float(x_m), float(y), float(z));
@@ -99,7 +99,7 @@ WallGrid WallAtX(double x_m) {
 }
 
 TEST(WallGridTest, SegmentsAreBlockedExactlyWhenTheyCrossAnOccupiedVoxel) {
-  const WallGrid walls = WallAtX(1.03);
+  const gas::WallGrid walls = WallAtX(1.03);
   EXPECT_TRUE(walls.Blocked({0, 0, 1}, {2, 0.5, 1.5}));
   EXPECT_FALSE(walls.Blocked({0, 0, 1}, {0.9, 2, 2}));
   EXPECT_FALSE(walls.Blocked({1.02, 0, 1}, {0.5, 0, 1}))
@@ -126,10 +126,10 @@ TEST(GasKernelTest, KernelDmvMatchesTheFormulaAndWallsCutTheKernel) {
     pos.emplace_back(2.0 * u(rng), 2.0 * u(rng), 1.0 + 0.2 * u(rng));
     val.push_back(5.0 + 3.0 * u(rng));
   }
-  GasMapOptions o;
-  Result<GasKernel> k = GasKernel::Build(pos, nullptr, o, {});
+  gas::GasMapOptions o;
+  Result<gas::GasKernel> k = gas::GasKernel::Build(pos, nullptr, o, {});
   ASSERT_TRUE(k.ok()) << k.status().message();
-  const GasMap m = k->Map("X", val, 0.5);
+  const gas::GasMap m = k->Map("X", val, 0.5);
   ASSERT_GT(m.size(), 1000u);
   EXPECT_NEAR(
       m.background,
@@ -158,10 +158,10 @@ TEST(GasKernelTest, KernelDmvMatchesTheFormulaAndWallsCutTheKernel) {
   }
 
   // A wall at x = 0: a reading at x = -0.5 says nothing about cells behind it.
-  const WallGrid walls = WallAtX(0.0);
-  Result<GasKernel> kw = GasKernel::Build({{-0.5, 0, 1}, {0.5, 0, 1}}, &walls, o, {});
+  const gas::WallGrid walls = WallAtX(0.0);
+  Result<gas::GasKernel> kw = gas::GasKernel::Build({{-0.5, 0, 1}, {0.5, 0, 1}}, &walls, o, {});
   ASSERT_TRUE(kw.ok());
-  const GasMap mw = kw->Map("X", {100.0, 1.0}, 0.1);
+  const gas::GasMap mw = kw->Map("X", {100.0, 1.0}, 0.1);
   int right_side = 0;
   for (size_t c = 0; c < mw.size(); ++c) {
     const Vector3d x = mw.Center(c);
@@ -171,7 +171,7 @@ TEST(GasKernelTest, KernelDmvMatchesTheFormulaAndWallsCutTheKernel) {
     }
   }
   EXPECT_GT(right_side, 10);
-  EXPECT_FALSE(GasKernel::Build({{0, 0, std::nan("")}}, nullptr, o, {}).ok());
+  EXPECT_FALSE(gas::GasKernel::Build({{0, 0, std::nan("")}}, nullptr, o, {}).ok());
 }
 
 // A room-sized plume walked past twice on a 6 x 3 m rectangle (at 0.4 m/s,
@@ -204,13 +204,13 @@ Walked LoopPastPlume(const Vector3d& source, double peak, uint32_t seed) {
 TEST(HotspotTest, APlumeFitFindsTheSourceOffTheWalkedPath) {
   const Vector3d source(4.0, 1.0, 1.2);  // 1 m inside the loop
   const Walked w = LoopPastPlume(source, 200.0, 5);
-  Result<GasKernel> k = GasKernel::Build(w.pos, nullptr, {}, {});
+  Result<gas::GasKernel> k = gas::GasKernel::Build(w.pos, nullptr, {}, {});
   ASSERT_TRUE(k.ok());
-  const GasMap m = k->Map("CH4_ppm", w.val);
-  Result<std::vector<GasHotspot>> hot = FindHotspots(m, w.pos, w.val, nullptr, {});
+  const gas::GasMap m = k->Map("CH4_ppm", w.val);
+  Result<std::vector<gas::GasHotspot>> hot = gas::FindHotspots(m, w.pos, w.val, nullptr, {});
   ASSERT_TRUE(hot.ok()) << hot.status().message();
   ASSERT_EQ(hot->size(), 1u);
-  const GasHotspot& h = hot->front();
+  const gas::GasHotspot& h = hot->front();
   EXPECT_LT((h.source_m - source).norm(), 0.3);
   EXPECT_GT((h.peak_cell_m - source).norm(), (h.source_m - source).norm())
       << "the hottest cell lies on the path, the fit beside it";
@@ -224,8 +224,9 @@ TEST(HotspotTest, APlumeFitFindsTheSourceOffTheWalkedPath) {
 
   // Clean air only: no hotspot.
   const Walked clean = LoopPastPlume(source, 0.0, 6);
-  const GasMap mc = k->Map("CH4_ppm", clean.val);
-  Result<std::vector<GasHotspot>> none = FindHotspots(mc, clean.pos, clean.val, nullptr, {});
+  const gas::GasMap mc = k->Map("CH4_ppm", clean.val);
+  Result<std::vector<gas::GasHotspot>> none =
+      gas::FindHotspots(mc, clean.pos, clean.val, nullptr, {});
   ASSERT_TRUE(none.ok());
   EXPECT_TRUE(none->empty());
   EXPECT_NEAR(mc.background, 2.0, 0.4);
@@ -297,7 +298,7 @@ TEST(GasFilesTest, TheLayerRoundTripsThroughGasVdbAndGasJson) {
   ASSERT_TRUE(back->has_value());
   const pipeline::GasLayer& b = **back;
   ASSERT_NE(b.Find("CH4"), nullptr);
-  const GasMap &m0 = layer->species[0].map, &m1 = b.Find("CH4")->map;
+  const gas::GasMap &m0 = layer->species[0].map, &m1 = b.Find("CH4")->map;
   ASSERT_EQ(m0.size(), m1.size());
   EXPECT_EQ(m0.cells, m1.cells);
   EXPECT_EQ(m0.mean, m1.mean);

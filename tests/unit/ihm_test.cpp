@@ -7,25 +7,25 @@
 #include <random>
 
 #include "ingest/ihm_file.h"
-#include "processing/hazard_materials.h"
-#include "processing/ihm_location.h"
-#include "processing/refine.h"
-#include "processing/ship_frame.h"
+#include "processing/ihm/hazard_materials.h"
+#include "processing/ihm/ihm_location.h"
+#include "processing/ihm/ship_frame.h"
+#include "processing/reconstruction/refine.h"
 
 namespace hazmap {
 namespace {
 
-ShipFrame TwoDeckFrame() {
-  Result<ShipFrame> f = ShipFrame::Make(
+ihm::ShipFrame TwoDeckFrame() {
+  Result<ihm::ShipFrame> f = ihm::ShipFrame::Make(
       0.0, {{20, 0.7}, {-10, 0.6}},
       {{"2nd deck", {"second deck", "deck 2"}, 4.2}, {"tank top", {"TT"}, 1.2}}, 3.0);
   EXPECT_TRUE(f.ok()) << f.status().ToString();
   return *f;
 }
 
-ShipCompartment Box(const std::string& name, const std::string& deck, double x0, double y0,
-                    double x1, double y1, double z0, double z1) {
-  ShipCompartment c;
+ihm::ShipCompartment Box(const std::string& name, const std::string& deck, double x0, double y0,
+                         double x1, double y1, double z0, double z1) {
+  ihm::ShipCompartment c;
   c.name = name;
   c.deck = deck;
   c.xy_m = {{x0, y0}, {x1, y0}, {x1, y1}, {x0, y1}};
@@ -35,7 +35,7 @@ ShipCompartment Box(const std::string& name, const std::string& deck, double x0,
 }
 
 // Engine room aft on the tank top, corridors on both decks, a cabin above.
-std::vector<ShipCompartment> Compartments() {
+std::vector<ihm::ShipCompartment> Compartments() {
   return {Box("Engine room", "tank top", 3, -5, 8, 5, 1.2, 4.15),
           Box("Corridor", "tank top", 8, -0.8, 16, 0.8, 1.2, 4.15),
           Box("Corridor", "2nd deck", 8, -0.8, 16, 0.8, 4.2, 7.15),
@@ -43,7 +43,7 @@ std::vector<ShipCompartment> Compartments() {
 }
 
 TEST(ShipFrameTest, FramesFollowTheSpacingTableBothWays) {
-  const ShipFrame f = TwoDeckFrame();
+  const ihm::ShipFrame f = TwoDeckFrame();
   EXPECT_DOUBLE_EQ(f.FrameX(0), 0.0);
   EXPECT_NEAR(f.FrameX(10), 6.0, 1e-12);
   EXPECT_NEAR(f.FrameX(20), 12.0, 1e-12);
@@ -69,30 +69,32 @@ TEST(ShipFrameTest, FramesFollowTheSpacingTableBothWays) {
 }
 
 TEST(ShipFrameTest, BadTablesAreRefusedByName) {
-  Result<ShipFrame> zero = ShipFrame::Make(0, {{0, 0.0}}, {});
+  Result<ihm::ShipFrame> zero = ihm::ShipFrame::Make(0, {{0, 0.0}}, {});
   ASSERT_FALSE(zero.ok());
   EXPECT_NE(zero.status().message().find("frame 0"), std::string::npos);
-  EXPECT_FALSE(ShipFrame::Make(0, {{0, 0.6}, {0, 0.7}}, {}).ok());
-  Result<ShipFrame> same = ShipFrame::Make(0, {{0, 0.6}}, {{"A", {}, 1.0}, {"B", {}, 1.0}});
+  EXPECT_FALSE(ihm::ShipFrame::Make(0, {{0, 0.6}, {0, 0.7}}, {}).ok());
+  Result<ihm::ShipFrame> same =
+      ihm::ShipFrame::Make(0, {{0, 0.6}}, {{"A", {}, 1.0}, {"B", {}, 1.0}});
   ASSERT_FALSE(same.ok());
   EXPECT_NE(same.status().message().find("same height"), std::string::npos);
-  Result<ShipFrame> alias =
-      ShipFrame::Make(0, {{0, 0.6}}, {{"A", {"main"}, 1.0}, {"Main", {}, 4.0}});
+  Result<ihm::ShipFrame> alias =
+      ihm::ShipFrame::Make(0, {{0, 0.6}}, {{"A", {"main"}, 1.0}, {"Main", {}, 4.0}});
   ASSERT_FALSE(alias.ok());
   EXPECT_NE(alias.status().message().find("share the name"), std::string::npos);
 }
 
 TEST(IhmLocationTest, TheWaysIhmsWriteLocationsResolve) {
-  const ShipFrame f = TwoDeckFrame();
-  const std::vector<ShipCompartment> cs = Compartments();
+  const ihm::ShipFrame f = TwoDeckFrame();
+  const std::vector<ihm::ShipCompartment> cs = Compartments();
   {
     // 400 digits: no double holds it (std::stod threw here once).
-    const ResolvedLocation r = ResolveLocation("Engine room, Fr. 1" + std::string(400, '0'), f, cs);
+    const ihm::ResolvedLocation r =
+        ihm::ResolveLocation("Engine room, Fr. 1" + std::string(400, '0'), f, cs);
     EXPECT_FALSE(r.place);
     EXPECT_NE(r.reason.find("out of range"), std::string::npos) << r.reason;
   }
   {
-    const ResolvedLocation r = ResolveLocation(
+    const ihm::ResolvedLocation r = ihm::ResolveLocation(
         "Engine room, tank top, Fr. 5\xe2\x80\x93"
         "9, port side",
         f, cs);
@@ -102,7 +104,7 @@ TEST(IhmLocationTest, TheWaysIhmsWriteLocationsResolve) {
     EXPECT_EQ(r.parsed.deck, 0);
     EXPECT_EQ(*r.parsed.frame_lo, 5);
     EXPECT_EQ(*r.parsed.frame_hi, 9);
-    EXPECT_EQ(r.parsed.side, ShipSide::kPort);
+    EXPECT_EQ(r.parsed.side, ihm::ShipSide::kPort);
     EXPECT_TRUE(r.parsed.unparsed.empty()) << r.parsed.unparsed[0];
     EXPECT_TRUE(r.place->Contains({4.0, 2.0, 2.0}));
     EXPECT_FALSE(r.place->Contains({4.0, -2.0, 2.0})) << "starboard";
@@ -115,14 +117,15 @@ TEST(IhmLocationTest, TheWaysIhmsWriteLocationsResolve) {
     EXPECT_TRUE(r.place->Contains({4.0, 2.0, 1.15}, 0.15));
   }
   {
-    const ResolvedLocation r = ResolveLocation("E/R FR5-12 PS", f, cs);
+    const ihm::ResolvedLocation r = ihm::ResolveLocation("E/R FR5-12 PS", f, cs);
     ASSERT_TRUE(r.place) << r.reason;
     EXPECT_EQ(r.parsed.compartment, 0);
     EXPECT_EQ(*r.parsed.frame_hi, 12);
-    EXPECT_EQ(r.parsed.side, ShipSide::kPort);
+    EXPECT_EQ(r.parsed.side, ihm::ShipSide::kPort);
   }
   {
-    const ResolvedLocation r = ResolveLocation("between frames 20 and 22, second deck, SB", f, cs);
+    const ihm::ResolvedLocation r =
+        ihm::ResolveLocation("between frames 20 and 22, second deck, SB", f, cs);
     ASSERT_TRUE(r.place) << r.reason;
     EXPECT_EQ(r.precision, "frames");
     EXPECT_EQ(r.parsed.deck, 1);
@@ -130,18 +133,18 @@ TEST(IhmLocationTest, TheWaysIhmsWriteLocationsResolve) {
     EXPECT_FALSE(r.place->Contains({12.5, -1.0, 3.0})) << "the tank top's space";
   }
   {
-    const ResolvedLocation r = ResolveLocation("Corridor, 2nd deck, C/L", f, cs);
+    const ihm::ResolvedLocation r = ihm::ResolveLocation("Corridor, 2nd deck, C/L", f, cs);
     ASSERT_TRUE(r.place) << r.reason;
     EXPECT_EQ(r.parsed.compartment, 2);
-    EXPECT_EQ(r.parsed.side, ShipSide::kCentre);
+    EXPECT_EQ(r.parsed.side, ihm::ShipSide::kCentre);
   }
   {
-    const ResolvedLocation r = ResolveLocation("Corridor, Fr. 25", f, cs);
+    const ihm::ResolvedLocation r = ihm::ResolveLocation("Corridor, Fr. 25", f, cs);
     EXPECT_FALSE(r.place);
     EXPECT_NE(r.reason.find("2 compartments"), std::string::npos) << r.reason;
   }
   {
-    const ResolvedLocation r = ResolveLocation("throughout the ship", f, cs);
+    const ihm::ResolvedLocation r = ihm::ResolveLocation("throughout the ship", f, cs);
     ASSERT_TRUE(r.place) << r.reason;
     EXPECT_EQ(r.precision, "ship");
   }
@@ -156,27 +159,27 @@ TEST(IhmLocationTest, TheWaysIhmsWriteLocationsResolve) {
       {"", "empty"},
   };
   for (const auto& [text, why] : bad) {
-    const ResolvedLocation r = ResolveLocation(text, f, cs);
+    const ihm::ResolvedLocation r = ihm::ResolveLocation(text, f, cs);
     EXPECT_FALSE(r.place) << text;
     EXPECT_NE(r.reason.find(why), std::string::npos) << text << ": " << r.reason;
   }
 }
 
 TEST(IhmLocationTest, DescribedPointsResolveToPlacesHoldingThem) {
-  const ShipFrame f = TwoDeckFrame();
-  const std::vector<ShipCompartment> cs = Compartments();
+  const ihm::ShipFrame f = TwoDeckFrame();
+  const std::vector<ihm::ShipCompartment> cs = Compartments();
   std::mt19937 rng(7);
   int checked = 0;
-  for (const ShipCompartment& c : cs) {
-    ShipPlace p;
+  for (const ihm::ShipCompartment& c : cs) {
+    ihm::ShipPlace p;
     p.xy_m = c.xy_m;
     const AxisAlignedBox b = p.Bounds();
     for (int k = 0; k < 40; ++k) {
       const Eigen::Vector3d q(std::uniform_real_distribution<double>(b.min_m.x(), b.max_m.x())(rng),
                               std::uniform_real_distribution<double>(b.min_m.y(), b.max_m.y())(rng),
                               std::uniform_real_distribution<double>(c.z_lo_m, c.z_hi_m)(rng));
-      const std::string text = DescribeLocation(q, f, cs);
-      const ResolvedLocation r = ResolveLocation(text, f, cs);
+      const std::string text = ihm::DescribeLocation(q, f, cs);
+      const ihm::ResolvedLocation r = ihm::ResolveLocation(text, f, cs);
       ASSERT_TRUE(r.place) << text << ": " << r.reason;
       // One frame is +-0.5 frame around it; the side is told by |y| of 1 m.
       EXPECT_TRUE(r.place->Contains(q, 1e-9)) << text;
@@ -194,15 +197,16 @@ TEST(HazardMaterialsTest, MaterialsAreFoundAsIhmsWriteThem) {
       {"R-22 refrigerant", "ods"},           {"TBT anti-fouling", "organotin"},
       {"Oily sludge", "oily_waste"},         {"mercury", "mercury"}};
   for (const auto& [text, key] : cases) {
-    const HazardMaterial* m = FindMaterial(text);
+    const ihm::HazardMaterial* m = ihm::FindMaterial(text);
     ASSERT_NE(m, nullptr) << text;
     EXPECT_EQ(m->key, key) << text;
   }
-  EXPECT_EQ(FindMaterial("unobtainium"), nullptr);
-  EXPECT_EQ(FindMaterial(""), nullptr);
-  EXPECT_TRUE(IsSuspectClass("insulation"));
-  EXPECT_FALSE(IsSuspectClass("bulkhead"));
-  for (const std::string& c : HazardSightingClasses()) EXPECT_TRUE(IsSuspectClass(c)) << c;
+  EXPECT_EQ(ihm::FindMaterial("unobtainium"), nullptr);
+  EXPECT_EQ(ihm::FindMaterial(""), nullptr);
+  EXPECT_TRUE(ihm::IsSuspectClass("insulation"));
+  EXPECT_FALSE(ihm::IsSuspectClass("bulkhead"));
+  for (const std::string& c : ihm::HazardSightingClasses())
+    EXPECT_TRUE(ihm::IsSuspectClass(c)) << c;
 }
 
 TEST(RegistrationTest, PointsGiveTheRigidMotionAndBadPointsAreNamed) {
@@ -211,41 +215,41 @@ TEST(RegistrationTest, PointsGiveTheRigidMotionAndBadPointsAreNamed) {
   T.translation() = Eigen::Vector3d(3.0, -1.5, 1.2);
   std::mt19937 rng(5);
   std::normal_distribution<double> noise(0, 0.005);
-  std::vector<ReferencePoint> pts;
+  std::vector<ihm::ReferencePoint> pts;
   for (const Eigen::Vector3d& p :
        {Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(5, 0, 0), Eigen::Vector3d(5, 8, 0),
         Eigen::Vector3d(0, 8, 2.9), Eigen::Vector3d(2, 3, 1)}) {
-    ReferencePoint r;
+    ihm::ReferencePoint r;
     r.name = "mark " + std::to_string(pts.size());
     r.map_m = p;
     r.ship_m = T * p + Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
     pts.push_back(r);
   }
-  Result<Registration> fit = RegisterByPoints(pts);
+  Result<ihm::Registration> fit = ihm::RegisterByPoints(pts);
   ASSERT_TRUE(fit.ok()) << fit.status().ToString();
   EXPECT_LT((fit->T_ship_map.translation() - T.translation()).norm(), 0.02);
   EXPECT_LT(Eigen::AngleAxisd(fit->T_ship_map.linear() * T.linear().transpose()).angle(), 0.004);
   EXPECT_LT(fit->rms_m, 0.02);
   EXPECT_EQ(fit->residuals_m.size(), 5u);
 
-  std::vector<ReferencePoint> wrong = pts;
+  std::vector<ihm::ReferencePoint> wrong = pts;
   wrong[2].ship_m += Eigen::Vector3d(1.0, 0, 0);
-  Result<Registration> bad = RegisterByPoints(wrong);
+  Result<ihm::Registration> bad = ihm::RegisterByPoints(wrong);
   ASSERT_FALSE(bad.ok());
   EXPECT_NE(bad.status().message().find("'mark 2'"), std::string::npos) << bad.status().message();
 
-  std::vector<ReferencePoint> line;
+  std::vector<ihm::ReferencePoint> line;
   for (int k = 0; k < 4; ++k) {
-    ReferencePoint r;
+    ihm::ReferencePoint r;
     r.name = "l" + std::to_string(k);
     r.map_m = Eigen::Vector3d(k, 0, 0);
     r.ship_m = T * r.map_m;
     line.push_back(r);
   }
-  Result<Registration> collinear = RegisterByPoints(line);
+  Result<ihm::Registration> collinear = ihm::RegisterByPoints(line);
   ASSERT_FALSE(collinear.ok());
   EXPECT_NE(collinear.status().message().find("line"), std::string::npos);
-  EXPECT_FALSE(RegisterByPoints({pts[0], pts[1]}).ok());
+  EXPECT_FALSE(ihm::RegisterByPoints({pts[0], pts[1]}).ok());
 }
 
 // A room's walls, floor and some fittings, sampled every 5 cm.
@@ -275,7 +279,8 @@ TEST(MapAlignmentTest, AnotherSessionsMapAlignsToTheFirst) {
   PointCloud source;
   for (const Eigen::Vector3f& p : target.xyz_m)
     source.xyz_m.push_back((T_target_source.inverse() * p.cast<double>()).cast<float>());
-  Result<MapAlignment> a = AlignMaps(source, target, Eigen::Isometry3d::Identity());
+  Result<reconstruction::MapAlignment> a =
+      reconstruction::AlignMaps(source, target, Eigen::Isometry3d::Identity());
   ASSERT_TRUE(a.ok()) << a.status().ToString();
   EXPECT_LT((a->T_target_source.translation() - T_target_source.translation()).norm(), 0.02);
   EXPECT_LT(
@@ -285,7 +290,8 @@ TEST(MapAlignmentTest, AnotherSessionsMapAlignsToTheFirst) {
 
   PointCloud far;
   for (const Eigen::Vector3f& p : target.xyz_m) far.xyz_m.push_back(p + Eigen::Vector3f(30, 0, 0));
-  Result<MapAlignment> none = AlignMaps(far, target, Eigen::Isometry3d::Identity());
+  Result<reconstruction::MapAlignment> none =
+      reconstruction::AlignMaps(far, target, Eigen::Isometry3d::Identity());
   ASSERT_FALSE(none.ok());
   EXPECT_EQ(none.status().code(), StatusCode::kFailedPrecondition);
 }
@@ -306,7 +312,7 @@ TEST(IhmFileTest, CsvRowsAreReadAndBadRowsNamed) {
   ASSERT_TRUE(d.ok()) << d.status().ToString();
   EXPECT_EQ(d->rows, 6u);
   ASSERT_EQ(d->items.size(), 2u);
-  const IhmItem& a = d->items[0];
+  const ihm::IhmItem& a = d->items[0];
   EXPECT_EQ(a.row, 2u);
   EXPECT_EQ(a.location, "Engine room, tank top, Fr. 5-9, port");
   EXPECT_EQ(a.material, "asbestos");
@@ -370,22 +376,22 @@ TEST(IhmFileTest, JsonItemsAndShipDefinitionsRoundTrip) {
   EXPECT_EQ(d->errors[0].row, 2u);
   EXPECT_FALSE(ingest::ParseIhmJson("{").ok());
 
-  ShipDefinition s;
+  ihm::ShipDefinition s;
   s.name = "MV Test";
   s.frame = TwoDeckFrame();
   s.compartments = Compartments();
-  ReferencePoint mark;
+  ihm::ReferencePoint mark;
   mark.name = "ER corner";
   mark.ship_m = {3, 5, 1.2};
   s.reference_points = {mark};
-  Result<ShipDefinition> back = ingest::ParseShipDefinition(ingest::ShipDefinitionJson(s));
+  Result<ihm::ShipDefinition> back = ingest::ParseShipDefinition(ingest::ShipDefinitionJson(s));
   ASSERT_TRUE(back.ok()) << back.status().ToString();
   EXPECT_EQ(back->name, "MV Test");
   EXPECT_EQ(back->compartments.size(), 4u);
   EXPECT_EQ(back->compartments[3].xy_m[2], Eigen::Vector2d(16, 5));
   EXPECT_NEAR(back->frame.FrameX(25), 15.5, 1e-12);
   EXPECT_EQ(back->reference_points[0].ship_m, mark.ship_m);
-  Result<ShipDefinition> bad = ingest::ParseShipDefinition(
+  Result<ihm::ShipDefinition> bad = ingest::ParseShipDefinition(
       R"({"ship": "x", "frame_spacing": [{"from_frame": 0, "spacing_m": 0.6}],
           "decks": [{"name": "tank top", "z_m": 1.2}],
           "compartments": [{"name": "Hold", "deck": "poop", "outline_m": [[0,0],[1,0],[1,1]],

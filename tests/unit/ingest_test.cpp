@@ -61,7 +61,7 @@ TEST(Trajectory, ParsesAndNamesBadLines) {
 }
 
 TEST(Calibration, LidarFieldOfViewAndItsErrors) {
-  Result<LidarFov> fov = ParseLidarFov(
+  Result<visibility::LidarFov> fov = ParseLidarFov(
       R"({"lidar": {"fov_deg": {"horizontal": 70.4, "vertical_min": -38.6, "vertical_max": 38.6},
                     "range_m": {"min": 1.0, "max": 450}}})",
       "calibration.json");
@@ -71,7 +71,7 @@ TEST(Calibration, LidarFieldOfViewAndItsErrors) {
   EXPECT_DOUBLE_EQ(fov->max_range_m, 450);
   EXPECT_TRUE(fov->Contains({1, 0.5, 0.2}));
   EXPECT_FALSE(fov->Contains({0, 1, 0})) << "90 deg left of a 70 deg wide view";
-  Result<LidarFov> defaults = ParseLidarFov(R"({"lidar": {}})", "calibration.json");
+  Result<visibility::LidarFov> defaults = ParseLidarFov(R"({"lidar": {}})", "calibration.json");
   ASSERT_TRUE(defaults.ok());
   EXPECT_DOUBLE_EQ(defaults->elevation_max_deg, 52.0) << "MID-360 when not given";
   ExpectError(

@@ -5,8 +5,8 @@
 #include <map>
 #include <random>
 
-#include "processing/label_index.h"
-#include "processing/label_map.h"
+#include "processing/fusion/label_index.h"
+#include "processing/fusion/label_map.h"
 #include "storage/label_grid.h"
 #include "tests/support/test_support.h"
 
@@ -26,12 +26,12 @@ void AddBlock(PointCloud& c, const Eigen::Vector3f& lo, const Eigen::Vector3f& h
       }
 }
 
-LabelMap Build(const PointCloud& c, uint32_t min_instance_voxels = 8) {
-  Result<PointVoxels> v = VoxelizePoints(c, 0.05);
+fusion::LabelMap Build(const PointCloud& c, uint32_t min_instance_voxels = 8) {
+  Result<fusion::PointVoxels> v = fusion::VoxelizePoints(c, 0.05);
   EXPECT_TRUE(v.ok());
-  LabelMapOptions o;
+  fusion::LabelMapOptions o;
   o.min_instance_voxels = min_instance_voxels;
-  Result<LabelMap> m = BuildLabelMap(c, *v, {}, o, {});
+  Result<fusion::LabelMap> m = fusion::BuildLabelMap(c, *v, {}, o, {});
   EXPECT_TRUE(m.ok()) << m.status().ToString();
   return std::move(m).value();
 }
@@ -42,14 +42,14 @@ TEST(LabelMap, SeparateBlobsOfAClassAreSeparateInstancesAndSpecksAreNone) {
   AddBlock(c, {1.01f, 0.01f, 0.01f}, {1.49f, 0.19f, 0.19f}, 5, 0.7f);  // pipe B, 0.5 m away
   AddBlock(c, {0.01f, 0.51f, 0.01f}, {1.49f, 0.53f, 0.99f}, 1, 0.8f);  // bulkhead
   AddBlock(c, {3.01f, 3.01f, 3.01f}, {3.03f, 3.03f, 3.03f}, 7, 0.5f);  // a 1-voxel speck
-  const LabelMap m = Build(c);
+  const fusion::LabelMap m = Build(c);
   std::map<uint16_t, int> per_class;
-  for (const LabelInstance& i : m.instances) ++per_class[i.label];
+  for (const fusion::LabelInstance& i : m.instances) ++per_class[i.label];
   EXPECT_EQ(per_class[5], 2);
   EXPECT_EQ(per_class[1], 1);
   EXPECT_EQ(per_class.count(7), 0u) << "a speck below min_instance_voxels is no instance";
   uint64_t points = 0;
-  for (const LabelInstance& i : m.instances) {
+  for (const fusion::LabelInstance& i : m.instances) {
     points += i.points;
     if (i.label == 5 && i.centroid_m.x() > 1.0) {
       EXPECT_NEAR(i.bounds_m.min_m.x(), 1.0, 1e-9);
@@ -59,7 +59,7 @@ TEST(LabelMap, SeparateBlobsOfAClassAreSeparateInstancesAndSpecksAreNone) {
     }
   }
   EXPECT_EQ(points + 8, c.size()) << "every labelled point but the speck's is in an instance";
-  for (const LabelVoxel& v : m.voxels) EXPECT_EQ(v.rgb[1], 100);
+  for (const fusion::LabelVoxel& v : m.voxels) EXPECT_EQ(v.rgb[1], 100);
 }
 
 TEST(LabelMap, TheDominantClassOfAVoxelWinsAndTouchingVoxelsJoin) {
@@ -74,7 +74,7 @@ TEST(LabelMap, TheDominantClassOfAVoxelWinsAndTouchingVoxelsJoin) {
   c.xyz_m.emplace_back(0.06f, 0.06f, 0.06f);
   c.label.push_back(2);
   c.label_confidence.push_back(1.f);
-  const LabelMap m = Build(c, 1);
+  const fusion::LabelMap m = Build(c, 1);
   ASSERT_EQ(m.voxels.size(), 2u);
   EXPECT_EQ(m.voxels[0].label, 2);
   EXPECT_EQ(m.voxels[0].label_points, 3u);
@@ -106,8 +106,8 @@ PointCloud RandomScene(uint32_t seed) {
 
 TEST(LabelIndex, CountsMatchBruteForceOverTheVoxelsInAxisAndOrientedBoxes) {
   const PointCloud c = RandomScene(7);
-  auto map = std::make_shared<const LabelMap>(Build(c));
-  const LabelIndex index(map);
+  auto map = std::make_shared<const fusion::LabelMap>(Build(c));
+  const fusion::LabelIndex index(map);
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> pos(-11, 11), ext(0.2, 8), angle(-3.14, 3.14);
   uint64_t aggregated = 0;
@@ -121,18 +121,18 @@ TEST(LabelIndex, CountsMatchBruteForceOverTheVoxelsInAxisAndOrientedBoxes) {
                                     Eigen::Quaterniond(Eigen::AngleAxisd(
                                         angle(rng), Eigen::Vector3d(0.3, 0.2, 1.0).normalized()))});
     ASSERT_TRUE(region.ok());
-    LabelQueryOptions o;
+    fusion::LabelQueryOptions o;
     // Counts only (the servers' usual question) on half the boxes.
     o.max_voxels = q % 4 < 2 ? 1'000'000 : 0;
     if (q % 5 == 0) o.classes = {2, 4};
-    const LabelQueryResult r = index.Query(*region, o);
+    const fusion::LabelQueryResult r = index.Query(*region, o);
     aggregated += r.nodes_aggregated;
     // Brute force.
     std::map<uint16_t, std::pair<uint64_t, uint64_t>> classes;  // voxels, points
     std::map<std::pair<uint32_t, uint16_t>, uint64_t> instances;
     std::vector<uint32_t> voxels;
     for (uint32_t i = 0; i < map->voxels.size(); ++i) {
-      const LabelVoxel& v = map->voxels[i];
+      const fusion::LabelVoxel& v = map->voxels[i];
       if (v.label == 0 || !region->Contains(map->Center(v))) continue;
       if (!o.classes.empty() && v.label != 2 && v.label != 4) continue;
       ++classes[v.label].first;
@@ -141,12 +141,12 @@ TEST(LabelIndex, CountsMatchBruteForceOverTheVoxelsInAxisAndOrientedBoxes) {
       voxels.push_back(i);
     }
     ASSERT_EQ(r.classes.size(), classes.size()) << "query " << q;
-    for (const LabelCount& k : r.classes) {
+    for (const fusion::LabelCount& k : r.classes) {
       EXPECT_EQ(k.voxels, classes[k.label].first) << "query " << q << " class " << k.label;
       EXPECT_EQ(k.points, classes[k.label].second) << "query " << q << " class " << k.label;
     }
     ASSERT_EQ(r.instances.size(), instances.size()) << "query " << q;
-    for (const LabelCount& k : r.instances)
+    for (const fusion::LabelCount& k : r.instances)
       EXPECT_EQ(k.voxels, (instances[{k.instance, k.label}])) << "query " << q;
     if (o.max_voxels > 0)
       EXPECT_EQ(r.voxels, voxels) << "query " << q;
@@ -159,27 +159,27 @@ TEST(LabelIndex, CountsMatchBruteForceOverTheVoxelsInAxisAndOrientedBoxes) {
 
 TEST(LabelIndex, VoxelListsStopAtTheLimitAndSayThey) {
   const PointCloud c = RandomScene(3);
-  auto map = std::make_shared<const LabelMap>(Build(c));
-  const LabelIndex index(map);
-  LabelQueryOptions o;
+  auto map = std::make_shared<const fusion::LabelMap>(Build(c));
+  const fusion::LabelIndex index(map);
+  fusion::LabelQueryOptions o;
   o.max_voxels = 10;
-  const LabelQueryResult r = index.Query(
+  const fusion::LabelQueryResult r = index.Query(
       *Region::FromAxisAligned({Eigen::Vector3d::Constant(-20), Eigen::Vector3d::Constant(20)}), o);
   EXPECT_EQ(r.voxels.size(), 10u);
   EXPECT_TRUE(r.voxels_truncated);
   uint64_t labelled = 0;
-  for (const LabelVoxel& v : map->voxels) labelled += v.label != 0;
+  for (const fusion::LabelVoxel& v : map->voxels) labelled += v.label != 0;
   uint64_t counted = 0;
-  for (const LabelCount& k : r.classes) counted += k.voxels;
+  for (const fusion::LabelCount& k : r.classes) counted += k.voxels;
   EXPECT_EQ(counted, labelled) << "a box around everything counts every labelled voxel";
 }
 
 TEST(VoxelViews, KeepTheImagesThatSawAVoxelBestNearTheBestDistance) {
   PointCloud c;
   for (int k = 0; k < 5; ++k) c.xyz_m.emplace_back(0.01f * float(k), 0.01f, 0.01f);
-  Result<PointVoxels> v = VoxelizePoints(c, 0.05);
+  Result<fusion::PointVoxels> v = fusion::VoxelizePoints(c, 0.05);
   ASSERT_TRUE(v.ok());
-  VoxelViews views(c, *v, 2);
+  fusion::VoxelViews views(c, *v, 2);
   CameraModel cam;
   cam.width = 640, cam.height = 400, cam.fx = cam.fy = 300, cam.cx = 320, cam.cy = 200;
   // Cameras on the x axis looking back at the origin (z forward = -x).
@@ -203,9 +203,9 @@ TEST(VoxelViews, KeepTheImagesThatSawAVoxelBestNearTheBestDistance) {
 
 TEST(LabelGrid, WritesAndReadsBackEveryVoxelViewAndInstance) {
   const PointCloud c = RandomScene(5);
-  Result<PointVoxels> v = VoxelizePoints(c, 0.05);
+  Result<fusion::PointVoxels> v = fusion::VoxelizePoints(c, 0.05);
   ASSERT_TRUE(v.ok());
-  VoxelViews views(c, *v, 3);
+  fusion::VoxelViews views(c, *v, 3);
   std::vector<uint32_t> all(c.size());
   for (uint32_t i = 0; i < all.size(); ++i) all[i] = i;
   CameraModel cam;
@@ -215,18 +215,18 @@ TEST(LabelGrid, WritesAndReadsBackEveryVoxelViewAndInstance) {
   above.translation() = Eigen::Vector3d(0, 0, 30);
   views.Add(4, cam, above, all);
   views.Add(9, cam, above, {0, 1, 2});
-  LabelMapOptions o;
+  fusion::LabelMapOptions o;
   o.views_per_voxel = 3;
-  Result<LabelMap> m = BuildLabelMap(c, *v, views.Release(), o, {});
+  Result<fusion::LabelMap> m = fusion::BuildLabelMap(c, *v, views.Release(), o, {});
   ASSERT_TRUE(m.ok()) << m.status().ToString();
   test::TempDir dir;
   ASSERT_TRUE(storage::WriteLabelGrids(dir.path() / "labels.vdb", *m).ok());
-  Result<LabelMap> back = storage::ReadLabelGrids(dir.path() / "labels.vdb");
+  Result<fusion::LabelMap> back = storage::ReadLabelGrids(dir.path() / "labels.vdb");
   ASSERT_TRUE(back.ok()) << back.status().ToString();
   EXPECT_DOUBLE_EQ(back->voxel_m, 0.05);
   ASSERT_EQ(back->voxels.size(), m->voxels.size());
   for (size_t i = 0; i < m->voxels.size(); ++i) {
-    const LabelVoxel &a = m->voxels[i], &b = back->voxels[i];
+    const fusion::LabelVoxel &a = m->voxels[i], &b = back->voxels[i];
     ASSERT_EQ(a.key, b.key);
     EXPECT_EQ(a.label, b.label);
     EXPECT_EQ(a.points, b.points);

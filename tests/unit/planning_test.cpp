@@ -6,10 +6,10 @@
 #include <cmath>
 #include <tuple>
 
-#include "processing/compartments.h"
-#include "processing/deck_slice.h"
-#include "processing/path_planner.h"
-#include "processing/skeleton.h"
+#include "processing/planning/compartments.h"
+#include "processing/planning/deck_slice.h"
+#include "processing/planning/path_planner.h"
+#include "processing/planning/skeleton.h"
 
 namespace hazmap {
 namespace {
@@ -62,49 +62,51 @@ std::vector<Eigen::Vector2d> Walk() {
 }
 
 TEST(Planning, SliceSkeletonAndCompartmentsOfThreeRooms) {
-  Result<DeckGrid> grid = SliceDeck(Deck(), Walk(), {});
+  Result<planning::DeckGrid> grid = planning::SliceDeck(Deck(), Walk(), {});
   ASSERT_TRUE(grid.ok()) << grid.status().message();
-  EXPECT_EQ(grid->StateAt({2.5, 1.0}), DeckGrid::kFree);
-  EXPECT_EQ(grid->StateAt({5.0, 1.0}), DeckGrid::kOccupied);
-  EXPECT_EQ(grid->StateAt({-1.0, 1.0}), DeckGrid::kUnknown);
+  EXPECT_EQ(grid->StateAt({2.5, 1.0}), planning::DeckGrid::kFree);
+  EXPECT_EQ(grid->StateAt({5.0, 1.0}), planning::DeckGrid::kOccupied);
+  EXPECT_EQ(grid->StateAt({-1.0, 1.0}), planning::DeckGrid::kUnknown);
 
-  Result<Skeleton> skeleton = BuildSkeleton(*grid, {}, {});
+  Result<planning::Skeleton> skeleton = planning::BuildSkeleton(*grid, {}, {});
   ASSERT_TRUE(skeleton.ok()) << skeleton.status().message();
   ASSERT_GT(skeleton->nodes.size(), 20u);
   // Clearances never overstate the distance to the walls, and are close to it.
-  for (const SkeletonNode& n : skeleton->nodes) {
+  for (const planning::SkeletonNode& n : skeleton->nodes) {
     const double truth = DistanceToWalls(n.xy_m);
     EXPECT_LE(n.clearance_m, truth + 1e-9);
     EXPECT_GE(n.clearance_m, truth - 2 * grid->cell_m);
   }
 
-  const DeckCompartments rooms = FindCompartments(*grid, *skeleton, {});
+  const planning::DeckCompartments rooms = planning::FindCompartments(*grid, *skeleton, {});
   ASSERT_EQ(rooms.compartments.size(), 3u);
   ASSERT_EQ(rooms.openings.size(), 2u);
-  std::vector<DeckOpening> openings = rooms.openings;
+  std::vector<planning::DeckOpening> openings = rooms.openings;
   std::sort(openings.begin(), openings.end(),
-            [](const DeckOpening& a, const DeckOpening& b) { return a.xy_m.x() < b.xy_m.x(); });
+            [](const planning::DeckOpening& a, const planning::DeckOpening& b) {
+              return a.xy_m.x() < b.xy_m.x();
+            });
   EXPECT_NEAR(openings[0].xy_m.x(), 5.0, 0.1);
   EXPECT_NEAR(openings[0].xy_m.y(), 2.0, 0.15);
   EXPECT_NEAR(openings[0].width_m, 0.8, 0.11);  // within two cells
   EXPECT_NEAR(openings[1].xy_m.x(), 10.0, 0.1);
   EXPECT_NEAR(openings[1].width_m, 0.6, 0.11);
   double area = 0;
-  for (const DeckCompartment& c : rooms.compartments) area += c.area_m2;
+  for (const planning::DeckCompartment& c : rooms.compartments) area += c.area_m2;
   EXPECT_NEAR(area, 13 * 4, 2.5);
 }
 
 TEST(Planning, ClearanceMapIsTheExactTransformLessHalfACellDiagonal) {
-  Result<DeckGrid> grid = SliceDeck(Deck(), Walk(), {});
+  Result<planning::DeckGrid> grid = planning::SliceDeck(Deck(), Walk(), {});
   ASSERT_TRUE(grid.ok());
-  const ClearanceMap map = ComputeClearance(*grid);
+  const planning::ClearanceMap map = planning::ComputeClearance(*grid);
   std::vector<Eigen::Vector2i> blocked;
   for (int y = 0; y < grid->height; ++y)
     for (int x = 0; x < grid->width; ++x)
-      if (grid->at(x, y) != DeckGrid::kFree) blocked.emplace_back(x, y);
+      if (grid->at(x, y) != planning::DeckGrid::kFree) blocked.emplace_back(x, y);
   for (int y = 3; y < grid->height; y += 7)
     for (int x = 3; x < grid->width; x += 11) {
-      if (grid->at(x, y) != DeckGrid::kFree) continue;
+      if (grid->at(x, y) != planning::DeckGrid::kFree) continue;
       double best = INFINITY;
       for (const Eigen::Vector2i& b : blocked)
         best = std::min(best, (b - Eigen::Vector2i(x, y)).cast<double>().norm());
@@ -115,14 +117,15 @@ TEST(Planning, ClearanceMapIsTheExactTransformLessHalfACellDiagonal) {
 }
 
 TEST(Planning, PathsKeepTheirClearanceAndNarrowOpeningsStopWideMachines) {
-  Result<DeckGrid> grid = SliceDeck(Deck(), Walk(), {});
+  Result<planning::DeckGrid> grid = planning::SliceDeck(Deck(), Walk(), {});
   ASSERT_TRUE(grid.ok());
-  Result<Skeleton> skeleton = BuildSkeleton(*grid, {}, {});
+  Result<planning::Skeleton> skeleton = planning::BuildSkeleton(*grid, {}, {});
   ASSERT_TRUE(skeleton.ok());
-  const ClearanceMap map = ComputeClearance(*grid);
-  PathOptions o;
+  const planning::ClearanceMap map = planning::ComputeClearance(*grid);
+  planning::PathOptions o;
   o.clearance_m = 0.2;
-  Result<PlannedPath> path = PlanPath(*grid, map, *skeleton, {1, 1}, {12, 3}, o);
+  Result<planning::PlannedPath> path =
+      planning::PlanPath(*grid, map, *skeleton, {1, 1}, {12, 3}, o);
   ASSERT_TRUE(path.ok()) << path.status().message();
   EXPECT_GE(path->waypoints_m.size(), 3u) << "it bends through the door and the manhole";
   EXPECT_GE(path->min_clearance_m, 0.2);
@@ -135,13 +138,14 @@ TEST(Planning, PathsKeepTheirClearanceAndNarrowOpeningsStopWideMachines) {
     }
   // 0.3 m passes the 0.8 m door, not the 0.6 m manhole.
   o.clearance_m = 0.3;
-  EXPECT_TRUE(PlanPath(*grid, map, *skeleton, {1, 1}, {8, 3}, o).ok());
-  Result<PlannedPath> blocked = PlanPath(*grid, map, *skeleton, {1, 1}, {12, 3}, o);
+  EXPECT_TRUE(planning::PlanPath(*grid, map, *skeleton, {1, 1}, {8, 3}, o).ok());
+  Result<planning::PlannedPath> blocked =
+      planning::PlanPath(*grid, map, *skeleton, {1, 1}, {12, 3}, o);
   ASSERT_FALSE(blocked.ok());
   EXPECT_EQ(blocked.status().code(), StatusCode::kNotFound);
   EXPECT_NE(blocked.status().message().find("not reachable"), std::string::npos);
   // Ends off the free space are named.
-  Result<PlannedPath> off = PlanPath(*grid, map, *skeleton, {-3, 1}, {8, 3}, o);
+  Result<planning::PlannedPath> off = planning::PlanPath(*grid, map, *skeleton, {-3, 1}, {8, 3}, o);
   ASSERT_FALSE(off.ok());
   EXPECT_NE(off.status().message().find("start"), std::string::npos);
 }
@@ -168,17 +172,20 @@ TEST(Planning, PathsCrossDecksWhereTheWalkWent) {
     if (t.z() < 2.9) lower.push_back(t.head<2>());
     if (t.z() > 3.0) upper.push_back(t.head<2>());
   }
-  DeckSliceOptions up;
+  planning::DeckSliceOptions up;
   up.floor_z_m = 3.0;
-  Result<DeckGrid> a = SliceDeck(two, lower, {}), b = SliceDeck(two, upper, up);
+  Result<planning::DeckGrid> a = planning::SliceDeck(two, lower, {}),
+                             b = planning::SliceDeck(two, upper, up);
   ASSERT_TRUE(a.ok() && b.ok());
-  Result<Skeleton> sa = BuildSkeleton(*a, {}, {}), sb = BuildSkeleton(*b, {}, {});
+  Result<planning::Skeleton> sa = planning::BuildSkeleton(*a, {}, {}),
+                             sb = planning::BuildSkeleton(*b, {}, {});
   ASSERT_TRUE(sa.ok() && sb.ok());
-  const ClearanceMap ca = ComputeClearance(*a), cb = ComputeClearance(*b);
-  PathOptions o;
+  const planning::ClearanceMap ca = planning::ComputeClearance(*a),
+                               cb = planning::ComputeClearance(*b);
+  planning::PathOptions o;
   o.clearance_m = 0.2;
-  Result<MultiDeckPath> path =
-      PlanAcrossDecks({&*a, &ca, &*sa}, {&*b, &cb, &*sb}, walk, {1, 1}, {2, 3}, o);
+  Result<planning::MultiDeckPath> path =
+      planning::PlanAcrossDecks({&*a, &ca, &*sa}, {&*b, &cb, &*sb}, walk, {1, 1}, {2, 3}, o);
   ASSERT_TRUE(path.ok()) << path.status().message();
   EXPECT_NEAR(path->waypoints_m.front().z(), 0.9, 1e-9);
   EXPECT_NEAR(path->waypoints_m.back().z(), 3.9, 1e-9);
@@ -191,20 +198,20 @@ TEST(Planning, PathsCrossDecksWhereTheWalkWent) {
   EXPECT_NEAR(highest_x, 12.0, 0.3);
   // A walk that stayed on deck 1 does not connect the decks.
   std::vector<StampedPose> flat(walk.begin(), walk.begin() + 100);
-  Result<MultiDeckPath> none =
-      PlanAcrossDecks({&*a, &ca, &*sa}, {&*b, &cb, &*sb}, flat, {1, 1}, {2, 3}, o);
+  Result<planning::MultiDeckPath> none =
+      planning::PlanAcrossDecks({&*a, &ca, &*sa}, {&*b, &cb, &*sb}, flat, {1, 1}, {2, 3}, o);
   ASSERT_FALSE(none.ok());
   EXPECT_NE(none.status().message().find("never went"), std::string::npos);
 }
 
 TEST(Planning, BadSlicesAreNamed) {
-  DeckSliceOptions o;
+  planning::DeckSliceOptions o;
   o.slice_min_above_floor_m = 1.5;
   o.slice_max_above_floor_m = 1.0;
-  EXPECT_EQ(SliceDeck(Deck(), Walk(), o).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(planning::SliceDeck(Deck(), Walk(), o).status().code(), StatusCode::kInvalidArgument);
   o = {};
   o.floor_z_m = 40;
-  Result<DeckGrid> none = SliceDeck(Deck(), Walk(), o);
+  Result<planning::DeckGrid> none = planning::SliceDeck(Deck(), Walk(), o);
   ASSERT_FALSE(none.ok());
   EXPECT_NE(none.status().message().find("floor height"), std::string::npos);
   for (const auto& [floor_z, cell, needle] :
@@ -214,10 +221,10 @@ TEST(Planning, BadSlicesAreNamed) {
         std::tuple{0.0, double(NAN), "cell_m must be in"}}) {
     o = {};
     o.floor_z_m = floor_z, o.cell_m = cell;
-    const Status s = CheckDeckSliceOptions(o);
+    const Status s = planning::CheckDeckSliceOptions(o);
     EXPECT_EQ(s.code(), StatusCode::kInvalidArgument) << floor_z << " " << cell;
     EXPECT_NE(s.message().find(needle), std::string::npos) << s.message();
-    EXPECT_EQ(SliceDeck(Deck(), Walk(), o).status().message(), s.message());
+    EXPECT_EQ(planning::SliceDeck(Deck(), Walk(), o).status().message(), s.message());
   }
 }
 

@@ -8,13 +8,13 @@
 #include <string>
 #include <tuple>
 
-#include "processing/accumulate.h"
-#include "processing/huge_pages.h"
-#include "processing/neighbours.h"
-#include "processing/region.h"
-#include "processing/simd_clones.h"
-#include "processing/voxel_key.h"
-#include "processing/voxel_map.h"
+#include "processing/core/huge_pages.h"
+#include "processing/core/region.h"
+#include "processing/core/simd_clones.h"
+#include "processing/core/voxel_key.h"
+#include "processing/core/voxel_map.h"
+#include "processing/reconstruction/accumulate.h"
+#include "processing/spatial/neighbours.h"
 
 namespace hazmap {
 namespace {
@@ -77,10 +77,10 @@ TEST(Region, OrientedBoxMatchesBruteForceInItsFrame) {
 }
 
 TEST(VoxelAccumulator, CentroidsMatchBruteForce) {
-  AccumulateOptions o;
+  reconstruction::AccumulateOptions o;
   o.voxel_size_m = 0.1;
   o.min_range_m = 0.0;
-  VoxelAccumulator acc(o);
+  reconstruction::VoxelAccumulator acc(o);
   std::mt19937 rng(7);
   std::uniform_real_distribution<float> u(-2, 2);
   const Eigen::Isometry3d T =
@@ -120,13 +120,14 @@ TEST(VoxelAccumulator, CentroidsMatchBruteForce) {
 }
 
 TEST(VoxelAccumulator, RangeFilterAndValidation) {
-  EXPECT_FALSE(VoxelAccumulator::Validate({.voxel_size_m = 0}).ok());
-  EXPECT_FALSE(
-      VoxelAccumulator::Validate({.voxel_size_m = 0.1, .min_range_m = 5, .max_range_m = 1}).ok());
-  AccumulateOptions o;
+  EXPECT_FALSE(reconstruction::VoxelAccumulator::Validate({.voxel_size_m = 0}).ok());
+  EXPECT_FALSE(reconstruction::VoxelAccumulator::Validate(
+                   {.voxel_size_m = 0.1, .min_range_m = 5, .max_range_m = 1})
+                   .ok());
+  reconstruction::AccumulateOptions o;
   o.min_range_m = 1.0;
   o.max_range_m = 10.0;
-  VoxelAccumulator acc(o);
+  reconstruction::VoxelAccumulator acc(o);
   PointCloud f;
   f.xyz_m = {{0.5f, 0, 0}, {5, 0, 0}, {20, 0, 0}};
   ASSERT_TRUE(acc.Add(f, Eigen::Isometry3d::Identity()).ok());
@@ -137,7 +138,8 @@ TEST(VoxelAccumulator, RangeFilterAndValidation) {
 }
 
 TEST(VoxelAccumulator, PointOutsideKeyRangeIsAnError) {
-  VoxelAccumulator acc({.voxel_size_m = 0.001, .min_range_m = 0, .max_range_m = 1e9});
+  reconstruction::VoxelAccumulator acc(
+      {.voxel_size_m = 0.001, .min_range_m = 0, .max_range_m = 1e9});
   PointCloud f;
   f.xyz_m = {{5000.f, 0, 0}};  // 5e6 voxels > 2^20
   const Status s = acc.Add(f, Eigen::Isometry3d::Identity());
@@ -149,8 +151,9 @@ TEST(VoxelAccumulator, PointOutsideKeyRangeIsAnError) {
 // order and each is found by its key. Within a cell, in_order(i, j) holds
 // for consecutive points i, j.
 template <typename KeyOfPoint, typename InOrder>
-void ExpectEachPointOnceInItsCell(const CellIndex& grid, const std::vector<Eigen::Vector3f>& pts,
-                                  KeyOfPoint key_of, InOrder in_order) {
+void ExpectEachPointOnceInItsCell(const spatial::CellIndex& grid,
+                                  const std::vector<Eigen::Vector3f>& pts, KeyOfPoint key_of,
+                                  InOrder in_order) {
   std::vector<int> seen(pts.size(), 0);
   for (size_t c = 0; c < grid.cells(); ++c) {
     if (c > 0) {
@@ -176,7 +179,7 @@ void ExpectEachPointOnceInItsCell(const CellIndex& grid, const std::vector<Eigen
 // order; cells are in key order and each is found by its key, absent ones are
 // not.
 void ExpectIndexHoldsEveryPoint(const std::vector<Eigen::Vector3f>& pts, double cell) {
-  const CellIndex grid(pts, cell);
+  const spatial::CellIndex grid(pts, cell);
   ExpectEachPointOnceInItsCell(
       grid, pts, [&](const Eigen::Vector3f& p) { return VoxelKeyOf(p, cell); },
       [](uint32_t i, uint32_t j) { return i < j; });
@@ -187,7 +190,7 @@ void ExpectIndexHoldsEveryPoint(const std::vector<Eigen::Vector3f>& pts, double 
   using Runs = std::vector<std::pair<uint32_t, uint32_t>>;
   for (int reach : {1, 2})
     for (size_t first : {size_t{0}, grid.cells() / 3}) {
-      CellIndex::Sweep sweep(grid, reach);
+      spatial::CellIndex::Sweep sweep(grid, reach);
       for (size_t c = first; c < grid.cells(); c += first == 0 ? 1 : 1 + c % 3) {
         int64_t cx, cy, cz;
         UnpackVoxelKey(grid.key(c), &cx, &cy, &cz);
@@ -290,7 +293,7 @@ TEST(CellIndex, HoldsEveryPointOnceInItsCellAndFindsCellsByKey) {
     ExpectIndexHoldsEveryPoint(pts, 0.125);
   }
   Avx512Allowed() = true;
-  EXPECT_EQ(CellIndex({}, 0.15).cells(), 0u);
+  EXPECT_EQ(spatial::CellIndex({}, 0.15).cells(), 0u);
 }
 
 // Cells numbered densely within the cloud's box are sorted by a radix sort;
@@ -308,11 +311,11 @@ TEST(CellIndex, CloudsSpreadOverKilometresAreIndexedToo) {
 // the points, cell for cell. The kilometre-wide cloud takes the comparison
 // sort of cells.
 void ExpectCoarsenedGroupsTheFineCells(const std::vector<Eigen::Vector3f>& pts) {
-  const CellIndex fine(pts, 0.05);
+  const spatial::CellIndex fine(pts, 0.05);
   for (int factor : {1, 3, 5}) {
     SCOPED_TRACE("factor " + std::to_string(factor));
     ExpectEachPointOnceInItsCell(
-        CellIndex(fine, factor), pts,
+        spatial::CellIndex(fine, factor), pts,
         [&](const Eigen::Vector3f& p) {
           int64_t x, y, z;
           UnpackVoxelKey(VoxelKeyOf(p, 0.05), &x, &y, &z);
@@ -323,7 +326,7 @@ void ExpectCoarsenedGroupsTheFineCells(const std::vector<Eigen::Vector3f>& pts) 
           return a < b || (a == b && i < j);
         });
   }
-  const CellIndex coarse(fine, 5), direct(pts, 0.25);
+  const spatial::CellIndex coarse(fine, 5), direct(pts, 0.25);
   ASSERT_EQ(coarse.cells(), direct.cells());
   for (size_t c = 0; c < direct.cells(); ++c) {
     EXPECT_EQ(coarse.key(c), direct.key(c));
@@ -342,15 +345,15 @@ TEST(CellIndex, ACoarsenedIndexGroupsTheFineCells) {
   for (float x : {-3000.f, 2999.f})
     for (float y : {-2500.f, 2000.f}) pts.emplace_back(x, y, 310.f), pts.emplace_back(x, y, -290.f);
   ExpectCoarsenedGroupsTheFineCells(pts);
-  EXPECT_EQ(CellIndex(CellIndex({}, 0.05), 5).cells(), 0u);
+  EXPECT_EQ(spatial::CellIndex(spatial::CellIndex({}, 0.05), 5).cells(), 0u);
 }
 
 // The mean distance to the k nearest, against brute force: on a lattice of
 // binary fractions, where many neighbours lie at exactly the same distance,
 // and on random points with gaps that leave some with fewer than k in reach.
-void ExpectBruteForceMeans(const PointCloud& cloud, const KNearestOptions& o) {
+void ExpectBruteForceMeans(const PointCloud& cloud, const spatial::KNearestOptions& o) {
   std::vector<float> mean(cloud.size());
-  ASSERT_TRUE(MeanKNearestDistances(cloud, o, {}, mean).ok());
+  ASSERT_TRUE(spatial::MeanKNearestDistances(cloud, o, {}, mean).ok());
   for (size_t i = 0; i < cloud.size(); ++i) {
     std::vector<double> d;
     for (size_t j = 0; j < cloud.size(); ++j) {
@@ -382,29 +385,30 @@ TEST(MeanKNearestDistances, MatchesBruteForceWithTiesAndGaps) {
   for (const Eigen::Vector3f& p : RandomSlab(1500, 8)) sparse.xyz_m.push_back(p * 0.6f);
   ExpectBruteForceMeans(sparse, {16, 0.25});
   std::vector<float> wrong(3);
-  EXPECT_EQ(MeanKNearestDistances(sparse, {}, {}, wrong).code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(spatial::MeanKNearestDistances(sparse, {}, {}, wrong).code(),
+            StatusCode::kInvalidArgument);
 }
 
 // The neighbours themselves, against brute force on the same clouds: each
 // point visited once, at its own position, with its k nearest (their
 // distances, ties in any order) and each neighbour's position.
-void ExpectBruteForceNeighbours(const PointCloud& cloud, const KNearestOptions& o) {
+void ExpectBruteForceNeighbours(const PointCloud& cloud, const spatial::KNearestOptions& o) {
   std::vector<std::vector<float>> found(cloud.size());
   std::vector<int> visits(cloud.size(), 0);
   std::mutex mutex;
-  ASSERT_TRUE(
-      VisitKNearest(cloud, o, {},
-                    [&](uint32_t i, const Eigen::Vector3f& p, std::span<const Neighbour> nearest) {
-                      std::lock_guard<std::mutex> lock(mutex);
-                      ++visits[i];
-                      EXPECT_EQ(p, cloud.xyz_m[i]);
-                      for (const Neighbour& q : nearest) {
-                        EXPECT_EQ(q.xyz_m, cloud.xyz_m[q.index]);
-                        EXPECT_NE(q.index, i);
-                        found[i].push_back(q.d2_m2);
-                      }
-                    })
-          .ok());
+  ASSERT_TRUE(spatial::VisitKNearest(cloud, o, {},
+                                     [&](uint32_t i, const Eigen::Vector3f& p,
+                                         std::span<const spatial::Neighbour> nearest) {
+                                       std::lock_guard<std::mutex> lock(mutex);
+                                       ++visits[i];
+                                       EXPECT_EQ(p, cloud.xyz_m[i]);
+                                       for (const spatial::Neighbour& q : nearest) {
+                                         EXPECT_EQ(q.xyz_m, cloud.xyz_m[q.index]);
+                                         EXPECT_NE(q.index, i);
+                                         found[i].push_back(q.d2_m2);
+                                       }
+                                     })
+                  .ok());
   for (size_t i = 0; i < cloud.size(); ++i) {
     ASSERT_EQ(visits[i], 1) << "point " << i;
     std::vector<float> d2;

@@ -11,12 +11,12 @@
 #include <limits>
 #include <string>
 
-#include "processing/denoise.h"
-#include "processing/deskew.h"
-#include "processing/normals.h"
-#include "processing/refine.h"
-#include "processing/simd_clones.h"
-#include "processing/voxel_key.h"
+#include "processing/core/simd_clones.h"
+#include "processing/core/voxel_key.h"
+#include "processing/reconstruction/denoise.h"
+#include "processing/reconstruction/deskew.h"
+#include "processing/reconstruction/normals.h"
+#include "processing/reconstruction/refine.h"
 #include "sim/rng.h"
 #include "sim/sensors.h"
 #include "sim/ship.h"
@@ -76,7 +76,7 @@ TEST(DeskewTest, RemovesTheMotionDistortionOfSimulatedFrames) {
     const sim::LidarFrame f =
         sim::ScanFrame(w.layout.scene, w.walk, w.lidar, k, poses[k].stamp_s, 3);
     PointCloud cloud = f.cloud;
-    DeskewFrame(cloud, poses[k].stamp_s, traj);
+    reconstruction::DeskewFrame(cloud, poses[k].stamp_s, traj);
     for (size_t i = 0; i < cloud.size(); i += 7) {
       auto d = [&](const Vector3f& p) {
         const auto s =
@@ -100,7 +100,7 @@ TEST(DeskewTest, RemovesTheMotionDistortionOfSimulatedFrames) {
 // jittered poses bends them (a walker's velocity changes within a step).
 TEST(DeskewTest, ImuMotionDeskewsBetterThanJitteredPoses) {
   const BriskWalk w(4);
-  std::vector<ImuMotionSample> imu;
+  std::vector<reconstruction::ImuMotionSample> imu;
   for (const sim::ImuSample& s : sim::SimulateImu(w.walk, {}, 4))
     imu.push_back({s.stamp_s, s.gyro_rad_s, s.accel_mps2});
   sim::Rng rng(11);
@@ -115,11 +115,12 @@ TEST(DeskewTest, ImuMotionDeskewsBetterThanJitteredPoses) {
     const double t = w.walk.start_s() + 0.1 * k;
     const sim::LidarFrame f = sim::ScanFrame(w.layout.scene, w.walk, w.lidar, k, t, 4);
     const StampedPose a = jittered(t - 0.4), b = jittered(t - 0.1), guess = jittered(t);
-    std::optional<TrajectoryInterpolator> motion = ImuFrameMotion(imu, a, b, t, 0.101);
+    std::optional<TrajectoryInterpolator> motion =
+        reconstruction::ImuFrameMotion(imu, a, b, t, 0.101);
     ASSERT_TRUE(motion.has_value()) << "the IMU covers frame " << k;
     PointCloud with_imu = f.cloud, with_poses = f.cloud;
-    DeskewFrame(with_imu, t, *motion);
-    DeskewFrame(with_poses, t, TrajectoryInterpolator({b, guess}));
+    reconstruction::DeskewFrame(with_imu, t, *motion);
+    reconstruction::DeskewFrame(with_poses, t, TrajectoryInterpolator({b, guess}));
     const Eigen::Isometry3d T = w.walk.PoseAt(t);
     auto d = [&](const Vector3f& p) {
       const auto s = w.layout.scene.NearestSurface(T * p.cast<double>(), 1.0);
@@ -136,11 +137,12 @@ TEST(DeskewTest, ImuMotionDeskewsBetterThanJitteredPoses) {
       << "noise-free returns deskewed by the IMU: mean distance to the surface";
   EXPECT_GT(by_poses, 2 * by_imu) << "poses " << by_poses << " IMU " << by_imu;
   // Not covered: no motion, so the caller falls back to the trajectory.
-  EXPECT_FALSE(ImuFrameMotion(imu, jittered(w.walk.end_s() - 0.3), jittered(w.walk.end_s() - 0.2),
-                              w.walk.end_s(), 0.1)
+  EXPECT_FALSE(reconstruction::ImuFrameMotion(imu, jittered(w.walk.end_s() - 0.3),
+                                              jittered(w.walk.end_s() - 0.2), w.walk.end_s(), 0.1)
                    .has_value());
-  EXPECT_FALSE(ImuFrameMotion(imu, jittered(w.walk.start_s() + 2), jittered(w.walk.start_s() + 1),
-                              w.walk.start_s() + 3, 0.1)
+  EXPECT_FALSE(reconstruction::ImuFrameMotion(imu, jittered(w.walk.start_s() + 2),
+                                              jittered(w.walk.start_s() + 1), w.walk.start_s() + 3,
+                                              0.1)
                    .has_value())
       << "poses out of order";
 }
@@ -162,7 +164,7 @@ struct RefineWalk {
     std::vector<StampedPose> around;
     for (int j = -2; j <= 12; ++j) around.push_back({t + 0.01 * j, walk.PoseAt(t + 0.01 * j)});
     PointCloud cloud = sim::ScanFrame(layout.scene, walk, sim::LidarModel{}, k, t, 5).cloud;
-    DeskewFrame(cloud, t, TrajectoryInterpolator(around));
+    reconstruction::DeskewFrame(cloud, t, TrajectoryInterpolator(around));
     return {cloud, walk.PoseAt(t)};
   }
   sim::ShipLayout layout;
@@ -171,7 +173,7 @@ struct RefineWalk {
 
 TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
   const RefineWalk w;
-  LocalMapRefiner refiner({});
+  reconstruction::LocalMapRefiner refiner({});
   for (int k : {10, 20, 30, 40}) {  // the map: frames around it at their true poses
     auto [cloud, pose] = w.Frame(k);
     refiner.Insert(cloud, pose);
@@ -180,7 +182,7 @@ TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
   Eigen::Isometry3d guess = truth;
   guess.pretranslate(Vector3d(0.06, -0.04, 0.03));
   guess.rotate(Eigen::AngleAxisd(0.02, Vector3d(0.3, 0.2, 1).normalized()));
-  const RefineResult fit = refiner.Refine(cloud, guess);
+  const reconstruction::RefineResult fit = refiner.Refine(cloud, guess);
   ASSERT_TRUE(fit.accepted);
   EXPECT_LT((fit.T_world_lidar.translation() - truth.translation()).norm(), 0.01);
   EXPECT_LT(Eigen::AngleAxisd(fit.T_world_lidar.linear().transpose() * truth.linear()).angle(),
@@ -188,7 +190,7 @@ TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
   EXPECT_GT(fit.inlier_share, 0.5);
   Eigen::Isometry3d wild = truth;
   wild.pretranslate(Vector3d(3, 2, 0));
-  const RefineResult bad = refiner.Refine(cloud, wild);
+  const reconstruction::RefineResult bad = refiner.Refine(cloud, wild);
   EXPECT_FALSE(bad.accepted);
   EXPECT_TRUE(bad.T_world_lidar.isApprox(wild)) << "a rejected fit returns the guess";
 }
@@ -197,7 +199,7 @@ TEST(RefineTest, RecoversAPerturbedPoseAndRejectsAWildOne) {
 // and two give the same pose, to the last bit.
 TEST(RefineTest, TheFitIsTheSameOnAnyThreadCount) {
   const RefineWalk w;
-  LocalMapRefiner refiner({});
+  reconstruction::LocalMapRefiner refiner({});
   for (int k : {10, 20, 30, 40}) {
     auto [cloud, pose] = w.Frame(k);
     refiner.Insert(cloud, pose);
@@ -205,7 +207,7 @@ TEST(RefineTest, TheFitIsTheSameOnAnyThreadCount) {
   auto [cloud, truth] = w.Frame(25);
   Eigen::Isometry3d guess = truth;
   guess.pretranslate(Vector3d(0.06, -0.04, 0.03));
-  RefineResult fits[2];
+  reconstruction::RefineResult fits[2];
   for (int threads : {1, 2})
     tbb::task_arena(threads).execute([&] { fits[threads - 1] = refiner.Refine(cloud, guess); });
   ASSERT_TRUE(fits[0].accepted);
@@ -219,11 +221,11 @@ TEST(RefineTest, TheFitIsTheSameOnAnyThreadCount) {
 // the same voxels and the same fit; the whole history gives another fit.
 TEST(RefineTest, AWindowedMapForgetsItsOldestFrames) {
   const RefineWalk w;
-  RefineOptions windowed;
+  reconstruction::RefineOptions windowed;
   windowed.map_window_frames = 2;
-  RefineOptions all = windowed;
+  reconstruction::RefineOptions all = windowed;
   all.map_window_frames = 0;
-  LocalMapRefiner slid(windowed), last_two(windowed), whole(all);
+  reconstruction::LocalMapRefiner slid(windowed), last_two(windowed), whole(all);
   for (int k : {10, 20, 30, 40}) {
     auto [cloud, pose] = w.Frame(k);
     slid.Insert(cloud, pose);
@@ -235,8 +237,9 @@ TEST(RefineTest, AWindowedMapForgetsItsOldestFrames) {
   auto [cloud, truth] = w.Frame(35);
   Eigen::Isometry3d guess = truth;
   guess.pretranslate(Vector3d(0.05, 0.03, -0.02));
-  const RefineResult a = slid.Refine(cloud, guess), b = last_two.Refine(cloud, guess),
-                     c = whole.Refine(cloud, guess);
+  const reconstruction::RefineResult a = slid.Refine(cloud, guess),
+                                     b = last_two.Refine(cloud, guess),
+                                     c = whole.Refine(cloud, guess);
   ASSERT_TRUE(a.accepted && b.accepted && c.accepted);
   EXPECT_LT((a.T_world_lidar.translation() - b.T_world_lidar.translation()).norm(), 1e-6);
   EXPECT_EQ(a.iterations, b.iterations);
@@ -272,17 +275,17 @@ TEST(RefineTest, HowDenselyTheMapSawEachFaceDoesNotMoveTheFit) {
   const PointCloud frame = Corner(2500, 2500, 2);
   auto pull = [&](double cell_m) {
     auto fit = [&](const PointCloud& map_frame) -> Vector3d {
-      RefineOptions o;
+      reconstruction::RefineOptions o;
       o.map_cell_m = cell_m;
-      LocalMapRefiner refiner(o);
+      reconstruction::LocalMapRefiner refiner(o);
       refiner.Insert(map_frame, Eigen::Isometry3d::Identity());
-      const RefineResult r = refiner.Refine(frame, Eigen::Isometry3d::Identity());
+      const reconstruction::RefineResult r = refiner.Refine(frame, Eigen::Isometry3d::Identity());
       EXPECT_TRUE(r.accepted);
       return r.T_world_lidar.translation();
     };
     return (fit(uneven) - fit(even)).norm();
   };
-  const double fine = pull(0.05), by_default = pull(RefineOptions{}.map_cell_m),
+  const double fine = pull(0.05), by_default = pull(reconstruction::RefineOptions{}.map_cell_m),
                every_point = pull(0);
   EXPECT_LT(fine, 0.002);
   EXPECT_GT(every_point, 0.008);
@@ -314,21 +317,23 @@ TEST(RefineTest, APlateSeenFromBothSidesKeepsItsFacesApart) {
   const Vector3d above(0.6, 0.6, 0.9), below(0.6, 0.6, -0.7);
   const PointCloud frame = Plate(false, true, below, 3);
   auto error = [&](int faces) {
-    RefineOptions o;
+    reconstruction::RefineOptions o;
     o.map_faces = faces;
-    LocalMapRefiner refiner(o);
+    reconstruction::LocalMapRefiner refiner(o);
     refiner.Insert(Plate(true, false, above, 1), Eigen::Isometry3d(Eigen::Translation3d(above)));
     refiner.Insert(Plate(false, true, below, 2), Eigen::Isometry3d(Eigen::Translation3d(below)));
-    const RefineResult r = refiner.Refine(frame, Eigen::Isometry3d(Eigen::Translation3d(below)));
+    const reconstruction::RefineResult r =
+        refiner.Refine(frame, Eigen::Isometry3d(Eigen::Translation3d(below)));
     EXPECT_TRUE(r.accepted);
     return (r.T_world_lidar.translation() - below).norm();
   };
   const double mixed = error(1), apart = error(2);
   // A map that saw only the top still matches the frame's bottom face (a
   // third of its points: the walls below are not in that map).
-  LocalMapRefiner top_only({});
+  reconstruction::LocalMapRefiner top_only({});
   top_only.Insert(Plate(true, false, above, 1), Eigen::Isometry3d(Eigen::Translation3d(above)));
-  const RefineResult r = top_only.Refine(frame, Eigen::Isometry3d(Eigen::Translation3d(below)));
+  const reconstruction::RefineResult r =
+      top_only.Refine(frame, Eigen::Isometry3d(Eigen::Translation3d(below)));
   EXPECT_TRUE(r.accepted);
   EXPECT_GT(r.inlier_share, 0.3);
   std::cout << "plate: " << mixed * 1e3 << " mm mixed, " << apart * 1e3 << " mm apart\n";
@@ -342,10 +347,10 @@ TEST(RefineTest, APlateSeenFromBothSidesKeepsItsFacesApart) {
 // cell means, 29 % of the frame matched and the fit was rejected.
 TEST(RefineTest, AMapOfOneSparseFrameRegistersTheNext) {
   const Vector3d above(0.6, 0.6, 0.9);
-  LocalMapRefiner refiner({});
+  reconstruction::LocalMapRefiner refiner({});
   refiner.Insert(Plate(true, false, above, 1, 150), Eigen::Isometry3d(Eigen::Translation3d(above)));
   Eigen::Isometry3d guess(Eigen::Translation3d(above + Vector3d(0.02, -0.015, 0.01)));
-  const RefineResult r = refiner.Refine(Plate(true, false, above, 4, 150), guess);
+  const reconstruction::RefineResult r = refiner.Refine(Plate(true, false, above, 4, 150), guess);
   ASSERT_TRUE(r.accepted);
   EXPECT_GT(r.inlier_share, 0.5);
   EXPECT_LT((r.T_world_lidar.translation() - above).norm(), 0.008);
@@ -384,13 +389,13 @@ double MedianNearestNeighbour(const PointCloud& c) {
 TEST(DenoiseTest, PullsAPlanesNoiseInWithoutClumpingOrSeams) {
   PointCloud c = NoisyPlane(0.012, 1);
   const double before = RmsZ(c, 0.73), nn_before = MedianNearestNeighbour(c);
-  DenoiseOptions o;
-  Result<DenoiseStats> s = DenoiseByDensityGradient(c, o);
+  reconstruction::DenoiseOptions o;
+  Result<reconstruction::DenoiseStats> s = reconstruction::DenoiseByDensityGradient(c, o);
   ASSERT_TRUE(s.ok()) << s.status().message();
   EXPECT_EQ(s->outer_voxels, 20u);  // 2.3 x 1.8 m in 0.5 m voxels
   const double after = RmsZ(c, 0.73);
   // 15 % less noise (measured): points where the density's curvature
-  // along the plane reaches a quarter of that across it stay put (ridge_ratio).
+  // along the plane reaches a quarter of that across it stay put ridge_ratio.
   EXPECT_LT(after, 0.87 * before) << "before " << before << " after " << after;
   // Spacing: the target is within 25 % of the raw spacing; this guards
   // against collapse into clusters (measured here: 19.5 -> 17.9 mm).
@@ -415,9 +420,9 @@ TEST(DenoiseTest, UnevenSamplingDoesNotDragPointsAlongTheSurface) {
     weighted.count[i] = weighted.xyz_m[i].x() < 1.15f ? 10 : 1;
   auto along = [&](bool across_only) {
     PointCloud c = weighted;
-    DenoiseOptions o;
+    reconstruction::DenoiseOptions o;
     o.across_surface_only = across_only;
-    EXPECT_TRUE(DenoiseByDensityGradient(c, o).ok());
+    EXPECT_TRUE(reconstruction::DenoiseByDensityGradient(c, o).ok());
     // Mean shift towards the heavy half, of the light points within 5 cm of it.
     double s = 0;
     size_t n = 0;
@@ -453,9 +458,9 @@ TEST(DenoiseTest, ASparseSurfaceBesideADenseOneKeepsItsPoints) {
   // from their own plane.
   auto run = [&](double max_shift_m) {
     PointCloud d = c;
-    DenoiseOptions o;
+    reconstruction::DenoiseOptions o;
     o.max_shift_m = max_shift_m;
-    EXPECT_TRUE(DenoiseByDensityGradient(d, o).ok());
+    EXPECT_TRUE(reconstruction::DenoiseByDensityGradient(d, o).ok());
     size_t crossed = 0;
     double s = 0;
     for (size_t i = 0; i < d.size(); ++i) {
@@ -467,7 +472,7 @@ TEST(DenoiseTest, ASparseSurfaceBesideADenseOneKeepsItsPoints) {
     return std::pair(crossed, std::sqrt(s / double(sparse.size())));
   };
   const double before_rms = RmsZ(sparse, 0.73);
-  const auto [crossed, rms] = run(DenoiseOptions{}.max_shift_m);
+  const auto [crossed, rms] = run(reconstruction::DenoiseOptions{}.max_shift_m);
   EXPECT_EQ(crossed, 0u) << "sparse points pulled onto the dense plane";
   EXPECT_LT(rms, before_rms) << "the sparse plane spread (5.78 mm measured, 5.96 before)";
   EXPECT_EQ(run(0.06).first, 0u) << "with a 6 cm reach";
@@ -480,8 +485,8 @@ TEST(DenoiseTest, AStrayPointFarAwayChangesNothingElse) {
   PointCloud plane = NoisyPlane(0.01, 5);
   PointCloud stray = plane;
   stray.xyz_m.emplace_back(4000.0f, -4000.0f, 4000.0f);
-  ASSERT_TRUE(DenoiseByDensityGradient(plane, {}).ok());
-  Result<DenoiseStats> s = DenoiseByDensityGradient(stray, {});
+  ASSERT_TRUE(reconstruction::DenoiseByDensityGradient(plane, {}).ok());
+  Result<reconstruction::DenoiseStats> s = reconstruction::DenoiseByDensityGradient(stray, {});
   ASSERT_TRUE(s.ok()) << s.status().message();
   ASSERT_EQ(stray.size(), plane.size() + 1);
   EXPECT_EQ(stray.xyz_m.back(), Vector3f(4000.0f, -4000.0f, 4000.0f));
@@ -492,12 +497,14 @@ TEST(DenoiseTest, AStrayPointFarAwayChangesNothingElse) {
 
 TEST(DenoiseTest, RefusesBadOptions) {
   PointCloud c = NoisyPlane(0.01, 2);
-  DenoiseOptions o;
+  reconstruction::DenoiseOptions o;
   o.inner_voxel_m = 0.03;  // 0.5 is no multiple of it
-  EXPECT_EQ(DenoiseByDensityGradient(c, o).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(reconstruction::DenoiseByDensityGradient(c, o).status().code(),
+            StatusCode::kInvalidArgument);
   o = {};
   o.gaussian_window = 12;
-  EXPECT_EQ(DenoiseByDensityGradient(c, o).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(reconstruction::DenoiseByDensityGradient(c, o).status().code(),
+            StatusCode::kInvalidArgument);
 }
 
 // A point that is not finite, or beyond the voxel keys' reach at the 1 cm
@@ -514,8 +521,8 @@ TEST(DenoiseTest, RefusesPointsNotFiniteOrBeyondTheKeyRange) {
     PointCloud c = plane;
     c.xyz_m[c.size() / 2] = point;
     const PointCloud before = c;
-    for (const Status& s :
-         {DenoiseByDensityGradient(c, {}).status(), RemoveStatisticalOutliers(c, {}).status()}) {
+    for (const Status& s : {reconstruction::DenoiseByDensityGradient(c, {}).status(),
+                            reconstruction::RemoveStatisticalOutliers(c, {}).status()}) {
       EXPECT_FALSE(s.ok());
       EXPECT_NE(s.message().find(message), std::string::npos) << s.message();
     }
@@ -524,7 +531,7 @@ TEST(DenoiseTest, RefusesPointsNotFiniteOrBeyondTheKeyRange) {
   }
   PointCloud edge = plane;
   edge.xyz_m.emplace_back(reach_m - 0.004f, 0, 0);
-  EXPECT_TRUE(RemoveStatisticalOutliers(edge, {}).ok());
+  EXPECT_TRUE(reconstruction::RemoveStatisticalOutliers(edge, {}).ok());
 }
 
 // A cancel part way through returns CANCELLED and leaves the cloud as it was:
@@ -535,13 +542,16 @@ TEST(DenoiseTest, CancelledPartWayLeavesTheCloudAsItWas) {
   std::atomic<int> checks{0};  // asked from TBB's workers
   const Interrupter cancel_soon{.is_cancelled = [&] { return ++checks > 3; }, .on_progress = {}};
   PointCloud c = before;
-  EXPECT_EQ(DenoiseByDensityGradient(c, {}, cancel_soon).status().code(), StatusCode::kCancelled);
+  EXPECT_EQ(reconstruction::DenoiseByDensityGradient(c, {}, cancel_soon).status().code(),
+            StatusCode::kCancelled);
   EXPECT_GT(checks, 3) << "work began before the cancel";
   EXPECT_EQ(c.xyz_m, before.xyz_m);
   checks = 0;
-  EXPECT_EQ(RemoveStatisticalOutliers(c, {}, cancel_soon).status().code(), StatusCode::kCancelled);
+  EXPECT_EQ(reconstruction::RemoveStatisticalOutliers(c, {}, cancel_soon).status().code(),
+            StatusCode::kCancelled);
   EXPECT_EQ(c.xyz_m, before.xyz_m);
-  ASSERT_TRUE(DenoiseByDensityGradient(c, {}).ok());  // and the same cloud still denoises
+  ASSERT_TRUE(
+      reconstruction::DenoiseByDensityGradient(c, {}).ok());  // and the same cloud still denoises
   EXPECT_NE(c.xyz_m, before.xyz_m);
 }
 
@@ -549,7 +559,7 @@ TEST(DenoiseTest, CancelledPartWayLeavesTheCloudAsItWas) {
 // threshold from the mean distances of every `step`-th point; every point
 // farther than 9 cm from the plane z = 0.73 was planted and must go.
 void ExpectBruteForceOutliers(PointCloud c, int step) {
-  OutlierOptions o;
+  reconstruction::OutlierOptions o;
   o.statistics_step = step;
   // Brute force: mean distance to the k nearest within the radius, missing ones at the radius.
   std::vector<double> mean(c.size());
@@ -576,7 +586,7 @@ void ExpectBruteForceOutliers(PointCloud c, int step) {
   const size_t planted_kept = std::count_if(expect.begin(), expect.end(), [](const Vector3f& p) {
     return std::abs(p.z() - 0.73) > 0.09;
   });
-  Result<OutlierStats> s = RemoveStatisticalOutliers(c, o);
+  Result<reconstruction::OutlierStats> s = reconstruction::RemoveStatisticalOutliers(c, o);
   ASSERT_TRUE(s.ok());
   EXPECT_NEAR(s->threshold_m, threshold, 1e-5);
   EXPECT_EQ(s->sampled, uint64_t(sampled));
@@ -639,7 +649,7 @@ TEST(OutlierTest, KeptPointsKeepTheirAttributesInOrder) {
     c.label_confidence.push_back(float(i) / float(n));
   }
   const PointCloud before = c;
-  Result<OutlierStats> s = RemoveStatisticalOutliers(c, {});
+  Result<reconstruction::OutlierStats> s = reconstruction::RemoveStatisticalOutliers(c, {});
   ASSERT_TRUE(s.ok());
   EXPECT_GT(s->removed, n / 100) << "the spurious returns go";
   ASSERT_EQ(c.size(), n - s->removed);
@@ -667,9 +677,10 @@ TEST(OutlierTest, KeptPointsKeepTheirAttributesInOrder) {
 TEST(OutlierTest, RejectsAStatisticsStepBelowOne) {
   PointCloud c = NoisyPlane(0.01, 2);
   const size_t before = c.size();
-  OutlierOptions o;
+  reconstruction::OutlierOptions o;
   o.statistics_step = 0;
-  EXPECT_EQ(RemoveStatisticalOutliers(c, o).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(reconstruction::RemoveStatisticalOutliers(c, o).status().code(),
+            StatusCode::kInvalidArgument);
   EXPECT_EQ(c.size(), before);
 }
 
@@ -694,14 +705,15 @@ TEST(DenoiseTest, TheAvx512AndTheVectorisedFormsAgree) {
   for (size_t i = 0; i < noisy.size(); i += 3) noisy.count[i] = 4;  // returns merged
   struct Run {
     PointCloud denoised, kept;
-    DenoiseStats denoise;
-    OutlierStats outliers;
+    reconstruction::DenoiseStats denoise;
+    reconstruction::OutlierStats outliers;
   };
   auto run = [&](bool avx512) {
     Avx512Allowed() = avx512;
     Run r{noisy, noisy, {}, {}};
-    Result<DenoiseStats> d = DenoiseByDensityGradient(r.denoised, {});
-    Result<OutlierStats> o = RemoveStatisticalOutliers(r.kept, {});
+    Result<reconstruction::DenoiseStats> d =
+        reconstruction::DenoiseByDensityGradient(r.denoised, {});
+    Result<reconstruction::OutlierStats> o = reconstruction::RemoveStatisticalOutliers(r.kept, {});
     Avx512Allowed() = true;
     EXPECT_TRUE(d.ok() && o.ok());
     if (d.ok()) r.denoise = *d;
@@ -725,7 +737,8 @@ TEST(DenoiseTest, TheAvx512AndTheVectorisedFormsAgree) {
 // down; on a sphere seen from its centre they point inwards, radially.
 TEST(NormalsTest, FitTheSurfaceAndFaceTheSensor) {
   PointCloud plane = NoisyPlane(0.002, 5);  // 2 mm noise on 2 cm spacing, as after denoising
-  Result<NormalStats> up = EstimateNormals(plane, {{1.2, 1.0, 2.5}});
+  Result<reconstruction::NormalStats> up =
+      reconstruction::EstimateNormals(plane, {{1.2, 1.0, 2.5}});
   ASSERT_TRUE(up.ok()) << up.status().message();
   EXPECT_EQ(up->fitted, plane.size());
   size_t close = 0;
@@ -734,7 +747,8 @@ TEST(NormalsTest, FitTheSurfaceAndFaceTheSensor) {
     close += n.z() > std::cos(5.0 * M_PI / 180);
   }
   EXPECT_GT(close, 0.95 * plane.size()) << "within 5 deg of +z";
-  Result<NormalStats> down = EstimateNormals(plane, {{1.2, 1.0, -1.0}});
+  Result<reconstruction::NormalStats> down =
+      reconstruction::EstimateNormals(plane, {{1.2, 1.0, -1.0}});
   ASSERT_TRUE(down.ok());
   for (const Vector3f& n : plane.normal) ASSERT_LT(n.z(), 0.f);
 
@@ -744,12 +758,12 @@ TEST(NormalsTest, FitTheSurfaceAndFaceTheSensor) {
     const Eigen::Vector3d d(rng.Normal(0, 1), rng.Normal(0, 1), rng.Normal(0, 1));
     sphere.xyz_m.push_back((2.0 * d.normalized()).cast<float>());
   }
-  ASSERT_TRUE(EstimateNormals(sphere, {{0, 0, 0}}).ok());
+  ASSERT_TRUE(reconstruction::EstimateNormals(sphere, {{0, 0, 0}}).ok());
   double worst = 1;
   for (size_t i = 0; i < sphere.size(); ++i)
     worst = std::min(worst, double(-sphere.normal[i].dot(sphere.xyz_m[i].normalized())));
   EXPECT_GT(worst, std::cos(3.0 * M_PI / 180)) << "every normal within 3 deg of the inward radius";
-  EXPECT_FALSE(EstimateNormals(sphere, {}).ok()) << "no sensor position";
+  EXPECT_FALSE(reconstruction::EstimateNormals(sphere, {}).ok()) << "no sensor position";
 }
 
 }  // namespace

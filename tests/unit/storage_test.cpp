@@ -86,7 +86,7 @@ void CatalogLifecycle(Catalog& c) {
   ASSERT_TRUE(c.PutMap(m).ok());
   EXPECT_EQ((*c.GetMap("u1"))->attributes, std::vector<std::string>{"intensity"});
 
-  GasHotspot h;
+  gas::GasHotspot h;
   h.species = "CH4_ppm";
   h.threshold = 7.5;
   h.peak_value = 120;
@@ -98,9 +98,9 @@ void CatalogLifecycle(Catalog& c) {
   h.cell_count = 80;
   h.readings = {4, 5, 9};
   h.confidence = 0.97;
-  GasHotspot weaker = h;
+  gas::GasHotspot weaker = h;
   weaker.peak_value = 30;
-  GasHotspot h2 = h;
+  gas::GasHotspot h2 = h;
   h2.species = "H2_ppm";
   ASSERT_TRUE(c.PutGasHotspots("u1", {h, weaker, h2}).ok());
   auto ch4 = c.ListGasHotspots("u1", "CH4_ppm");
@@ -209,7 +209,7 @@ TEST(Catalog, DecksKeepTheirCompartmentsAndOpeningsPerFloor) {
   job.kind = "process";
   job.options_json = "{}";
   ASSERT_TRUE((*c)->CommitSession(Session("sess"), Frames(), job).ok());
-  DeckCompartments deck;
+  planning::DeckCompartments deck;
   deck.compartments = {{1, 20.5, {0, 0}, {5, 4}, {2.5, 2}, 1.9},
                        {2, 12.0, {5, 0}, {8, 4}, {6.5, 2}, 1.4}};
   deck.openings = {{1, {5, 2}, 0.8, 1, 2}};
@@ -244,16 +244,16 @@ TEST(Catalog, ShipFramesIhmItemsAndLinksPersist) {
     ASSERT_TRUE((*c)->CommitSession(Session("sess"), Frames(), job).ok());
     EXPECT_FALSE((*c)->GetShipDefinition("MS Test")->has_value()) << "no frame defined yet";
 
-    ShipDefinition d;
+    ihm::ShipDefinition d;
     d.name = "MS Test";
-    Result<ShipFrame> f = ShipFrame::Make(0, {{0, 0.6}, {20, 0.7}},
-                                          {{"tank top", {"TT"}, 1.2}, {"2nd deck", {}, 4.2}});
+    Result<ihm::ShipFrame> f = ihm::ShipFrame::Make(
+        0, {{0, 0.6}, {20, 0.7}}, {{"tank top", {"TT"}, 1.2}, {"2nd deck", {}, 4.2}});
     ASSERT_TRUE(f.ok());
     d.frame = *f;
     d.compartments = {
         {0, "Engine room", "tank top", {{3, -5}, {8, -5}, {8, 5}, {3, 5}}, 1.2, 4.1, "drawing"},
         {0, "Mess", "2nd deck", {{3, -5}, {8, -5}, {8, 5}}, 4.2, 7.1, "drawing"}};
-    ReferencePoint mark;
+    ihm::ReferencePoint mark;
     mark.name = "corner";
     mark.ship_m = {3, 5, 1.2};
     d.reference_points = {mark};
@@ -271,10 +271,10 @@ TEST(Catalog, ShipFramesIhmItemsAndLinksPersist) {
     got = (*c)->GetShipDefinition("MS Test");
     ASSERT_EQ((**got).compartments.size(), 1u);
     EXPECT_EQ((**got).compartments[0].id, engine_room);
-    ShipCompartment named = d.compartments[0];
+    ihm::ShipCompartment named = d.compartments[0];
     named.name = "Pump room";
     named.source = "planning";
-    Result<ShipCompartment> put = (*c)->PutCompartment("MS Test", named);
+    Result<ihm::ShipCompartment> put = (*c)->PutCompartment("MS Test", named);
     ASSERT_TRUE(put.ok()) << put.status().ToString();
     EXPECT_GT(put->id, engine_room);
 
@@ -288,7 +288,7 @@ TEST(Catalog, ShipFramesIhmItemsAndLinksPersist) {
     reg.registered_by = "tester";
     ASSERT_TRUE((*c)->PutRegistration(reg).ok());
 
-    IhmItem item;
+    ihm::IhmItem item;
     item.row = 2;
     item.part = "I-2";
     item.name = "Pipe insulation";
@@ -296,7 +296,7 @@ TEST(Catalog, ShipFramesIhmItemsAndLinksPersist) {
     item.material_text = "Asbestos";
     item.material = "asbestos";
     item.quantity = 3.5;
-    IhmItem other = item;
+    ihm::IhmItem other = item;
     other.row = 3;
     other.quantity.reset();
     IhmDocumentRecord doc;
@@ -306,7 +306,7 @@ TEST(Catalog, ShipFramesIhmItemsAndLinksPersist) {
     doc.imported_by = "tester";
     Result<int64_t> doc_id = (*c)->AddIhmDocument("MS Test", doc, {item, other});
     ASSERT_TRUE(doc_id.ok()) << doc_id.status().ToString();
-    Result<std::vector<IhmItem>> items = (*c)->ListIhmItems("MS Test");
+    Result<std::vector<ihm::IhmItem>> items = (*c)->ListIhmItems("MS Test");
     ASSERT_TRUE(items.ok());
     ASSERT_EQ(items->size(), 2u);
     EXPECT_EQ((*items)[0].document_id, *doc_id);

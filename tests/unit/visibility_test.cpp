@@ -4,8 +4,8 @@
 
 #include <cmath>
 
-#include "processing/deskew.h"
-#include "processing/visibility.h"
+#include "processing/reconstruction/deskew.h"
+#include "processing/visibility/visibility.h"
 #include "sim/sensors.h"
 #include "sim/ship.h"
 #include "sim/walk.h"
@@ -16,7 +16,7 @@ namespace {
 using Eigen::Vector3f;
 
 // Returns on a sphere of radius `r` in every direction of the field of view.
-std::vector<Vector3f> SphereFrame(float r, const LidarFov& fov) {
+std::vector<Vector3f> SphereFrame(float r, const visibility::LidarFov& fov) {
   std::vector<Vector3f> pts;
   for (int i = 0; i < 20000; ++i) {
     const double z = -1.0 + 2.0 * (i + 0.5) / 20000, phi = i * 2.399963229728653;
@@ -28,8 +28,9 @@ std::vector<Vector3f> SphereFrame(float r, const LidarFov& fov) {
 }
 
 TEST(VisibleVolumeTest, ASphereOfReturnsBoundsTheVolumeAtItsRangePlusTheMargin) {
-  VisibleVolumeOptions o;
-  const Result<VisibleVolume> v = VisibleVolume::Build(SphereFrame(5.f, o.fov), o);
+  visibility::VisibleVolumeOptions o;
+  const Result<visibility::VisibleVolume> v =
+      visibility::VisibleVolume::Build(SphereFrame(5.f, o.fov), o);
   ASSERT_TRUE(v.ok()) << v.status().message();
   EXPECT_GT(v->triangle_count(), 10000u);
   size_t inside_near = 0, inside_margin = 0, inside_far = 0, n = 0;
@@ -55,7 +56,7 @@ TEST(VisibleVolumeTest, ASphereOfReturnsBoundsTheVolumeAtItsRangePlusTheMargin) 
 // neighbours on the same surface tightens the volume's boundary around the
 // true one, so a smaller margin keeps the surface in and what is behind out.
 TEST(VisibleVolumeTest, SmoothingTheFramesRangesTightensTheBoundary) {
-  VisibleVolumeOptions o;
+  visibility::VisibleVolumeOptions o;
   std::vector<Vector3f> frame = SphereFrame(5.f, o.fov);
   uint64_t state = 7;
   auto gauss = [&] {  // Box-Muller on a 64-bit LCG: fixed and portable
@@ -70,7 +71,7 @@ TEST(VisibleVolumeTest, SmoothingTheFramesRangesTightensTheBoundary) {
   // Share of directions where the boundary lies between 4.98 and 5.02 m.
   auto tight = [&](double smoothing_step_m) {
     o.smoothing_step_m = smoothing_step_m;
-    const Result<VisibleVolume> v = VisibleVolume::Build(frame, o);
+    const Result<visibility::VisibleVolume> v = visibility::VisibleVolume::Build(frame, o);
     EXPECT_TRUE(v.ok());
     int n = 0, within = 0;
     for (int i = 0; i < 4000; ++i) {
@@ -87,9 +88,10 @@ TEST(VisibleVolumeTest, SmoothingTheFramesRangesTightensTheBoundary) {
 }
 
 TEST(VisibleVolumeTest, PlacedAtAPoseItTestsWorldPoints) {
-  VisibleVolumeOptions o;
+  visibility::VisibleVolumeOptions o;
   o.fov.horizontal_deg = 90;  // a forward-looking lidar: the hull's back faces are dropped
-  const Result<VisibleVolume> v = VisibleVolume::Build(SphereFrame(3.f, o.fov), o);
+  const Result<visibility::VisibleVolume> v =
+      visibility::VisibleVolume::Build(SphereFrame(3.f, o.fov), o);
   ASSERT_TRUE(v.ok()) << v.status().message();
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
   T.translation() = Eigen::Vector3d(10, 0, 0);
@@ -102,13 +104,13 @@ TEST(VisibleVolumeTest, PlacedAtAPoseItTestsWorldPoints) {
 }
 
 TEST(VisibleVolumeTest, RefusesFramesThatSpanNoVolume) {
-  EXPECT_FALSE(VisibleVolume::Build({{1, 0, 0}, {0, 1, 0}, {0, 0, 0.5f}}).ok());
-  const Result<VisibleVolume> flat =
-      VisibleVolume::Build({{1, 0, 0}, {0, 1, 0}, {-1, 0, 0}, {0, -1, 0}});
+  EXPECT_FALSE(visibility::VisibleVolume::Build({{1, 0, 0}, {0, 1, 0}, {0, 0, 0.5f}}).ok());
+  const Result<visibility::VisibleVolume> flat =
+      visibility::VisibleVolume::Build({{1, 0, 0}, {0, 1, 0}, {-1, 0, 0}, {0, -1, 0}});
   EXPECT_FALSE(flat.ok());
-  VisibleVolumeOptions bad;
+  visibility::VisibleVolumeOptions bad;
   bad.face_bins = 2;
-  EXPECT_FALSE(VisibleVolume::Build(SphereFrame(1.f, bad.fov), bad).ok());
+  EXPECT_FALSE(visibility::VisibleVolume::Build(SphereFrame(1.f, bad.fov), bad).ok());
 }
 
 // The triangulation projects the directions from a gap between them. A 70
@@ -116,9 +118,10 @@ TEST(VisibleVolumeTest, RefusesFramesThatSpanNoVolume) {
 // the field of view and nothing beside it; returns from all around leave none,
 // and say so.
 TEST(VisibleVolumeTest, ANarrowFieldOfViewIsCoveredAndReturnsAllAroundAreRefused) {
-  VisibleVolumeOptions narrow;
+  visibility::VisibleVolumeOptions narrow;
   narrow.fov.horizontal_deg = 70;
-  const Result<VisibleVolume> v = VisibleVolume::Build(SphereFrame(5.f, narrow.fov), narrow);
+  const Result<visibility::VisibleVolume> v =
+      visibility::VisibleVolume::Build(SphereFrame(5.f, narrow.fov), narrow);
   ASSERT_TRUE(v.ok()) << v.status().message();
   for (int i = 0; i < 1000; ++i) {
     const double az = (-32.0 + 64.0 * (i % 100) / 100.0) * M_PI / 180,
@@ -129,9 +132,10 @@ TEST(VisibleVolumeTest, ANarrowFieldOfViewIsCoveredAndReturnsAllAroundAreRefused
                           std::sin(el));
     EXPECT_FALSE(v->Contains(4.9f * beside));
   }
-  VisibleVolumeOptions all;
+  visibility::VisibleVolumeOptions all;
   all.fov.elevation_min_deg = -90, all.fov.elevation_max_deg = 90;
-  const Result<VisibleVolume> around = VisibleVolume::Build(SphereFrame(5.f, all.fov), all);
+  const Result<visibility::VisibleVolume> around =
+      visibility::VisibleVolume::Build(SphereFrame(5.f, all.fov), all);
   ASSERT_FALSE(around.ok());
   EXPECT_EQ(around.status().code(), StatusCode::kInvalidArgument);
   EXPECT_NE(around.status().message().find("surround the sensor"), std::string::npos)
@@ -156,13 +160,13 @@ TEST(VisibleVolumeTest, MatchesExactVisibilityOnASimulatedShip) {
     const sim::LidarFrame f = sim::ScanFrame(layout.scene, walk, m, k, poses[k].stamp_s, 4);
     map.insert(map.end(), f.surface_world_m.begin(), f.surface_world_m.end());
   }
-  VisibleVolumeOptions o;
+  visibility::VisibleVolumeOptions o;
   o.fov = {m.elevation_min_deg, m.elevation_max_deg, 360.0, m.min_range_m, m.max_range_m};
   std::vector<double> precision, recall;
   for (int k = 30; k < 400; k += 60) {
     PointCloud frame = sim::ScanFrame(layout.scene, walk, m, k, poses[k].stamp_s, 99).cloud;
-    DeskewFrame(frame, poses[k].stamp_s, traj);
-    const Result<VisibleVolume> v = VisibleVolume::Build(frame.xyz_m, o);
+    reconstruction::DeskewFrame(frame, poses[k].stamp_s, traj);
+    const Result<visibility::VisibleVolume> v = visibility::VisibleVolume::Build(frame.xyz_m, o);
     ASSERT_TRUE(v.ok()) << v.status().message();
     std::vector<uint8_t> ours(map.size());
     v->Classify(map.data(), map.size(), poses[k].T_world_lidar, ours.data());

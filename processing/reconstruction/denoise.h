@@ -1,0 +1,86 @@
+// Denoising of an accumulated cloud by density gradients (the ship-mapping paper, II.D) and
+// statistical outlier removal. Both multi-threaded with TBB (the caller's
+// task arena chooses the thread count) and deterministic.
+#pragma once
+
+#include <cstdint>
+
+#include "processing/core/status.h"
+#include "processing/core/types.h"
+
+namespace hazmap::reconstruction {
+
+struct DenoiseOptions {
+  double outer_voxel_m = 0.5;   // the unit of work and of density normalisation
+  double inner_voxel_m = 0.01;  // density cells: the unit of the kernel and of the density
+  int gaussian_window = 13;     // smoothing kernel width, cells (odd; at most 14 sigma)
+  double gaussian_sigma_cells = 2.0;
+  // A point stops once the smoothed density of raw returns where it is reaches
+  // this, pts/cm^3 (the ship-mapping paper's threshold), or where the density stops rising
+  // along its path (it sits on the surface's ridge). Densities count each point
+  // with its PointCloud::count (returns merged by accumulation), 1 without.
+  double target_density_pts_cm3 = 0.4;
+  // Step along the gradient: step_scale_m / (density normalised by the outer
+  // voxel's peak), at most max_step_m.
+  double step_scale_m = 0.001;
+  double max_step_m = 0.004;
+  int max_iterations = 25;
+  // A point never moves farther than this from where it was, m. Longer moves
+  // more often reach another surface than their own: on the `small` maps,
+  // 0.06 lost 0.18-0.25 points more completeness than 0.02, for the same
+  // surface error.
+  double max_shift_m = 0.02;
+  // Move points only where the density is a ridge (a surface), and only
+  // across it, along the ridge's normal from the density's curvature; leave
+  // edges and corners as they are. The ship-mapping paper warns of clumping: the gradient
+  // along a surface only follows uneven sampling. false: the ship-mapping paper's plain
+  // gradient everywhere.
+  bool across_surface_only = true;
+  // A ridge: the density's curvature across it is more than this many times
+  // its largest curvature along it (with across_surface_only). At 2, points
+  // on curved and thin parts moved too and the `small` maps lost 2.4-2.9
+  // points of completeness; at 4, 1.2-1.7.
+  double ridge_ratio = 4.0;
+};
+
+struct DenoiseStats {
+  uint64_t points = 0, moved = 0;
+  uint64_t outer_voxels = 0;
+  double mean_shift_m = 0;
+};
+
+// Nudges every point of `cloud` along the gradient of the smoothed density
+// until it reaches a dense region. The density (with its gradient and
+// curvature) is the Gaussian-smoothed count of returns, summed over every
+// point within the window whatever its outer voxel, so outer-voxel borders
+// leave no seams; it is evaluated at the points only. Along a path the
+// density is the second-order model of its logarithm at the start.
+Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& options,
+                                              const Interrupter& interrupter = {});
+
+struct OutlierOptions {
+  int k = 16;                     // neighbours per point
+  double std_ratio = 2.0;         // a point is an outlier when its mean neighbour distance exceeds
+                                  // the cloud's mean by this many standard deviations
+  double search_radius_m = 0.25;  // neighbours are looked for within this; fewer than k
+                                  // found count the missing ones at this distance
+  // The cloud's mean and standard deviation of the mean distances come from
+  // every this-many-th point (1: all of them, as PCL). A sample spares the
+  // search of most points: with k others within the threshold, a point is
+  // kept on a count. At 8, on the denoised bench cloud, the threshold moved
+  // by 0.15 % and 57 of its 21,590 removals changed.
+  int statistics_step = 8;
+};
+
+struct OutlierStats {
+  uint64_t points = 0, removed = 0;
+  double threshold_m = 0;  // mean neighbour distance beyond which points were removed
+  uint64_t sampled = 0;    // points whose mean distances gave the threshold
+};
+
+// Statistical outlier removal (as PCL's StatisticalOutlierRemoval): removes
+// points whose mean distance to their k nearest neighbours is unusual.
+Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierOptions& options,
+                                               const Interrupter& interrupter = {});
+
+}  // namespace hazmap::reconstruction

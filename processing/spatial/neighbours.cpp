@@ -1,0 +1,1192 @@
+#include "processing/spatial/neighbours.h"
+
+#include <immintrin.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+#include <tbb/parallel_sort.h>
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cmath>
+#include <limits>
+#include <optional>
+#include <string>
+#include <utility>
+
+#include "processing/core/simd_clones.h"
+#include "processing/core/voxel_key.h"
+
+namespace hazmap::spatial {
+namespace {
+
+using Eigen::Vector3f;
+
+constexpr double kMinCell = 0.01;  // m: the finest search cell
+
+uint64_t HashSlot(uint64_t key, int shift) { return (key * 0x9E3779B97F4A7C15ull) >> shift; }
+
+}  // namespace
+
+PointBuckets::PointBuckets(const PointCloud& cloud, double cell) : cell_m(cell) {
+  for (uint32_t i = 0; i < cloud.size(); ++i) cells[Key(cloud.xyz_m[i])].push_back(i);
+  keys.reserve(cells.size());
+  for (const auto& [k, v] : cells) keys.push_back(k);
+  std::sort(keys.begin(), keys.end());
+}
+
+uint64_t PointBuckets::Key(const Vector3f& p) const { return VoxelKeyOf(p, cell_m); }
+
+const std::vector<uint32_t>* PointBuckets::Find(int64_t x, int64_t y, int64_t z) const {
+  auto it = cells.find(PackVoxelKey(x, y, z));
+  return it == cells.end() ? nullptr : &it->second;
+}
+
+namespace {
+
+// Work split into this many chunks whatever the thread count, so that the
+// sort's passes give the same result on any machine.
+constexpr size_t kChunks = 16;
+
+size_t ChunkBegin(size_t chunk, size_t n) { return chunk * n / kChunks; }
+
+// Sorts values[0, n) by their bits [low, low + bits), keeping the order of
+// equal ones: a least-significant-digit radix sort, a few streaming passes
+// where a comparison sort of a million would take several times as long.
+// Each pass counts and scatters `chunks` chunks, in parallel when there are
+// several; `other` (room for n) holds every other pass. Returns whether the
+// sorted values ended in `other`.
+bool RadixSort(uint64_t* values, uint64_t* other, size_t n, int low, int bits, size_t chunks) {
+  const int passes = (bits + 10) / 11;
+  const int digit = passes > 0 ? (bits + passes - 1) / passes : 0;
+  const size_t buckets = size_t{1} << digit;
+  auto chunk_begin = [&](size_t c) { return c * n / chunks; };
+  auto each_chunk = [&](auto&& f) {
+    if (chunks == 1)
+      f(size_t{0});
+    else
+      tbb::parallel_for(size_t{0}, chunks, f);
+  };
+  // offset[chunk * buckets + d]: where the chunk's next value of digit d goes.
+  std::vector<uint32_t> offset(chunks * buckets);
+  for (int pass = 0; pass < passes; ++pass, low += digit) {
+    const uint64_t mask = buckets - 1;
+    each_chunk([&](size_t c) {
+      uint32_t* count = offset.data() + c * buckets;
+      std::fill(count, count + buckets, 0);
+      for (size_t i = chunk_begin(c); i != chunk_begin(c + 1); ++i)
+        ++count[(values[i] >> low) & mask];
+    });
+    uint32_t sum = 0;
+    for (size_t d = 0; d < buckets; ++d)
+      for (size_t c = 0; c < chunks; ++c) sum += std::exchange(offset[c * buckets + d], sum);
+    each_chunk([&](size_t c) {
+      uint32_t* next = offset.data() + c * buckets;
+      for (size_t i = chunk_begin(c); i != chunk_begin(c + 1); ++i) {
+        const uint64_t v = values[i];
+        other[next[(v >> low) & mask]++] = v;
+      }
+    });
+    std::swap(values, other);
+  }
+  return passes % 2 == 1;
+}
+
+// Sorts the values (cell numbers above 32-bit indices) by their numbers,
+// keeping the order of equal ones. The numbers' bits from `layer_bits` up
+// are a layer of cells: the values are sorted by layer first, then each
+// layer by the bits below, in cache. A scan accumulated in key order comes
+// about in the order of its layers already, which makes the first pass a
+// stream; sorting all of the bits at once took three passes through memory.
+void SortCellNumbers(HugePageVector<uint64_t>& values, int layer_bits, int bits) {
+  const size_t n = values.size();
+  HugePageVector<uint64_t> other(n);
+  const int shift = 32 + layer_bits;
+  if (RadixSort(values.data(), other.data(), n, shift, bits - layer_bits, kChunks))
+    values.swap(other);
+  // Where each layer starts, by chunk.
+  std::vector<std::vector<size_t>> starts(kChunks);
+  tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+    for (size_t i = ChunkBegin(c, n); i != ChunkBegin(c + 1, n); ++i)
+      if (i == 0 || values[i] >> shift != values[i - 1] >> shift) starts[c].push_back(i);
+  });
+  std::vector<size_t> layer;
+  for (const auto& v : starts) layer.insert(layer.end(), v.begin(), v.end());
+  layer.push_back(n);
+  tbb::parallel_for(size_t{0}, layer.size() - 1, [&](size_t l) {
+    const size_t a = layer[l], m = layer[l + 1] - a;
+    // A layer holding much of the cloud (a deck) is sorted in parallel itself.
+    const size_t chunks = m > n / 8 ? kChunks : 1;
+    if (RadixSort(values.data() + a, other.data() + a, m, 32, layer_bits, chunks))
+      std::copy(other.begin() + ptrdiff_t(a), other.begin() + ptrdiff_t(a + m),
+                values.begin() + ptrdiff_t(a));
+  });
+}
+
+// Points numbered by CellNumbersAvx512 at a time.
+constexpr size_t kNumberBlock = 16;
+
+// The values the constructor's loop below sorts (the point's cell, numbered
+// in the box from lo: its layer above bit layer_bits, its cell within the
+// layer of nx cells a row below; above the point's index) of
+// points [i, end), in blocks of 16, from where VoxelKeyOf's arithmetic is
+// exact: up to the first block with a coordinate within CellOf's margin of a
+// cell's border, or the last whole block. Returns where it stopped. Computing
+// keys one point at a time took a third of the index's build.
+HAZMAP_AVX512_BEGIN
+HAZMAP_AVX512 size_t CellNumbersAvx512(const Vector3f* xyz, size_t i, size_t end, double cell_m,
+                                       const int64_t (&lo)[3], uint64_t nx, int layer_bits,
+                                       uint64_t* order) {
+  static_assert(sizeof(Vector3f) == 12);
+  const __m512d inv = _mm512_set1_pd(1 / cell_m), one = _mm512_set1_pd(1);
+  const __m512i half = _mm512_set1_epi64(kVoxelKeyHalf), bits = _mm512_set1_epi64(0x1FFFFF);
+  const __m512i x_of =
+      _mm512_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 33, 36, 39, 42, 45);
+  for (; i + kNumberBlock <= end; i += kNumberBlock) {
+    const float* f = xyz[i].data();
+    const __m512 a = _mm512_loadu_ps(f), b = _mm512_loadu_ps(f + 16), c = _mm512_loadu_ps(f + 32);
+    __m512i cells[3][2];  // axis, half of the block
+    bool exact = true;
+    for (int axis = 0; axis < 3; ++axis) {
+      // The axis' 16 coordinates out of the 48 floats: indices 0-31 pick
+      // from a and b, then those past 31 from c.
+      const __m512i at = _mm512_add_epi32(x_of, _mm512_set1_epi32(axis));
+      __m512 v = _mm512_permutex2var_ps(a, at, b);
+      v = _mm512_mask_permutexvar_ps(v, _mm512_cmpgt_epi32_mask(at, _mm512_set1_epi32(31)),
+                                     _mm512_sub_epi32(at, _mm512_set1_epi32(32)), c);
+      for (int h = 0; h < 2; ++h) {
+        const __m512d q = _mm512_mul_pd(
+            _mm512_cvtps_pd(h == 0 ? _mm512_castps512_ps256(v) : _mm512_extractf32x8_ps(v, 1)),
+            inv);
+        const __m512d t = _mm512_roundscale_pd(q, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC);
+        const __m512d frac = _mm512_sub_pd(q, t);
+        const __m512d margin =
+            _mm512_fmadd_pd(_mm512_abs_pd(q), _mm512_set1_pd(1e-15), _mm512_set1_pd(1e-9));
+        // As CellOf: the floor stands where the fraction clears the margin.
+        const __mmask8 clear = _mm512_cmp_pd_mask(frac, margin, _CMP_GT_OQ) &
+                               _mm512_cmp_pd_mask(frac, _mm512_sub_pd(one, margin), _CMP_LT_OQ);
+        exact &= clear == 0xFF;
+        // The key's wrap, as PackVoxelKey then UnpackVoxelKey.
+        const __m512i k = _mm512_sub_epi64(
+            _mm512_and_si512(_mm512_add_epi64(_mm512_cvtpd_epi64(t), half), bits), half);
+        cells[axis][h] = _mm512_sub_epi64(k, _mm512_set1_epi64(lo[axis]));
+      }
+    }
+    if (!exact) return i;
+    const __m512i vnx = _mm512_set1_epi64(int64_t(nx));
+    for (int h = 0; h < 2; ++h) {
+      const __m512i dense =
+          _mm512_or_si512(_mm512_slli_epi64(cells[2][h], unsigned(layer_bits)),
+                          _mm512_add_epi64(_mm512_mullo_epi64(cells[1][h], vnx), cells[0][h]));
+      const __m512i index = _mm512_add_epi64(_mm512_set1_epi64(int64_t(i + 8 * h)),
+                                             _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 6, 7));
+      _mm512_storeu_si512(order + i + 8 * h, _mm512_or_si512(_mm512_slli_epi64(dense, 32), index));
+    }
+  }
+  return i;
+}
+
+HAZMAP_AVX512_END
+
+// The bounds of the points' coordinates (none when empty).
+struct Bounds {
+  Vector3f lo = Vector3f::Constant(std::numeric_limits<float>::infinity());
+  Vector3f hi = -lo;
+};
+
+}  // namespace
+
+void SortByNumber(HugePageVector<uint64_t>& values, int bits) {
+  HugePageVector<uint64_t> other(values.size());
+  if (RadixSort(values.data(), other.data(), values.size(), 32, bits, kChunks)) values.swap(other);
+}
+
+CellIndex::CellIndex(std::span<const Vector3f> xyz, double cell) : cell_m_(cell), factor_(1) {
+  const size_t n = xyz.size();
+  // Cells numbered within the cloud's box in the keys' order (z, y, x; a
+  // layer of z above a power of two), next to each point's index in one
+  // 64-bit value: sorting those sorts by key, then index. The box of cells is that of the
+  // coordinates: the cell of a coordinate is monotonic in it.
+  const Bounds bounds = tbb::parallel_reduce(
+      tbb::blocked_range<size_t>(0, n, 1 << 14), Bounds{},
+      [&](const auto& r, Bounds b) {
+        for (size_t i = r.begin(); i != r.end(); ++i)
+          b.lo = b.lo.cwiseMin(xyz[i]), b.hi = b.hi.cwiseMax(xyz[i]);
+        return b;
+      },
+      [](Bounds a, const Bounds& b) {
+        a.lo = a.lo.cwiseMin(b.lo), a.hi = a.hi.cwiseMax(b.hi);
+        return a;
+      });
+  int64_t lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+  // The cells' numbers: a layer of cells (z) above layer_bits, a row (y)
+  // of nx cells and the cell in it (x) below; bits in all.
+  int layer_bits = 0, bits = 0;
+  if (n > 0) {
+    UnpackVoxelKey(KeyOf(bounds.lo), &lo[0], &lo[1], &lo[2]);
+    UnpackVoxelKey(KeyOf(bounds.hi), &hi[0], &hi[1], &hi[2]);
+    auto bits_for = [](double count) {
+      int b = 0;
+      while (b < 64 && std::ldexp(1.0, b) < count) ++b;
+      return b;
+    };
+    layer_bits = bits_for(double(hi[0] - lo[0] + 1) * double(hi[1] - lo[1] + 1));
+    bits = layer_bits + bits_for(double(hi[2] - lo[2] + 1));
+  }
+  index_.resize(n);
+  if (n > 0 && bits <= 32) {
+    const uint64_t nx = uint64_t(hi[0] - lo[0] + 1);
+    HugePageVector<uint64_t> order(n);
+    auto number = [&](size_t i) {
+      int64_t c[3];
+      UnpackVoxelKey(KeyOf(xyz[i]), &c[0], &c[1], &c[2]);
+      const uint64_t dense = uint64_t(c[2] - lo[2]) << layer_bits |
+                             (uint64_t(c[1] - lo[1]) * nx + uint64_t(c[0] - lo[0]));
+      return dense << 32 | i;
+    };
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
+      for (size_t i = r.begin(); i != r.end();) {
+        if (UseAvx512())
+          i = CellNumbersAvx512(xyz.data(), i, r.end(), cell, lo, nx, layer_bits, order.data());
+        for (const size_t stop = std::min(i + kNumberBlock, r.end()); i != stop; ++i)
+          order[i] = number(i);
+      }
+    });
+    SortCellNumbers(order, layer_bits, bits);
+    // A cell starts where the number changes. The chunks count their
+    // starts, then write them at their places.
+    auto starts_here = [&](size_t s) { return s == 0 || order[s] >> 32 != order[s - 1] >> 32; };
+    std::vector<size_t> first_cell(kChunks + 1, 0);
+    tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+      for (size_t s = ChunkBegin(c, n); s != ChunkBegin(c + 1, n); ++s)
+        first_cell[c + 1] += starts_here(s);
+    });
+    for (size_t c = 0; c < kChunks; ++c) first_cell[c + 1] += first_cell[c];
+    keys_.resize(first_cell[kChunks]);
+    start_.reserve(first_cell[kChunks] + 1);  // the end, pushed by Finish, without a reallocation
+    start_.resize(first_cell[kChunks]);
+    tbb::parallel_for(size_t{0}, kChunks, [&](size_t c) {
+      size_t at = first_cell[c];
+      for (size_t s = ChunkBegin(c, n); s != ChunkBegin(c + 1, n); ++s) {
+        index_[s] = uint32_t(order[s]);
+        if (!starts_here(s)) continue;
+        // The cell's key from its number, not from the point again.
+        const uint64_t dense = order[s] >> 32;
+        const uint64_t in_layer = dense & ((uint64_t{1} << layer_bits) - 1);
+        keys_[at] = PackVoxelKey(int64_t(in_layer % nx) + lo[0], int64_t(in_layer / nx) + lo[1],
+                                 int64_t(dense >> layer_bits) + lo[2]);
+        start_[at++] = uint32_t(s);
+      }
+    });
+  } else {  // a box too large to number densely
+    HugePageVector<std::pair<uint64_t, uint32_t>> order(n);
+    for (size_t i = 0; i < n; ++i) order[i] = {KeyOf(xyz[i]), uint32_t(i)};
+    tbb::parallel_sort(order.begin(), order.end());
+    for (size_t s = 0; s < n; ++s) {
+      index_[s] = order[s].second;
+      if (s == 0 || order[s].first != order[s - 1].first)
+        keys_.push_back(order[s].first), start_.push_back(uint32_t(s));
+    }
+  }
+  x_.resize(n + kRunPadding), y_.resize(n + kRunPadding), z_.resize(n + kRunPadding);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
+    for (size_t s = r.begin(); s != r.end(); ++s) {
+      const Vector3f& p = xyz[index_[s]];
+      x_[s] = p.x(), y_[s] = p.y(), z_[s] = p.z();
+    }
+  });
+  Finish();
+}
+
+CellIndex::CellIndex(const CellIndex& finer, int factor)
+    : cell_m_(finer.cell_m_), factor_(finer.factor_ * std::max(1, factor)) {
+  const int64_t f = std::max(1, factor);
+  const size_t nf = finer.cells(), n = finer.index_.size();
+  // Each of finer's cells, in key order: its cell here.
+  HugePageVector<std::array<int64_t, 3>> cell(nf);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, nf, 1 << 12), [&](const auto& r) {
+    for (size_t c = r.begin(); c != r.end(); ++c) {
+      int64_t x, y, z;
+      UnpackVoxelKey(finer.keys_[c], &x, &y, &z);
+      cell[c] = {FloorDiv(x, f), FloorDiv(y, f), FloorDiv(z, f)};
+    }
+  });
+  // finer's cells sorted by their cells here, as the points are above: the
+  // cells numbered densely within their box, next to finer's cell number.
+  std::array<int64_t, 3> lo = {0, 0, 0}, hi = {0, 0, 0};
+  if (nf > 0) lo = hi = cell[0];
+  for (size_t c = 1; c < nf; ++c)
+    for (int a = 0; a < 3; ++a)
+      lo[a] = std::min(lo[a], cell[c][a]), hi[a] = std::max(hi[a], cell[c][a]);
+  double span = 1;
+  for (int a = 0; a < 3; ++a) span *= double(hi[a] - lo[a] + 1);
+  HugePageVector<uint64_t> order(nf);  // (number here) << 32 | finer's cell
+  if (span < 0x1p32) {
+    const uint64_t nx = uint64_t(hi[0] - lo[0] + 1), ny = uint64_t(hi[1] - lo[1] + 1);
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, nf, 1 << 12), [&](const auto& r) {
+      for (size_t c = r.begin(); c != r.end(); ++c) {
+        const uint64_t dense =
+            (uint64_t(cell[c][2] - lo[2]) * ny + uint64_t(cell[c][1] - lo[1])) * nx +
+            uint64_t(cell[c][0] - lo[0]);
+        order[c] = dense << 32 | c;
+      }
+    });
+    int bits = 0;
+    while (bits < 32 && std::ldexp(1.0, bits) < span) ++bits;
+    SortByNumber(order, bits);
+  } else {  // a box too large to number densely: number the distinct keys
+    HugePageVector<std::pair<uint64_t, uint32_t>> by_key(nf);
+    for (size_t c = 0; c < nf; ++c)
+      by_key[c] = {PackVoxelKey(cell[c][0], cell[c][1], cell[c][2]), uint32_t(c)};
+    tbb::parallel_sort(by_key.begin(), by_key.end());
+    uint64_t number = 0;
+    for (size_t j = 0; j < nf; ++j) {
+      number += j > 0 && by_key[j].first != by_key[j - 1].first;
+      order[j] = number << 32 | by_key[j].second;
+    }
+  }
+  // Where each of finer's cells goes, and where the cells here start.
+  HugePageVector<uint32_t> at(nf);
+  finer_start_.resize(nf);
+  uint32_t slots = 0;
+  for (size_t j = 0; j < nf; ++j) {
+    const size_t c = uint32_t(order[j]);
+    at[j] = finer_start_[c] = slots;
+    if (j == 0 || order[j] >> 32 != order[j - 1] >> 32)
+      keys_.push_back(PackVoxelKey(cell[c][0], cell[c][1], cell[c][2])), start_.push_back(slots);
+    slots += finer.start_[c + 1] - finer.start_[c];
+  }
+  index_.resize(n);
+  x_.resize(n + kRunPadding), y_.resize(n + kRunPadding), z_.resize(n + kRunPadding);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, nf, 1 << 10), [&](const auto& r) {
+    for (size_t j = r.begin(); j != r.end(); ++j) {
+      const size_t c = uint32_t(order[j]), b = finer.start_[c], len = finer.start_[c + 1] - b;
+      for (size_t k = 0; k < len; ++k) {  // a few points: a loop, not four calls of memmove
+        index_[at[j] + k] = finer.index_[b + k];
+        x_[at[j] + k] = finer.x_[b + k], y_[at[j] + k] = finer.y_[b + k];
+        z_[at[j] + k] = finer.z_[b + k];
+      }
+    }
+  });
+  Finish();
+}
+
+void CellIndex::Finish() {
+  const size_t n = index_.size();
+  start_.push_back(uint32_t(n));
+  // Padded by a block of lanes, so that loops over a run's slots read whole
+  // blocks: see SquaredDistances.
+  std::fill(x_.begin() + n, x_.end(), 0.0f), std::fill(y_.begin() + n, y_.end(), 0.0f);
+  std::fill(z_.begin() + n, z_.end(), 0.0f);
+}
+
+void CellIndex::BuildTable() const {
+  Table& t = *table_;
+  int bits = 4;
+  while ((size_t{1} << bits) < 2 * keys_.size()) ++bits;
+  t.shift = 64 - bits;
+  t.slots.assign(size_t{1} << bits, Slot{0, -1});
+  const size_t mask = t.slots.size() - 1;
+  for (size_t c = 0; c < keys_.size(); ++c) {
+    size_t h = HashSlot(keys_[c], t.shift);
+    while (t.slots[h].cell >= 0) h = (h + 1) & mask;
+    t.slots[h] = {keys_[c], int64_t(c)};
+  }
+}
+
+CellIndex::Sweep::Sweep(const CellIndex& index, int reach)
+    : index_(index), reach_(reach), rows_((2 * reach + 1) * (2 * reach + 1)) {}
+
+void CellIndex::Sweep::Start(uint64_t key) {
+  // Keys pack the axes linearly, and CheckVoxelKeyRange keeps cells two away
+  // from the range's ends, so a neighbour's key is the centre's plus a
+  // constant.
+  int r = 0;
+  for (int64_t dz = -reach_; dz <= reach_; ++dz)
+    for (int64_t dy = -reach_; dy <= reach_; ++dy, ++r) {
+      offset_[r] = dz * (int64_t{1} << 42) + dy * (int64_t{1} << 21) - reach_;
+      const uint64_t lo = key + uint64_t(offset_[r]);
+      cursor_[r] = size_t(std::lower_bound(index_.keys_.begin(), index_.keys_.end(), lo) -
+                          index_.keys_.begin());
+    }
+  started_ = true;
+}
+
+namespace {
+
+// From a, which no key of the row from lo precedes: a place at most 16
+// before the row's first key (or where it would be). Where the row lies
+// farther ahead (a new row of cells, or a sweep that skipped cells), it is
+// found by galloping from a: the 125 cells' sweep, called only for cells
+// with sparse points, finds its cursors behind at most calls, and searching
+// the rest of the keys for each of its 25 rows was a sixth of the sweeps'
+// time profiled.
+inline size_t CatchUp(const uint64_t* keys, size_t n, uint64_t lo, size_t a) {
+  if (a + 16 >= n || keys[a + 16] >= lo) return a;
+  size_t behind = a + 16, step = 32;  // keys[behind] < lo
+  while (behind + step < n && keys[behind + step] < lo) behind += step, step *= 2;
+  return size_t(std::lower_bound(keys + behind + 1, keys + std::min(n, behind + step), lo) - keys);
+}
+
+// A sweep's row [lo, hi] of keys: from *at, which no key of the row precedes,
+// the row's first key or where it would be (a new *at) and the end of its
+// keys (*end), by stepping through the sorted keys.
+inline void FindRow(const uint64_t* keys, size_t n, uint64_t lo, uint64_t hi, size_t* at,
+                    size_t* end) {
+  size_t a = CatchUp(keys, n, lo, *at);
+  while (a < n && keys[a] < lo) ++a;
+  size_t e = a;
+  while (e < n && keys[e] <= hi) ++e;
+  *at = a, *end = e;
+}
+
+// The same by comparing 8 keys at once: the loops' exits were mispredicted
+// branches, half of the sweep's time. A row holds at most 5 keys.
+HAZMAP_AVX512 inline void FindRowAvx512(const uint64_t* keys, size_t n, uint64_t lo, uint64_t hi,
+                                        size_t* at, size_t* end) {
+  size_t a = CatchUp(keys, n, lo, *at);
+  if (a + 24 > n) return FindRow(keys, n, lo, hi, at, end);
+  const __m512i l = _mm512_set1_epi64(int64_t(lo)), h = _mm512_set1_epi64(int64_t(hi));
+  // The row's first key is at most 16 ahead: in this block of 8 or the next.
+  const __m512i block = _mm512_loadu_si512(keys + a);
+  const __mmask8 before = _mm512_cmplt_epu64_mask(block, l);
+  // Usually the row ends within the block too: its end from the same keys,
+  // without waiting on a second load.
+  const __mmask8 upto = _mm512_cmple_epu64_mask(block, h);
+  if (upto != 0xFF) {
+    *at = a + size_t(_mm_popcnt_u32(before)), *end = a + size_t(_mm_popcnt_u32(upto));
+    return;
+  }
+  a += size_t(_mm_popcnt_u32(before));
+  if (before == 0xFF)
+    a += size_t(_mm_popcnt_u32(_mm512_cmplt_epu64_mask(_mm512_loadu_si512(keys + a), l)));
+  *at = a;
+  *end = a + size_t(_mm_popcnt_u32(_mm512_cmple_epu64_mask(_mm512_loadu_si512(keys + a), h)));
+}
+
+// The runs of Sweep::Runs (the arguments its members) by FindRowAvx512: the
+// loop of Runs again, in a function compiled for AVX-512 so that
+// FindRowAvx512 inlines into it.
+HAZMAP_AVX512 int SweepRunsAvx512(const uint64_t* keys, size_t n, const uint32_t* start,
+                                  uint64_t key, int rows, int reach, const int64_t* offset,
+                                  size_t* cursor, size_t* end, uint32_t* first, uint32_t* last) {
+  int runs = 0;
+  for (int r = 0; r < rows; ++r) {
+    const uint64_t lo = key + uint64_t(offset[r]);
+    FindRowAvx512(keys, n, lo, lo + uint64_t(2 * reach), &cursor[r], &end[r]);
+    first[runs] = start[cursor[r]], last[runs] = start[end[r]], runs += end[r] > cursor[r];
+  }
+  return runs;
+}
+
+}  // namespace
+
+int CellIndex::Sweep::Runs(size_t c, uint32_t (&first)[25], uint32_t (&last)[25]) {
+  const uint64_t key = index_.keys_[c];
+  const uint64_t* keys = index_.keys_.data();
+  const uint32_t* start = index_.start_.data();
+  const size_t n = index_.cells();
+  const uint64_t span = uint64_t(2 * reach_);
+  int runs = 0;
+  if (started_ && key == key_ + 1) {
+    // The next cell of a row: each row's cells move on by one, so at most
+    // its first leaves and one enters at its end: two tests a row. Here and
+    // below a row's run is written whether or not it is empty, and counted
+    // if not: a branch on it mispredicted on every surface's edge.
+    for (int r = 0; r < rows_; ++r) {
+      const uint64_t lo = key + uint64_t(offset_[r]);
+      size_t a = cursor_[r], e = end_[r];
+      a += a < n && keys[a] < lo;
+      e += e < n && keys[e] == lo + span;
+      cursor_[r] = a, end_[r] = e;
+      first[runs] = start[a], last[runs] = start[e], runs += e > a;
+    }
+    key_ = key;
+    return runs;
+  }
+  if (!started_) Start(key);
+  key_ = key;
+  if (UseAvx512())
+    return SweepRunsAvx512(keys, n, start, key, rows_, reach_, offset_, cursor_, end_, first, last);
+  for (int r = 0; r < rows_; ++r) {
+    const uint64_t lo = key + uint64_t(offset_[r]);
+    FindRow(keys, n, lo, lo + span, &cursor_[r], &end_[r]);
+    first[runs] = start[cursor_[r]], last[runs] = start[end_[r]], runs += end_[r] > cursor_[r];
+  }
+  return runs;
+}
+
+uint64_t CellIndex::KeyOf(const Vector3f& p) const {
+  const uint64_t key = VoxelKeyOf(p, cell_m_);
+  if (factor_ == 1) return key;
+  int64_t x, y, z;
+  UnpackVoxelKey(key, &x, &y, &z);
+  return PackVoxelKey(FloorDiv(x, factor_), FloorDiv(y, factor_), FloorDiv(z, factor_));
+}
+
+int64_t CellIndex::Find(uint64_t key) const {
+  const Table& t = *table_;
+  std::call_once(table_->built, [this] { BuildTable(); });
+  const size_t mask = t.slots.size() - 1;
+  for (size_t h = HashSlot(key, t.shift);; h = (h + 1) & mask) {
+    const Slot& slot = t.slots[h];
+    if (slot.cell < 0 || slot.key == key) return slot.cell;
+  }
+}
+
+Status CheckVoxelKeyRange(const PointCloud& cloud, double cell, const char* what) {
+  // A vectorised pass in parallel first (a NaN or an infinity fails it too),
+  // and the exact test, which names the fault, only where it fails or a
+  // coordinate lies within float rounding of the limit.
+  const float limit = float(double(kVoxelKeyHalf - 2) * cell * (1 - 1e-6));
+  const float* v = cloud.xyz_m.empty() ? nullptr : cloud.xyz_m.front().data();
+  const bool inside = tbb::parallel_reduce(
+      tbb::blocked_range<size_t>(0, 3 * cloud.xyz_m.size(), 1 << 16), true,
+      [&](const auto& r, bool ok) {
+        if (!ok) return false;
+        int in = 1;
+        for (size_t i = r.begin(); i != r.end(); ++i) in &= std::abs(v[i]) <= limit;
+        return in != 0;
+      },
+      [](bool a, bool b) { return a && b; });
+  if (inside) return Status::Ok();
+  for (const Vector3f& p : cloud.xyz_m) {
+    if (!p.allFinite()) return InvalidArgument(std::string(what) + ": a point is not finite");
+    if ((p.cast<double>().cwiseAbs().array() / cell >= double(kVoxelKeyHalf - 2)).any())
+      return OutOfRange(std::string(what) + ": a point lies outside the voxel key range");
+  }
+  return Status::Ok();
+}
+
+namespace {
+
+// The selection loops run over blocks of this many candidates, one
+// accumulator per lane, so that they vectorise without reassociating sums.
+constexpr size_t kLanes = 16;
+static_assert(CellIndex::kRunPadding >= kLanes);
+
+// The candidates around a cell: runs of the grid's slots, read in place.
+struct Candidates {
+  struct Run {
+    uint32_t first, last;
+  };
+  Run runs[25];
+  int count = 0;
+  size_t size = 0;
+
+  // The points of the 27 cells around cell (cx, cy, cz) of `grid`.
+  void Gather(const CellIndex& grid, int64_t cx, int64_t cy, int64_t cz) {
+    count = 0, size = 0;
+    grid.ForEachRunAround(cx, cy, cz, [&](uint32_t first, uint32_t last) {
+      runs[count++] = {first, last};
+      size += last - first;
+    });
+  }
+  // The points of the cells around cell c that `sweep` reaches: 27 or 125.
+  void Gather(CellIndex::Sweep& sweep, size_t c) {
+    count = 0, size = 0;
+    sweep.ForEachRunAround(c, [&](uint32_t first, uint32_t last) {
+      runs[count++] = {first, last};
+      size += last - first;
+    });
+  }
+};
+
+// Per-thread buffers of the selections below.
+struct Scratch {
+  std::vector<float> d2;
+  std::vector<Neighbour> picked;
+};
+
+// What a selection found around one point: at most k, all within the radius.
+struct Found {
+  size_t count = 0;
+  float kth_d2_m2 = 0;                 // a squared radius that holds them: the next point's guess
+  std::span<const Neighbour> nearest;  // KNearestWithin only
+  double distance_sum_m = 0;           // KNearestDistanceSum only
+};
+
+// The lanes of a block at j of a run of len that lie in the run.
+inline __mmask16 InRun(size_t j, size_t len) {
+  return len - j >= kLanes ? __mmask16(0xFFFF) : __mmask16((1u << (len - j)) - 1);
+}
+
+// The squared distances from (px, py, pz) to the grid's slots [s, s + 16),
+// in the operations GCC contracts SquaredDistances' expression to, so the
+// same values as its vectorised forms with FMA.
+HAZMAP_AVX512 inline __m512 SquaredDistancesFrom(const CellIndex& grid, size_t s, __m512 px,
+                                                 __m512 py, __m512 pz) {
+  const __m512 dx = _mm512_sub_ps(_mm512_loadu_ps(grid.x() + s), px),
+               dy = _mm512_sub_ps(_mm512_loadu_ps(grid.y() + s), py),
+               dz = _mm512_sub_ps(_mm512_loadu_ps(grid.z() + s), pz);
+  return _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dx, dx, _mm512_mul_ps(dy, dy)));
+}
+
+// The squared distances of SquaredDistances below, counted by a mask's
+// population instead of a sum across the lanes of every block.
+HAZMAP_AVX512 uint32_t SquaredDistancesAvx512(const CellIndex& grid, const Candidates& c,
+                                              const Vector3f& p, float r2, float* d2) {
+  const __m512 px = _mm512_set1_ps(p.x()), py = _mm512_set1_ps(p.y()), pz = _mm512_set1_ps(p.z()),
+               r = _mm512_set1_ps(r2);
+  size_t at = 0;
+  uint32_t n = 0;
+  for (int k = 0; k < c.count; ++k) {
+    const uint32_t first = c.runs[k].first, len = c.runs[k].last - first;
+    for (size_t j = 0; j < len; j += kLanes) {
+      const __m512 v = SquaredDistancesFrom(grid, first + j, px, py, pz);
+      _mm512_storeu_ps(d2 + at + j, v);
+      n += uint32_t(_mm_popcnt_u32(_mm512_mask_cmp_ps_mask(InRun(j, len), v, r, _CMP_LE_OQ)));
+    }
+    at += len;
+  }
+  return n;
+}
+
+// Squared distances from p to the candidates `c` of `grid`, in their order,
+// into s.d2; p itself (slot `self`) and the padding to whole lane blocks at
+// infinity. Returns the padded count, and in *within how many lie within r2.
+__attribute__((always_inline)) inline size_t SquaredDistances(const CellIndex& grid,
+                                                              const Candidates& c,
+                                                              const Vector3f& p, uint32_t self,
+                                                              float r2, Scratch& s,
+                                                              size_t* within) {
+  const size_t m = (c.size + kLanes - 1) / kLanes * kLanes;
+  if (s.d2.size() < m + kLanes) s.d2.resize(m + kLanes);  // a run's last block may overshoot
+  float* d2 = s.d2.data();
+  const float px = p.x(), py = p.y(), pz = p.z();
+  const float *gx = grid.x(), *gy = grid.y(), *gz = grid.z();
+  uint32_t n = 0;  // 32-bit lanes: twice as many per vector as size_t
+  if (UseAvx512()) {
+    n = SquaredDistancesAvx512(grid, c, p, r2, d2);
+  } else {
+    size_t at = 0;
+    for (int r = 0; r < c.count; ++r) {
+      const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+      const float *x = gx + first, *y = gy + first, *z = gz + first;
+      float* out = d2 + at;
+      // Whole blocks, the last one past the run (the next run's block or the
+      // padding below overwrites what it wrote there, or nothing reads it):
+      // runs hold a dozen points or so, which a loop with a scalar remainder
+      // spent mostly in the remainder.
+      for (size_t j = 0; j < len; j += kLanes)
+        for (size_t l = 0; l < kLanes; ++l) {
+          const float dx = x[j + l] - px, dy = y[j + l] - py, dz = z[j + l] - pz;
+          const float v = dx * dx + dy * dy + dz * dz;
+          out[j + l] = v;
+          n += (v <= r2) & (j + l < len);
+        }
+      at += len;
+    }
+  }
+  size_t at = 0;
+  for (int r = 0; r < c.count; ++r) {  // p itself at infinity
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    if (self - first < len) d2[at + self - first] = std::numeric_limits<float>::infinity(), --n;
+    at += len;
+  }
+  for (; at < m; ++at) d2[at] = std::numeric_limits<float>::infinity();
+  *within = n;
+  return m;
+}
+
+// The squared distances from p to those candidates `c` of `grid` within r2
+// but p itself (slot `self`), in their order, to d2 (room for the candidates
+// and a lane block more); returns how many. A block's are written at once by
+// AVX-512's compress.
+HAZMAP_AVX512 size_t SquaredDistancesWithinAvx512(const CellIndex& grid, const Candidates& c,
+                                                  const Vector3f& p, uint32_t self, float r2,
+                                                  float* d2) {
+  const __m512 px = _mm512_set1_ps(p.x()), py = _mm512_set1_ps(p.y()), pz = _mm512_set1_ps(p.z()),
+               r = _mm512_set1_ps(r2);
+  size_t n = 0;
+  for (int k = 0; k < c.count; ++k) {
+    const uint32_t first = c.runs[k].first, len = c.runs[k].last - first;
+    for (size_t j = 0; j < len; j += kLanes) {
+      const __m512 v = SquaredDistancesFrom(grid, first + j, px, py, pz);
+      __mmask16 in = _mm512_mask_cmp_ps_mask(InRun(j, len), v, r, _CMP_LE_OQ);
+      if (self - first - j < kLanes) in &= __mmask16(~(1u << (self - first - j)));
+      _mm512_storeu_ps(d2 + n, _mm512_maskz_compress_ps(in, v));
+      n += size_t(_mm_popcnt_u32(in));
+    }
+  }
+  return n;
+}
+
+// The same into s.d2, padded with infinities to a whole number of lane
+// blocks: the selection's counting passes then run over those within reach
+// alone, a few blocks where the candidates fill several times as many.
+__attribute__((always_inline)) inline size_t SquaredDistancesWithin(const CellIndex& grid,
+                                                                    const Candidates& c,
+                                                                    const Vector3f& p,
+                                                                    uint32_t self, float r2,
+                                                                    Scratch& s) {
+  size_t n;
+  if (UseAvx512()) {
+    const size_t m = (c.size + kLanes - 1) / kLanes * kLanes;
+    if (s.d2.size() < m + kLanes) s.d2.resize(m + kLanes);
+    n = SquaredDistancesWithinAvx512(grid, c, p, self, r2, s.d2.data());
+  } else {  // all of them, then those within moved down in place, in order
+    size_t within;
+    const size_t m = SquaredDistances(grid, c, p, self, r2, s, &within);
+    float* d2 = s.d2.data();
+    n = 0;
+    for (size_t j = 0; j < m; ++j) d2[n] = d2[j], n += d2[j] <= r2;
+  }
+  std::fill(s.d2.begin() + ptrdiff_t(n), s.d2.begin() + ptrdiff_t(n + kLanes),
+            std::numeric_limits<float>::infinity());
+  return n;
+}
+
+// Over the m (a whole number of lane blocks) squared distances: how many lie
+// within r2, and the sum of their roots. The count by the masks' populations:
+// the vectoriser's sum across the lanes at the end of every count lay on the
+// path from one count to the next.
+HAZMAP_AVX512 inline size_t CountWithinAvx512(const float* d2, size_t m, float r2) {
+  const __m512 r = _mm512_set1_ps(r2);
+  size_t n = 0;
+  for (size_t j = 0; j < m; j += kLanes)
+    n += size_t(_mm_popcnt_u32(_mm512_cmp_ps_mask(_mm512_loadu_ps(d2 + j), r, _CMP_LE_OQ)));
+  return n;
+}
+
+__attribute__((always_inline)) inline size_t CountWithin(const float* d2, size_t m, float r2) {
+  if (UseAvx512()) return CountWithinAvx512(d2, m, r2);
+  uint32_t n = 0;  // 32-bit lanes: twice as many per vector as size_t
+  for (size_t j = 0; j < m; ++j) n += d2[j] <= r2;
+  return n;
+}
+
+__attribute__((always_inline)) inline double RootSumWithin(const float* d2, size_t m, float r2) {
+  float lane[kLanes] = {};
+  for (size_t j = 0; j < m; j += kLanes)
+    for (size_t l = 0; l < kLanes; ++l)  // the min keeps the root finite, to be multiplied by 0
+      lane[l] += std::sqrt(std::min(d2[j + l], r2)) * float(d2[j + l] <= r2);
+  double s = 0;
+  for (float v : lane) s += v;
+  return s;
+}
+
+// The k nearest of p among the candidates `c` of `grid` within sqrt(r2), in
+// no particular order, or all there are within it when fewer than k. p itself
+// is the grid's slot `self`, among them.
+HAZMAP_SIMD_CLONES Found KNearestWithin(const CellIndex& grid, const Candidates& c,
+                                        const Vector3f& p, uint32_t self, float r2, float guess_r2,
+                                        size_t k, Scratch& s) {
+  size_t n;
+  const size_t m = SquaredDistances(grid, c, p, self, r2, s, &n);
+  const float* d2 = s.d2.data();
+  // Shrink the radius while k still lie within it, until at most 1.5 k are
+  // left to choose from: counting is a vectorised pass, choosing is not. On a
+  // surface the count grows with the squared radius. The caller's guess (the
+  // previous point's k-th distance) usually gets there in one pass.
+  float lo = 0;
+  const size_t enough = k + k / 2;
+  if (guess_r2 > 0 && guess_r2 < r2 && n > enough) {
+    const size_t ng = CountWithin(d2, m, guess_r2);
+    if (ng < k)
+      lo = guess_r2;
+    else
+      r2 = guess_r2, n = ng;
+  }
+  for (int step = 0; step < 8 && n > enough; ++step) {
+    float t = std::max(r2 * float(1.25 * double(k) / double(n)), lo + 0.25f * (r2 - lo));
+    const size_t nt = CountWithin(d2, m, t);
+    if (nt < k) {
+      lo = t;
+    } else {
+      r2 = t, n = nt;
+    }
+  }
+  // Gather those within, without branches: their slots for now (in index).
+  if (s.picked.size() < m) s.picked.resize(m);
+  Neighbour* out = s.picked.data();
+  size_t w = 0, at = 0;
+  for (int r = 0; r < c.count; ++r) {
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    const float* dr = d2 + at;
+    for (uint32_t j = 0; j < len; ++j) {
+      out[w].d2_m2 = dr[j], out[w].index = first + j;
+      w += dr[j] <= r2;
+    }
+    at += len;
+  }
+  // Drop the farthest until k remain: usually a few, cheaper than a
+  // selection's unpredictable branches.
+  while (w > k) {
+    size_t far = 0;
+    for (size_t j = 1; j < w; ++j) far = out[j].d2_m2 > out[far].d2_m2 ? j : far;
+    out[far] = out[--w];
+  }
+  Found f;
+  f.count = w;
+  for (size_t j = 0; j < w; ++j) {
+    const uint32_t slot = out[j].index;
+    out[j].index = grid.index()[slot];
+    out[j].xyz_m = Vector3f(grid.x()[slot], grid.y()[slot], grid.z()[slot]);
+    f.kth_d2_m2 = std::max(f.kth_d2_m2, out[j].d2_m2);
+  }
+  f.nearest = {out, w};
+  return f;
+}
+
+// The sum of the distances from p to its k nearest as above, without
+// choosing them: a squared radius within which exactly k lie is found by
+// counting passes alone (regula falsi: on a surface the count grows about
+// linearly with the squared radius), then their roots are summed in one.
+HAZMAP_SIMD_CLONES Found KNearestDistanceSum(const CellIndex& grid, const Candidates& c,
+                                             const Vector3f& p, uint32_t self, float r2,
+                                             float guess_r2, size_t k, Scratch& s) {
+  // The counting passes run over those within reach alone; the first count
+  // is at the guess where it is within reach.
+  const size_t within = SquaredDistancesWithin(grid, c, p, self, r2, s);
+  const size_t m = (within + kLanes - 1) / kLanes * kLanes;
+  float* d2 = s.d2.data();
+  Found f;
+  float lo = 0, hi = r2;  // fewer than k within lo, at least k within hi
+  size_t n_lo = 0, n_hi = within;
+  if (guess_r2 > 0 && guess_r2 < r2) {
+    const size_t n_first = CountWithin(d2, m, guess_r2);
+    if (n_first >= k)
+      hi = guess_r2, n_hi = n_first;
+    else
+      lo = guess_r2, n_lo = n_first;
+  }
+  if (n_hi <= k) {  // all there are within reach
+    f.count = n_hi, f.kth_d2_m2 = hi, f.distance_sum_m = RootSumWithin(d2, m, hi);
+    return f;
+  }
+  for (int step = 0; step < 32 && n_hi > k; ++step) {
+    // Aim between the k-th and the next; halve where that makes no progress.
+    float t = lo + (hi - lo) * ((float(k - n_lo) + 0.5f) / float(n_hi - n_lo));
+    if (step >= 3 || !(t > lo && t < hi)) t = lo + 0.5f * (hi - lo);
+    if (!(t > lo && t < hi)) break;  // no float between: ties at the k-th
+    const size_t nt = CountWithin(d2, m, t);
+    (nt < k ? lo : hi) = t, (nt < k ? n_lo : n_hi) = nt;
+  }
+  f.count = k, f.kth_d2_m2 = hi;
+  if (n_hi == k) {
+    f.distance_sum_m = RootSumWithin(d2, m, hi);
+    return f;
+  }
+  // Ties: all within lo, then the nearest of those between lo and hi.
+  f.distance_sum_m = RootSumWithin(d2, m, lo);
+  size_t r = 0;
+  for (size_t j = 0; j < m; ++j)
+    if (d2[j] > lo && d2[j] <= hi) d2[r++] = d2[j];  // in place: r <= j
+  std::sort(d2, d2 + r);
+  for (size_t j = 0; j < k - n_lo; ++j) f.distance_sum_m += std::sqrt(d2[j]);
+  return f;
+}
+
+// Whether at least k of the candidates `c` other than p itself (the grid's
+// slot `self`) lie within sqrt(t2) of p: a count, stopped once it is reached.
+// The runs are counted from the middle one (p's row of cells) outwards. The
+// count is a mask's population.
+HAZMAP_AVX512 bool AtLeastKWithinAvx512(const CellIndex& grid, const Candidates& c,
+                                        const Vector3f& p, uint32_t self, float t2, size_t k) {
+  const __m512 px = _mm512_set1_ps(p.x()), py = _mm512_set1_ps(p.y()), pz = _mm512_set1_ps(p.z()),
+               t = _mm512_set1_ps(t2);
+  uint32_t n = 0;
+  for (int step = 0; step < c.count; ++step) {
+    const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    for (size_t j = 0; j < len; j += kLanes) {
+      const __m512 v = SquaredDistancesFrom(grid, first + j, px, py, pz);
+      n += uint32_t(_mm_popcnt_u32(_mm512_mask_cmp_ps_mask(InRun(j, len), v, t, _CMP_LE_OQ)));
+    }
+    n -= self - first < len;
+    if (n >= k) return true;
+  }
+  return false;
+}
+
+// Whether at least k + 1 of the candidates `c` lie within sqrt(t2) of every
+// point of the box [lo, hi]: then every point of the box has k others within
+// it, whether or not it is one of them. The farthest of a box's points lies
+// at most max(|q - lo|, |q - hi|) from q along each axis, and the rounded
+// distances grow with their offsets, so a point's own test would pass too.
+HAZMAP_AVX512 bool AtLeastKWithinOfBoxAvx512(const CellIndex& grid, const Candidates& c,
+                                             const Vector3f& lo, const Vector3f& hi, float t2,
+                                             size_t k) {
+  constexpr int kMaxAbsNoSign = 0x0B;  // vrangeps: the larger magnitude, its sign cleared
+  const __m512 lx = _mm512_set1_ps(lo.x()), ly = _mm512_set1_ps(lo.y()),
+               lz = _mm512_set1_ps(lo.z()), hx = _mm512_set1_ps(hi.x()),
+               hy = _mm512_set1_ps(hi.y()), hz = _mm512_set1_ps(hi.z()), t = _mm512_set1_ps(t2);
+  uint32_t n = 0;
+  for (int step = 0; step < c.count; ++step) {
+    const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    for (size_t j = 0; j < len; j += kLanes) {
+      const size_t s = first + j;
+      const __m512 x = _mm512_loadu_ps(grid.x() + s), y = _mm512_loadu_ps(grid.y() + s),
+                   z = _mm512_loadu_ps(grid.z() + s);
+      const __m512 dx = _mm512_range_ps(_mm512_sub_ps(x, lx), _mm512_sub_ps(x, hx), kMaxAbsNoSign),
+                   dy = _mm512_range_ps(_mm512_sub_ps(y, ly), _mm512_sub_ps(y, hy), kMaxAbsNoSign),
+                   dz = _mm512_range_ps(_mm512_sub_ps(z, lz), _mm512_sub_ps(z, hz), kMaxAbsNoSign);
+      const __m512 v = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dx, dx, _mm512_mul_ps(dy, dy)));
+      n += uint32_t(_mm_popcnt_u32(_mm512_mask_cmp_ps_mask(InRun(j, len), v, t, _CMP_LE_OQ)));
+    }
+    if (n > k) return true;
+  }
+  return false;
+}
+
+// The same with the vectoriser's count.
+HAZMAP_SIMD_CLONES bool AtLeastKWithinOfBox(const CellIndex& grid, const Candidates& c,
+                                            const Vector3f& lo, const Vector3f& hi, float t2,
+                                            size_t k) {
+  if (UseAvx512()) return AtLeastKWithinOfBoxAvx512(grid, c, lo, hi, t2, k);
+  uint32_t n = 0;
+  for (int step = 0; step < c.count; ++step) {
+    const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    const float *x = grid.x() + first, *y = grid.y() + first, *z = grid.z() + first;
+    for (size_t j = 0; j < len; j += kLanes)
+      for (size_t l = 0; l < kLanes; ++l) {
+        const float dx = std::max(std::abs(x[j + l] - lo.x()), std::abs(x[j + l] - hi.x())),
+                    dy = std::max(std::abs(y[j + l] - lo.y()), std::abs(y[j + l] - hi.y())),
+                    dz = std::max(std::abs(z[j + l] - lo.z()), std::abs(z[j + l] - hi.z()));
+        n += (dx * dx + dy * dy + dz * dz <= t2) & (j + l < len);
+      }
+    if (n > k) return true;
+  }
+  return false;
+}
+
+// The same with the vectoriser's count, which sums across a block's lanes.
+HAZMAP_SIMD_CLONES bool AtLeastKWithin(const CellIndex& grid, const Candidates& c,
+                                       const Vector3f& p, uint32_t self, float t2, size_t k) {
+  if (UseAvx512()) return AtLeastKWithinAvx512(grid, c, p, self, t2, k);
+  const float px = p.x(), py = p.y(), pz = p.z();
+  uint32_t n = 0;
+  for (int step = 0; step < c.count; ++step) {
+    const int r = c.count / 2 + (step % 2 ? -(step + 1) / 2 : step / 2);
+    const uint32_t first = c.runs[r].first, len = c.runs[r].last - first;
+    const float *x = grid.x() + first, *y = grid.y() + first, *z = grid.z() + first;
+    for (size_t j = 0; j < len; j += kLanes)  // whole blocks, as in SquaredDistances
+      for (size_t l = 0; l < kLanes; ++l) {
+        const float dx = x[j + l] - px, dy = y[j + l] - py, dz = z[j + l] - pz;
+        n += (dx * dx + dy * dy + dz * dz <= t2) & (j + l < len);
+      }
+    n -= self - first < len;
+    if (n >= k) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+Result<KNearestSearch> KNearestSearch::Build(const PointCloud& cloud, const KNearestOptions& o) {
+  if (o.k < 1 || o.k > 256 || !(o.search_radius_m > 0))
+    return InvalidArgument("neighbours: k in [1, 256] and search_radius_m > 0");
+  HAZMAP_RETURN_IF_ERROR(CheckVoxelKeyRange(cloud, kMinCell, "neighbours"));
+  KNearestSearch search;
+  search.options_ = o;
+  search.points_ = cloud.size();
+  if (cloud.size() == 0) return search;
+  // Cells of about k/2 points: the 27 gathered around a point on a surface
+  // (which crosses ~9 of them) then hold a few times k candidates, whatever
+  // the density. 6 cm suits a 2 cm accumulated scan; denser clouds get smaller
+  // cells. At 5 cm (k/3 points a cell) more points needed the 125 cells and
+  // the bench cloud's outlier removal took 6 % longer.
+  double cell = std::max(kMinCell, std::min(0.06, o.search_radius_m));
+  search.fine_.emplace(cloud.xyz_m, cell);
+  const double per_cell = double(cloud.size()) / double(search.fine_->cells());
+  const double wanted = std::max(2.0, o.k / 2.0);
+  if (per_cell > 1.5 * wanted && cell > kMinCell) {
+    cell = std::max(kMinCell, cell * std::sqrt(wanted / per_cell));
+    search.fine_.emplace(cloud.xyz_m, cell);
+  }
+  search.cell_m_ = cell;
+  // Points whose k-th neighbour may lie beyond the 27 cells search the 125
+  // within two cells, then, if it may lie beyond those too, the 27 of a grid
+  // whose cells are as large as the search radius: exact, and cheap where
+  // points are sparse, which is where this happens. The 125 spare most of
+  // the coarse searches: on the `small` clouds one point in seven left the
+  // 27, and its coarse search held four times the candidates of the 27. The
+  // coarse cells are whole numbers of fine ones, at least the radius wide,
+  // grouped from the fine index.
+  search.coarse_.emplace(*search.fine_, int(std::ceil(o.search_radius_m / cell)));
+  return search;
+}
+
+namespace {
+
+// The settle_cell of passes that settle no cell at once: ForEach then
+// gathers a cell's candidates only for the points it searches.
+struct NoCellSettled {};
+
+}  // namespace
+
+// Calls select(grid, candidates, p, self, r2, guess_r2, k, scratch) -> Found
+// for every point p, then emit(i, p, found), from TBB workers: the search the
+// passes share. The points of a cell c for which settle_cell(grid, near, c)
+// says true, and points i for which skip(i) or settle(grid, near, p, self, i)
+// (near: the candidates of its 27 cells, gathered only for points not skipped)
+// says true, are not searched. Where the 125 cells around a point hold fewer
+// than k within the reach r they surely cover, bound(i, found, r) may settle
+// it before the coarse search: its others lie beyond r. A point that settle
+// leaves has fewer than k others within unsettled_sparse_m (0: nothing is
+// known).
+template <typename Skip, typename SettleCell, typename Settle, typename Select, typename Bound,
+          typename Emit>
+Status KNearestSearch::ForEach(const Interrupter& interrupter, Skip&& skip,
+                               SettleCell&& settle_cell, Settle&& settle, Select&& select,
+                               Bound&& bound, Emit&& emit, float unsettled_sparse_m) const {
+  if (!fine_) return Status::Ok();  // no points
+  const KNearestOptions& o = options_;
+  const CellIndex& grid = *fine_;
+  const CellIndex& coarse = *coarse_;
+  const double cell = cell_m_;
+  const float r2_max = float(o.search_radius_m * o.search_radius_m);
+  const size_t k = size_t(o.k);
+  std::atomic<bool> cancelled{false};
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, grid.cells(), 256), [&](const auto& range) {
+    if (cancelled || interrupter.cancelled()) {
+      cancelled = true;
+      return;
+    }
+    Candidates near, wide, far;
+    CellIndex::Sweep near_sweep(grid, 1), wide_sweep(grid, 2);
+    Scratch scratch;
+    for (size_t c = range.begin(); c != range.end(); ++c) {
+      int64_t cx, cy, cz;
+      UnpackVoxelKey(grid.key(c), &cx, &cy, &cz);
+      bool near_gathered = false, wide_gathered = false;
+      const Vector3f lo = Vector3f(float(cx), float(cy), float(cz)) * float(cell);
+      float guess = 0;
+      if constexpr (!std::is_same_v<std::decay_t<SettleCell>, NoCellSettled>) {
+        near.Gather(near_sweep, c), near_gathered = true;
+        if (settle_cell(grid, near, c)) continue;
+      }
+      for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) {
+        const Vector3f p(grid.x()[s], grid.y()[s], grid.z()[s]);
+        const uint32_t i = grid.index()[s];
+        if (skip(i)) continue;
+        if (!near_gathered) near.Gather(near_sweep, c), near_gathered = true;
+        if (settle(grid, near, p, s, i)) continue;
+        // The cubes gathered surely cover a ball of these radii around p.
+        const float to_face = std::max(
+            0.0f,
+            std::min((p - lo).minCoeff(), (lo + Vector3f::Constant(float(cell)) - p).minCoeff()));
+        const float reach = std::min(float(cell) + to_face, float(o.search_radius_m));
+        const float wide_reach = std::min(2 * float(cell) + to_face, float(o.search_radius_m));
+        // Where settle has found fewer than k within the reach, the 27
+        // cells cannot hold them: the 125 come first. Of the points the
+        // outlier removal searches, 99 % went on to the 125.
+        Found found;
+        if (!(reach <= unsettled_sparse_m && reach < wide_reach))
+          found = select(grid, near, p, s, reach * reach, guess, k, scratch);
+        if (found.count < k && reach < wide_reach) {
+          if (!wide_gathered) wide.Gather(wide_sweep, c), wide_gathered = true;
+          found = select(grid, wide, p, s, wide_reach * wide_reach, 0, k, scratch);
+          if (found.count < k && bound(i, found, wide_reach)) continue;
+        }
+        if (found.count < k && wide_reach * wide_reach < r2_max) {  // sparse surroundings
+          int64_t qx, qy, qz;
+          UnpackVoxelKey(coarse.KeyOf(p), &qx, &qy, &qz);
+          far.Gather(coarse, qx, qy, qz);
+          const uint32_t self = coarse.FinerCellStart(c) + (s - grid.begin(c));
+          found = select(coarse, far, p, self, r2_max, 0, k, scratch);
+        }
+        // The next point's k-th neighbour lies about as far.
+        if (found.count == k) guess = 1.2f * found.kth_d2_m2;
+        emit(i, p, found);
+      }
+    }
+  });
+  if (cancelled) return Cancelled("neighbour search cancelled");
+  return Status::Ok();
+}
+
+Status KNearestSearch::Visit(
+    const Interrupter& interrupter,
+    const std::function<void(uint32_t, const Vector3f&, std::span<const Neighbour>)>& visit) const {
+  return ForEach(
+      interrupter, [](uint32_t) { return false; }, NoCellSettled{}, [](auto&&...) { return false; },
+      KNearestWithin, [](auto&&...) { return false; },
+      [&](uint32_t i, const Vector3f& p, const Found& f) { visit(i, p, f.nearest); });
+}
+
+namespace {
+
+// The mean distance of a KNearestDistanceSum, the missing neighbours at the radius.
+float MeanDistance(const Found& f, const KNearestOptions& o) {
+  return float((f.distance_sum_m + double(o.k - int(f.count)) * o.search_radius_m) / o.k);
+}
+
+}  // namespace
+
+Status KNearestSearch::MeanDistances(const Interrupter& interrupter, std::span<float> mean_m,
+                                     size_t every) const {
+  if (every < 1 || mean_m.size() != (points_ + every - 1) / every)
+    return InvalidArgument("neighbours: one mean distance per point sampled, every >= 1");
+  return ForEach(
+      interrupter, [&](uint32_t i) { return i % every != 0; }, NoCellSettled{},
+      [](auto&&...) { return false; }, KNearestDistanceSum, [](auto&&...) { return false; },
+      [&](uint32_t i, const Vector3f&, const Found& f) {
+        mean_m[i / every] = MeanDistance(f, options_);
+      });
+}
+
+Status KNearestSearch::MarkMeanBeyond(float threshold_m, const Interrupter& interrupter,
+                                      std::span<uint8_t> beyond) const {
+  if (beyond.size() != points_) return InvalidArgument("neighbours: one mark per point");
+  const float t2 = threshold_m * threshold_m;
+  const size_t k = size_t(options_.k);
+  return ForEach(
+      interrupter, [](uint32_t) { return false; },
+      [&](const CellIndex& grid, const Candidates& near, size_t c) {
+        // k + 1 within the threshold of all of the cell's points: each has k
+        // others within it, and their mean is too. A cell of few points is
+        // left to their own tests, which decide the same: of a lone point the
+        // cell's test is its own, and a cell of 2 or 3 passed it only a third
+        // of the time, its count then wasted.
+        if (grid.end(c) - grid.begin(c) <= 3) return false;
+        Vector3f lo = Vector3f::Constant(std::numeric_limits<float>::max()), hi = -lo;
+        for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) {
+          const Vector3f p(grid.x()[s], grid.y()[s], grid.z()[s]);
+          lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+        }
+        if (!AtLeastKWithinOfBox(grid, near, lo, hi, t2, k)) return false;
+        for (uint32_t s = grid.begin(c); s != grid.end(c); ++s) beyond[grid.index()[s]] = 0;
+        return true;
+      },
+      [&](const CellIndex& grid, const Candidates& near, const Vector3f& p, uint32_t self,
+          uint32_t i) {
+        // k within the threshold: their mean is too.
+        if (!AtLeastKWithin(grid, near, p, self, t2, k)) return false;
+        beyond[i] = 0;
+        return true;
+      },
+      KNearestDistanceSum,
+      [&](uint32_t i, const Found& f, float reach_m) {
+        // The missing ones lie beyond the reach: their mean is at least this.
+        if (f.distance_sum_m + double(k - f.count) * reach_m <= double(k) * threshold_m)
+          return false;
+        beyond[i] = 1;
+        return true;
+      },
+      [&](uint32_t i, const Vector3f&, const Found& f) {
+        beyond[i] = MeanDistance(f, options_) > threshold_m;
+      },
+      threshold_m);
+}
+
+Status VisitKNearest(
+    const PointCloud& cloud, const KNearestOptions& o, const Interrupter& interrupter,
+    const std::function<void(uint32_t, const Vector3f&, std::span<const Neighbour>)>& visit) {
+  HAZMAP_ASSIGN_OR_RETURN(KNearestSearch search, KNearestSearch::Build(cloud, o));
+  return search.Visit(interrupter, visit);
+}
+
+Status MeanKNearestDistances(const PointCloud& cloud, const KNearestOptions& o,
+                             const Interrupter& interrupter, std::span<float> mean_m) {
+  if (mean_m.size() != cloud.size())
+    return InvalidArgument("neighbours: one mean distance per point");
+  HAZMAP_ASSIGN_OR_RETURN(KNearestSearch search, KNearestSearch::Build(cloud, o));
+  return search.MeanDistances(interrupter, mean_m);
+}
+
+}  // namespace hazmap::spatial
