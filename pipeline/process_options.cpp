@@ -1,115 +1,69 @@
 #include "pipeline/process_options.h"
 
-#include <nlohmann/json.hpp>
-
-#include <utility>
-#include <vector>
+#include "pipeline/option_keys.h"
 
 namespace hazmap::pipeline {
 namespace {
 
-using nlohmann::json;
-
 // Every option's JSON key and where it lives.
-struct Keys {
-  std::vector<std::pair<const char*, double*>> numbers;
-  std::vector<std::pair<const char*, bool*>> flags;
-  std::vector<std::pair<const char*, int*>> integers;
-};
-
-Keys KeysOf(ProcessOptions& o) {
-  return {{{"voxel_size_m", &o.accumulate.voxel_size_m},
-           {"min_range_m", &o.accumulate.min_range_m},
-           {"max_range_m", &o.accumulate.max_range_m},
-           {"grid_voxel_size_m", &o.grid.grid_voxel_size_m},
-           {"denoise_outer_voxel_m", &o.denoise_options.outer_voxel_m},
-           {"denoise_inner_voxel_m", &o.denoise_options.inner_voxel_m},
-           {"denoise_sigma_cells", &o.denoise_options.gaussian_sigma_cells},
-           {"denoise_target_density_pts_cm3", &o.denoise_options.target_density_pts_cm3},
-           {"denoise_max_shift_m", &o.denoise_options.max_shift_m},
-           {"denoise_ridge_ratio", &o.denoise_options.ridge_ratio},
-           {"outlier_std_ratio", &o.outliers.std_ratio},
-           {"outlier_search_radius_m", &o.outliers.search_radius_m},
-           {"refine_map_voxel_m", &o.refine_options.map_voxel_m},
-           {"refine_map_cell_m", &o.refine_options.map_cell_m},
-           {"refine_source_voxel_m", &o.refine_options.source_voxel_m},
-           {"refine_max_correction_m", &o.refine_options.max_correction_m},
-           {"refine_max_correction_deg", &o.refine_options.max_correction_deg},
-           {"refine_min_inlier_share", &o.refine_options.min_inlier_share},
-           {"fusion_distance_share", &o.fusion_options.fusion.distance_share},
-           {"label_voxel_m", &o.labels.voxel_m},
-           {"gas_cell_m", &o.gas_options.map.cell_m},
-           {"gas_kernel_sigma_m", &o.gas_options.map.kernel_sigma_m},
-           {"gas_relative_threshold", &o.gas_options.hotspots.relative_threshold},
-           {"gas_min_volume_m3", &o.gas_options.hotspots.min_volume_m3}},
-          {{"deskew", &o.deskew},
-           {"denoise_across_surface_only", &o.denoise_options.across_surface_only},
-           {"refine", &o.refine},
-           {"denoise", &o.denoise},
-           {"outliers", &o.remove_outliers},
-           {"normals", &o.normals},
-           {"fusion", &o.fusion},
-           {"evidence", &o.evidence},
-           {"gas", &o.gas},
-           {"gas_compensate_lag", &o.gas_options.compensate_lag},
-           {"keep_raw", &o.keep_raw}},
-          {{"denoise_window", &o.denoise_options.gaussian_window},
-           {"denoise_iterations", &o.denoise_options.max_iterations},
-           {"outlier_k", &o.outliers.k},
-           {"outlier_statistics_step", &o.outliers.statistics_step},
-           {"normal_k", &o.normal_options.k},
-           {"refine_iterations", &o.refine_options.max_iterations},
-           {"refine_map_window_frames", &o.refine_options.map_window_frames},
-           {"refine_map_faces", &o.refine_options.map_faces}}};
+OptionKeys KeysOf(ProcessOptions& o) {
+  OptionKeys keys("processing options");
+  keys.Add("voxel_size_m", &o.accumulate.voxel_size_m)
+      .Add("min_range_m", &o.accumulate.min_range_m)
+      .Add("max_range_m", &o.accumulate.max_range_m)
+      .Add("grid_voxel_size_m", &o.grid.grid_voxel_size_m)
+      .Add("denoise_outer_voxel_m", &o.denoise_options.outer_voxel_m)
+      .Add("denoise_inner_voxel_m", &o.denoise_options.inner_voxel_m)
+      .Add("denoise_sigma_cells", &o.denoise_options.gaussian_sigma_cells)
+      .Add("denoise_target_density_pts_cm3", &o.denoise_options.target_density_pts_cm3)
+      .Add("denoise_max_shift_m", &o.denoise_options.max_shift_m)
+      .Add("denoise_ridge_ratio", &o.denoise_options.ridge_ratio)
+      .Add("outlier_std_ratio", &o.outliers.std_ratio)
+      .Add("outlier_search_radius_m", &o.outliers.search_radius_m)
+      .Add("refine_map_voxel_m", &o.refine_options.map_voxel_m)
+      .Add("refine_map_cell_m", &o.refine_options.map_cell_m)
+      .Add("refine_source_voxel_m", &o.refine_options.source_voxel_m)
+      .Add("refine_max_correction_m", &o.refine_options.max_correction_m)
+      .Add("refine_max_correction_deg", &o.refine_options.max_correction_deg)
+      .Add("refine_min_inlier_share", &o.refine_options.min_inlier_share)
+      .Add("fusion_distance_share", &o.fusion_options.fusion.distance_share)
+      .Add("label_voxel_m", &o.labels.voxel_m)
+      .Add("gas_cell_m", &o.gas_options.map.cell_m)
+      .Add("gas_kernel_sigma_m", &o.gas_options.map.kernel_sigma_m)
+      .Add("gas_relative_threshold", &o.gas_options.hotspots.relative_threshold)
+      .Add("gas_min_volume_m3", &o.gas_options.hotspots.min_volume_m3)
+      .Add("deskew", &o.deskew)
+      .Add("denoise_across_surface_only", &o.denoise_options.across_surface_only)
+      .Add("refine", &o.refine)
+      .Add("denoise", &o.denoise)
+      .Add("outliers", &o.remove_outliers)
+      .Add("normals", &o.normals)
+      .Add("fusion", &o.fusion)
+      .Add("evidence", &o.evidence)
+      .Add("gas", &o.gas)
+      .Add("gas_compensate_lag", &o.gas_options.compensate_lag)
+      .Add("keep_raw", &o.keep_raw)
+      .Add("denoise_window", &o.denoise_options.gaussian_window)
+      .Add("denoise_iterations", &o.denoise_options.max_iterations)
+      .Add("outlier_k", &o.outliers.k)
+      .Add("outlier_statistics_step", &o.outliers.statistics_step)
+      .Add("normal_k", &o.normal_options.k)
+      .Add("refine_iterations", &o.refine_options.max_iterations)
+      .Add("refine_map_window_frames", &o.refine_options.map_window_frames)
+      .Add("refine_map_faces", &o.refine_options.map_faces);
+  return keys;
 }
 
 }  // namespace
 
 std::string ProcessOptionsToJson(const ProcessOptions& options) {
   ProcessOptions o = options;
-  json j = json::object();
-  const Keys k = KeysOf(o);
-  for (const auto& [name, v] : k.numbers) j[name] = *v;
-  for (const auto& [name, v] : k.flags) j[name] = *v;
-  for (const auto& [name, v] : k.integers) j[name] = *v;
-  return j.dump();
+  return KeysOf(o).ToJson();
 }
 
 Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text, const ProcessOptions& base) {
   ProcessOptions o = base;
-  json j;
-  try {
-    j = json::parse(text);
-  } catch (const json::exception& e) {  // parse_error, or out_of_range for 1e999
-    return InvalidArgument(std::string("processing options: ") + e.what());
-  }
-  if (!j.is_object()) return InvalidArgument("processing options must be a JSON object");
-  const Keys keys = KeysOf(o);
-  for (const auto& [key, value] : j.items()) {
-    bool known = false;
-    for (const auto& [name, v] : keys.numbers)
-      if (key == name) {
-        if (!value.is_number())
-          return InvalidArgument("processing options: '" + key + "' must be a number");
-        *v = value.get<double>();
-        known = true;
-      }
-    for (const auto& [name, v] : keys.flags)
-      if (key == name) {
-        if (!value.is_boolean())
-          return InvalidArgument("processing options: '" + key + "' must be true or false");
-        *v = value.get<bool>();
-        known = true;
-      }
-    for (const auto& [name, v] : keys.integers)
-      if (key == name) {
-        if (!value.is_number_integer())
-          return InvalidArgument("processing options: '" + key + "' must be an integer");
-        *v = value.get<int>();
-        known = true;
-      }
-    if (!known) return InvalidArgument("processing options: unknown key '" + key + "'");
-  }
+  HAZMAP_RETURN_IF_ERROR(KeysOf(o).Apply(text));
   HAZMAP_RETURN_IF_ERROR(reconstruction::VoxelAccumulator::Validate(o.accumulate));
   if (!(o.grid.grid_voxel_size_m > 0)) return InvalidArgument("grid_voxel_size_m must be > 0");
   if (!(o.labels.voxel_m >= 0.005 && o.labels.voxel_m <= 1.0))

@@ -10,7 +10,7 @@ add_library(hazmap_processing STATIC
   gas/gas_map.cpp
   planning/deck_slice.cpp planning/skeleton.cpp planning/compartments.cpp
   planning/path_planner.cpp planning/collision.cpp
-  ihm/ship_frame.cpp ihm/ihm_location.cpp ihm/hazard_materials.cpp)
+  ihm/ship_frame.cpp ihm/ihm_location.cpp ihm/hazard_materials.cpp ihm/linking.cpp)
 add_library(hazmap::processing ALIAS hazmap_processing)
 target_include_directories(hazmap_processing PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hazmap_processing PUBLIC Eigen3::Eigen PRIVATE TBB::tbb)

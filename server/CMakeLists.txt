@@ -1,7 +1,10 @@
-# hazmapd. The core (core, job_queue, auth, config) is RPC-free; services.cpp
-# and grpc_status.cpp translate to gRPC.
+# hazmapd. The core (core, uploads, map cache and queries, planning, hazards,
+# job queue, auth, config, log) is RPC-free; the services, rpc_support.cpp and
+# grpc_status.cpp translate to gRPC.
 add_library(hazmap_server STATIC
-  auth.cpp config.cpp core.cpp core_planning.cpp core_ihm.cpp job_queue.cpp rpc_support.cpp planning_service.cpp hazard_service.cpp log.cpp grpc_status.cpp services.cpp)
+  core.cpp uploads.cpp map_cache.cpp map_queries.cpp planning_queries.cpp hazards.cpp
+  job_queue.cpp auth.cpp config.cpp log.cpp
+  rpc_support.cpp grpc_status.cpp services.cpp planning_service.cpp hazard_service.cpp)
 add_library(hazmap::server ALIAS hazmap_server)
 target_link_libraries(hazmap_server
   PUBLIC hazmap::pipeline hazmap::proto

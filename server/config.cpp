@@ -1,66 +1,36 @@
 #include "server/config.h"
 
-#include <nlohmann/json.hpp>
-
 #include <fstream>
+#include <iterator>
+
+#include "pipeline/option_keys.h"
 
 namespace hazmap::server {
 
 Status ApplyConfigFile(const std::string& path, ServerConfig& c) {
   std::ifstream in(path);
   if (!in) return NotFound("config file " + path + " cannot be opened");
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(in);
-  } catch (const nlohmann::json::exception& e) {  // parse_error, or out_of_range for 1e999
-    return InvalidArgument(path + ": " + e.what());
-  }
-  if (!j.is_object()) return InvalidArgument(path + ": must hold a JSON object");
-  try {
-    for (const auto& [key, v] : j.items()) {
-      if (key == "data_dir")
-        c.core.data_dir = v.get<std::string>();
-      else if (key == "listen")
-        c.listen = v.get<std::string>();
-      else if (key == "tokens_file")
-        c.tokens_file = v.get<std::string>();
-      else if (key == "insecure_no_auth")
-        c.insecure_no_auth = v.get<bool>();
-      else if (key == "tls_cert")
-        c.tls_cert = v.get<std::string>();
-      else if (key == "tls_key")
-        c.tls_key = v.get<std::string>();
-      else if (key == "log_format")
-        c.log_format = v.get<std::string>();
-      else if (key == "rpc_threads")
-        c.rpc_threads = v.get<int>();
-      else if (key == "processing_threads")
-        c.processing_threads = v.get<int>();
-      else if (key == "max_message_bytes")
-        c.max_message_bytes = v.get<uint64_t>();
-      else if (key == "shutdown_grace_s")
-        c.shutdown_grace_s = v.get<double>();
-      else if (key == "workers")
-        c.core.workers = v.get<int>();
-      else if (key == "queue_capacity")
-        c.core.queue_capacity = v.get<size_t>();
-      else if (key == "max_upload_bytes")
-        c.core.max_upload_bytes = v.get<uint64_t>();
-      else if (key == "max_result_points")
-        c.core.max_result_points = v.get<uint64_t>();
-      else if (key == "map_cache_size")
-        c.core.map_cache_size = v.get<size_t>();
-      else if (key == "voxel_size_m")
-        c.core.process.accumulate.voxel_size_m = v.get<double>();
-      else if (key == "grid_voxel_size_m")
-        c.core.process.grid.grid_voxel_size_m = v.get<double>();
-      else
-        return InvalidArgument(path + ": unknown key \"" + key + "\"");
-    }
-  } catch (const nlohmann::json::type_error& e) {
-    return InvalidArgument(path + ": wrong type: " + e.what());
-  }
-  return Status::Ok();
+  const std::string text{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+  pipeline::OptionKeys keys(path);
+  keys.Add("data_dir", &c.core.data_dir)
+      .Add("listen", &c.listen)
+      .Add("tokens_file", &c.tokens_file)
+      .Add("insecure_no_auth", &c.insecure_no_auth)
+      .Add("tls_cert", &c.tls_cert)
+      .Add("tls_key", &c.tls_key)
+      .Add("log_format", &c.log_format)
+      .Add("rpc_threads", &c.rpc_threads)
+      .Add("processing_threads", &c.processing_threads)
+      .Add("max_message_bytes", &c.max_message_bytes)
+      .Add("shutdown_grace_s", &c.shutdown_grace_s)
+      .Add("workers", &c.core.workers)
+      .Add("queue_capacity", &c.core.queue_capacity)
+      .Add("max_upload_bytes", &c.core.max_upload_bytes)
+      .Add("max_result_points", &c.core.max_result_points)
+      .Add("map_cache_size", &c.core.map_cache_size)
+      .Add("voxel_size_m", &c.core.process.accumulate.voxel_size_m)
+      .Add("grid_voxel_size_m", &c.core.process.grid.grid_voxel_size_m);
+  return keys.Apply(text);
 }
 
 bool IsLoopbackListen(const std::string& listen) {

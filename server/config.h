@@ -6,7 +6,7 @@
 #include <string>
 
 #include "processing/core/status.h"
-#include "server/core.h"
+#include "server/core_options.h"
 
 namespace hazmap::server {
 

@@ -103,8 +103,8 @@ void ToProto(const AxisAlignedBox& b, pb::AxisAlignedBox* out, bool finite_only)
   ToProto(b, out);
 }
 
-void ToProto(const Observation& o, const ihm::ShipDefinition& ship, pb::Observation* out) {
-  out->set_kind(o.kind);
+void ToProto(const ihm::Observation& o, const ihm::ShipDefinition& ship, pb::Observation* out) {
+  out->set_kind(ihm::ObservationKindName(o.kind));
   out->set_session_id(o.session_id);
   out->set_instance(o.instance);
   out->set_class_name(o.class_name);
@@ -169,7 +169,7 @@ void ToProto(const ItemAnswer& a, const ihm::ShipDefinition& ship, pb::HazardIte
     o->set_linked_at(l.linked_at);
     o->set_note(l.note);
   }
-  for (const Observation& o : a.evidence) ToProto(o, ship, out->add_evidence());
+  for (const ihm::Observation& o : a.evidence) ToProto(o, ship, out->add_evidence());
   out->set_scanned(a.scanned);
 }
 
@@ -182,8 +182,8 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
                                     pb::Ship* resp) override {
     return Run(ctx, "PutShip", Role::kUploader, [=, this](const Principal&) -> Status {
       HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition d, FromProto(*req));
-      HAZMAP_RETURN_IF_ERROR(core_.PutShip(d));
-      HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition stored, core_.GetShip(d.name));
+      HAZMAP_RETURN_IF_ERROR(core_.hazards().PutShip(d));
+      HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition stored, core_.hazards().GetShip(d.name));
       ToProto(stored, resp);
       return Status::Ok();
     });
@@ -192,7 +192,7 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
   grpc::ServerUnaryReactor* GetShip(grpc::CallbackServerContext* ctx, const pb::GetShipRequest* req,
                                     pb::Ship* resp) override {
     return Run(ctx, "GetShip", Role::kReader, [=, this](const Principal&) -> Status {
-      HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition d, core_.GetShip(req->name()));
+      HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition d, core_.hazards().GetShip(req->name()));
       ToProto(d, resp);
       return Status::Ok();
     });
@@ -215,7 +215,7 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
       o.reference_session = req->reference_session();
       if (req->max_rms_m() > 0) o.fit.max_rms_m = req->max_rms_m();
       HAZMAP_ASSIGN_OR_RETURN(storage::RegistrationRecord r,
-                              core_.RegisterSession(req->session_id(), o, who.name));
+                              core_.hazards().RegisterSession(req->session_id(), o, who.name));
       ToProto(r, resp);
       return Status::Ok();
     });
@@ -227,8 +227,8 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
     return Run(ctx, "NameCompartment", Role::kUploader, [=, this](const Principal&) -> Status {
       HAZMAP_ASSIGN_OR_RETURN(
           ihm::ShipCompartment c,
-          core_.NameCompartment(req->session_id(), req->floor_z_m(), req->compartment_id(),
-                                req->name(), req->deck()));
+          core_.hazards().NameCompartment(req->session_id(), req->floor_z_m(),
+                                          req->compartment_id(), req->name(), req->deck()));
       ToProto(c, resp);
       return Status::Ok();
     });
@@ -238,9 +238,9 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
                                       const pb::ImportIhmRequest* req,
                                       pb::ImportIhmResponse* resp) override {
     return Run(ctx, "ImportIhm", Role::kUploader, [=, this](const Principal& who) -> Status {
-      HAZMAP_ASSIGN_OR_RETURN(IhmImport r,
-                              core_.ImportIhm(req->ship(), req->format(), req->document_name(),
-                                              req->content(), !req->skip_bad_rows(), who.name));
+      HAZMAP_ASSIGN_OR_RETURN(
+          IhmImport r, core_.hazards().ImportIhm(req->ship(), req->format(), req->document_name(),
+                                                 req->content(), !req->skip_bad_rows(), who.name));
       resp->set_document_id(r.document_id);
       resp->set_rows(r.rows);
       resp->set_imported(r.imported);
@@ -260,7 +260,7 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
                                         pb::LinkByRulesResponse* resp) override {
     return Run(ctx, "LinkByRules", Role::kUploader, [=, this](const Principal& who) -> Status {
       HAZMAP_ASSIGN_OR_RETURN(uint64_t n,
-                              core_.LinkByRules(req->ship(), "rule (" + who.name + ")"));
+                              core_.hazards().LinkByRules(req->ship(), "rule (" + who.name + ")"));
       resp->set_links_added(n);
       return Status::Ok();
     });
@@ -299,7 +299,7 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
               "a link needs a target: instance, hotspot, compartment_id or "
               "region_ship_m");
       }
-      HAZMAP_ASSIGN_OR_RETURN(int64_t id, core_.LinkItem(req->ship(), l));
+      HAZMAP_ASSIGN_OR_RETURN(int64_t id, core_.hazards().LinkItem(req->ship(), l));
       resp->set_link_id(id);
       return Status::Ok();
     });
@@ -309,8 +309,8 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
                                          const pb::SetLinkStateRequest* req,
                                          pb::SetLinkStateResponse*) override {
     return Run(ctx, "SetLinkState", Role::kUploader, [=, this](const Principal& who) -> Status {
-      return core_.SetLinkState(req->link_id(), req->rejected() ? "rejected" : "active", who.name,
-                                req->note());
+      return core_.hazards().SetLinkState(req->link_id(), req->rejected() ? "rejected" : "active",
+                                          who.name, req->note());
     });
   }
 
@@ -332,10 +332,10 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
         q.region_ship_m = AxisAlignedBox{FromProto(req->region_ship_m().min_m()),
                                          FromProto(req->region_ship_m().max_m())};
       q.include_unresolved = req->include_unresolved();
-      HAZMAP_ASSIGN_OR_RETURN(HazardAnswer a, core_.QueryHazards(q));
+      HAZMAP_ASSIGN_OR_RETURN(HazardAnswer a, core_.hazards().QueryHazards(q));
       ToProto(a.ship, resp->mutable_ship());
       for (const ItemAnswer& i : a.items) ToProto(i, a.ship, resp->add_items());
-      for (const Observation& o : a.unlisted) ToProto(o, a.ship, resp->add_unlisted());
+      for (const ihm::Observation& o : a.unlisted) ToProto(o, a.ship, resp->add_unlisted());
       for (const storage::IhmDocumentRecord& d : a.documents) {
         pb::IhmDocument* o = resp->add_documents();
         o->set_id(d.id);

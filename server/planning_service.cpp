@@ -66,7 +66,7 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
                                      pb::SkeletonResponse* resp) override {
     return Run(ctx, "Skeleton", Role::kReader, [=, this]() -> Status {
       Result<std::shared_ptr<const DeckView>> deck =
-          core_.Deck(req->session_id(), DeckOptions(req->deck()));
+          core_.planning().Deck(req->session_id(), DeckOptions(req->deck()));
       if (!deck.ok()) return deck.status();
       const pipeline::DeckPlan& plan = (*deck)->plan;
       for (const planning::SkeletonNode& n : plan.skeleton.nodes) {
@@ -102,7 +102,7 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
       if (!(o.compartments.max_opening_width_m > 0))
         return InvalidArgument("max_opening_width_m must be > 0");
       HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> deck,
-                              core_.Compartments(req->session_id(), o));
+                              core_.planning().Compartments(req->session_id(), o));
       resp->set_floor_z_m(o.slice.floor_z_m);
       for (const planning::DeckCompartment& c : deck->plan.compartments.compartments) {
         pb::Compartment* out = resp->add_compartments();
@@ -137,9 +137,9 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
       if (req->has_goal_deck()) {
         HAZMAP_ASSIGN_OR_RETURN(
             planning::MultiDeckPath across,
-            core_.PlanPathAcrossDecks(req->session_id(), DeckOptions(req->deck()),
-                                      DeckOptions(req->goal_deck()), FromProto(req->start_m()),
-                                      FromProto(req->goal_m()), o));
+            core_.planning().PlanPathAcrossDecks(
+                req->session_id(), DeckOptions(req->deck()), DeckOptions(req->goal_deck()),
+                FromProto(req->start_m()), FromProto(req->goal_m()), o));
         for (const Eigen::Vector3d& p : across.waypoints_m)
           ::hazmap::server::ToProto(p, resp->add_waypoints_3d_m());
         for (const Eigen::Vector2d& p : across.from_deck.waypoints_m)
@@ -154,8 +154,8 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
         return Status::Ok();
       }
       Result<planning::PlannedPath> path =
-          core_.PlanPath(req->session_id(), DeckOptions(req->deck()), FromProto(req->start_m()),
-                         FromProto(req->goal_m()), o);
+          core_.planning().PlanPath(req->session_id(), DeckOptions(req->deck()),
+                                    FromProto(req->start_m()), FromProto(req->goal_m()), o);
       if (!path.ok()) return path.status();
       for (const Eigen::Vector2d& p : path->waypoints_m) ToProto(p, resp->add_waypoints_m());
       for (const Eigen::Vector2d& p : path->route_m) ToProto(p, resp->add_route_m());
@@ -194,7 +194,7 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
       if (req->safe_distance_m() != 0) o.safe_distance_m = req->safe_distance_m();
       if (req->horizon_s() != 0) o.horizon_s = req->horizon_s();
       Result<planning::TrajectoryCheck> check =
-          core_.CheckTrajectory(req->session_id(), envelope, samples, o);
+          core_.planning().CheckTrajectory(req->session_id(), envelope, samples, o);
       if (!check.ok()) return check.status();
       resp->set_clear(check->clear);
       resp->set_min_clearance_m(check->min_clearance_m);
@@ -234,7 +234,7 @@ class PlanningServiceImpl final : public pb::PlanningService::CallbackService {
       if (req->tool_radius_m() != 0) plan.tool_radius_m = req->tool_radius_m();
       plan.hazard_classes.assign(req->hazard_classes().begin(), req->hazard_classes().end());
       plan.gas_limit = req->gas_limit();
-      HAZMAP_ASSIGN_OR_RETURN(CutReport report, core_.CheckCut(req->session_id(), plan));
+      HAZMAP_ASSIGN_OR_RETURN(CutReport report, core_.planning().CheckCut(req->session_id(), plan));
       resp->set_go(report.go);
       for (const std::string& r : report.reasons) resp->add_reasons(r);
       resp->set_length_m(report.length_m);

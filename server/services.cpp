@@ -195,7 +195,7 @@ class UploadReactor : public grpc::ServerReadReactor<pb::UploadChunk> {
       pool_.Submit([this] {
         if (upload_id_.empty()) return End(InvalidArgument("the upload stream carried no chunk"));
         End(StatusOfCall([this] {
-          Result<UploadState> state = core_.GetUploadStatus(upload_id_);
+          Result<UploadState> state = core_.uploads().GetUploadStatus(upload_id_);
           if (state.ok()) ToProto(*state, reply_);
           return state.status();
         }));
@@ -213,7 +213,8 @@ class UploadReactor : public grpc::ServerReadReactor<pb::UploadChunk> {
     }
     pool_.Submit([this] {
       const Status s = StatusOfCall([this] {
-        return core_.WriteChunk(upload_id_, chunk_.path(), chunk_.offset(), chunk_.data());
+        return core_.uploads().WriteChunk(upload_id_, chunk_.path(), chunk_.offset(),
+                                          chunk_.data());
       });
       bytes_ += chunk_.data().size();
       if (!s.ok()) return End(s);
@@ -254,7 +255,7 @@ class SessionServiceImpl final : public pb::SessionService::CallbackService {
       std::vector<storage::UploadFileRecord> manifest;
       for (const auto& f : req->files())
         manifest.push_back({f.path(), f.size_bytes(), f.sha256(), false});
-      HAZMAP_ASSIGN_OR_RETURN(UploadState state, core_.StartUpload(manifest));
+      HAZMAP_ASSIGN_OR_RETURN(UploadState state, core_.uploads().StartUpload(manifest));
       resp->set_upload_id(state.record.id);
       resp->set_resumed(state.resumed);
       ToProto(state, resp->mutable_status());
@@ -266,7 +267,7 @@ class SessionServiceImpl final : public pb::SessionService::CallbackService {
                                             const pb::GetUploadStatusRequest* req,
                                             pb::UploadStatus* resp) override {
     return RunHere(ctx, "GetUploadStatus", Role::kUploader, tokens_, [=, this]() -> Status {
-      Result<UploadState> state = core_.GetUploadStatus(req->upload_id());
+      Result<UploadState> state = core_.uploads().GetUploadStatus(req->upload_id());
       if (state.ok()) ToProto(*state, resp);
       return state.status();
     });
@@ -282,7 +283,7 @@ class SessionServiceImpl final : public pb::SessionService::CallbackService {
                                          const pb::CommitUploadRequest* req,
                                          pb::CommitUploadResponse* resp) override {
     return RunOnPool(ctx, "CommitUpload", Role::kUploader, tokens_, pool_, [=, this]() -> Status {
-      HAZMAP_ASSIGN_OR_RETURN(CommitResult r, core_.CommitUpload(req->upload_id()));
+      HAZMAP_ASSIGN_OR_RETURN(CommitResult r, core_.uploads().CommitUpload(req->upload_id()));
       resp->set_session_id(r.session_id);
       resp->set_job_id(r.job_id);
       Log(LogLevel::kInfo, "session.committed", {{"session", r.session_id}, {"job", r.job_id}});
@@ -554,7 +555,7 @@ class PointsReactor : public StreamReactor<pb::PointChunk> {
     Result<Region> region = RegionFromProto(req_->region());
     if (!region.ok()) return End(region.status());
     Result<PointsQuery> q =
-        core_.PreparePointsQuery(req_->session_id(), *region, req_->max_points());
+        core_.maps().PreparePointsQuery(req_->session_id(), *region, req_->max_points());
     if (!q.ok()) return End(q.status());
     uint32_t chunk = req_->chunk_points() ? req_->chunk_points() : options_.default_chunk_points;
     chunk = std::min(chunk, options_.max_chunk_points);
@@ -611,7 +612,7 @@ class VisibleReactor : public StreamReactor<pb::VisiblePointsChunk> {
       return End(InvalidArgument("VisiblePoints needs frame_index or stamp_s"));
     }
     Result<VisibleQuery> q =
-        core_.PrepareVisibleQuery(req_->session_id(), selector, req_->max_range_m());
+        core_.maps().PrepareVisibleQuery(req_->session_id(), selector, req_->max_range_m());
     if (!q.ok()) return End(q.status());
     const std::vector<std::string> available = q->grid->attributes();
     std::set<std::string> wanted(req_->attributes().begin(), req_->attributes().end());
@@ -686,7 +687,7 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
                                         const pb::GasHotspotsRequest* req,
                                         pb::GasHotspotsResponse* resp) override {
     return RunOnPool(ctx, "GasHotspots", Role::kReader, tokens_, pool_, [=, this]() -> Status {
-      Result<GasQuery> q = core_.GasHotspots(
+      Result<GasQuery> q = core_.maps().GasHotspots(
           req->session_id(), req->species(),
           req->has_threshold() ? std::optional(req->threshold()) : std::nullopt,
           req->has_min_volume_m3() ? std::optional(req->min_volume_m3()) : std::nullopt);
@@ -704,8 +705,8 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
       for (const pb::Vec3& p : req->points_m()) points.push_back(FromProto(p));
       HAZMAP_ASSIGN_OR_RETURN(
           std::vector<GasSamples> r,
-          core_.SampleGas(req->session_id(), {req->species().begin(), req->species().end()},
-                          points));
+          core_.maps().SampleGas(req->session_id(), {req->species().begin(), req->species().end()},
+                                 points));
       for (const GasSamples& g : r) {
         pb::GasSamples* out = resp->add_samples();
         out->set_species(g.species);
@@ -723,9 +724,9 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
                                            pb::LabelsInRegionResponse* resp) override {
     return RunOnPool(ctx, "LabelsInRegion", Role::kReader, tokens_, pool_, [=, this]() -> Status {
       HAZMAP_ASSIGN_OR_RETURN(Region region, RegionFromProto(req->region()));
-      Result<LabelsAnswer> a =
-          core_.LabelsInRegion(req->session_id(), region,
-                               {req->classes().begin(), req->classes().end()}, req->max_voxels());
+      Result<LabelsAnswer> a = core_.maps().LabelsInRegion(
+          req->session_id(), region, {req->classes().begin(), req->classes().end()},
+          req->max_voxels());
       if (a.ok()) ToProto(*a, req->instances(), resp);
       return a.status();
     });
@@ -736,10 +737,11 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
                                          pb::ClassSummaryResponse* resp) override {
     return RunOnPool(ctx, "ClassSummary", Role::kReader, tokens_, pool_, [=, this]() -> Status {
       HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const LabelLayerView> layer,
-                              core_.ClassSummary(req->session_id()));
+                              core_.maps().ClassSummary(req->session_id()));
       uint16_t only = 0;
       if (!req->instance_class().empty()) {
-        HAZMAP_ASSIGN_OR_RETURN(uint16_t id, core_.ResolveClass(*layer, req->instance_class()));
+        HAZMAP_ASSIGN_OR_RETURN(uint16_t id,
+                                core_.maps().ResolveClass(*layer, req->instance_class()));
         only = id;
       }
       const fusion::LabelMap& map = layer->index->map();
@@ -779,8 +781,8 @@ class MapServiceImpl final : public pb::MapService::CallbackService {
         default:
           return InvalidArgument("evidence needs a target: instance, point_m or region");
       }
-      Result<EvidenceAnswer> a =
-          core_.Evidence(req->session_id(), target, req->max_images() ? req->max_images() : 8);
+      Result<EvidenceAnswer> a = core_.maps().Evidence(req->session_id(), target,
+                                                       req->max_images() ? req->max_images() : 8);
       if (a.ok()) ToProto(*a, resp);
       return a.status();
     });

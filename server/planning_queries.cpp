@@ -1,21 +1,12 @@
-// Core's planning queries: deck plans, compartments, paths, trajectory and
-// cut checks over a session's map and layers.
+#include "server/planning_queries.h"
+
 #include <cstdio>
 #include <map>
 
 #include "processing/ihm/hazard_materials.h"
-#include "server/core.h"
 
 namespace hazmap::server {
 namespace {
-
-std::string DeckKey(const std::string& session_id, const pipeline::DeckPlanOptions& o) {
-  char buf[256];
-  std::snprintf(buf, sizeof buf, "/%.4f/%.4f/%.4f/%.4f/%.4f/%.4f", o.slice.floor_z_m,
-                o.slice.slice_min_above_floor_m, o.slice.slice_max_above_floor_m, o.slice.cell_m,
-                o.skeleton.clearance_m, o.compartments.max_opening_width_m);
-  return session_id + buf;
-}
 
 std::string Xyz(const Eigen::Vector3d& p) {
   char buf[96];
@@ -25,95 +16,51 @@ std::string Xyz(const Eigen::Vector3d& p) {
 
 }  // namespace
 
-Result<std::shared_ptr<const DeckView>> Core::Deck(const std::string& session_id,
-                                                   const pipeline::DeckPlanOptions& options) {
-  const std::string key = DeckKey(session_id, options);
-  {
-    std::lock_guard lock(maps_mu_);
-    if (auto hit = LruFind(decks_, key)) return hit;
-  }
-  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
-  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMap(session));
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<StampedPose> walk, Walk(session_id));
-  Result<pipeline::DeckPlan> plan = pipeline::PlanDeck(*grid, walk, options, {});
-  if (!plan.ok()) return plan.status();
-  auto view = std::make_shared<DeckView>();
-  view->plan = std::move(plan).value();
-  view->clearance = planning::ComputeClearance(view->plan.grid);
-  std::lock_guard lock(maps_mu_);
-  LruPut(decks_, key, std::shared_ptr<const DeckView>(view), options_.deck_cache_size);
-  return std::shared_ptr<const DeckView>(view);
+PlanningQueries::PlanningQueries(const CoreOptions& options, storage::Catalog& catalog,
+                                 MapCache& cache, MapQueries& maps)
+    : options_(options), catalog_(catalog), cache_(cache), maps_(maps) {}
+
+Result<std::shared_ptr<const DeckView>> PlanningQueries::Deck(
+    const std::string& session_id, const pipeline::DeckPlanOptions& options) {
+  return cache_.Deck(session_id, options);
 }
 
-Result<std::shared_ptr<const DeckView>> Core::Compartments(
+Result<std::shared_ptr<const DeckView>> PlanningQueries::Compartments(
     const std::string& session_id, const pipeline::DeckPlanOptions& options) {
-  Result<std::shared_ptr<const DeckView>> deck = Deck(session_id, options);
+  Result<std::shared_ptr<const DeckView>> deck = cache_.Deck(session_id, options);
   if (!deck.ok()) return deck.status();
   HAZMAP_RETURN_IF_ERROR(
-      catalog_->PutDeck(session_id, options.slice.floor_z_m, (*deck)->plan.compartments));
+      catalog_.PutDeck(session_id, options.slice.floor_z_m, (*deck)->plan.compartments));
   return deck;
 }
 
-Result<planning::PlannedPath> Core::PlanPath(const std::string& session_id,
-                                             const pipeline::DeckPlanOptions& deck_options,
-                                             const Eigen::Vector2d& start,
-                                             const Eigen::Vector2d& goal,
-                                             const planning::PathOptions& options) {
+Result<planning::PlannedPath> PlanningQueries::PlanPath(
+    const std::string& session_id, const pipeline::DeckPlanOptions& deck_options,
+    const Eigen::Vector2d& start, const Eigen::Vector2d& goal,
+    const planning::PathOptions& options) {
   if (!start.allFinite() || !goal.allFinite())
     return InvalidArgument("plan path: start and goal must be finite");
-  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> deck, Deck(session_id, deck_options));
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> deck,
+                          cache_.Deck(session_id, deck_options));
   return planning::PlanPath(deck->plan.grid, deck->clearance, deck->plan.skeleton, start, goal,
                             options);
 }
 
-Result<std::vector<StampedPose>> Core::Walk(const std::string& session_id) {
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::FrameRecord> frames,
-                          catalog_->ListFrames(session_id));
-  HAZMAP_ASSIGN_OR_RETURN(pipeline::SessionPoses poses,
-                          pipeline::LoadSessionPoses(dir_.session_raw(session_id), frames,
-                                                     dir_.session_map(session_id)));
-  return poses.trajectory->poses();
-}
-
-Result<planning::MultiDeckPath> Core::PlanPathAcrossDecks(const std::string& session_id,
-                                                          const pipeline::DeckPlanOptions& from,
-                                                          const pipeline::DeckPlanOptions& to,
-                                                          const Eigen::Vector2d& start,
-                                                          const Eigen::Vector2d& goal,
-                                                          const planning::PathOptions& options) {
+Result<planning::MultiDeckPath> PlanningQueries::PlanPathAcrossDecks(
+    const std::string& session_id, const pipeline::DeckPlanOptions& from,
+    const pipeline::DeckPlanOptions& to, const Eigen::Vector2d& start, const Eigen::Vector2d& goal,
+    const planning::PathOptions& options) {
   if (!start.allFinite() || !goal.allFinite())
     return InvalidArgument("plan path: start and goal must be finite");
-  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> a, Deck(session_id, from));
-  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> b, Deck(session_id, to));
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<StampedPose> walk, Walk(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> a, cache_.Deck(session_id, from));
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const DeckView> b, cache_.Deck(session_id, to));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<StampedPose> walk, cache_.Walk(session_id));
   return planning::PlanAcrossDecks({&a->plan.grid, &a->clearance, &a->plan.skeleton},
                                    {&b->plan.grid, &b->clearance, &b->plan.skeleton}, walk, start,
                                    goal, options);
 }
 
-Result<std::shared_ptr<const planning::StructureDistance>> Core::OpenStructure(
-    const std::string& session_id) {
-  {
-    std::lock_guard lock(maps_mu_);
-    if (auto hit = LruFind(structure_, session_id)) return hit;
-  }
-  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
-  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMap(session));
-  PointCloud xyz;
-  const Region all =
-      *Region::FromAxisAligned({Eigen::Vector3d::Constant(-1e7), Eigen::Vector3d::Constant(1e7)});
-  grid->VisitRegion(all, 1 << 16, UINT64_MAX, [&](const PointCloud& chunk) {
-    xyz.xyz_m.insert(xyz.xyz_m.end(), chunk.xyz_m.begin(), chunk.xyz_m.end());
-    return true;
-  });
-  auto field = std::make_shared<const planning::StructureDistance>(
-      xyz, planning::StructureDistanceOptions{});
-  std::lock_guard lock(maps_mu_);
-  LruPut(structure_, session_id, field, options_.map_cache_size);
-  return field;
-}
-
-Result<planning::TrajectoryCheck> Core::CheckTrajectory(
+Result<planning::TrajectoryCheck> PlanningQueries::CheckTrajectory(
     const std::string& session_id, const planning::Envelope& envelope,
     const std::vector<planning::PoseSample>& samples, const planning::CollisionOptions& options) {
   if (samples.size() > options_.max_trajectory_samples)
@@ -124,11 +71,11 @@ Result<planning::TrajectoryCheck> Core::CheckTrajectory(
     if (!samples[i].T_world_machine.matrix().allFinite())
       return InvalidArgument("trajectory sample " + std::to_string(i) + " is not finite");
   HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const planning::StructureDistance> field,
-                          OpenStructure(session_id));
+                          cache_.Structure(session_id));
   return planning::CheckTrajectory(*field, envelope, samples, options);
 }
 
-Result<CutReport> Core::CheckCut(const std::string& session_id, const CutPlan& plan) {
+Result<CutReport> PlanningQueries::CheckCut(const std::string& session_id, const CutPlan& plan) {
   if (plan.polyline_m.size() < 2)
     return InvalidArgument("cut: the polyline needs two points or more");
   for (size_t i = 0; i < plan.polyline_m.size(); ++i)
@@ -154,7 +101,7 @@ Result<CutReport> Core::CheckCut(const std::string& session_id, const CutPlan& p
 
   // The tool's clearance along the cut.
   HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const planning::StructureDistance> field,
-                          OpenStructure(session_id));
+                          cache_.Structure(session_id));
   const Eigen::Vector3d side = plan.tool_side.normalized();
   size_t worst = 0;
   for (size_t i = 0; i < out.samples_m.size(); ++i) {
@@ -174,7 +121,7 @@ Result<CutReport> Core::CheckCut(const std::string& session_id, const CutPlan& p
   }
 
   // Labels within the margin: an oriented box around each segment.
-  Result<std::shared_ptr<const LabelLayerView>> layer = OpenLabels(session_id);
+  Result<std::shared_ptr<const LabelLayerView>> layer = cache_.Labels(session_id);
   if (!layer.ok()) {
     if (layer.status().code() != StatusCode::kFailedPrecondition) return layer.status();
     out.go = false;
@@ -183,11 +130,11 @@ Result<CutReport> Core::CheckCut(const std::string& session_id, const CutPlan& p
     out.layer = *layer;
     if (plan.hazard_classes.empty()) {
       for (const std::string& name : ihm::HazardSightingClasses())
-        if (Result<uint16_t> id = ResolveClass(**layer, name); id.ok())
+        if (Result<uint16_t> id = maps_.ResolveClass(**layer, name); id.ok())
           out.hazard_labels.push_back(*id);
     } else {
       for (const std::string& name : plan.hazard_classes) {
-        HAZMAP_ASSIGN_OR_RETURN(uint16_t id, ResolveClass(**layer, name));
+        HAZMAP_ASSIGN_OR_RETURN(uint16_t id, maps_.ResolveClass(**layer, name));
         out.hazard_labels.push_back(id);
       }
     }
@@ -237,7 +184,7 @@ Result<CutReport> Core::CheckCut(const std::string& session_id, const CutPlan& p
   }
 
   // Gas along the cut.
-  Result<std::vector<GasSamples>> gas = SampleGas(session_id, {}, out.samples_m);
+  Result<std::vector<GasSamples>> gas = maps_.SampleGas(session_id, {}, out.samples_m);
   if (gas.ok()) {
     out.gas = std::move(gas).value();
     for (const GasSamples& g : out.gas) {

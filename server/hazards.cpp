@@ -1,5 +1,5 @@
-// Core: the ship's frame, session registration, the IHM, and the links
-// between its items and what the scans observed.
+#include "server/hazards.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -11,45 +11,9 @@
 #include "ingest/sha256.h"
 #include "processing/core/voxel_key.h"
 #include "processing/ihm/hazard_materials.h"
-#include "server/core.h"
 
 namespace hazmap::server {
 namespace {
-
-AxisAlignedBox TransformBox(const Eigen::Isometry3d& T, const AxisAlignedBox& b) {
-  AxisAlignedBox out{Eigen::Vector3d::Constant(INFINITY), Eigen::Vector3d::Constant(-INFINITY)};
-  for (int k = 0; k < 8; ++k) {
-    const Eigen::Vector3d c((k & 1) ? b.max_m.x() : b.min_m.x(),
-                            (k & 2) ? b.max_m.y() : b.min_m.y(),
-                            (k & 4) ? b.max_m.z() : b.min_m.z());
-    const Eigen::Vector3d p = T * c;
-    out.min_m = out.min_m.cwiseMin(p);
-    out.max_m = out.max_m.cwiseMax(p);
-  }
-  return out;
-}
-
-// The compartment holding p, or the nearest across within margin_m (walls
-// are thin; a fitting's centroid can sit in the bulkhead it is mounted on).
-// In z it may reach kDeckPlating_m above the deckhead, never below the floor:
-// what hangs under a deck belongs to the space below.
-constexpr double kDeckPlating_m = 0.05;
-int AssignCompartment(const Eigen::Vector3d& p, const std::vector<ihm::ShipCompartment>& cs,
-                      double margin_m) {
-  const int inside = ihm::CompartmentAt(p, cs);
-  if (inside >= 0) return inside;
-  int best = -1;
-  double best_d = margin_m;
-  for (size_t k = 0; k < cs.size(); ++k) {
-    if (p.z() < cs[k].z_lo_m || p.z() > cs[k].z_hi_m + kDeckPlating_m) continue;
-    const double d = ihm::OutlineDistance(cs[k].xy_m, p.head<2>());
-    if (d <= best_d) {
-      best = int(k);
-      best_d = d;
-    }
-  }
-  return best;
-}
 
 // Boxes that share volume (touching faces do not count: a deck's band ends
 // where the next begins).
@@ -64,27 +28,31 @@ std::string Lower(std::string s) {
 
 }  // namespace
 
-Status Core::PutShip(const ihm::ShipDefinition& ship) {
+Hazards::Hazards(const CoreOptions& options, storage::Catalog& catalog, MapCache& cache,
+                 MapQueries& maps)
+    : options_(options), catalog_(catalog), cache_(cache), maps_(maps) {}
+
+Status Hazards::PutShip(const ihm::ShipDefinition& ship) {
   if (ship.name.empty()) return InvalidArgument("the ship has no name");
   for (const ihm::ShipCompartment& c : ship.compartments)
     if (ship.frame.FindDeck(c.deck) < 0)
       return InvalidArgument("compartment '" + c.name + "' stands on deck '" + c.deck +
                              "', which the ship does not have");
-  return catalog_->PutShipDefinition(ship);
+  return catalog_.PutShipDefinition(ship);
 }
 
-Result<ihm::ShipDefinition> Core::GetShip(const std::string& ship) {
-  HAZMAP_ASSIGN_OR_RETURN(std::optional<ihm::ShipDefinition> d, catalog_->GetShipDefinition(ship));
+Result<ihm::ShipDefinition> Hazards::GetShip(const std::string& ship) {
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<ihm::ShipDefinition> d, catalog_.GetShipDefinition(ship));
   if (!d)
     return NotFound("ship '" + ship +
                     "' has no frame defined; send its definition first (hazmap ihm ship FILE)");
   return std::move(*d);
 }
 
-Result<PointCloud> Core::MapSample(const std::string& session_id, double voxel_m) {
-  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
-  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMap(session));
-  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> rec, catalog_->GetMap(session_id));
+Result<PointCloud> Hazards::MapSample(const std::string& session_id, double voxel_m) {
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_.GetSession(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, cache_.Map(session));
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> rec, catalog_.GetMap(session_id));
   if (!rec) return FailedPrecondition("session " + session_id + " has no map yet");
   HAZMAP_ASSIGN_OR_RETURN(Region all,
                           Region::FromAxisAligned({rec->bounds_min_m, rec->bounds_max_m}));
@@ -98,10 +66,10 @@ Result<PointCloud> Core::MapSample(const std::string& session_id, double voxel_m
   return out;
 }
 
-Result<storage::RegistrationRecord> Core::RegisterSession(const std::string& session_id,
-                                                          const RegisterOptions& options,
-                                                          const std::string& by) {
-  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
+Result<storage::RegistrationRecord> Hazards::RegisterSession(const std::string& session_id,
+                                                             const RegisterOptions& options,
+                                                             const std::string& by) {
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_.GetSession(session_id));
   HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition ship, GetShip(session.ship));
   std::vector<ihm::ReferencePoint> points = options.points;
   for (ihm::ReferencePoint& p : points) {
@@ -127,13 +95,13 @@ Result<storage::RegistrationRecord> Core::RegisterSession(const std::string& ses
     if (options.reference_session == session_id)
       return InvalidArgument("a session cannot be aligned to itself");
     Result<std::optional<storage::RegistrationRecord>> ref =
-        catalog_->GetRegistration(options.reference_session);
+        catalog_.GetRegistration(options.reference_session);
     if (!ref.ok()) return ref.status();
     if (!*ref)
       return FailedPrecondition("reference session " + options.reference_session +
                                 " is not registered to the ship yet");
     HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord ref_session,
-                            catalog_->GetSession(options.reference_session));
+                            catalog_.GetSession(options.reference_session));
     if (ref_session.ship != session.ship)
       return InvalidArgument("reference session " + options.reference_session + " is of ship '" +
                              ref_session.ship + "', not '" + session.ship + "'");
@@ -155,26 +123,27 @@ Result<storage::RegistrationRecord> Core::RegisterSession(const std::string& ses
     rec.rms_m = a.rms_residual_m;
     rec.max_m = options.alignment.residuals_m.back();
   }
-  HAZMAP_RETURN_IF_ERROR(catalog_->PutRegistration(rec));
+  HAZMAP_RETURN_IF_ERROR(catalog_.PutRegistration(rec));
   HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::RegistrationRecord> stored,
-                          catalog_->GetRegistration(session_id));
+                          catalog_.GetRegistration(session_id));
   return *stored;
 }
 
-Result<ihm::ShipCompartment> Core::NameCompartment(const std::string& session_id, double floor_z_m,
-                                                   uint32_t id, const std::string& name,
-                                                   const std::string& deck) {
+Result<ihm::ShipCompartment> Hazards::NameCompartment(const std::string& session_id,
+                                                      double floor_z_m, uint32_t id,
+                                                      const std::string& name,
+                                                      const std::string& deck) {
   if (name.empty()) return InvalidArgument("the compartment needs a name");
-  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_->GetSession(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_.GetSession(session_id));
   HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition ship, GetShip(session.ship));
   const int deck_index = ship.frame.FindDeck(deck);
   if (deck_index < 0) return InvalidArgument("the ship has no deck '" + deck + "'");
   HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::RegistrationRecord> reg,
-                          catalog_->GetRegistration(session_id));
+                          catalog_.GetRegistration(session_id));
   if (!reg)
     return FailedPrecondition("session " + session_id +
                               " is not registered to the ship; register it first");
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::DeckRecord> decks, catalog_->ListDecks(session_id));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::DeckRecord> decks, catalog_.ListDecks(session_id));
   for (const storage::DeckRecord& d : decks) {
     if (std::abs(d.floor_z_m - floor_z_m) > 1e-6) continue;
     for (const planning::DeckCompartment& c : d.deck.compartments) {
@@ -188,7 +157,7 @@ Result<ihm::ShipCompartment> Core::NameCompartment(const std::string& session_id
             Eigen::Vector2d(c.hi_m.x(), c.hi_m.y()), Eigen::Vector2d(c.lo_m.x(), c.hi_m.y())})
         out.xy_m.push_back((reg->T_ship_map * Eigen::Vector3d(v.x(), v.y(), floor_z_m)).head<2>());
       std::tie(out.z_lo_m, out.z_hi_m) = ship.frame.DeckBand(deck_index);
-      return catalog_->PutCompartment(session.ship, out);
+      return catalog_.PutCompartment(session.ship, out);
     }
     return NotFound("deck at " + std::to_string(floor_z_m) + " m of session " + session_id +
                     " has no compartment " + std::to_string(id));
@@ -198,9 +167,9 @@ Result<ihm::ShipCompartment> Core::NameCompartment(const std::string& session_id
                   " m; run Compartments (hazmap plan compartments) first");
 }
 
-Result<IhmImport> Core::ImportIhm(const std::string& ship, const std::string& format,
-                                  const std::string& name, const std::string& content,
-                                  bool all_or_nothing, const std::string& by) {
+Result<IhmImport> Hazards::ImportIhm(const std::string& ship, const std::string& format,
+                                     const std::string& name, const std::string& content,
+                                     bool all_or_nothing, const std::string& by) {
   if (ship.empty()) return InvalidArgument("name the ship the IHM is of");
   Result<ingest::IhmDocument> doc =
       format == "csv"    ? ingest::ParseIhmCsv(content)
@@ -229,7 +198,7 @@ Result<IhmImport> Core::ImportIhm(const std::string& ship, const std::string& fo
   rec.sha256 = ingest::Sha256Hex(content);
   rec.rows = doc->rows;
   rec.imported_by = by;
-  HAZMAP_ASSIGN_OR_RETURN(int64_t id, catalog_->AddIhmDocument(ship, rec, doc->items));
+  HAZMAP_ASSIGN_OR_RETURN(int64_t id, catalog_.AddIhmDocument(ship, rec, doc->items));
   out.document_id = id;
   out.imported = doc->items.size();
   Result<ihm::ShipDefinition> defined = GetShip(ship);
@@ -240,56 +209,56 @@ Result<IhmImport> Core::ImportIhm(const std::string& ship, const std::string& fo
   return out;
 }
 
-Result<std::vector<storage::RegistrationRecord>> Core::Registrations(const std::string& ship) {
+Result<std::vector<storage::RegistrationRecord>> Hazards::Registrations(const std::string& ship) {
   HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::SessionRecord> sessions,
-                          catalog_->ListSessions(ship));
+                          catalog_.ListSessions(ship));
   std::vector<storage::RegistrationRecord> out;
   for (const storage::SessionRecord& s : sessions) {
     HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::RegistrationRecord> r,
-                            catalog_->GetRegistration(s.id));
+                            catalog_.GetRegistration(s.id));
     if (r) out.push_back(*r);
   }
   return out;
 }
 
-Result<std::vector<Observation>> Core::Observations(
+Result<std::vector<ihm::Observation>> Hazards::Observations(
     const ihm::ShipDefinition& ship, const std::vector<storage::RegistrationRecord>& regs) {
-  std::vector<Observation> out;
+  std::vector<ihm::Observation> out;
   for (const storage::RegistrationRecord& reg : regs) {
     Result<std::vector<storage::InstanceRecord>> instances =
-        catalog_->ListLabelInstances(reg.session_id, 0);
+        catalog_.ListLabelInstances(reg.session_id, 0);
     if (!instances.ok()) return instances.status();
     for (const storage::InstanceRecord& r : *instances) {
       if (!ihm::IsSuspectClass(r.class_name)) continue;
-      Observation o;
-      o.kind = "instance";
+      ihm::Observation o;
+      o.kind = ihm::ObservationKind::kInstance;
       o.session_id = reg.session_id;
       o.instance = r.instance.id;
       o.class_name = r.class_name;
       o.points = r.instance.points;
       o.confidence = r.instance.mean_confidence;
       o.position_ship_m = reg.T_ship_map * r.instance.centroid_m;
-      o.bounds_ship_m = TransformBox(reg.T_ship_map, r.instance.bounds_m);
+      o.bounds_ship_m = ihm::TransformBox(reg.T_ship_map, r.instance.bounds_m);
       out.push_back(std::move(o));
     }
     HAZMAP_ASSIGN_OR_RETURN(std::vector<gas::GasHotspot> hotspots,
-                            catalog_->ListGasHotspots(reg.session_id, ""));
+                            catalog_.ListGasHotspots(reg.session_id, ""));
     std::map<std::string, uint32_t> rank;
     for (const gas::GasHotspot& h : hotspots) {
-      Observation o;
-      o.kind = "hotspot";
+      ihm::Observation o;
+      o.kind = ihm::ObservationKind::kHotspot;
       o.session_id = reg.session_id;
       o.species = h.species;
       o.rank = rank[h.species]++;
       o.peak_value = h.peak_value;
       o.confidence = float(h.confidence);
       o.position_ship_m = reg.T_ship_map * h.source_m;
-      o.bounds_ship_m = TransformBox(reg.T_ship_map, {h.lo_m, h.hi_m});
+      o.bounds_ship_m = ihm::TransformBox(reg.T_ship_map, {h.lo_m, h.hi_m});
       out.push_back(std::move(o));
     }
   }
-  for (Observation& o : out) {
-    o.compartment = AssignCompartment(o.position_ship_m, ship.compartments, 0.3);
+  for (ihm::Observation& o : out) {
+    o.compartment = ihm::AssignCompartment(o.position_ship_m, ship.compartments, 0.3);
     o.where = ihm::DescribeLocation(o.position_ship_m, ship.frame, ship.compartments);
   }
   return out;
@@ -297,39 +266,17 @@ Result<std::vector<Observation>> Core::Observations(
 
 namespace {
 
-// Does observation `o` fall in the item's place, by the rules of its material?
-const char* RuleMatch(const ihm::HazardMaterial& m, const ihm::ResolvedLocation& loc,
-                      const Observation& o, double margin_m, double gas_margin_m) {
-  if (!loc.place) return nullptr;
-  const bool in_compartment = loc.parsed.compartment < 0 || o.compartment == loc.parsed.compartment;
-  if (o.kind == "instance") {
-    if (std::find(m.suspect_classes.begin(), m.suspect_classes.end(), o.class_name) ==
-        m.suspect_classes.end())
-      return nullptr;
-    return in_compartment && loc.place->Contains(o.position_ship_m, margin_m, kDeckPlating_m)
-               ? "class"
-               : nullptr;
-  }
-  // Sessions name gas columns with their unit ("CH4_ppm"); the rules name the gas.
-  const std::string gas = o.species.substr(0, o.species.find('_'));
-  if (std::find(m.gas_species.begin(), m.gas_species.end(), gas) == m.gas_species.end())
-    return nullptr;
-  return loc.place->Contains(o.position_ship_m, gas_margin_m, kDeckPlating_m) ? "gas" : nullptr;
-}
-
-bool SameTarget(const storage::IhmLinkRecord& l, const Observation& o) {
-  return l.kind == o.kind && l.session_id == o.session_id &&
-         (o.kind == "instance" ? l.target == int64_t(o.instance)
-                               : l.species == o.species && l.target == int64_t(o.rank));
+bool SameTarget(const storage::IhmLinkRecord& l, const ihm::Observation& o) {
+  return l.kind == ihm::ObservationKindName(o.kind) && l.session_id == o.session_id &&
+         l.target == o.target() && (o.is_instance() || l.species == o.species);
 }
 
 }  // namespace
 
-Result<std::vector<ItemAnswer>> Core::Items(const ihm::ShipDefinition& ship,
-                                            const std::vector<Observation>& observations) {
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<ihm::IhmItem> items, catalog_->ListIhmItems(ship.name));
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::IhmLinkRecord> links,
-                          catalog_->ListLinks(ship.name));
+Result<std::vector<ItemAnswer>> Hazards::Items(const ihm::ShipDefinition& ship,
+                                               const std::vector<ihm::Observation>& observations) {
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<ihm::IhmItem> items, catalog_.ListIhmItems(ship.name));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::IhmLinkRecord> links, catalog_.ListLinks(ship.name));
   std::map<int64_t, std::vector<storage::IhmLinkRecord>> by_item;
   for (const storage::IhmLinkRecord& l : links) by_item[l.item_id].push_back(l);
   std::vector<ItemAnswer> out;
@@ -360,7 +307,7 @@ Result<std::vector<ItemAnswer>> Core::Items(const ihm::ShipDefinition& ship,
         a.location.precision = "region";
         a.location.reason = "placed by hand (" + l.linked_by + ")";
       } else {
-        for (const Observation& o : observations)
+        for (const ihm::Observation& o : observations)
           if (SameTarget(l, o)) a.evidence.push_back(o);
       }
     }
@@ -370,49 +317,46 @@ Result<std::vector<ItemAnswer>> Core::Items(const ihm::ShipDefinition& ship,
   return out;
 }
 
-Result<uint64_t> Core::LinkByRules(const std::string& ship_name, const std::string& by) {
+Result<uint64_t> Hazards::LinkByRules(const std::string& ship_name, const std::string& by) {
   HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition ship, GetShip(ship_name));
   HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::RegistrationRecord> regs, Registrations(ship_name));
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<Observation> obs, Observations(ship, regs));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<ihm::Observation> obs, Observations(ship, regs));
   HAZMAP_ASSIGN_OR_RETURN(std::vector<ItemAnswer> items, Items(ship, obs));
   uint64_t added = 0;
   for (const ItemAnswer& a : items) {
     const ihm::HazardMaterial* m = ihm::MaterialByKey(a.item.material);
     if (m == nullptr || !a.location.place || a.item.status == "removed") continue;
-    for (const Observation& o : obs) {
-      if (o.kind == "instance" && o.points < options_.min_link_points) continue;  // label noise
-      const char* how =
-          RuleMatch(*m, a.location, o, options_.link_margin_m, options_.gas_link_margin_m);
-      if (how == nullptr) continue;
+    for (const ihm::Observation& o : obs) {
+      if (!ihm::RuleMatch(*m, a.location, o, options_.link_rules)) continue;
       storage::IhmLinkRecord l;
       l.item_id = a.item.id;
-      l.kind = o.kind;
+      l.kind = ihm::ObservationKindName(o.kind);
       l.session_id = o.session_id;
-      l.target = o.kind == "instance" ? int64_t(o.instance) : int64_t(o.rank);
+      l.target = o.target();
       l.species = o.species;
       l.method = "rule";
-      l.rule = m->key + "~" + (o.kind == "instance" ? o.class_name : o.species);
+      l.rule = ihm::RuleName(*m, o);
       l.linked_by = by;
-      HAZMAP_ASSIGN_OR_RETURN(int64_t id, catalog_->PutLink(l, /*keep_existing=*/true));
+      HAZMAP_ASSIGN_OR_RETURN(int64_t id, catalog_.PutLink(l, /*keep_existing=*/true));
       if (id != 0) ++added;
     }
   }
   return added;
 }
 
-Result<int64_t> Core::LinkItem(const std::string& ship_name, storage::IhmLinkRecord link) {
+Result<int64_t> Hazards::LinkItem(const std::string& ship_name, storage::IhmLinkRecord link) {
   HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition ship, GetShip(ship_name));
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<ihm::IhmItem> items, catalog_->ListIhmItems(ship_name));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<ihm::IhmItem> items, catalog_.ListIhmItems(ship_name));
   if (std::none_of(items.begin(), items.end(),
                    [&](const ihm::IhmItem& i) { return i.id == link.item_id; }))
     return NotFound("ship '" + ship_name + "' has no IHM item " + std::to_string(link.item_id));
   if (link.kind == "instance" || link.kind == "hotspot") {
-    HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord s, catalog_->GetSession(link.session_id));
+    HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord s, catalog_.GetSession(link.session_id));
     if (s.ship != ship_name)
       return InvalidArgument("session " + link.session_id + " is of ship '" + s.ship + "'");
     if (link.kind == "instance") {
       Result<std::vector<storage::InstanceRecord>> inst =
-          catalog_->ListLabelInstances(link.session_id, 0);
+          catalog_.ListLabelInstances(link.session_id, 0);
       if (!inst.ok()) return inst.status();
       if (std::none_of(inst->begin(), inst->end(), [&](const storage::InstanceRecord& r) {
             return int64_t(r.instance.id) == link.target;
@@ -421,7 +365,7 @@ Result<int64_t> Core::LinkItem(const std::string& ship_name, storage::IhmLinkRec
                         std::to_string(link.target));
     } else {
       HAZMAP_ASSIGN_OR_RETURN(std::vector<gas::GasHotspot> h,
-                              catalog_->ListGasHotspots(link.session_id, link.species));
+                              catalog_.ListGasHotspots(link.session_id, link.species));
       if (link.target < 0 || link.target >= int64_t(h.size()))
         return NotFound("session " + link.session_id + " has no " + link.species + " hotspot " +
                         std::to_string(link.target));
@@ -441,17 +385,17 @@ Result<int64_t> Core::LinkItem(const std::string& ship_name, storage::IhmLinkRec
   }
   link.method = "hand";
   link.state = "active";
-  return catalog_->PutLink(link, /*keep_existing=*/false);
+  return catalog_.PutLink(link, /*keep_existing=*/false);
 }
 
-Status Core::SetLinkState(int64_t link_id, const std::string& state, const std::string& by,
-                          const std::string& note) {
+Status Hazards::SetLinkState(int64_t link_id, const std::string& state, const std::string& by,
+                             const std::string& note) {
   if (state != "active" && state != "rejected")
     return InvalidArgument("a link's state is active or rejected");
-  return catalog_->SetLinkState(link_id, state, by, note);
+  return catalog_.SetLinkState(link_id, state, by, note);
 }
 
-Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
+Result<HazardAnswer> Hazards::QueryHazards(const HazardQuery& q) {
   HazardAnswer out;
   HAZMAP_ASSIGN_OR_RETURN(ihm::ShipDefinition ship, GetShip(q.ship));
   out.ship = ship;
@@ -498,12 +442,12 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
   HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::RegistrationRecord> regs, Registrations(q.ship));
   out.registrations = regs;
   HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::IhmDocumentRecord> docs,
-                          catalog_->ListIhmDocuments(q.ship));
+                          catalog_.ListIhmDocuments(q.ship));
   out.documents = docs;
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<Observation> obs, Observations(out.ship, regs));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<ihm::Observation> obs, Observations(out.ship, regs));
   HAZMAP_ASSIGN_OR_RETURN(std::vector<ItemAnswer> items, Items(out.ship, obs));
 
-  auto obs_in_place = [&](const Observation& o) {
+  auto obs_in_place = [&](const ihm::Observation& o) {
     if (q_compartment >= 0 && o.compartment != q_compartment) return false;
     return place.Contains(o.position_ship_m, 0);
   };
@@ -542,10 +486,10 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
       }
     }
     // Images of the evidence, and whether the place was scanned at all.
-    for (Observation& o : a.evidence)
-      if (o.kind == "instance") {
+    for (ihm::Observation& o : a.evidence)
+      if (o.is_instance()) {
         Result<std::vector<fusion::ImageEvidence>> imgs =
-            catalog_->ListInstanceEvidence(o.session_id, o.instance);
+            catalog_.ListInstanceEvidence(o.session_id, o.instance);
         if (imgs.ok())
           o.images.assign(imgs->begin(), imgs->begin() + std::min<size_t>(3, imgs->size()));
       }
@@ -563,7 +507,7 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
         ob.rotation = Eigen::Quaterniond(T_map_ship.linear());
         Result<Region> region = Region::FromOriented(ob);
         if (!region.ok()) continue;
-        Result<PointsQuery> pts = PreparePointsQuery(reg.session_id, *region, 1);
+        Result<PointsQuery> pts = maps_.PreparePointsQuery(reg.session_id, *region, 1);
         if (pts.ok() && pts->total_points >= options_.min_scanned_points) {
           a.scanned = true;
           break;
@@ -576,11 +520,10 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
   }
   // Seen, but no item links it.
   const std::vector<std::string>& sightings = ihm::HazardSightingClasses();
-  for (const Observation& o : obs) {
-    if (linked.count({o.kind, o.session_id, o.species,
-                      o.kind == "instance" ? int64_t(o.instance) : int64_t(o.rank)}))
+  for (const ihm::Observation& o : obs) {
+    if (linked.count({ihm::ObservationKindName(o.kind), o.session_id, o.species, o.target()}))
       continue;
-    if (o.kind == "instance" &&
+    if (o.is_instance() &&
         (std::find(sightings.begin(), sightings.end(), o.class_name) == sightings.end() ||
          o.points < options_.min_unlisted_points))
       continue;
@@ -588,10 +531,10 @@ Result<HazardAnswer> Core::QueryHazards(const HazardQuery& q) {
         std::find(classes.begin(), classes.end(), o.class_name) == classes.end())
       continue;
     if (placed && !obs_in_place(o)) continue;
-    Observation u = o;
-    if (u.kind == "instance") {
+    ihm::Observation u = o;
+    if (u.is_instance()) {
       Result<std::vector<fusion::ImageEvidence>> imgs =
-          catalog_->ListInstanceEvidence(u.session_id, u.instance);
+          catalog_.ListInstanceEvidence(u.session_id, u.instance);
       if (imgs.ok())
         u.images.assign(imgs->begin(), imgs->begin() + std::min<size_t>(3, imgs->size()));
     }
