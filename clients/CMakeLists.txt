@@ -5,7 +5,8 @@ target_link_libraries(hazmap_client PUBLIC hazmap::proto hazmap::processing hazm
                                      PRIVATE hazmap::ingest)
 hazmap_target_warnings(hazmap_client)
 
-add_executable(hazmap cli/main.cpp cli/offline.cpp cli/label_queries.cpp cli/map_export.cpp
+add_executable(hazmap cli/main.cpp cli/session_commands.cpp cli/map_query_commands.cpp cli/offline.cpp
+  cli/label_queries.cpp cli/map_export.cpp
   cli/plan_commands.cpp cli/ihm_commands.cpp)
 target_link_libraries(hazmap PRIVATE hazmap::client hazmap::ingest hazmap::sim hazmap::eval hazmap::pipeline TBB::tbb CLI11::CLI11
                                      nlohmann_json::nlohmann_json)

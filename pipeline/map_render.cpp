@@ -116,76 +116,95 @@ Result<RenderResult> RenderSkeleton(const std::filesystem::path& map_dir,
   return r;
 }
 
-}  // namespace
+// The layers a picture draws over the structure: a gas species, or the label map.
+struct Layers {
+  std::optional<GasLayer> gas;
+  const SpeciesLayer* species = nullptr;  // into gas
+  std::optional<fusion::LabelMap> labels;
+  std::vector<ingest::SurfaceClass> classes;
+};
 
-Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
-                               const std::filesystem::path& out_png, const RenderOptions& o) {
-  const bool label_layer = o.layer == "colour" || o.layer == "labels" || o.layer == "confidence";
-  if (o.layer == "skeleton") return RenderSkeleton(map_dir, out_png, o);
-  if (o.layer != "gas" && o.layer != "structure" && !label_layer)
+bool IsLabelLayer(const std::string& layer) {
+  return layer == "colour" || layer == "labels" || layer == "confidence";
+}
+
+Status CheckRenderOptions(const RenderOptions& o) {
+  if (o.layer != "gas" && o.layer != "structure" && !IsLabelLayer(o.layer))
     return InvalidArgument("render: unknown layer '" + o.layer +
                            "' (use gas, structure, colour, labels, confidence or skeleton)");
   if (!(o.pixels_per_m > 0) || o.max_side_px < 100)
     return InvalidArgument("render: pixels_per_m must be > 0 and max_side_px >= 100");
   if (std::isfinite(o.slab_lo_m) && std::isfinite(o.slab_hi_m) && !(o.slab_lo_m < o.slab_hi_m))
     return InvalidArgument("render: the slab's low end must be below its high end");
-  // The points first: a directory without a map has no layers either.
-  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMapPoints(map_dir));
-  std::optional<GasLayer> gas;
-  const SpeciesLayer* species = nullptr;
+  return Status::Ok();
+}
+
+Result<Layers> LoadLayers(const std::filesystem::path& map_dir, const RenderOptions& o) {
+  Layers out;
   if (o.layer == "gas") {
-    HAZMAP_ASSIGN_OR_RETURN(std::optional<GasLayer> g, ReadGasLayer(map_dir));
-    if (!g)
+    HAZMAP_ASSIGN_OR_RETURN(out.gas, ReadGasLayer(map_dir));
+    if (!out.gas)
       return FailedPrecondition(map_dir.string() +
                                 " has no gas layer (gas.json): the session had no gas.csv or was "
                                 "processed with --no-gas; try --layer structure");
-    gas = std::move(g);
     if (!o.species.empty()) {
-      species = gas->Find(o.species);
-      if (!species)
+      out.species = out.gas->Find(o.species);
+      if (!out.species)
         return NotFound("render: no gas species '" + o.species + "' in " + map_dir.string());
     } else {
-      for (const SpeciesLayer& s : gas->species)
-        if (!species || (species->hotspots.empty() && !s.hotspots.empty())) species = &s;
-      if (!species) return FailedPrecondition(map_dir.string() + ": the gas layer maps no species");
+      for (const SpeciesLayer& s : out.gas->species)
+        if (!out.species || (out.species->hotspots.empty() && !s.hotspots.empty()))
+          out.species = &s;
+      if (!out.species)
+        return FailedPrecondition(map_dir.string() + ": the gas layer maps no species");
     }
   }
-  std::optional<fusion::LabelMap> labels;
-  std::vector<ingest::SurfaceClass> classes;
-  if (label_layer) {
+  if (IsLabelLayer(o.layer)) {
     HAZMAP_ASSIGN_OR_RETURN(std::optional<LabelManifest> manifest, ReadLabelManifest(map_dir));
     if (!manifest)
       return FailedPrecondition(map_dir.string() +
                                 " has no label layer (labels.json): the session had no camera "
                                 "images or was processed with --no-fusion; try --layer structure");
-    classes = manifest->classes;
-    Result<fusion::LabelMap> m = ReadLabelGridsOf(map_dir);
-    if (!m.ok()) return m.status();
-    labels = std::move(m).value();
+    out.classes = manifest->classes;
+    HAZMAP_ASSIGN_OR_RETURN(out.labels, ReadLabelGridsOf(map_dir));
   }
-  Frame f;
-  if (o.view == RenderView::kSection) f.u_axis = 0, f.v_axis = 2, f.slab_axis = 1;
+  return out;
+}
+
+// The slab drawn: all of the map across the view, [lo, hi] along it.
+struct Slab {
+  Eigen::Vector3d lo, hi;
+  Region region;
+};
+
+Slab SlabOf(const RenderOptions& o, const Frame& f) {
   Eigen::Vector3d lo = Eigen::Vector3d::Constant(-1e7), hi = Eigen::Vector3d::Constant(1e7);
   if (std::isfinite(o.slab_lo_m)) lo[f.slab_axis] = o.slab_lo_m;
   if (std::isfinite(o.slab_hi_m)) hi[f.slab_axis] = o.slab_hi_m;
-  const Region slab = *Region::FromAxisAligned({lo, hi});
-  // Extent: the slab's points, and the walk's readings for the gas layer.
+  return {lo, hi, *Region::FromAxisAligned({lo, hi})};
+}
+
+// The frame's extent and scale: the slab's points, and the walk's readings
+// for the gas layer, with a margin. Returns the extent's size, m.
+Result<Eigen::Vector2d> FitFrame(const storage::PointGrid& grid, const Layers& layers,
+                                 const Slab& slab, const RenderOptions& o, Frame& f) {
   Eigen::Vector2d ext_lo = Eigen::Vector2d::Constant(1e300), ext_hi = -ext_lo;
   auto grow = [&](const Eigen::Vector3d& p) {
     const Eigen::Vector2d q(p[f.u_axis], p[f.v_axis]);
     ext_lo = ext_lo.cwiseMin(q);
     ext_hi = ext_hi.cwiseMax(q);
   };
-  grid->VisitRegion(slab, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
+  grid.VisitRegion(slab.region, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
     for (const Eigen::Vector3f& p : c.xyz_m) grow(p.cast<double>());
     return true;
   });
-  if (gas)
-    for (const Eigen::Vector3d& p : gas->inlet_world_m)
-      if (p[f.slab_axis] >= lo[f.slab_axis] && p[f.slab_axis] <= hi[f.slab_axis]) grow(p);
+  if (layers.gas)
+    for (const Eigen::Vector3d& p : layers.gas->inlet_world_m)
+      if (p[f.slab_axis] >= slab.lo[f.slab_axis] && p[f.slab_axis] <= slab.hi[f.slab_axis]) grow(p);
   if (!(ext_lo.x() <= ext_hi.x()))
-    return FailedPrecondition("render: nothing to draw in the slab " + Fixed(lo[f.slab_axis], 2) +
-                              " .. " + Fixed(hi[f.slab_axis], 2) + " m; widen it");
+    return FailedPrecondition("render: nothing to draw in the slab " +
+                              Fixed(slab.lo[f.slab_axis], 2) + " .. " +
+                              Fixed(slab.hi[f.slab_axis], 2) + " m; widen it");
   ext_lo.array() -= 0.25;
   ext_hi.array() += 0.25;
   const Eigen::Vector2d size = ext_hi - ext_lo;
@@ -194,12 +213,14 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
   f.v1 = ext_hi.y();
   f.width = std::max(1, int(std::ceil(size.x() * f.ppm)));
   f.height = std::max(1, int(std::ceil(size.y() * f.ppm)));
+  return size;
+}
 
-  RenderResult r;
-  r.pixels_per_m = f.ppm;
-  // Structure: point density, log-scaled to grey.
+// The structure: the slab's point density per pixel, log-scaled to grey.
+void DrawStructure(const storage::PointGrid& grid, const Slab& slab, const Frame& f,
+                   cv::Mat& map_area, RenderResult& r) {
   cv::Mat count(f.height, f.width, CV_32FC1, cv::Scalar(0));
-  grid->VisitRegion(slab, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
+  grid.VisitRegion(slab.region, 1 << 16, UINT64_MAX, [&](const PointCloud& c) {
     for (const Eigen::Vector3f& p : c.xyz_m) {
       const cv::Point2d px = f.Pixel(p.cast<double>()) - cv::Point2d(kMargin_px, kTitle_px);
       const int x = int(px.x), y = int(px.y);
@@ -218,13 +239,6 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
     std::nth_element(nonzero.begin(), nonzero.begin() + long(k), nonzero.end());
     top = std::max(1.f, nonzero[k]);
   }
-  const int width = kMargin_px * 2 + f.width +
-                    (gas || o.layer == "confidence" ? kBar_px
-                     : o.layer == "labels"          ? kLegend_px
-                                                    : 0);
-  const int height = kTitle_px + f.height + kMargin_px + 26;
-  cv::Mat img(height, width, CV_8UC3, cv::Scalar(250, 250, 250));
-  cv::Mat map_area = img(cv::Rect(kMargin_px, kTitle_px, f.width, f.height));
   for (int y = 0; y < f.height; ++y)
     for (int x = 0; x < f.width; ++x) {
       const float v = count.at<float>(y, x);
@@ -233,159 +247,210 @@ Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
       const uint8_t g = uint8_t(215 - 165 * t);
       map_area.at<cv::Vec3b>(y, x) = {g, g, g};
     }
+}
 
+// "top view, z 1.00 .. 2.00 m".
+std::string ViewTitle(const RenderOptions& o) {
   std::string title = o.view == RenderView::kTop ? "top view" : "section";
   const char* slab_name = o.view == RenderView::kTop ? "z" : "y";
   if (std::isfinite(o.slab_lo_m) || std::isfinite(o.slab_hi_m))
     title += std::string(", ") + slab_name + " " +
              (std::isfinite(o.slab_lo_m) ? Fixed(o.slab_lo_m, 2) : "-") + " .. " +
              (std::isfinite(o.slab_hi_m) ? Fixed(o.slab_hi_m, 2) : "+") + " m";
-  if (gas) {
-    const gas::GasMap& m = species->map;
-    r.species = species->name;
-    // Highest mean per pixel over the slab's confident cells.
-    cv::Mat value(f.height, f.width, CV_32FC1, cv::Scalar(-1e30f));
-    cv::Mat conf(f.height, f.width, CV_32FC1, cv::Scalar(0));
-    float peak = float(m.background);
-    for (size_t i = 0; i < m.size(); ++i) {
-      if (m.confidence[i] < o.min_confidence) continue;
-      const Eigen::Vector3d c = m.Center(i);
-      if (c[f.slab_axis] < lo[f.slab_axis] || c[f.slab_axis] > hi[f.slab_axis]) continue;
-      peak = std::max(peak, m.mean[i]);
-      const Eigen::Vector3d half = Eigen::Vector3d::Constant(0.5 * m.cell_m);
-      const cv::Point2d a = f.Pixel(c - half) - cv::Point2d(kMargin_px, kTitle_px),
-                        b = f.Pixel(c + half) - cv::Point2d(kMargin_px, kTitle_px);
-      const int x0 = std::max(0, int(std::min(a.x, b.x))),
-                x1 = std::min(f.width, int(std::max(a.x, b.x)) + 1);
-      const int y0 = std::max(0, int(std::min(a.y, b.y))),
-                y1 = std::min(f.height, int(std::max(a.y, b.y)) + 1);
-      for (int y = y0; y < y1; ++y)
-        for (int x = x0; x < x1; ++x)
-          if (m.mean[i] > value.at<float>(y, x)) {
-            value.at<float>(y, x) = m.mean[i];
-            conf.at<float>(y, x) = m.confidence[i];
-          }
-    }
-    r.value_lo = m.background;
-    r.value_hi = std::max(double(peak), m.background + 1e-6);
-    const double span = r.value_hi - r.value_lo;
-    for (int y = 0; y < f.height; ++y)
-      for (int x = 0; x < f.width; ++x) {
-        const double t = (value.at<float>(y, x) - r.value_lo) / span;
-        if (t <= 0.02) continue;
-        const double alpha = std::min(1.0, 0.35 + 0.65 * std::sqrt(t)) * conf.at<float>(y, x);
-        cv::Vec3b& px = map_area.at<cv::Vec3b>(y, x);
-        const cv::Vec3b heat = HeatColour(t);
-        for (int k = 0; k < 3; ++k) px[k] = uint8_t((1 - alpha) * px[k] + alpha * heat[k]);
-      }
-    // The walk, then the hotspots' sources with their uncertainty.
-    std::vector<cv::Point> walk;
-    for (const Eigen::Vector3d& p : gas->inlet_world_m) {
-      const cv::Point2d px = f.Pixel(p);
-      walk.emplace_back(int(px.x), int(px.y));
-    }
-    if (walk.size() > 1) cv::polylines(img, walk, false, cv::Scalar(200, 120, 40), 1, cv::LINE_AA);
-    for (const gas::GasHotspot& h : species->hotspots) {
-      if (h.source_m[f.slab_axis] < lo[f.slab_axis] - 1 ||
-          h.source_m[f.slab_axis] > hi[f.slab_axis] + 1)
-        continue;
-      const cv::Point2d px = f.Pixel(h.source_m);
-      const cv::Point c(int(px.x), int(px.y));
-      cv::circle(img, c, std::max(6, int(h.source_uncertainty_m * f.ppm)), cv::Scalar(255, 60, 0),
-                 2, cv::LINE_AA);
-      cv::drawMarker(img, c, cv::Scalar(255, 60, 0), cv::MARKER_CROSS, 12, 2);
-      Text(img,
-           "#" + std::to_string(r.hotspots) + " " + Fixed(h.source_value, 0) + " " + species->unit,
-           c + cv::Point(9, -9), 0.45, cv::Scalar(120, 30, 0));
-      ++r.hotspots;
-    }
-    ColourBar(img, {kMargin_px * 2 + f.width + 10, kTitle_px + 10}, f.height, HeatColour,
-              r.value_lo, r.value_hi, span < 10 ? 1 : 0, species->unit);
-    title = "gas " + species->name + " (Kernel DM+V, lag " + Fixed(gas->t90_s, 0) + " s), " + title;
-  }
-  if (labels) {
-    // The voxel nearest the viewer per pixel: highest z from the top, lowest y
-    // in a section looking along +y.
-    const fusion::LabelMap& m = *labels;
-    const double sign = o.view == RenderView::kTop ? 1.0 : -1.0;
-    cv::Mat depth(f.height, f.width, CV_32FC1, cv::Scalar(-1e30f));
-    cv::Mat which(f.height, f.width, CV_32SC1, cv::Scalar(-1));
-    const Eigen::Vector3d half = Eigen::Vector3d::Constant(0.5 * m.voxel_m);
-    for (size_t i = 0; i < m.voxels.size(); ++i) {
-      const Eigen::Vector3d c = m.Center(m.voxels[i]);
-      if (c[f.slab_axis] < lo[f.slab_axis] || c[f.slab_axis] > hi[f.slab_axis]) continue;
-      const float d = float(sign * c[f.slab_axis]);
-      const cv::Point2d a = f.Pixel(c - half) - cv::Point2d(kMargin_px, kTitle_px),
-                        b = f.Pixel(c + half) - cv::Point2d(kMargin_px, kTitle_px);
-      const int x0 = std::max(0, int(std::min(a.x, b.x))),
-                x1 = std::min(f.width,
-                              std::max(int(std::max(a.x, b.x)), int(std::min(a.x, b.x)) + 1));
-      const int y0 = std::max(0, int(std::min(a.y, b.y))),
-                y1 = std::min(f.height,
-                              std::max(int(std::max(a.y, b.y)), int(std::min(a.y, b.y)) + 1));
-      for (int y = y0; y < y1; ++y)
-        for (int x = x0; x < x1; ++x)
-          if (d > depth.at<float>(y, x)) {
-            depth.at<float>(y, x) = d;
-            which.at<int32_t>(y, x) = int32_t(i);
-          }
-    }
-    std::map<uint16_t, uint64_t> drawn;  // class: pixels
-    auto class_colour = [&](uint16_t label) {
-      for (const ingest::SurfaceClass& k : classes)
-        if (k.id == label) return cv::Vec3b(k.colour[2], k.colour[1], k.colour[0]);
-      // Unknown ids: a stable hue of their own.
-      cv::Mat hsv(1, 1, CV_8UC3, cv::Scalar((label * 47) % 180, 200, 220)), bgr;
-      cv::cvtColor(hsv, bgr, cv::COLOR_HSV2BGR);
-      return bgr.at<cv::Vec3b>(0, 0);
-    };
-    std::vector<bool> counted(m.voxels.size(), false);
-    for (int y = 0; y < f.height; ++y)
-      for (int x = 0; x < f.width; ++x) {
-        const int32_t i = which.at<int32_t>(y, x);
-        if (i < 0) continue;
-        const fusion::LabelVoxel& v = m.voxels[size_t(i)];
-        if (!counted[size_t(i)]) counted[size_t(i)] = true, ++r.voxels_drawn;
-        cv::Vec3b& px = map_area.at<cv::Vec3b>(y, x);
-        if (o.layer == "colour") {
-          if (v.rgb[0] | v.rgb[1] | v.rgb[2]) px = {v.rgb[2], v.rgb[1], v.rgb[0]};
-        } else if (v.label != 0) {
-          px = o.layer == "labels" ? class_colour(v.label) : ConfidenceColour(v.confidence);
-          ++drawn[v.label];
+  return title;
+}
+
+// The species' highest confident mean per pixel as heat over the structure,
+// the walk, the hotspots' sources with their uncertainty, and the colour bar.
+void DrawGas(const GasLayer& gas, const SpeciesLayer& species, const Slab& slab, const Frame& f,
+             const RenderOptions& o, cv::Mat& img, cv::Mat& map_area, RenderResult& r) {
+  const gas::GasMap& m = species.map;
+  r.species = species.name;
+  // Highest mean per pixel over the slab's confident cells.
+  cv::Mat value(f.height, f.width, CV_32FC1, cv::Scalar(-1e30f));
+  cv::Mat conf(f.height, f.width, CV_32FC1, cv::Scalar(0));
+  float peak = float(m.background);
+  for (size_t i = 0; i < m.size(); ++i) {
+    if (m.confidence[i] < o.min_confidence) continue;
+    const Eigen::Vector3d c = m.Center(i);
+    if (c[f.slab_axis] < slab.lo[f.slab_axis] || c[f.slab_axis] > slab.hi[f.slab_axis]) continue;
+    peak = std::max(peak, m.mean[i]);
+    const Eigen::Vector3d half = Eigen::Vector3d::Constant(0.5 * m.cell_m);
+    const cv::Point2d a = f.Pixel(c - half) - cv::Point2d(kMargin_px, kTitle_px),
+                      b = f.Pixel(c + half) - cv::Point2d(kMargin_px, kTitle_px);
+    const int x0 = std::max(0, int(std::min(a.x, b.x))),
+              x1 = std::min(f.width, int(std::max(a.x, b.x)) + 1);
+    const int y0 = std::max(0, int(std::min(a.y, b.y))),
+              y1 = std::min(f.height, int(std::max(a.y, b.y)) + 1);
+    for (int y = y0; y < y1; ++y)
+      for (int x = x0; x < x1; ++x)
+        if (m.mean[i] > value.at<float>(y, x)) {
+          value.at<float>(y, x) = m.mean[i];
+          conf.at<float>(y, x) = m.confidence[i];
         }
-      }
-    const int bx = kMargin_px * 2 + f.width + 10, by = kTitle_px + 10;
-    if (o.layer == "labels") {
-      // Legend: the classes drawn, most pixels first.
-      std::vector<std::pair<uint64_t, uint16_t>> order;
-      for (const auto& [label, n] : drawn) order.push_back({n, label});
-      std::sort(order.rbegin(), order.rend());
-      int y = by;
-      for (const auto& [n, label] : order) {
-        if (y > kTitle_px + std::max(f.height, 200) - 10) break;
-        const cv::Vec3b c = class_colour(label);
-        cv::rectangle(img, {bx, y}, {bx + 14, y + 14}, cv::Scalar(c[0], c[1], c[2]), cv::FILLED);
-        cv::rectangle(img, {bx, y}, {bx + 14, y + 14}, cv::Scalar(60, 60, 60));
-        Text(img, ClassName(classes, label), {bx + 20, y + 12}, 0.42);
-        y += 19;
-        ++r.classes;
-      }
-      title = "labels (fused, " + Fixed(100 * m.voxel_m, 0) + " cm), " + title;
-    } else if (o.layer == "confidence") {
-      ColourBar(img, {bx, by}, f.height, ConfidenceColour, 0.0, 1.0, 2, "label conf.");
-      title = "label confidence, " + title;
-    } else {
-      title = "true colour (fused), " + title;
-    }
   }
-  Text(img, title, {kMargin_px, 22}, 0.55);
-  // Scale bar: 1 m (or 5 m on large maps).
-  const double bar_m = size.x() > 40 ? 5.0 : 1.0;
-  const int sx = kMargin_px, sy = height - 12;
+  r.value_lo = m.background;
+  r.value_hi = std::max(double(peak), m.background + 1e-6);
+  const double span = r.value_hi - r.value_lo;
+  for (int y = 0; y < f.height; ++y)
+    for (int x = 0; x < f.width; ++x) {
+      const double t = (value.at<float>(y, x) - r.value_lo) / span;
+      if (t <= 0.02) continue;
+      const double alpha = std::min(1.0, 0.35 + 0.65 * std::sqrt(t)) * conf.at<float>(y, x);
+      cv::Vec3b& px = map_area.at<cv::Vec3b>(y, x);
+      const cv::Vec3b heat = HeatColour(t);
+      for (int k = 0; k < 3; ++k) px[k] = uint8_t((1 - alpha) * px[k] + alpha * heat[k]);
+    }
+  // The walk, then the hotspots' sources with their uncertainty.
+  std::vector<cv::Point> walk;
+  for (const Eigen::Vector3d& p : gas.inlet_world_m) {
+    const cv::Point2d px = f.Pixel(p);
+    walk.emplace_back(int(px.x), int(px.y));
+  }
+  if (walk.size() > 1) cv::polylines(img, walk, false, cv::Scalar(200, 120, 40), 1, cv::LINE_AA);
+  for (const gas::GasHotspot& h : species.hotspots) {
+    if (h.source_m[f.slab_axis] < slab.lo[f.slab_axis] - 1 ||
+        h.source_m[f.slab_axis] > slab.hi[f.slab_axis] + 1)
+      continue;
+    const cv::Point2d px = f.Pixel(h.source_m);
+    const cv::Point c(int(px.x), int(px.y));
+    cv::circle(img, c, std::max(6, int(h.source_uncertainty_m * f.ppm)), cv::Scalar(255, 60, 0), 2,
+               cv::LINE_AA);
+    cv::drawMarker(img, c, cv::Scalar(255, 60, 0), cv::MARKER_CROSS, 12, 2);
+    Text(img,
+         "#" + std::to_string(r.hotspots) + " " + Fixed(h.source_value, 0) + " " + species.unit,
+         c + cv::Point(9, -9), 0.45, cv::Scalar(120, 30, 0));
+    ++r.hotspots;
+  }
+  ColourBar(img, {kMargin_px * 2 + f.width + 10, kTitle_px + 10}, f.height, HeatColour, r.value_lo,
+            r.value_hi, span < 10 ? 1 : 0, species.unit);
+}
+
+// The label voxel nearest the viewer per pixel (highest z from the top,
+// lowest y in a section looking along +y) as its colour, class or
+// confidence, with a legend or a colour bar. Returns the title's start.
+std::string DrawLabels(const fusion::LabelMap& labels,
+                       const std::vector<ingest::SurfaceClass>& classes, const Slab& slab,
+                       const Frame& f, const RenderOptions& o, cv::Mat& img, cv::Mat& map_area,
+                       RenderResult& r) {
+  // The voxel nearest the viewer per pixel: highest z from the top, lowest y
+  // in a section looking along +y.
+  const fusion::LabelMap& m = labels;
+  const double sign = o.view == RenderView::kTop ? 1.0 : -1.0;
+  cv::Mat depth(f.height, f.width, CV_32FC1, cv::Scalar(-1e30f));
+  cv::Mat which(f.height, f.width, CV_32SC1, cv::Scalar(-1));
+  const Eigen::Vector3d half = Eigen::Vector3d::Constant(0.5 * m.voxel_m);
+  for (size_t i = 0; i < m.voxels.size(); ++i) {
+    const Eigen::Vector3d c = m.Center(m.voxels[i]);
+    if (c[f.slab_axis] < slab.lo[f.slab_axis] || c[f.slab_axis] > slab.hi[f.slab_axis]) continue;
+    const float d = float(sign * c[f.slab_axis]);
+    const cv::Point2d a = f.Pixel(c - half) - cv::Point2d(kMargin_px, kTitle_px),
+                      b = f.Pixel(c + half) - cv::Point2d(kMargin_px, kTitle_px);
+    const int x0 = std::max(0, int(std::min(a.x, b.x))),
+              x1 =
+                  std::min(f.width, std::max(int(std::max(a.x, b.x)), int(std::min(a.x, b.x)) + 1));
+    const int y0 = std::max(0, int(std::min(a.y, b.y))),
+              y1 = std::min(f.height,
+                            std::max(int(std::max(a.y, b.y)), int(std::min(a.y, b.y)) + 1));
+    for (int y = y0; y < y1; ++y)
+      for (int x = x0; x < x1; ++x)
+        if (d > depth.at<float>(y, x)) {
+          depth.at<float>(y, x) = d;
+          which.at<int32_t>(y, x) = int32_t(i);
+        }
+  }
+  std::map<uint16_t, uint64_t> drawn;  // class: pixels
+  auto class_colour = [&](uint16_t label) {
+    for (const ingest::SurfaceClass& k : classes)
+      if (k.id == label) return cv::Vec3b(k.colour[2], k.colour[1], k.colour[0]);
+    // Unknown ids: a stable hue of their own.
+    cv::Mat hsv(1, 1, CV_8UC3, cv::Scalar((label * 47) % 180, 200, 220)), bgr;
+    cv::cvtColor(hsv, bgr, cv::COLOR_HSV2BGR);
+    return bgr.at<cv::Vec3b>(0, 0);
+  };
+  std::vector<bool> counted(m.voxels.size(), false);
+  for (int y = 0; y < f.height; ++y)
+    for (int x = 0; x < f.width; ++x) {
+      const int32_t i = which.at<int32_t>(y, x);
+      if (i < 0) continue;
+      const fusion::LabelVoxel& v = m.voxels[size_t(i)];
+      if (!counted[size_t(i)]) counted[size_t(i)] = true, ++r.voxels_drawn;
+      cv::Vec3b& px = map_area.at<cv::Vec3b>(y, x);
+      if (o.layer == "colour") {
+        if (v.rgb[0] | v.rgb[1] | v.rgb[2]) px = {v.rgb[2], v.rgb[1], v.rgb[0]};
+      } else if (v.label != 0) {
+        px = o.layer == "labels" ? class_colour(v.label) : ConfidenceColour(v.confidence);
+        ++drawn[v.label];
+      }
+    }
+  const int bx = kMargin_px * 2 + f.width + 10, by = kTitle_px + 10;
+  if (o.layer == "labels") {
+    // Legend: the classes drawn, most pixels first.
+    std::vector<std::pair<uint64_t, uint16_t>> order;
+    for (const auto& [label, n] : drawn) order.push_back({n, label});
+    std::sort(order.rbegin(), order.rend());
+    int y = by;
+    for (const auto& [n, label] : order) {
+      if (y > kTitle_px + std::max(f.height, 200) - 10) break;
+      const cv::Vec3b c = class_colour(label);
+      cv::rectangle(img, {bx, y}, {bx + 14, y + 14}, cv::Scalar(c[0], c[1], c[2]), cv::FILLED);
+      cv::rectangle(img, {bx, y}, {bx + 14, y + 14}, cv::Scalar(60, 60, 60));
+      Text(img, ClassName(classes, label), {bx + 20, y + 12}, 0.42);
+      y += 19;
+      ++r.classes;
+    }
+    return "labels (fused, " + Fixed(100 * m.voxel_m, 0) + " cm), ";
+  } else if (o.layer == "confidence") {
+    ColourBar(img, {bx, by}, f.height, ConfidenceColour, 0.0, 1.0, 2, "label conf.");
+    return "label confidence, ";
+  } else {
+    return "true colour (fused), ";
+  }
+}
+
+// A scale bar: 1 m (or 5 m on large maps).
+void DrawScaleBar(const Frame& f, const Eigen::Vector2d& size_m, cv::Mat& img) {
+  const double bar_m = size_m.x() > 40 ? 5.0 : 1.0;
+  const int sx = kMargin_px, sy = img.rows - 12;
   cv::line(img, {sx, sy}, {sx + int(bar_m * f.ppm), sy}, cv::Scalar(30, 30, 30), 2);
   Text(img, Fixed(bar_m, 0) + " m", {sx + int(bar_m * f.ppm) + 6, sy + 4}, 0.4);
-  r.width_px = width;
-  r.height_px = height;
+}
+
+}  // namespace
+
+Result<RenderResult> RenderMap(const std::filesystem::path& map_dir,
+                               const std::filesystem::path& out_png, const RenderOptions& o) {
+  if (o.layer == "skeleton") return RenderSkeleton(map_dir, out_png, o);
+  HAZMAP_RETURN_IF_ERROR(CheckRenderOptions(o));
+  // The points first: a directory without a map has no layers either.
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, OpenMapPoints(map_dir));
+  HAZMAP_ASSIGN_OR_RETURN(Layers layers, LoadLayers(map_dir, o));
+  Frame f;
+  if (o.view == RenderView::kSection) f.u_axis = 0, f.v_axis = 2, f.slab_axis = 1;
+  const Slab slab = SlabOf(o, f);
+  HAZMAP_ASSIGN_OR_RETURN(const Eigen::Vector2d size_m, FitFrame(*grid, layers, slab, o, f));
+
+  RenderResult r;
+  r.pixels_per_m = f.ppm;
+  const int side_px = layers.gas || o.layer == "confidence" ? kBar_px
+                      : o.layer == "labels"                 ? kLegend_px
+                                                            : 0;
+  cv::Mat img(kTitle_px + f.height + kMargin_px + 26, kMargin_px * 2 + f.width + side_px, CV_8UC3,
+              cv::Scalar(250, 250, 250));
+  cv::Mat map_area = img(cv::Rect(kMargin_px, kTitle_px, f.width, f.height));
+  DrawStructure(*grid, slab, f, map_area, r);
+  std::string title = ViewTitle(o);
+  if (layers.gas) {
+    DrawGas(*layers.gas, *layers.species, slab, f, o, img, map_area, r);
+    title = "gas " + layers.species->name + " (Kernel DM+V, lag " + Fixed(layers.gas->t90_s, 0) +
+            " s), " + title;
+  }
+  if (layers.labels)
+    title = DrawLabels(*layers.labels, layers.classes, slab, f, o, img, map_area, r) + title;
+  Text(img, title, {kMargin_px, 22}, 0.55);
+  DrawScaleBar(f, size_m, img);
+  r.width_px = img.cols;
+  r.height_px = img.rows;
   try {
     if (!cv::imwrite(out_png.string(), img))
       return Internal("render: could not write " + out_png.string());

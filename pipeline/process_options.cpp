@@ -56,6 +56,21 @@ OptionKeys KeysOf(ProcessOptions& o) {
 
 }  // namespace
 
+Status ProcessOptions::Validate() const {
+  HAZMAP_RETURN_IF_ERROR(accumulate.Validate());
+  HAZMAP_RETURN_IF_ERROR(grid.Validate());
+  HAZMAP_RETURN_IF_ERROR(refine_options.Validate());
+  HAZMAP_RETURN_IF_ERROR(labels.Validate());
+  HAZMAP_RETURN_IF_ERROR(gas_options.map.Validate());
+  // The stages that run check their own too.
+  if (deskew) HAZMAP_RETURN_IF_ERROR(deskew_options.Validate());
+  if (denoise) HAZMAP_RETURN_IF_ERROR(denoise_options.Validate());
+  if (remove_outliers) HAZMAP_RETURN_IF_ERROR(outliers.Validate());
+  if (normals) HAZMAP_RETURN_IF_ERROR(normal_options.Validate());
+  if (gas) HAZMAP_RETURN_IF_ERROR(gas_options.hotspots.Validate());
+  return Status::Ok();
+}
+
 std::string ProcessOptionsToJson(const ProcessOptions& options) {
   ProcessOptions o = options;
   return KeysOf(o).ToJson();
@@ -64,21 +79,7 @@ std::string ProcessOptionsToJson(const ProcessOptions& options) {
 Result<ProcessOptions> ProcessOptionsFromJson(const std::string& text, const ProcessOptions& base) {
   ProcessOptions o = base;
   HAZMAP_RETURN_IF_ERROR(KeysOf(o).Apply(text));
-  HAZMAP_RETURN_IF_ERROR(reconstruction::VoxelAccumulator::Validate(o.accumulate));
-  if (!(o.grid.grid_voxel_size_m > 0)) return InvalidArgument("grid_voxel_size_m must be > 0");
-  if (!(o.labels.voxel_m >= 0.005 && o.labels.voxel_m <= 1.0))
-    return InvalidArgument("label_voxel_m must be in 0.005 .. 1 m");
-  if (!(o.gas_options.map.cell_m > 0) || !(o.gas_options.map.kernel_sigma_m > 0))
-    return InvalidArgument("gas_cell_m and gas_kernel_sigma_m must be > 0");
-  const reconstruction::RefineOptions& r = o.refine_options;
-  if (!(r.map_voxel_m > 0) || !(r.source_voxel_m > 0))
-    return InvalidArgument("refine_map_voxel_m and refine_source_voxel_m must be > 0");
-  if (!(r.map_cell_m >= 0 && r.map_cell_m < r.map_voxel_m))
-    return InvalidArgument(
-        "refine_map_cell_m must be at least 0 (0: every point) and below refine_map_voxel_m");
-  if (r.map_faces < 1 || r.map_faces > reconstruction::RefineOptions::kMaxMapFaces)
-    return InvalidArgument("refine_map_faces must be in 1 .. " +
-                           std::to_string(reconstruction::RefineOptions::kMaxMapFaces));
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
   return o;
 }
 

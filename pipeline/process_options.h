@@ -46,6 +46,9 @@ struct ProcessOptions {
   // Also write the accumulated cloud before denoising, points_raw.vdb ["keep_raw"].
   bool keep_raw = true;
   storage::PointGridOptions grid;  // ["grid_voxel_size_m"]
+
+  // Every option of the stages that run, and those the map's files need.
+  Status Validate() const;
 };
 
 // The options as the JSON recorded with each job, and back. Unknown keys are

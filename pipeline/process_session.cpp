@@ -357,7 +357,7 @@ Result<storage::MapRecord> ProcessSession(const std::filesystem::path& raw_dir,
                                           const std::filesystem::path& map_dir,
                                           const ProcessOptions& options,
                                           const JobProgress& progress) {
-  HAZMAP_RETURN_IF_ERROR(reconstruction::VoxelAccumulator::Validate(options.accumulate));
+  HAZMAP_RETURN_IF_ERROR(options.Validate());
   if (frames.empty()) return InvalidArgument("session has no frames");
   SessionContext c(raw_dir, map_dir, frames, options);
   // With an IMU, each frame moves as the IMU says (processing/reconstruction/deskew.h).

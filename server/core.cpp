@@ -74,17 +74,19 @@ Status Core::RecoverAfterCrash() {
       HAZMAP_RETURN_IF_ERROR(storage::RemoveAll(entry.path()));
     }
   }
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::JobRecord> running, catalog_->ListJobs("running"));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::JobRecord> running,
+                          catalog_->ListJobs(storage::JobState::kRunning));
   for (storage::JobRecord job : running) {
     constexpr uint32_t kMaxAttempts = 3;
     if (job.attempts >= kMaxAttempts) {
-      job.state = "failed";
+      job.state = storage::JobState::kFailed;
       job.error = "interrupted " + std::to_string(job.attempts) +
                   " times by a server stop while running; not retried";
       job.message = "failed";
-      HAZMAP_RETURN_IF_ERROR(catalog_->SetSessionState(job.session_id, "failed"));
+      HAZMAP_RETURN_IF_ERROR(
+          catalog_->SetSessionState(job.session_id, storage::SessionState::kFailed));
     } else {
-      job.state = "queued";
+      job.state = storage::JobState::kQueued;
       job.message = "server stopped while running (attempt " + std::to_string(job.attempts) +
                     "); resumes from the start";
     }

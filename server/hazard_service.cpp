@@ -164,7 +164,7 @@ void ToProto(const ItemAnswer& a, const ihm::ShipDefinition& ship, pb::HazardIte
     if (l.kind == "region") ToProto(l.region_ship_m, o->mutable_region_ship_m());
     o->set_method(l.method);
     o->set_rule(l.rule);
-    o->set_state(l.state);
+    o->set_state(storage::StateName(l.state));
     o->set_linked_by(l.linked_by);
     o->set_linked_at(l.linked_at);
     o->set_note(l.note);
@@ -309,8 +309,10 @@ class HazardServiceImpl final : public pb::HazardService::CallbackService {
                                          const pb::SetLinkStateRequest* req,
                                          pb::SetLinkStateResponse*) override {
     return Run(ctx, "SetLinkState", Role::kUploader, [=, this](const Principal& who) -> Status {
-      return core_.hazards().SetLinkState(req->link_id(), req->rejected() ? "rejected" : "active",
-                                          who.name, req->note());
+      return core_.hazards().SetLinkState(
+          req->link_id(),
+          req->rejected() ? storage::LinkState::kRejected : storage::LinkState::kActive, who.name,
+          req->note());
     });
   }
 

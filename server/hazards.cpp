@@ -285,7 +285,7 @@ Result<std::vector<ItemAnswer>> Hazards::Items(const ihm::ShipDefinition& ship,
     a.location = ihm::ResolveLocation(item.location, ship.frame, ship.compartments);
     a.links = by_item[item.id];
     for (const storage::IhmLinkRecord& l : a.links) {
-      if (l.state != "active") continue;
+      if (l.state != storage::LinkState::kActive) continue;
       if (l.kind == "compartment") {
         for (size_t c = 0; c < ship.compartments.size(); ++c)
           if (ship.compartments[c].id == l.target) {
@@ -384,14 +384,12 @@ Result<int64_t> Hazards::LinkItem(const std::string& ship_name, storage::IhmLink
     return InvalidArgument("a link is to an instance, hotspot, compartment or region");
   }
   link.method = "hand";
-  link.state = "active";
+  link.state = storage::LinkState::kActive;
   return catalog_.PutLink(link, /*keep_existing=*/false);
 }
 
-Status Hazards::SetLinkState(int64_t link_id, const std::string& state, const std::string& by,
+Status Hazards::SetLinkState(int64_t link_id, storage::LinkState state, const std::string& by,
                              const std::string& note) {
-  if (state != "active" && state != "rejected")
-    return InvalidArgument("a link's state is active or rejected");
   return catalog_.SetLinkState(link_id, state, by, note);
 }
 
@@ -454,7 +452,8 @@ Result<HazardAnswer> Hazards::QueryHazards(const HazardQuery& q) {
   std::set<std::tuple<std::string, std::string, std::string, int64_t>> linked;
   for (const ItemAnswer& a : items)
     for (const storage::IhmLinkRecord& l : a.links)
-      if (l.state == "active") linked.insert({l.kind, l.session_id, l.species, l.target});
+      if (l.state == storage::LinkState::kActive)
+        linked.insert({l.kind, l.session_id, l.species, l.target});
 
   for (ItemAnswer& a : items) {
     const ihm::HazardMaterial* m = ihm::MaterialByKey(a.item.material);

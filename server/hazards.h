@@ -84,7 +84,7 @@ class Hazards {
   Result<uint64_t> LinkByRules(const std::string& ship, const std::string& by);
   // A hand link (replaces the same link's earlier state); returns its id.
   Result<int64_t> LinkItem(const std::string& ship, storage::IhmLinkRecord link);
-  Status SetLinkState(int64_t link_id, const std::string& state, const std::string& by,
+  Status SetLinkState(int64_t link_id, storage::LinkState state, const std::string& by,
                       const std::string& note);
   Result<HazardAnswer> QueryHazards(const HazardQuery& query);
 

@@ -15,7 +15,8 @@ JobQueue::JobQueue(storage::Catalog& catalog, size_t capacity, int workers, Runn
 JobQueue::~JobQueue() { Stop(); }
 
 Status JobQueue::Start() {
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::JobRecord> queued, catalog_.ListJobs("queued"));
+  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::JobRecord> queued,
+                          catalog_.ListJobs(storage::JobState::kQueued));
   {
     std::lock_guard lock(mu_);
     for (const auto& job : queued) queue_.push_back(job.id);
@@ -71,13 +72,13 @@ Result<storage::JobRecord> JobQueue::Cancel(const std::string& job_id) {
       const auto live = running_.find(job_id);
       return live != running_.end() ? live->second : job;
     }
-    if (job.state != "queued") return job;  // terminal already: nothing to do
+    if (job.state != storage::JobState::kQueued) return job;  // terminal already: nothing to do
     queue_.erase(std::remove(queue_.begin(), queue_.end(), job_id), queue_.end());
   }
-  job.state = "cancelled";
+  job.state = storage::JobState::kCancelled;
   job.message = "cancelled before it started";
   HAZMAP_RETURN_IF_ERROR(catalog_.UpdateJob(job));
-  HAZMAP_RETURN_IF_ERROR(catalog_.SetSessionState(job.session_id, "failed"));
+  HAZMAP_RETURN_IF_ERROR(catalog_.SetSessionState(job.session_id, storage::SessionState::kFailed));
   Publish(job);
   return job;
 }
@@ -131,13 +132,13 @@ void JobQueue::WorkerLoop() {
       cancel_flags_[id] = cancel;
     }
     Result<storage::JobRecord> loaded = catalog_.GetJob(id);
-    if (!loaded.ok() || loaded->state != "queued") {
+    if (!loaded.ok() || loaded->state != storage::JobState::kQueued) {
       std::lock_guard lock(mu_);
       cancel_flags_.erase(id);
       continue;
     }
     storage::JobRecord job = std::move(loaded).value();
-    job.state = "running";
+    job.state = storage::JobState::kRunning;
     job.stage = "start";
     job.fraction = 0;
     job.message = job.attempts > 0 ? "resumed after an interruption" : "started";
@@ -173,24 +174,26 @@ void JobQueue::WorkerLoop() {
       requeue = stopping_ && result.code() == StatusCode::kCancelled;
     }
     if (result.ok()) {
-      job.state = "succeeded";
+      job.state = storage::JobState::kSucceeded;
       job.fraction = 1.0;
       job.error.clear();
     } else if (requeue) {
-      job.state = "queued";
+      job.state = storage::JobState::kQueued;
       job.message = "interrupted by server shutdown; resumes on restart";
     } else if (result.code() == StatusCode::kCancelled) {
-      job.state = "cancelled";
+      job.state = storage::JobState::kCancelled;
       job.message = result.message();
     } else {
-      job.state = "failed";
+      job.state = storage::JobState::kFailed;
       job.error = result.ToString();
       job.message = "failed";
     }
     (void)catalog_.UpdateJob(job);
-    (void)catalog_.SetSessionState(job.session_id, job.state == "succeeded" ? "ready"
-                                                   : job.state == "queued"  ? "processing"
-                                                                            : "failed");
+    (void)catalog_.SetSessionState(job.session_id, job.state == storage::JobState::kSucceeded
+                                                       ? storage::SessionState::kReady
+                                                   : job.state == storage::JobState::kQueued
+                                                       ? storage::SessionState::kProcessing
+                                                       : storage::SessionState::kFailed);
     {
       std::lock_guard lock(mu_);
       running_.erase(id);

@@ -33,7 +33,8 @@ Result<std::shared_ptr<const storage::PointGrid>> MapCache::Map(
   }
   HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> record, catalog_.GetMap(session_id));
   if (!record) {
-    return FailedPrecondition("session " + session_id + " has no map yet (state " + session.state +
+    return FailedPrecondition("session " + session_id + " has no map yet (state " +
+                              storage::StateName(session.state) +
                               "); wait for its job with 'hazmap jobs watch'");
   }
   Result<std::shared_ptr<const storage::PointGrid>> grid =
@@ -61,7 +62,8 @@ Result<std::shared_ptr<const pipeline::GasLayer>> MapCache::Gas(const std::strin
   }
   HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> record, catalog_.GetMap(session_id));
   if (!record)
-    return FailedPrecondition("session " + session_id + " has no map yet (state " + session.state +
+    return FailedPrecondition("session " + session_id + " has no map yet (state " +
+                              storage::StateName(session.state) +
                               "); wait for its job with 'hazmap jobs watch'");
   Result<std::optional<pipeline::GasLayer>> layer =
       pipeline::ReadGasLayer(dir_.session_map(session_id));
@@ -84,7 +86,8 @@ Result<std::shared_ptr<const LabelLayerView>> MapCache::Labels(const std::string
   HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_.GetSession(session_id));
   HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> record, catalog_.GetMap(session_id));
   if (!record)
-    return FailedPrecondition("session " + session_id + " has no map yet (state " + session.state +
+    return FailedPrecondition("session " + session_id + " has no map yet (state " +
+                              storage::StateName(session.state) +
                               "); wait for its job with 'hazmap jobs watch'");
   const std::filesystem::path map_dir = dir_.session_map(session_id);
   HAZMAP_ASSIGN_OR_RETURN(std::optional<pipeline::LabelManifest> manifest,

@@ -27,7 +27,7 @@ void ToProto(const storage::JobRecord& j, pb::Job* out) {
   out->set_job_id(j.id);
   out->set_session_id(j.session_id);
   out->set_kind(j.kind);
-  out->set_state(j.state);
+  out->set_state(storage::StateName(j.state));
   out->set_stage(j.stage);
   out->set_fraction(j.fraction);
   out->set_message(j.message);
@@ -63,7 +63,7 @@ void ToProto(const SessionView& v, pb::Session* out) {
   out->set_name(v.session.name);
   out->set_rig(v.session.rig);
   out->set_started(v.session.started);
-  out->set_state(v.session.state);
+  out->set_state(storage::StateName(v.session.state));
   out->set_frame_count(v.session.frame_count);
   out->set_raw_bytes(v.session.raw_bytes);
   out->set_created_at(v.session.created_at);
@@ -368,7 +368,7 @@ class WatchReactor : public grpc::ServerWriteReactor<pb::Job> {
     if (final_queued_ || finished_) return;
     pending_ = j;
     has_pending_ = true;
-    final_queued_ = storage::IsTerminalJobState(j.state);
+    final_queued_ = storage::IsTerminal(j.state);
     if (!writing_) WriteNextLocked(lock);
   }
 

@@ -255,7 +255,7 @@ Result<CommitResult> Uploads::CommitUpload(const std::string& upload_id) {
   session.name = info->manifest.session;
   session.rig = info->manifest.rig;
   session.started = info->manifest.started;
-  session.state = "processing";
+  session.state = storage::SessionState::kProcessing;
   session.frame_count = static_cast<uint32_t>(info->frame_paths.size());
   session.raw_bytes = info->raw_bytes;
   session.upload_id = upload_id;

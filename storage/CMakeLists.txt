@@ -1,5 +1,5 @@
 # SQLite catalog, OpenVDB grid files, durable file writes. No RPC.
-add_library(hazmap_storage STATIC sqlite.cpp catalog.cpp catalog_ihm.cpp files.cpp)
+add_library(hazmap_storage STATIC sqlite.cpp catalog.cpp catalog_ihm.cpp files.cpp states.cpp)
 add_library(hazmap::storage ALIAS hazmap_storage)
 target_link_libraries(hazmap_storage PUBLIC hazmap::processing PRIVATE SQLite::SQLite3)
 hazmap_target_warnings(hazmap_storage)

@@ -272,7 +272,8 @@ JobRecord ReadJob(const Statement& s) {
   j.id = s.Text(0);
   j.session_id = s.Text(1);
   j.kind = s.Text(2);
-  j.state = s.Text(3);
+  // The schema allows only the states' names.
+  j.state = ParseJobState(s.Text(3)).value_or(JobState::kFailed);
   j.stage = s.Text(4);
   j.fraction = s.Double(5);
   j.message = s.Text(6);
@@ -294,7 +295,7 @@ SessionRecord ReadSession(const Statement& s) {
   r.name = s.Text(2);
   r.rig = s.Text(3);
   r.started = s.Text(4);
-  r.state = s.Text(5);
+  r.state = ParseSessionState(s.Text(5)).value_or(SessionState::kFailed);
   r.frame_count = static_cast<uint32_t>(s.Int(6));
   r.raw_bytes = static_cast<uint64_t>(s.Int(7));
   r.created_at = s.Text(8);
@@ -306,10 +307,6 @@ constexpr const char* kSessionSelect =
     "s.created_at, COALESCE(s.upload_id, '') FROM sessions s JOIN ships sh ON sh.id = s.ship_id ";
 
 }  // namespace
-
-bool IsTerminalJobState(const std::string& state) {
-  return state == "succeeded" || state == "failed" || state == "cancelled";
-}
 
 std::string NowIso8601() {
   const auto now = std::chrono::system_clock::now();
@@ -493,7 +490,7 @@ Status Catalog::CommitSession(const SessionRecord& session, const std::vector<Fr
             .Bind(3, session.name)
             .Bind(4, session.rig)
             .Bind(5, session.started)
-            .Bind(6, session.state)
+            .Bind(6, StateName(session.state))
             .Bind(7, int64_t{session.frame_count})
             .Bind(8, static_cast<int64_t>(session.raw_bytes))
             .Bind(9, now)
@@ -575,10 +572,10 @@ Result<SessionRecord> Catalog::GetSession(const std::string& id) {
   return ReadSession(s);
 }
 
-Status Catalog::SetSessionState(const std::string& id, const std::string& state) {
+Status Catalog::SetSessionState(const std::string& id, SessionState state) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(s, db_->Prepare("UPDATE sessions SET state = ? WHERE id = ?"));
-  return s.Bind(1, state).Bind(2, id).Run();
+  return s.Bind(1, StateName(state)).Bind(2, id).Run();
 }
 
 Status Catalog::DeleteSession(const std::string& id) {
@@ -637,11 +634,11 @@ Result<std::optional<JobRecord>> Catalog::LatestJob(const std::string& session_i
   return std::optional<JobRecord>(ReadJob(s));
 }
 
-Result<std::vector<JobRecord>> Catalog::ListJobs(const std::string& state) {
+Result<std::vector<JobRecord>> Catalog::ListJobs(JobState state) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(s, db_->Prepare(std::string("SELECT ") + kJobColumns +
                                      " FROM jobs WHERE state = ? ORDER BY created_at, rowid"));
-  s.Bind(1, state);
+  s.Bind(1, StateName(state));
   std::vector<JobRecord> out;
   while (true) {
     HAZMAP_ASSIGN_OR_RETURN(bool row, s.Step());
@@ -651,10 +648,10 @@ Result<std::vector<JobRecord>> Catalog::ListJobs(const std::string& state) {
   return out;
 }
 
-Result<int64_t> Catalog::CountJobs(const std::string& state) {
+Result<int64_t> Catalog::CountJobs(JobState state) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(s, db_->Prepare("SELECT COUNT(*) FROM jobs WHERE state = ?"));
-  s.Bind(1, state);
+  s.Bind(1, StateName(state));
   Result<bool> row = s.Step();
   if (!row.ok()) return row.status();
   return s.Int(0);
@@ -664,7 +661,7 @@ Status Catalog::UpdateJob(const JobRecord& job) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(s, db_->Prepare("UPDATE jobs SET state = ?, stage = ?, fraction = ?, message "
                                      "= ?, error = ?, attempts = ?, updated_at = ? WHERE id = ?"));
-  HAZMAP_RETURN_IF_ERROR(s.Bind(1, job.state)
+  HAZMAP_RETURN_IF_ERROR(s.Bind(1, StateName(job.state))
                              .Bind(2, job.stage)
                              .Bind(3, job.fraction)
                              .Bind(4, job.message)

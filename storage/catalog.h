@@ -17,6 +17,7 @@
 #include "processing/ihm/ihm_item.h"
 #include "processing/ihm/ship_frame.h"
 #include "processing/planning/compartments.h"
+#include "storage/states.h"
 
 namespace hazmap::sqlite {
 class Database;
@@ -46,7 +47,7 @@ struct SessionRecord {
   std::string name;
   std::string rig;
   std::string started;
-  std::string state;  // processing | ready | failed
+  SessionState state = SessionState::kProcessing;
   uint32_t frame_count = 0;
   uint64_t raw_bytes = 0;
   std::string created_at;
@@ -62,8 +63,8 @@ struct FrameRecord {
 struct JobRecord {
   std::string id;
   std::string session_id;
-  std::string kind;   // process
-  std::string state;  // queued | running | succeeded | failed | cancelled
+  std::string kind;  // process
+  JobState state = JobState::kQueued;
   std::string stage;
   double fraction = 0;
   std::string message;
@@ -123,13 +124,11 @@ struct IhmLinkRecord {
   int64_t target = 0;      // instance id, hotspot rank, compartment id
   std::string species;     // hotspot
   AxisAlignedBox region_ship_m{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
-  std::string method;            // rule | hand
-  std::string rule;              // the rule that made it: "asbestos~insulation"
-  std::string state = "active";  // active | rejected (a person said it is wrong)
+  std::string method;  // rule | hand
+  std::string rule;    // the rule that made it: "asbestos~insulation"
+  LinkState state = LinkState::kActive;
   std::string linked_by, linked_at, note;
 };
-
-bool IsTerminalJobState(const std::string& state);
 
 class Catalog {
  public:
@@ -160,7 +159,7 @@ class Catalog {
                        const JobRecord& job);
   Result<std::vector<SessionRecord>> ListSessions(const std::string& ship_filter);
   Result<SessionRecord> GetSession(const std::string& id);
-  Status SetSessionState(const std::string& id, const std::string& state);
+  Status SetSessionState(const std::string& id, SessionState state);
   // Deletes the session and everything that references it.
   Status DeleteSession(const std::string& id);
   Result<std::vector<FrameRecord>> ListFrames(const std::string& session_id);
@@ -168,8 +167,8 @@ class Catalog {
   // Jobs.
   Result<JobRecord> GetJob(const std::string& id);
   Result<std::optional<JobRecord>> LatestJob(const std::string& session_id);
-  Result<std::vector<JobRecord>> ListJobs(const std::string& state);
-  Result<int64_t> CountJobs(const std::string& state);
+  Result<std::vector<JobRecord>> ListJobs(JobState state);
+  Result<int64_t> CountJobs(JobState state);
   // Writes state, stage, fraction, message, error and attempts of `job`.
   Status UpdateJob(const JobRecord& job);
 
@@ -219,7 +218,7 @@ class Catalog {
   Result<int64_t> PutLink(const IhmLinkRecord& link, bool keep_existing);
   Result<std::vector<IhmLinkRecord>> ListLinks(const std::string& ship);
   // NOT_FOUND for an unknown link.
-  Status SetLinkState(int64_t link_id, const std::string& state, const std::string& by,
+  Status SetLinkState(int64_t link_id, LinkState state, const std::string& by,
                       const std::string& note);
 
   // Best first.

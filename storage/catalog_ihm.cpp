@@ -370,7 +370,7 @@ Result<int64_t> Catalog::PutLink(const IhmLinkRecord& l, bool keep_existing) {
     s.Bind(6 + a, l.region_ship_m.min_m[a]);
     s.Bind(9 + a, l.region_ship_m.max_m[a]);
   }
-  s.Bind(12, l.method).Bind(13, l.rule).Bind(14, l.state).Bind(15, l.linked_by);
+  s.Bind(12, l.method).Bind(13, l.rule).Bind(14, StateName(l.state)).Bind(15, l.linked_by);
   s.Bind(16, l.linked_at.empty() ? NowIso8601() : l.linked_at).Bind(17, l.note);
   HAZMAP_ASSIGN_OR_RETURN(bool r, s.Step());
   if (!r) return int64_t{0};
@@ -403,7 +403,7 @@ Result<std::vector<IhmLinkRecord>> Catalog::ListLinks(const std::string& ship) {
     for (int a = 0; a < 3; ++a) l.region_ship_m.max_m[a] = s.Double(9 + a);
     l.method = s.Text(12);
     l.rule = s.Text(13);
-    l.state = s.Text(14);
+    l.state = ParseLinkState(s.Text(14)).value_or(LinkState::kActive);
     l.linked_by = s.Text(15);
     l.linked_at = s.Text(16);
     l.note = s.Text(17);
@@ -412,13 +412,17 @@ Result<std::vector<IhmLinkRecord>> Catalog::ListLinks(const std::string& ship) {
   return out;
 }
 
-Status Catalog::SetLinkState(int64_t link_id, const std::string& state, const std::string& by,
+Status Catalog::SetLinkState(int64_t link_id, LinkState state, const std::string& by,
                              const std::string& note) {
   std::lock_guard lock(mu_);
   HAZMAP_ASSIGN_STMT(s, db_->Prepare("UPDATE ihm_links SET state = ?, linked_by = ?, linked_at = "
                                      "?, note = ?, method = 'hand' WHERE id = ?"));
-  HAZMAP_RETURN_IF_ERROR(
-      s.Bind(1, state).Bind(2, by).Bind(3, NowIso8601()).Bind(4, note).Bind(5, link_id).Run());
+  HAZMAP_RETURN_IF_ERROR(s.Bind(1, StateName(state))
+                             .Bind(2, by)
+                             .Bind(3, NowIso8601())
+                             .Bind(4, note)
+                             .Bind(5, link_id)
+                             .Run());
   if (db_->Changes() == 0) return NotFound("no IHM link with id " + std::to_string(link_id));
   return Status::Ok();
 }

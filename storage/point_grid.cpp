@@ -47,6 +47,11 @@ class PositionWrapper {
 
 }  // namespace
 
+Status PointGridOptions::Validate() const {
+  if (!(grid_voxel_size_m > 0)) return InvalidArgument("grid_voxel_size_m must be > 0");
+  return Status::Ok();
+}
+
 Status WritePointGrid(const std::filesystem::path& path, const PointCloud& cloud,
                       const PointGridOptions& options) {
   if (!(options.grid_voxel_size_m > 0)) {

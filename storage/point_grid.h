@@ -21,6 +21,8 @@ struct PointGridOptions {
   double grid_voxel_size_m = 0.5;
   // The de-duplication voxel the points came from, m; stored as metadata.
   double source_voxel_size_m = 0.0;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 // Writes `cloud_world` (world frame) as grid "points" with attribute "P" and,

@@ -33,6 +33,14 @@ constexpr uint64_t kRowShift = 21;  // a key >> 21 is its (y, z) row
 
 }  // namespace
 
+Status LabelMapOptions::Validate() const {
+  if (!(voxel_m >= 0.005 && voxel_m <= 1.0))
+    return InvalidArgument("label_voxel_m must be in 0.005 .. 1 m");
+  if (views_per_voxel < 1 || views_per_voxel > 16)
+    return InvalidArgument("labels: views_per_voxel must be in 1 .. 16");
+  return Status::Ok();
+}
+
 Result<PointVoxels> VoxelizePoints(const PointCloud& cloud, double voxel_m) {
   if (!(voxel_m > 0) || !std::isfinite(voxel_m))
     return InvalidArgument("label voxel must be > 0 m, got " + std::to_string(voxel_m));

@@ -20,6 +20,8 @@ struct LabelMapOptions {
   double voxel_m = 0.05;             // query resolution
   uint32_t min_instance_voxels = 8;  // smaller components keep their class, instance 0
   int views_per_voxel = 4;           // evidence: best images kept per voxel (1..16)
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 // Points binned into voxels of edge voxel_m.

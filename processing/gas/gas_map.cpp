@@ -373,6 +373,20 @@ SourceFit FitSource(const Eigen::Vector3d& peak_m, const std::vector<Eigen::Vect
 
 }  // namespace
 
+Status GasMapOptions::Validate() const {
+  if (!(cell_m > 0) || !(kernel_sigma_m > 0) || !(kernel_reach_sigmas > 0))
+    return InvalidArgument(
+        "gas map: gas_cell_m, gas_kernel_sigma_m and the kernel's reach must be > 0");
+  if (!(confidence_weight > 0)) return InvalidArgument("gas map: confidence_weight must be > 0");
+  return Status::Ok();
+}
+
+Status HotspotOptions::Validate() const {
+  if (!(min_volume_m3 >= 0) || !(fit_radius_m > 0) || !(fit_step_m > 0))
+    return InvalidArgument("hotspots: min_volume_m3 >= 0, fit_radius_m > 0, fit_step_m > 0");
+  return Status::Ok();
+}
+
 Result<std::vector<GasHotspot>> FindHotspots(const GasMap& map,
                                              const std::vector<Eigen::Vector3d>& positions,
                                              const std::vector<double>& values,
@@ -380,8 +394,7 @@ Result<std::vector<GasHotspot>> FindHotspots(const GasMap& map,
   if (positions.size() != values.size())
     return InvalidArgument("hotspots: " + std::to_string(positions.size()) + " positions for " +
                            std::to_string(values.size()) + " readings");
-  if (!(o.min_volume_m3 >= 0) || !(o.fit_radius_m > 0) || !(o.fit_step_m > 0))
-    return InvalidArgument("hotspots: min_volume_m3 >= 0, fit_radius_m > 0, fit_step_m > 0");
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
   const double threshold =
       std::isfinite(o.threshold)
           ? o.threshold

@@ -76,6 +76,8 @@ struct GasMapOptions {
   // noise, min_excess).
   double seed_detection_noise_multiple = 8.0;
   double seed_detection_min_excess = 5.0;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 // One species' map on the cells of a sparse grid (cell key k spans
@@ -147,6 +149,8 @@ struct HotspotOptions {
   double fit_radius_m = 4.0;
   double fit_step_m = 0.1;       // candidate source spacing
   double noise_relative = 0.05;  // readings' relative error in the fit (fluctuation + gain)
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct GasHotspot {

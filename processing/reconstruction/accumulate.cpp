@@ -124,7 +124,8 @@ VoxelAccumulator::~VoxelAccumulator() = default;
 VoxelAccumulator::VoxelAccumulator(VoxelAccumulator&&) noexcept = default;
 VoxelAccumulator& VoxelAccumulator::operator=(VoxelAccumulator&&) noexcept = default;
 
-Status VoxelAccumulator::Validate(const AccumulateOptions& o) {
+Status AccumulateOptions::Validate() const {
+  const AccumulateOptions& o = *this;
   if (!(o.voxel_size_m > 0) || !std::isfinite(o.voxel_size_m)) {
     return InvalidArgument("voxel_size_m must be a positive number, got " +
                            std::to_string(o.voxel_size_m));

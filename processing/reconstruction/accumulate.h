@@ -19,6 +19,8 @@ struct AccumulateOptions {
   double min_range_m = 0.1;
   // Points farther than this are dropped, m (MID-360 spec range is 40 m).
   double max_range_m = 100.0;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 class VoxelAccumulator {
@@ -27,9 +29,6 @@ class VoxelAccumulator {
   ~VoxelAccumulator();
   VoxelAccumulator(VoxelAccumulator&&) noexcept;
   VoxelAccumulator& operator=(VoxelAccumulator&&) noexcept;
-
-  // Validates the options (call once before Add).
-  static Status Validate(const AccumulateOptions& options);
 
   // Transforms `frame_lidar` by T_world_lidar and merges it. Non-finite points
   // are skipped. Fails if a point leaves the key range.

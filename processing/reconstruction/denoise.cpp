@@ -677,17 +677,16 @@ HAZMAP_AVX512_END
 
 }  // namespace
 
-Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& o,
-                                              const Interrupter& interrupter) {
+Status DenoiseOptions::Validate() const {
+  const DenoiseOptions& o = *this;
   const int cells = int(std::lround(o.outer_voxel_m / o.inner_voxel_m));
   if (!(o.inner_voxel_m > 0) || cells < 4 ||
       std::abs(cells * o.inner_voxel_m - o.outer_voxel_m) > 1e-9)
     return InvalidArgument("denoise: outer_voxel_m must be a multiple (>= 4) of inner_voxel_m");
   if (o.gaussian_window < 3 || o.gaussian_window % 2 == 0 || !(o.gaussian_sigma_cells > 0))
     return InvalidArgument("denoise: gaussian_window must be odd and >= 3, sigma > 0");
-  const int halo = o.gaussian_window / 2;
   // The exponent at the window's corners stays within ExpNegative's range.
-  if ((halo + 0.5) / o.gaussian_sigma_cells > 7)
+  if ((o.gaussian_window / 2 + 0.5) / o.gaussian_sigma_cells > 7)
     return InvalidArgument("denoise: gaussian_window must be at most 14 sigma wide");
   if (o.gaussian_window > cells)
     return InvalidArgument("denoise: gaussian_window must not exceed the outer voxel's cells");
@@ -695,6 +694,20 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       !(o.max_step_m > 0) || !(o.max_shift_m > 0))
     return InvalidArgument("denoise: positive target density, steps and iterations");
   if (!(o.ridge_ratio >= 1)) return InvalidArgument("denoise: ridge_ratio must be >= 1");
+  return Status::Ok();
+}
+
+Status OutlierOptions::Validate() const {
+  if (k < 1 || k > 256 || !(std_ratio > 0) || !(search_radius_m > 0) || statistics_step < 1)
+    return InvalidArgument(
+        "outliers: k in [1, 256], std_ratio > 0, search_radius_m > 0, statistics_step >= 1");
+  return Status::Ok();
+}
+
+Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& o,
+                                              const Interrupter& interrupter) {
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
+  const int halo = o.gaussian_window / 2;
   HAZMAP_RETURN_IF_ERROR(spatial::CheckVoxelKeyRange(cloud, o.inner_voxel_m, "denoise"));
   DenoiseStats stats;
   stats.points = cloud.size();
@@ -991,10 +1004,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
 
 Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierOptions& o,
                                                const Interrupter& interrupter) {
-  if (o.k < 1 || o.k > 256 || !(o.std_ratio > 0) || !(o.search_radius_m > 0) ||
-      o.statistics_step < 1)
-    return InvalidArgument(
-        "outliers: k in [1, 256], std_ratio > 0, search_radius_m > 0, statistics_step >= 1");
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
   OutlierStats stats;
   stats.points = cloud.size();
   if (cloud.size() < 2) return stats;

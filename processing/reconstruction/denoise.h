@@ -37,10 +37,12 @@ struct DenoiseOptions {
   // gradient everywhere.
   bool across_surface_only = true;
   // A ridge: the density's curvature across it is more than this many times
-  // its largest curvature along it (with across_surface_only). At 2, points
-  // on curved and thin parts moved too and the `small` maps lost 2.4-2.9
-  // points of completeness; at 4, 1.2-1.7.
+  // its largest curvature along it (with across_surface_only). Lower values
+  // take curved and thin parts for ridges too and flatten them (at 2 the
+  // simulated maps lose about twice the completeness they lose at 4).
   double ridge_ratio = 4.0;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct DenoiseStats {
@@ -66,10 +68,11 @@ struct OutlierOptions {
                                   // found count the missing ones at this distance
   // The cloud's mean and standard deviation of the mean distances come from
   // every this-many-th point (1: all of them, as PCL). A sample spares the
-  // search of most points: with k others within the threshold, a point is
-  // kept on a count. At 8, on the denoised bench cloud, the threshold moved
-  // by 0.15 % and 57 of its 21,590 removals changed.
+  // search of most points (with k others within the threshold, a point is
+  // kept on a count) and moves the threshold by a fraction of a percent.
   int statistics_step = 8;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct OutlierStats {

@@ -6,6 +6,11 @@
 
 namespace hazmap::reconstruction {
 
+Status DeskewOptions::Validate() const {
+  if (!(pose_step_s > 0)) return InvalidArgument("deskew: pose_step_s must be > 0");
+  return Status::Ok();
+}
+
 std::optional<TrajectoryInterpolator> ImuFrameMotion(std::span<const ImuMotionSample> imu,
                                                      const StampedPose& a, const StampedPose& b,
                                                      double stamp_s, double duration_s) {

@@ -17,6 +17,8 @@ struct DeskewOptions {
   // Interpolation step: points within the same step share one pose, s. 1 ms
   // keeps the error below 0.5 mm at walking speed.
   double pose_step_s = 0.001;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 // An IMU sample in the lidar's axes: angular rate, and specific force (what

@@ -68,10 +68,17 @@ class Viewpoints {
 
 }  // namespace
 
+Status NormalOptions::Validate() const {
+  if (k < 1 || k > 256 || !(search_radius_m > 0))
+    return InvalidArgument("normals: k in [1, 256] and search_radius_m > 0");
+  if (!(viewpoint_cell_m > 0)) return InvalidArgument("normals: viewpoint_cell_m must be > 0");
+  return Status::Ok();
+}
+
 Result<NormalStats> EstimateNormals(PointCloud& cloud, const std::vector<Vector3d>& viewpoints,
                                     const NormalOptions& o, const Interrupter& interrupter) {
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
   if (viewpoints.empty()) return InvalidArgument("normals: need at least one sensor position");
-  if (!(o.viewpoint_cell_m > 0)) return InvalidArgument("normals: viewpoint_cell_m must be > 0");
   PointCloud positions;
   for (const Vector3d& v : viewpoints) positions.xyz_m.push_back(v.cast<float>());
   HAZMAP_RETURN_IF_ERROR(spatial::CheckVoxelKeyRange(positions, o.viewpoint_cell_m, "normals"));

@@ -18,6 +18,8 @@ struct NormalOptions {
   // A normal faces the nearest sensor position within this reach, m; beyond it
   // the nearest of an even subsample of the trajectory.
   double viewpoint_cell_m = 4.0;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct NormalStats {

@@ -220,6 +220,24 @@ struct LocalMapRefiner::Impl {
   }
 };
 
+Status RefineOptions::Validate() const {
+  if (!(map_voxel_m > 0) || !(source_voxel_m > 0))
+    return InvalidArgument("refine_map_voxel_m and refine_source_voxel_m must be > 0");
+  if (!(map_cell_m >= 0 && map_cell_m < map_voxel_m))
+    return InvalidArgument(
+        "refine_map_cell_m must be at least 0 (0: every point) and below refine_map_voxel_m");
+  if (map_faces < 1 || map_faces > kMaxMapFaces)
+    return InvalidArgument("refine_map_faces must be in 1 .. " + std::to_string(kMaxMapFaces));
+  if (max_iterations < 1 || map_window_frames < 0 || min_points_per_voxel < 1)
+    return InvalidArgument(
+        "refine: refine_iterations >= 1, refine_map_window_frames >= 0, min_points_per_voxel >= 1");
+  if (!(min_inlier_share >= 0 && min_inlier_share <= 1) || !(max_correction_m > 0) ||
+      !(max_correction_deg > 0))
+    return InvalidArgument(
+        "refine: refine_min_inlier_share in 0 .. 1, refine_max_correction_m and _deg > 0");
+  return Status::Ok();
+}
+
 LocalMapRefiner::LocalMapRefiner(const RefineOptions& options) : impl_(std::make_unique<Impl>()) {
   impl_->o = options;
 }

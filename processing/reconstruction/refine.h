@@ -17,26 +17,21 @@ struct RefineOptions {
   double map_voxel_m = 0.25;     // target voxels: mean and covariance of the points in each
   double source_voxel_m = 0.08;  // the frame is downsampled to this before matching
   // A target distribution is matched when it holds at least this many
-  // returns and 3 points (cell means, with map_cell_m). Counting the cell
-  // means against this instead left maps of few frames too few
-  // distributions: 10 of the 12 `balm_realworld` fits were rejected.
+  // returns and 3 points (cell means, with map_cell_m). Counted in returns,
+  // not cell means, so that maps of a few frames still have distributions.
   int min_points_per_voxel = 6;
   // The map holds the last this many inserted frames (0: all of them). Voxels
-  // filled from many viewpoints mix the faces each one saw, and pull a frame
-  // back along its path: against a map of true poses, fits of the `small`
-  // walk lagged 1.7 mm a frame with the whole history, 0.3 mm with 10 frames.
-  // Too short a window loses overlap where the view changes fast: 30 frames
-  // gave the `ship` walk 0.58 m of ATE, 100 frames 0.32 m (BENCHMARKS).
+  // filled from many viewpoints mix the faces each one saw and pull a frame
+  // back along its path; too short a window loses the overlap where the view
+  // changes fast. 100 frames (10 s at 10 Hz) balances the two on the
+  // simulated walks.
   int map_window_frames = 100;
   // A frame joins the map as the mean of its points in each cell of this
   // size, m (0: every point). A voxel's distribution then follows the
   // surfaces in it rather than how densely the frame sampled them: density
-  // falls with range, so a voxel that mixes faces (an edge, a pipe) has its
-  // mean pulled toward the faces seen close up, and the next frames toward
-  // where the sensor was. The `ship` walk's refined track, unaligned against
-  // the truth: 0.248 m RMS with every point, 0.158 with 5 cm cells, 0.109
-  // with 10 cm, 0.122 with 12.5 cm; at 20 cm the voxels hold too few points
-  // and the fits sank 2 m (BENCHMARKS).
+  // falls with range, so a voxel that mixes faces (an edge, a pipe) would
+  // have its mean pulled toward the faces seen close up. Much larger cells
+  // leave the 25 cm voxels too few points to fit.
   double map_cell_m = 0.10;
   // Distributions per voxel, one for each way the surfaces in it face (1 to
   // kMaxMapFaces). A plate or a pipe seen from both sides has its two faces
@@ -61,6 +56,8 @@ struct RefineOptions {
   bool search_neighbours = false;
   // Stop when an update moves less than this (m, and m-equivalent rad at 1 m).
   double convergence_m = 1e-5;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct RefineResult {

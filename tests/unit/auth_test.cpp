@@ -8,6 +8,8 @@
 #include "server/auth.h"
 #include "server/call_guard.h"
 #include "server/config.h"
+#include "storage/files.h"
+#include "tests/support/test_support.h"
 
 namespace hazmap::server {
 namespace {
@@ -79,6 +81,35 @@ TEST(CallGuard, AnExceptionFailsTheCallAsInternal) {
   EXPECT_EQ(thrown.code(), StatusCode::kInternal);
   EXPECT_NE(thrown.message().find("vector::at"), std::string::npos) << thrown.message();
   EXPECT_EQ(StatusOfCall([]() -> Status { throw 7; }).code(), StatusCode::kInternal);
+}
+
+TEST(ServerConfig, TheExampleFileReadsAndBadKeysAndTypesAreNamed) {
+  ServerConfig c;
+  const Status example = ApplyConfigFile(HAZMAP_EXAMPLE_CONFIG, c);
+  ASSERT_TRUE(example.ok()) << example.ToString();
+  EXPECT_EQ(c.core.data_dir, "/var/lib/hazmap");
+  EXPECT_EQ(c.log_format, "json");
+  EXPECT_EQ(c.core.max_upload_bytes, uint64_t{274877906944});
+  EXPECT_EQ(c.core.map_cache_size, 4u);
+  EXPECT_EQ(c.core.process.accumulate.voxel_size_m, 0.02);
+
+  test::TempDir dir;
+  auto refused = [&](const std::string& text) {
+    const std::filesystem::path path = dir.path() / "config.json";
+    EXPECT_TRUE(storage::WriteFileAtomic(path, text).ok());
+    ServerConfig d;
+    const Status s = ApplyConfigFile(path.string(), d);
+    EXPECT_EQ(s.code(), StatusCode::kInvalidArgument) << text;
+    return s.message();
+  };
+  EXPECT_NE(refused(R"({"workerz": 2})").find("unknown key 'workerz'"), std::string::npos);
+  EXPECT_NE(refused(R"({"workers": "two"})").find("'workers' must be an integer"),
+            std::string::npos);
+  EXPECT_NE(
+      refused(R"({"max_upload_bytes": -1})").find("'max_upload_bytes' must be an integer >= 0"),
+      std::string::npos);
+  EXPECT_NE(refused(R"({"listen": 50051})").find("'listen' must be a string"), std::string::npos);
+  EXPECT_NE(refused("[]").find("must be a JSON object"), std::string::npos);
 }
 
 }  // namespace

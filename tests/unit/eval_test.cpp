@@ -311,6 +311,18 @@ TEST(ProcessOptionsTest, RoundTripAndNameWhatIsWrong) {
   EXPECT_NE(error(R"({"refine_map_faces": 5})").find("refine_map_faces"), std::string::npos);
   EXPECT_TRUE(pipeline::ProcessOptionsFromJson(R"({"refine_map_cell_m": 0})").ok())
       << "0: every point joins the map";
+  // A stage's options are checked before the job runs, when the stage is on.
+  EXPECT_NE(error(R"({"denoise_window": 4})").find("gaussian_window must be odd"),
+            std::string::npos);
+  EXPECT_TRUE(pipeline::ProcessOptionsFromJson(R"({"denoise_window": 4, "denoise": false})").ok());
+  EXPECT_NE(error(R"({"outlier_k": 0})").find("outliers: k in [1, 256]"), std::string::npos);
+  EXPECT_NE(error(R"({"normal_k": 999})").find("normals: k in [1, 256]"), std::string::npos);
+  // Integers that do not fit, and integers where a number with a fraction is given.
+  EXPECT_NE(error(R"({"outlier_k": 4294967312})").find("'outlier_k' is out of range"),
+            std::string::npos);
+  EXPECT_NE(error(R"({"outlier_k": 16.5})").find("'outlier_k' must be an integer"),
+            std::string::npos);
+  EXPECT_NE(error("[1]").find("must be a JSON object"), std::string::npos);
 }
 
 }  // namespace

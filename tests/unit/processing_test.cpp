@@ -120,10 +120,11 @@ TEST(VoxelAccumulator, CentroidsMatchBruteForce) {
 }
 
 TEST(VoxelAccumulator, RangeFilterAndValidation) {
-  EXPECT_FALSE(reconstruction::VoxelAccumulator::Validate({.voxel_size_m = 0}).ok());
-  EXPECT_FALSE(reconstruction::VoxelAccumulator::Validate(
-                   {.voxel_size_m = 0.1, .min_range_m = 5, .max_range_m = 1})
-                   .ok());
+  EXPECT_FALSE(reconstruction::AccumulateOptions{.voxel_size_m = 0}.Validate().ok());
+  EXPECT_FALSE(
+      (reconstruction::AccumulateOptions{.voxel_size_m = 0.1, .min_range_m = 5, .max_range_m = 1})
+          .Validate()
+          .ok());
   reconstruction::AccumulateOptions o;
   o.min_range_m = 1.0;
   o.max_range_m = 10.0;

@@ -19,7 +19,7 @@ SessionRecord Session(const std::string& id) {
   s.id = id;
   s.ship = "MS Test";
   s.name = "walk-" + id;
-  s.state = "processing";
+  s.state = storage::SessionState::kProcessing;
   s.frame_count = 2;
   s.raw_bytes = 100;
   s.upload_id = id;
@@ -68,13 +68,13 @@ void CatalogLifecycle(Catalog& c) {
   EXPECT_NEAR((*frames)[1].pose.T_world_lidar.translation().x(), 1.0, 1e-12);
   EXPECT_TRUE((*frames)[1].pose.T_world_lidar.isApprox(Frames()[1].pose.T_world_lidar, 1e-12));
 
-  EXPECT_EQ(*c.CountJobs("queued"), 1);
+  EXPECT_EQ(*c.CountJobs(storage::JobState::kQueued), 1);
   JobRecord j = *c.GetJob("j1");
-  j.state = "running";
+  j.state = storage::JobState::kRunning;
   j.fraction = 0.5;
   j.stage = "accumulate";
   ASSERT_TRUE(c.UpdateJob(j).ok());
-  EXPECT_EQ(c.ListJobs("running")->size(), 1u);
+  EXPECT_EQ(c.ListJobs(storage::JobState::kRunning)->size(), 1u);
   EXPECT_DOUBLE_EQ(c.GetJob("j1")->fraction, 0.5);
 
   MapRecord m;
@@ -324,9 +324,12 @@ TEST(Catalog, ShipFramesIhmItemsAndLinksPersist) {
     link.linked_by = "rule";
     Result<int64_t> id = (*c)->PutLink(link, true);
     ASSERT_TRUE(id.ok() && *id > 0) << id.status().ToString();
-    ASSERT_TRUE((*c)->SetLinkState(*id, "rejected", "expert", "it is mineral wool").ok());
+    ASSERT_TRUE(
+        (*c)->SetLinkState(*id, storage::LinkState::kRejected, "expert", "it is mineral wool")
+            .ok());
     EXPECT_EQ(*(*c)->PutLink(link, true), 0) << "a rule does not revive a rejected link";
-    EXPECT_EQ((*c)->SetLinkState(999, "active", "x", "").code(), StatusCode::kNotFound);
+    EXPECT_EQ((*c)->SetLinkState(999, storage::LinkState::kActive, "x", "").code(),
+              StatusCode::kNotFound);
     IhmLinkRecord place;
     place.item_id = (*items)[1].id;
     place.kind = "compartment";
@@ -346,7 +349,7 @@ TEST(Catalog, ShipFramesIhmItemsAndLinksPersist) {
   Result<std::vector<IhmLinkRecord>> links = (*c)->ListLinks("MS Test");
   ASSERT_TRUE(links.ok());
   ASSERT_EQ(links->size(), 2u);
-  EXPECT_EQ((*links)[0].state, "rejected");
+  EXPECT_EQ((*links)[0].state, storage::LinkState::kRejected);
   EXPECT_EQ((*links)[0].method, "hand");
   EXPECT_EQ((*links)[0].linked_by, "expert");
   EXPECT_EQ((*links)[0].note, "it is mineral wool");
@@ -464,6 +467,20 @@ TEST(PointGrid, CorruptFileIsDataLoss) {
   auto grid = PointGrid::Open(dir.path() / "bad.vdb");
   ASSERT_FALSE(grid.ok());
   EXPECT_EQ(grid.status().code(), StatusCode::kDataLoss);
+}
+
+TEST(States, NamesRoundTripAndMatchTheSchema) {
+  for (JobState s : {JobState::kQueued, JobState::kRunning, JobState::kSucceeded, JobState::kFailed,
+                     JobState::kCancelled})
+    EXPECT_EQ(ParseJobState(StateName(s)), s);
+  for (SessionState s : {SessionState::kProcessing, SessionState::kReady, SessionState::kFailed})
+    EXPECT_EQ(ParseSessionState(StateName(s)), s);
+  for (LinkState s : {LinkState::kActive, LinkState::kRejected})
+    EXPECT_EQ(ParseLinkState(StateName(s)), s);
+  EXPECT_FALSE(ParseJobState("done").has_value());
+  EXPECT_STREQ(StateName(JobState::kCancelled), "cancelled");
+  EXPECT_TRUE(IsTerminal(JobState::kFailed));
+  EXPECT_FALSE(IsTerminal(JobState::kRunning));
 }
 
 }  // namespace
