@@ -52,6 +52,7 @@ void MapCache::Evict(const std::string& session_id) {
   structure_.remove_if([&](const auto& e) { return e.first == session_id; });
   decks_.remove_if([&](const auto& e) { return e.first.rfind(session_id + "/", 0) == 0; });
   labels_.remove_if([&](const auto& e) { return e.first == session_id; });
+  poses_.remove_if([&](const auto& e) { return e.first == session_id; });
 }
 
 Result<std::shared_ptr<const pipeline::GasLayer>> MapCache::Gas(const std::string& session_id) {
@@ -103,10 +104,10 @@ Result<std::shared_ptr<const LabelLayerView>> MapCache::Labels(const std::string
   view->totals = pipeline::SummariseClasses(*map);
   view->index = std::make_shared<const fusion::LabelIndex>(
       std::make_shared<const fusion::LabelMap>(std::move(map).value()));
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::FrameRecord> frames,
-                          catalog_.ListFrames(session_id));
-  Result<pipeline::SessionCameras> cameras =
-      pipeline::LoadSessionCameras(dir_.session_raw(session_id), frames, map_dir);
+  Result<std::shared_ptr<const pipeline::SessionPoses>> poses = Poses(session_id);
+  Result<pipeline::SessionCameras> cameras = poses.ok()
+                                                 ? pipeline::LoadSessionCameras(**poses)
+                                                 : Result<pipeline::SessionCameras>(poses.status());
   if (cameras.ok())
     view->cameras = std::move(cameras).value();
   else
@@ -159,13 +160,26 @@ Result<std::shared_ptr<const DeckView>> MapCache::Deck(const std::string& sessio
   return std::shared_ptr<const DeckView>(view);
 }
 
-Result<std::vector<StampedPose>> MapCache::Walk(const std::string& session_id) {
+Result<std::shared_ptr<const pipeline::SessionPoses>> MapCache::Poses(
+    const std::string& session_id) {
+  {
+    std::lock_guard lock(mu_);
+    if (auto hit = LruFind(poses_, session_id)) return hit;
+  }
   HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::FrameRecord> frames,
                           catalog_.ListFrames(session_id));
   HAZMAP_ASSIGN_OR_RETURN(pipeline::SessionPoses poses,
                           pipeline::LoadSessionPoses(dir_.session_raw(session_id), frames,
                                                      dir_.session_map(session_id)));
-  return poses.trajectory->poses();
+  auto shared = std::make_shared<const pipeline::SessionPoses>(std::move(poses));
+  std::lock_guard lock(mu_);
+  LruPut(poses_, session_id, shared, options_.map_cache_size);
+  return shared;
+}
+
+Result<std::vector<StampedPose>> MapCache::Walk(const std::string& session_id) {
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const pipeline::SessionPoses> poses, Poses(session_id));
+  return poses->trajectory->poses();
 }
 
 }  // namespace hazmap::server

@@ -75,6 +75,9 @@ class MapCache {
   // A deck's plan, by its floor height and slice.
   Result<std::shared_ptr<const DeckView>> Deck(const std::string& session_id,
                                                const pipeline::DeckPlanOptions& options);
+  // The session's frames, its trajectory (the refined one once its map is
+  // written) and the lidar's field of view: what placing a pose needs.
+  Result<std::shared_ptr<const pipeline::SessionPoses>> Poses(const std::string& session_id);
   // The session's walk: the refined trajectory, or the uploaded poses.
   Result<std::vector<StampedPose>> Walk(const std::string& session_id);
   // Forgets everything of the session (its map was rewritten or deleted).
@@ -92,6 +95,7 @@ class MapCache {
   Lru<LabelLayerView> labels_;
   Lru<planning::StructureDistance> structure_;
   Lru<DeckView> decks_;  // by session and deck
+  Lru<pipeline::SessionPoses> poses_;
 };
 
 }  // namespace hazmap::server

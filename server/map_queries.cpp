@@ -119,10 +119,9 @@ Result<VisibleQuery> MapQueries::PrepareVisibleQuery(const std::string& session_
                                                      double max_range_m) {
   HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_.GetSession(session_id));
   HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const storage::PointGrid> grid, cache_.Map(session));
-  HAZMAP_ASSIGN_OR_RETURN(std::vector<storage::FrameRecord> frames,
-                          catalog_.ListFrames(session_id));
-  Result<pipeline::PoseVolume> volume = pipeline::LoadPoseVolume(
-      dir_.session_raw(session_id), frames, dir_.session_map(session_id), pose, max_range_m);
+  HAZMAP_ASSIGN_OR_RETURN(std::shared_ptr<const pipeline::SessionPoses> poses,
+                          cache_.Poses(session_id));
+  Result<pipeline::PoseVolume> volume = pipeline::LoadPoseVolume(*poses, pose, max_range_m);
   if (!volume.ok()) return volume.status();
   return VisibleQuery{grid, std::move(volume).value()};
 }
