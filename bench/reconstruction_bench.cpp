@@ -23,6 +23,7 @@
 #include "processing/reconstruction/denoise.h"
 #include "processing/reconstruction/deskew.h"
 #include "processing/reconstruction/refine.h"
+#include "processing/reconstruction/statistical_outliers.h"
 #include "sim/truth.h"
 
 namespace hazmap::bench {

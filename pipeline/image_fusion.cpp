@@ -11,7 +11,7 @@
 
 #include "ingest/camera.h"
 #include "pipeline/visible_points.h"
-#include "processing/spatial/neighbours.h"
+#include "processing/spatial/cell_index.h"
 
 namespace hazmap::pipeline {
 

@@ -14,6 +14,7 @@
 #include "processing/reconstruction/deskew.h"
 #include "processing/reconstruction/normals.h"
 #include "processing/reconstruction/refine.h"
+#include "processing/reconstruction/statistical_outliers.h"
 #include "storage/point_grid.h"
 
 namespace hazmap::pipeline {

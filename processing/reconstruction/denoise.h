@@ -1,6 +1,6 @@
-// Denoising of an accumulated cloud by density gradients (the ship-mapping paper, II.D) and
-// statistical outlier removal. Both multi-threaded with TBB (the caller's
-// task arena chooses the thread count) and deterministic.
+// Denoising of an accumulated cloud by density gradients (the ship-mapping
+// paper, II.D). Multi-threaded with TBB (the caller's task arena chooses the
+// thread count) and deterministic.
 #pragma once
 
 #include <cstdint>
@@ -59,31 +59,5 @@ struct DenoiseStats {
 // density is the second-order model of its logarithm at the start.
 Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& options,
                                               const Interrupter& interrupter = {});
-
-struct OutlierOptions {
-  int k = 16;                     // neighbours per point
-  double std_ratio = 2.0;         // a point is an outlier when its mean neighbour distance exceeds
-                                  // the cloud's mean by this many standard deviations
-  double search_radius_m = 0.25;  // neighbours are looked for within this; fewer than k
-                                  // found count the missing ones at this distance
-  // The cloud's mean and standard deviation of the mean distances come from
-  // every this-many-th point (1: all of them, as PCL). A sample spares the
-  // search of most points (with k others within the threshold, a point is
-  // kept on a count) and moves the threshold by a fraction of a percent.
-  int statistics_step = 8;
-
-  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
-};
-
-struct OutlierStats {
-  uint64_t points = 0, removed = 0;
-  double threshold_m = 0;  // mean neighbour distance beyond which points were removed
-  uint64_t sampled = 0;    // points whose mean distances gave the threshold
-};
-
-// Statistical outlier removal (as PCL's StatisticalOutlierRemoval): removes
-// points whose mean distance to their k nearest neighbours is unusual.
-Result<OutlierStats> RemoveStatisticalOutliers(PointCloud& cloud, const OutlierOptions& options,
-                                               const Interrupter& interrupter = {});
 
 }  // namespace hazmap::reconstruction

@@ -10,7 +10,7 @@
 #include <unordered_set>
 
 #include "processing/core/voxel_key.h"
-#include "processing/spatial/neighbours.h"
+#include "processing/spatial/k_nearest.h"
 
 namespace hazmap::reconstruction {
 namespace {

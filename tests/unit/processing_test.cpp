@@ -14,7 +14,7 @@
 #include "processing/core/voxel_key.h"
 #include "processing/core/voxel_map.h"
 #include "processing/reconstruction/accumulate.h"
-#include "processing/spatial/neighbours.h"
+#include "processing/spatial/k_nearest.h"
 
 namespace hazmap {
 namespace {

@@ -17,6 +17,7 @@
 #include "processing/reconstruction/deskew.h"
 #include "processing/reconstruction/normals.h"
 #include "processing/reconstruction/refine.h"
+#include "processing/reconstruction/statistical_outliers.h"
 #include "sim/rng.h"
 #include "sim/sensors.h"
 #include "sim/ship.h"
