@@ -13,7 +13,7 @@ double Since(std::chrono::steady_clock::time_point t0) {
 
 Result<PointCloud> ReadDeckPoints(const storage::PointGrid& points,
                                   const planning::DeckSliceOptions& slice) {
-  HAZMAP_RETURN_IF_ERROR(planning::CheckDeckSliceOptions(slice));
+  HAZMAP_RETURN_IF_ERROR(slice.Validate());
   double z_lo, z_hi;
   planning::DeckSliceZRange(slice, &z_lo, &z_hi);
   HAZMAP_ASSIGN_OR_RETURN(Region band,
@@ -26,8 +26,14 @@ Result<PointCloud> ReadDeckPoints(const storage::PointGrid& points,
   return out;
 }
 
+Status DeckPlanOptions::Validate() const {
+  HAZMAP_RETURN_IF_ERROR(slice.Validate());
+  return skeleton.Validate();
+}
+
 Result<DeckPlan> PlanDeck(const storage::PointGrid& points, const std::vector<StampedPose>& walk,
                           const DeckPlanOptions& o, const Interrupter& interrupter) {
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
   DeckPlan plan;
   auto t0 = std::chrono::steady_clock::now();
   HAZMAP_ASSIGN_OR_RETURN(PointCloud deck_points, ReadDeckPoints(points, o.slice));

@@ -17,6 +17,8 @@ struct DeckPlanOptions {
   planning::DeckSliceOptions slice;
   planning::SkeletonOptions skeleton;
   planning::CompartmentOptions compartments;
+
+  Status Validate() const;  // the slice's and the skeleton's
 };
 
 struct DeckPlan {

@@ -4,6 +4,7 @@
 #include <memory>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_pipeline.h>
@@ -14,61 +15,88 @@
 #include "processing/spatial/cell_index.h"
 
 namespace hazmap::pipeline {
+namespace {
 
-Result<fusion::FusedPoints> FuseSessionImages(
-    const SessionPoses& poses, const SessionCameras& cameras, const PointCloud& world,
-    const ImageFusionOptions& options, const Interrupter& interrupter, ImageFusionStats* stats,
-    const ImageObserver& observe) {
-  const std::filesystem::path& raw_dir = poses.raw_dir;
-  const std::vector<ingest::CameraFrame>& images = cameras.frames;
-  const CameraModel& cam = cameras.camera;
-  // Cells of 1 m: an image's candidate box selects whole cells, then the
-  // volume decides point by point. Their points' positions are held in cell
-  // order, so an image reads them contiguously, not scattered over the map.
-  const spatial::CellIndex cells(world.xyz_m, 1.0);
-  fusion::MultiViewFusion fusion(world, cam, options.fusion);
+// The image's viewing cone, widened by a fifth for the lens distortion.
+struct Frustum {
+  double tan_x, tan_y;
+  // Can a sphere (camera frame) of radius r hold a point of the cone?
+  bool MayHold(const Eigen::Vector3d& c, double r) const {
+    return std::abs(c.x()) - tan_x * c.z() <= r * std::sqrt(1 + tan_x * tan_x) &&
+           std::abs(c.y()) - tan_y * c.z() <= r * std::sqrt(1 + tan_y * tan_y);
+  }
+};
 
-  // The image's viewing cone, widened by a fifth for the lens distortion.
-  struct Frustum {
-    double tan_x, tan_y;
-    // Can a sphere (camera frame) of radius r hold a point of the cone?
-    bool MayHold(const Eigen::Vector3d& c, double r) const {
-      return std::abs(c.x()) - tan_x * c.z() <= r * std::sqrt(1 + tan_x * tan_x) &&
-             std::abs(c.y()) - tan_y * c.z() <= r * std::sqrt(1 + tan_y * tan_y);
-    }
-  };
-  const Frustum frustum{1.2 * std::max(cam.cx, cam.width - cam.cx) / cam.fx,
-                        1.2 * std::max(cam.cy, cam.height - cam.cy) / cam.fy};
+// One image made ready for fusion: its pixels, pose and visible points.
+struct Prepared {
+  size_t k = 0;  // its row in camera/stamps.csv
+  bool skipped = false, depth_fallback = false;
+  Status error;
+  cv::Mat rgb, label, conf;
+  Eigen::Isometry3d T_world_camera;
+  std::vector<uint32_t> visible;
+};
 
-  // One image made ready for fusion: its pixels, pose and visible points.
-  struct Prepared {
-    size_t k = 0;
-    bool skipped = false, depth_fallback = false;
-    Status error;
-    cv::Mat rgb, label, conf;
-    Eigen::Isometry3d T_world_camera;
-    std::vector<uint32_t> visible;
+// Prepares images, many at once: where each was taken, its pixels, and the
+// map points it can see (the lidar frame's visible volume, or the camera's
+// own depth test).
+class ImagePreparer {
+ public:
+  ImagePreparer(const SessionPoses& poses, const SessionCameras& cameras,
+                const spatial::CellIndex& cells, const ImageFusionOptions& options)
+      : poses_(poses),
+        cameras_(cameras),
+        cells_(cells),
+        options_(options),
+        frustum_{1.2 * std::max(cameras.camera.cx, cameras.camera.width - cameras.camera.cx) /
+                     cameras.camera.fx,
+                 1.2 * std::max(cameras.camera.cy, cameras.camera.height - cameras.camera.cy) /
+                     cameras.camera.fy} {}
+
+  // Image p.k; p.skipped or p.error when it cannot be used.
+  void Prepare(Prepared& p) {
+    Placement at;
+    if (!Place(p, at) || !ReadPixels(p)) return;
+    p.T_world_camera = at.T_world_lidar * cameras_.camera.T_lidar_camera;
+    // Kept per thread: fresh buffers of millions of points each image cost
+    // more in page faults than their use.
+    Scratch& scratch = scratches_.local();
+    Candidates(p, at, scratch);
+    if (at.visibility == ImageVisibility::kLidarVolume)
+      VisibleByVolume(at, scratch, p);
+    else
+      VisibleByDepth(scratch, p);
+  }
+
+ private:
+  struct Placement {
+    std::optional<PoseVolume> pose;  // the nearest frame's volume, placed at the image
+    ImageVisibility visibility = ImageVisibility::kLidarVolume;
+    Eigen::Isometry3d T_world_lidar = Eigen::Isometry3d::Identity();
   };
   struct Scratch {
     std::vector<uint32_t> candidate;
     std::vector<Eigen::Vector3f> candidate_xyz;
     std::vector<uint8_t> inside;
   };
-  tbb::enumerable_thread_specific<Scratch> scratches;
-  auto prepare = [&](Prepared& p) {
-    const ingest::CameraFrame& frame = images[p.k];
-    PoseSelector at;
-    at.stamp_s = frame.stamp_s;
-    Result<PoseVolume> pose = LoadPoseVolume(poses, at, 0.0);
-    ImageVisibility visibility = options.visibility;
-    Eigen::Isometry3d T_world_lidar = Eigen::Isometry3d::Identity();
+
+  // Where the image was taken and which test decides what it sees; false
+  // when it cannot be placed (outside the walk: skipped).
+  bool Place(Prepared& p, Placement& at) const {
+    const ingest::CameraFrame& frame = cameras_.frames[p.k];
+    PoseSelector selector;
+    selector.stamp_s = frame.stamp_s;
+    Result<PoseVolume> pose = LoadPoseVolume(poses_, selector, 0.0);
+    at.visibility = options_.visibility;
+    at.T_world_lidar = Eigen::Isometry3d::Identity();
     if (pose.ok()) {
-      T_world_lidar = pose->T_world_lidar;
+      at.T_world_lidar = pose->T_world_lidar;
+      at.pose = std::move(pose).value();
     } else if (pose.status().code() == StatusCode::kFailedPrecondition) {
       // The nearest frame spans no volume (an RGB-D import's depth frames,
       // nothing in the lidar's field of view): the camera's own depth test.
-      visibility = ImageVisibility::kCameraDepth;
-      T_world_lidar = poses.trajectory->At(frame.stamp_s);
+      at.visibility = ImageVisibility::kCameraDepth;
+      at.T_world_lidar = poses_.trajectory->At(frame.stamp_s);
       p.depth_fallback = true;
     } else {
       // Outside the walk: that image cannot be placed; skip it.
@@ -76,47 +104,53 @@ Result<fusion::FusedPoints> FuseSessionImages(
         p.skipped = true;
       else
         p.error = pose.status();
-      return;
+      return false;
     }
-    const cv::Mat rgb_bgr = cv::imread((raw_dir / frame.image).string(), cv::IMREAD_COLOR);
-    if (rgb_bgr.empty() || rgb_bgr.cols != cam.width || rgb_bgr.rows != cam.height) {
-      p.error = InvalidArgument(frame.image + ": unreadable or not " + std::to_string(cam.width) +
-                                " x " + std::to_string(cam.height) + " as calibration says");
-      return;
+    return true;
+  }
+
+  // The image and its masks, checked against the calibration.
+  bool ReadPixels(Prepared& p) const {
+    const ingest::CameraFrame& frame = cameras_.frames[p.k];
+    const cv::Mat rgb_bgr = cv::imread((poses_.raw_dir / frame.image).string(), cv::IMREAD_COLOR);
+    if (rgb_bgr.empty() || rgb_bgr.cols != cameras_.camera.width ||
+        rgb_bgr.rows != cameras_.camera.height) {
+      p.error = InvalidArgument(frame.image + ": unreadable or not " +
+                                std::to_string(cameras_.camera.width) + " x " +
+                                std::to_string(cameras_.camera.height) + " as calibration says");
+      return false;
     }
     cv::cvtColor(rgb_bgr, p.rgb, cv::COLOR_BGR2RGB);
     if (!frame.label.empty()) {
-      p.label = cv::imread((raw_dir / frame.label).string(), cv::IMREAD_UNCHANGED);
+      p.label = cv::imread((poses_.raw_dir / frame.label).string(), cv::IMREAD_UNCHANGED);
       if (p.label.type() != CV_16UC1 || p.label.size != p.rgb.size) {
         p.error = InvalidArgument(frame.label + ": labels must be 16-bit, the image's size");
-        return;
+        return false;
       }
       if (!frame.confidence.empty()) {
-        p.conf = cv::imread((raw_dir / frame.confidence).string(), cv::IMREAD_UNCHANGED);
+        p.conf = cv::imread((poses_.raw_dir / frame.confidence).string(), cv::IMREAD_UNCHANGED);
         if (p.conf.type() != CV_8UC1 || p.conf.size != p.rgb.size) {
           p.error =
               InvalidArgument(frame.confidence + ": confidence must be 8-bit, the image's size");
-          return;
+          return false;
         }
       }
     }
-    p.T_world_camera = T_world_lidar * cam.T_lidar_camera;
-    // Candidates: the points in the cells the box overlaps (the volume's box,
-    // or the camera's reach).
-    // Candidates: the points within reach of the camera, in the 1 m cells
-    // that meet its viewing frustum (and the volume's box).
+    return true;
+  }
+
+  // The points within reach of the camera, in the 1 m cells that meet its
+  // viewing frustum (and the volume's box).
+  void Candidates(const Prepared& p, const Placement& at, Scratch& scratch) const {
     const Eigen::Isometry3d T_camera_world = p.T_world_camera.inverse();
     const Eigen::Vector3d eye = p.T_world_camera.translation();
-    AxisAlignedBox box = {eye.array() - options.max_range_m, eye.array() + options.max_range_m};
-    if (visibility == ImageVisibility::kLidarVolume) {
-      const AxisAlignedBox v = pose->candidates->Bounds();
+    AxisAlignedBox box = {eye.array() - options_.max_range_m, eye.array() + options_.max_range_m};
+    if (at.visibility == ImageVisibility::kLidarVolume) {
+      const AxisAlignedBox v = at.pose->candidates->Bounds();
       box = {box.min_m.cwiseMax(v.min_m), box.max_m.cwiseMin(v.max_m)};
     }
     const double cell_r = 0.5 * std::sqrt(3.0) + 1e-6;  // a 1 m cell's bounding sphere
-    const double reach2 = options.max_range_m * options.max_range_m;
-    // Kept per thread: fresh buffers of millions of points each image cost
-    // more in page faults than their use.
-    Scratch& scratch = scratches.local();
+    const double reach2 = options_.max_range_m * options_.max_range_m;
     std::vector<uint32_t>& candidate = scratch.candidate;
     std::vector<Eigen::Vector3f>& candidate_xyz = scratch.candidate_xyz;
     candidate.clear(), candidate_xyz.clear();
@@ -126,36 +160,47 @@ Result<fusion::FusedPoints> FuseSessionImages(
            ++y)
         for (int64_t x = int64_t(std::floor(box.min_m.x()));
              x <= int64_t(std::floor(box.max_m.x())); ++x) {
-          const int64_t cell = cells.Find(PackVoxelKey(x, y, z));
+          const int64_t cell = cells_.Find(PackVoxelKey(x, y, z));
           if (cell < 0) continue;
           const Eigen::Vector3d c =
               T_camera_world * Eigen::Vector3d(double(x) + 0.5, double(y) + 0.5, double(z) + 0.5);
-          if (c.z() < -cell_r || !frustum.MayHold(c, cell_r)) continue;
-          for (uint32_t slot = cells.begin(size_t(cell)); slot != cells.end(size_t(cell)); ++slot) {
-            const Eigen::Vector3f q(cells.x()[slot], cells.y()[slot], cells.z()[slot]);
+          if (c.z() < -cell_r || !frustum_.MayHold(c, cell_r)) continue;
+          for (uint32_t slot = cells_.begin(size_t(cell)); slot != cells_.end(size_t(cell));
+               ++slot) {
+            const Eigen::Vector3f q(cells_.x()[slot], cells_.y()[slot], cells_.z()[slot]);
             if ((q.cast<double>() - eye).squaredNorm() > reach2) continue;
-            candidate.push_back(cells.index()[slot]);
+            candidate.push_back(cells_.index()[slot]);
             candidate_xyz.push_back(q);
           }
         }
-    if (visibility == ImageVisibility::kLidarVolume) {
-      std::vector<uint8_t>& inside = scratch.inside;
-      inside.assign(candidate.size(), 0);
-      pose->volume.Classify(candidate_xyz.data(), candidate_xyz.size(), pose->T_world_lidar,
-                            inside.data());
-      for (size_t j = 0; j < candidate.size(); ++j)
-        if (inside[j]) p.visible.push_back(candidate[j]);
-      return;
-    }
-    // Z-buffer of the nearest projected point per pixel, then keep the
-    // points no deeper than their 3 x 3 neighbourhood's nearest.
+  }
+
+  // The candidates the lidar frame's visible volume holds.
+  void VisibleByVolume(const Placement& at, Scratch& scratch, Prepared& p) const {
+    std::vector<uint8_t>& inside = scratch.inside;
+    const std::vector<uint32_t>& candidate = scratch.candidate;
+    const std::vector<Eigen::Vector3f>& candidate_xyz = scratch.candidate_xyz;
+    inside.assign(candidate.size(), 0);
+    at.pose->volume.Classify(candidate_xyz.data(), candidate_xyz.size(), at.pose->T_world_lidar,
+                             inside.data());
+    for (size_t j = 0; j < candidate.size(); ++j)
+      if (inside[j]) p.visible.push_back(candidate[j]);
+  }
+
+  // The candidates no deeper than the nearest projected point within their
+  // pixel's 3 x 3 neighbourhood (a z-buffer).
+  void VisibleByDepth(const Scratch& scratch, Prepared& p) const {
+    const CameraModel& cam = cameras_.camera;
+    const Eigen::Isometry3d T_camera_world = p.T_world_camera.inverse();
+    const std::vector<uint32_t>& candidate = scratch.candidate;
+    const std::vector<Eigen::Vector3f>& candidate_xyz = scratch.candidate_xyz;
     const size_t pixels = size_t(cam.width) * size_t(cam.height);
     std::vector<float> zbuf(pixels, std::numeric_limits<float>::infinity());
     std::vector<float> depth(candidate.size());
     std::vector<int32_t> pixel(candidate.size(), -1);
     for (size_t j = 0; j < candidate.size(); ++j) {
       const Eigen::Vector3d pc = T_camera_world * candidate_xyz[j].cast<double>();
-      if (!(pc.z() > 0.05) || pc.z() > options.max_range_m) continue;
+      if (!(pc.z() > 0.05) || pc.z() > options_.max_range_m) continue;
       const std::optional<Eigen::Vector2d> uv = cam.Project(pc);
       if (!uv) continue;
       const int u = int(std::lround(uv->x())), v = int(std::lround(uv->y()));
@@ -174,10 +219,34 @@ Result<fusion::FusedPoints> FuseSessionImages(
           if (uu >= 0 && vv >= 0 && uu < cam.width && vv < cam.height)
             nearest = std::min(nearest, zbuf[size_t(vv) * size_t(cam.width) + size_t(uu)]);
         }
-      if (depth[j] <= nearest + options.depth_tolerance_m + 0.01f * nearest)
+      if (depth[j] <= nearest + options_.depth_tolerance_m + 0.01f * nearest)
         p.visible.push_back(candidate[j]);
     }
-  };
+  }
+
+  const SessionPoses& poses_;
+  const SessionCameras& cameras_;
+  const spatial::CellIndex& cells_;
+  const ImageFusionOptions& options_;
+  const Frustum frustum_;
+  tbb::enumerable_thread_specific<Scratch> scratches_;
+};
+
+}  // namespace
+
+Result<fusion::FusedPoints> FuseSessionImages(
+    const SessionPoses& poses, const SessionCameras& cameras, const PointCloud& world,
+    const ImageFusionOptions& options, const Interrupter& interrupter, ImageFusionStats* stats,
+    const ImageObserver& observe) {
+  const std::vector<ingest::CameraFrame>& images = cameras.frames;
+  const CameraModel& cam = cameras.camera;
+  // Cells of 1 m: an image's candidate box selects whole cells, then the
+  // volume decides point by point. Their points' positions are held in cell
+  // order, so an image reads them contiguously, not scattered over the map.
+  const spatial::CellIndex cells(world.xyz_m, 1.0);
+  fusion::MultiViewFusion fusion(world, cam, options.fusion);
+
+  ImagePreparer preparer(poses, cameras, cells, options);
 
   // Images are prepared in parallel and fused one at a time in stamp order,
   // so the result does not depend on the thread count.
@@ -206,7 +275,7 @@ Result<fusion::FusedPoints> FuseSessionImages(
                   tbb::make_filter<std::shared_ptr<Prepared>, std::shared_ptr<Prepared>>(
                       tbb::filter_mode::parallel,
                       [&](std::shared_ptr<Prepared> p) {
-                        prepare(*p);
+                        preparer.Prepare(*p);
                         return p;
                       }) &
                   tbb::make_filter<std::shared_ptr<Prepared>, void>(

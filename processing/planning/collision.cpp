@@ -158,11 +158,17 @@ Result<std::vector<PoseSample>> ComposeFrameChain(std::span<const FrameLink> cha
   return out;
 }
 
+Status CollisionOptions::Validate() const {
+  const CollisionOptions& o = *this;
+  if (!(o.safe_distance_m >= 0) || !(o.horizon_s >= 0))
+    return InvalidArgument("check trajectory: safe_distance_m and horizon_s must be >= 0");
+  return Status::Ok();
+}
+
 Result<TrajectoryCheck> CheckTrajectory(const StructureDistance& field, const Envelope& envelope,
                                         std::span<const PoseSample> trajectory,
                                         const CollisionOptions& o) {
-  if (!(o.safe_distance_m >= 0) || !(o.horizon_s >= 0))
-    return InvalidArgument("check trajectory: safe_distance_m and horizon_s must be >= 0");
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
   if (trajectory.empty()) return InvalidArgument("check trajectory: no samples");
   for (size_t i = 1; i < trajectory.size(); ++i)
     if (!(trajectory[i].t_s > trajectory[i - 1].t_s))

@@ -89,6 +89,8 @@ Result<std::vector<PoseSample>> ComposeFrameChain(std::span<const FrameLink> cha
 struct CollisionOptions {
   double safe_distance_m = 0.5;  // clearance below this is a breach
   double horizon_s = 3.0;        // warn this long before a breach
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct SampleClearance {

@@ -20,7 +20,8 @@ uint8_t DeckGrid::StateAt(const Eigen::Vector2d& p_m) const {
   return Inside(c.x(), c.y()) ? at(c.x(), c.y()) : uint8_t(kUnknown);
 }
 
-Status CheckDeckSliceOptions(const DeckSliceOptions& o) {
+Status DeckSliceOptions::Validate() const {
+  const DeckSliceOptions& o = *this;
   if (!std::isfinite(o.floor_z_m))
     return InvalidArgument("deck slice: floor_z_m must be a finite height in metres");
   if (!(o.cell_m >= 0.005 && o.cell_m <= 2))
@@ -42,7 +43,7 @@ void DeckSliceZRange(const DeckSliceOptions& o, double* z_min_m, double* z_max_m
 
 Result<DeckGrid> SliceDeck(const PointCloud& points, const std::vector<Eigen::Vector2d>& walk_xy_m,
                            const DeckSliceOptions& o) {
-  HAZMAP_RETURN_IF_ERROR(CheckDeckSliceOptions(o));
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
   DeckGrid g;
   g.cell_m = o.cell_m;
   g.floor_z_m = o.floor_z_m;

@@ -36,6 +36,8 @@ struct DeckSliceOptions {
   double view_step_m = 1.0;
   int view_rays = 2048;
   double view_range_m = 20.0;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct DeckGrid {
@@ -53,10 +55,6 @@ struct DeckGrid {
   // The cell's state at p, kUnknown outside the grid.
   uint8_t StateAt(const Eigen::Vector2d& p_m) const;
 };
-
-// INVALID_ARGUMENT naming what is wrong: a floor height that is not finite,
-// cell_m outside [0.005, 2] m, or the bands out of order.
-Status CheckDeckSliceOptions(const DeckSliceOptions& options);
 
 // The z-range of map points SliceDeck needs for these options.
 void DeckSliceZRange(const DeckSliceOptions& options, double* z_min_m, double* z_max_m);

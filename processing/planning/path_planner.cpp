@@ -116,14 +116,20 @@ ClearanceMap ComputeClearance(const DeckGrid& grid) {
   return out;
 }
 
-Result<PlannedPath> PlanPath(const DeckGrid& grid, const ClearanceMap& clearance, const Skeleton& s,
-                             const Eigen::Vector2d& start, const Eigen::Vector2d& goal,
-                             const PathOptions& o) {
+Status PathOptions::Validate() const {
+  const PathOptions& o = *this;
   if (!(o.clearance_m >= 0) || !(o.map_margin_m >= 0) || !(o.connect_radius_m > 0) ||
       o.connect_candidates < 1)
     return InvalidArgument(
         "plan path: need clearance_m >= 0, map_margin_m >= 0, connect_radius_m > 0, "
         "connect_candidates >= 1");
+  return Status::Ok();
+}
+
+Result<PlannedPath> PlanPath(const DeckGrid& grid, const ClearanceMap& clearance, const Skeleton& s,
+                             const Eigen::Vector2d& start, const Eigen::Vector2d& goal,
+                             const PathOptions& o) {
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
   const double need = o.clearance_m + o.map_margin_m;
   auto where = [](const Eigen::Vector2d& p) {
     return "(" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ")";

@@ -40,6 +40,8 @@ struct PathOptions {
   bool smooth = true;             // string pulling; false keeps the skeleton route
   double connect_radius_m = 6.0;  // start and goal join skeleton nodes this near
   int connect_candidates = 12;    // nearest nodes tried for each
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct PlannedPath {

@@ -25,10 +25,16 @@ std::vector<std::vector<std::pair<uint32_t, uint32_t>>> SkeletonAdjacency(const 
   return adj;
 }
 
-Result<Skeleton> BuildSkeleton(const DeckGrid& grid, const SkeletonOptions& o,
-                               const Interrupter& interrupter) {
+Status SkeletonOptions::Validate() const {
+  const SkeletonOptions& o = *this;
   if (!(o.clearance_m >= 0) || !(o.spur_factor >= 0))
     return InvalidArgument("skeleton: clearance_m and spur_factor must be >= 0");
+  return Status::Ok();
+}
+
+Result<Skeleton> BuildSkeleton(const DeckGrid& grid, const SkeletonOptions& o,
+                               const Interrupter& interrupter) {
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
   Skeleton out;
   out.site_correction_m = 0.5 * std::sqrt(2.0) * grid.cell_m;
   // Sites: structure, and unknown cells that border free space.

@@ -23,6 +23,8 @@ struct SkeletonOptions {
   // A leaf branch is a spur (pruned) when it is shorter than spur_factor x the
   // clearance where it joins the graph and never wider than there.
   double spur_factor = 1.5;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct SkeletonNode {

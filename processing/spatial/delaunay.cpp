@@ -239,10 +239,16 @@ class BowyerWatson {
 
 }  // namespace
 
-Result<Triangulation> Delaunay(std::span<const Eigen::Vector2d> points,
-                               const DelaunayOptions& options, const Interrupter& interrupter) {
+Status DelaunayOptions::Validate() const {
+  const DelaunayOptions& options = *this;
   if (!(options.resolution > 0) || !std::isfinite(options.resolution))
     return InvalidArgument("delaunay: resolution must be a positive number");
+  return Status::Ok();
+}
+
+Result<Triangulation> Delaunay(std::span<const Eigen::Vector2d> points,
+                               const DelaunayOptions& options, const Interrupter& interrupter) {
+  HAZMAP_RETURN_IF_ERROR(options.Validate());
   if (points.size() >= (size_t{1} << 31))
     return InvalidArgument("delaunay: " + std::to_string(points.size()) +
                            " points are more than 2^31");

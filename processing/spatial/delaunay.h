@@ -21,6 +21,8 @@ struct DelaunayOptions {
   // Grid the input is snapped to, in the input's units. The snapped points
   // must span fewer than 2^26 cells per axis (6.7 km at the default 0.1 mm).
   double resolution = 1e-4;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct Triangulation {

@@ -441,9 +441,15 @@ HAZMAP_SIMD_CLONES bool AtLeastKWithin(const CellIndex& grid, const Candidates& 
 
 }  // namespace
 
-Result<KNearestSearch> KNearestSearch::Build(const PointCloud& cloud, const KNearestOptions& o) {
+Status KNearestOptions::Validate() const {
+  const KNearestOptions& o = *this;
   if (o.k < 1 || o.k > 256 || !(o.search_radius_m > 0))
     return InvalidArgument("neighbours: k in [1, 256] and search_radius_m > 0");
+  return Status::Ok();
+}
+
+Result<KNearestSearch> KNearestSearch::Build(const PointCloud& cloud, const KNearestOptions& o) {
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
   HAZMAP_RETURN_IF_ERROR(CheckVoxelKeyRange(cloud, kMinCell, "neighbours"));
   KNearestSearch search;
   search.options_ = o;

@@ -18,6 +18,8 @@ namespace hazmap::spatial {
 struct KNearestOptions {
   int k = 16;                     // neighbours per point, [1, 256]
   double search_radius_m = 0.25;  // none farther than this; fewer than k may be found
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 struct Neighbour {

@@ -122,16 +122,20 @@ bool LidarFov::Contains(const Eigen::Vector3d& d) const {
   return std::abs(std::atan2(d.y(), d.x())) * 180.0 / kPi <= 0.5 * horizontal_deg;
 }
 
-Result<VisibleVolume> VisibleVolume::Build(const std::vector<Eigen::Vector3f>& frame_sensor,
-                                           const VisibleVolumeOptions& options) {
-  const LidarFov& fov = options.fov;
+Status VisibleVolumeOptions::Validate() const {
   if (!(fov.elevation_min_deg < fov.elevation_max_deg) || !(fov.horizontal_deg > 0) ||
       !(fov.min_range_m >= 0) || !(fov.max_range_m > fov.min_range_m))
     return InvalidArgument("visible volume: field of view is empty or malformed");
-  if (options.face_bins < 8 || options.face_bins > 4096)
+  if (face_bins < 8 || face_bins > 4096)
     return InvalidArgument("visible volume: face_bins must be in [8, 4096]");
-  if (!(options.expansion_m >= 0))
-    return InvalidArgument("visible volume: expansion_m must be >= 0");
+  if (!(expansion_m >= 0)) return InvalidArgument("visible volume: expansion_m must be >= 0");
+  return Status::Ok();
+}
+
+Result<VisibleVolume> VisibleVolume::Build(const std::vector<Eigen::Vector3f>& frame_sensor,
+                                           const VisibleVolumeOptions& options) {
+  HAZMAP_RETURN_IF_ERROR(options.Validate());
+  const LidarFov& fov = options.fov;
 
   std::vector<double> dirs;
   std::vector<float> ranges;

@@ -45,6 +45,8 @@ struct VisibleVolumeOptions {
   int face_bins = 512;
   // Ignores frame points closer than this (the rig, the operator).
   double min_point_range_m = 0.1;
+
+  Status Validate() const;  // INVALID_ARGUMENT naming the bad value
 };
 
 // The visible volume of one frame, in the sensor frame of that frame. Place it

@@ -221,7 +221,7 @@ TEST(Planning, BadSlicesAreNamed) {
         std::tuple{0.0, double(NAN), "cell_m must be in"}}) {
     o = {};
     o.floor_z_m = floor_z, o.cell_m = cell;
-    const Status s = planning::CheckDeckSliceOptions(o);
+    const Status s = o.Validate();
     EXPECT_EQ(s.code(), StatusCode::kInvalidArgument) << floor_z << " " << cell;
     EXPECT_NE(s.message().find(needle), std::string::npos) << s.message();
     EXPECT_EQ(planning::SliceDeck(Deck(), Walk(), o).status().message(), s.message());
