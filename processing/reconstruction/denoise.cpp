@@ -251,37 +251,9 @@ void ClimbSideBySide(const PathModel* path, const float* rho0, const Climber* cl
   }
 }
 
-}  // namespace
-
-Status DenoiseOptions::Validate() const {
-  const DenoiseOptions& o = *this;
-  const int cells = int(std::lround(o.outer_voxel_m / o.inner_voxel_m));
-  if (!(o.inner_voxel_m > 0) || cells < 4 ||
-      std::abs(cells * o.inner_voxel_m - o.outer_voxel_m) > 1e-9)
-    return InvalidArgument("denoise: outer_voxel_m must be a multiple (>= 4) of inner_voxel_m");
-  if (o.gaussian_window < 3 || o.gaussian_window % 2 == 0 || !(o.gaussian_sigma_cells > 0))
-    return InvalidArgument("denoise: gaussian_window must be odd and >= 3, sigma > 0");
-  // The exponent at the window's corners stays within ExpNegative's range.
-  if ((o.gaussian_window / 2 + 0.5) / o.gaussian_sigma_cells > 7)
-    return InvalidArgument("denoise: gaussian_window must be at most 14 sigma wide");
-  if (o.gaussian_window > cells)
-    return InvalidArgument("denoise: gaussian_window must not exceed the outer voxel's cells");
-  if (!(o.target_density_pts_cm3 > 0) || o.max_iterations < 1 || !(o.step_scale_m > 0) ||
-      !(o.max_step_m > 0) || !(o.max_shift_m > 0))
-    return InvalidArgument("denoise: positive target density, steps and iterations");
-  if (!(o.ridge_ratio >= 1)) return InvalidArgument("denoise: ridge_ratio must be >= 1");
-  return Status::Ok();
-}
-
-Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& o,
-                                              const Interrupter& interrupter) {
-  HAZMAP_RETURN_IF_ERROR(o.Validate());
+// The Gaussian kernel of the options, in the sums' units.
+Kernel KernelOf(const DenoiseOptions& o) {
   const int halo = o.gaussian_window / 2;
-  HAZMAP_RETURN_IF_ERROR(spatial::CheckVoxelKeyRange(cloud, o.inner_voxel_m, "denoise"));
-  DenoiseStats stats;
-  stats.points = cloud.size();
-  if (cloud.size() == 0) return stats;
-
   Kernel kernel;
   const double sigma_m = o.gaussian_sigma_cells * o.inner_voxel_m;
   kernel.inv_2s2 = float(0.5 / (sigma_m * sigma_m));
@@ -292,24 +264,28 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
   for (int k = -halo; k <= halo; ++k)
     sum += std::exp(-0.5 * k * k / (o.gaussian_sigma_cells * o.gaussian_sigma_cells));
   kernel.norm = 1.0 / (sum * sum * sum);
-  // Bricks at least as wide as the window's half, a whole number to an outer
-  // voxel: the 27 around a point's brick hold its window.
-  const int64_t per_outer = int64_t(std::floor(o.outer_voxel_m / kernel.half_m));
-  const double brick_m = o.outer_voxel_m / double(per_outer);
-  const spatial::CellIndex bricks(cloud.xyz_m, brick_m);
-  const size_t n = cloud.size(), nb = bricks.cells();
-  // The returns each point stands for, in the bricks' order.
+  return kernel;
+}
+
+// The returns each point stands for, in the bricks' order, padded for the
+// runs' last lane blocks.
+HugePageVector<float> WeightsInBrickOrder(const PointCloud& cloud,
+                                          const spatial::CellIndex& bricks) {
+  const size_t n = cloud.size();
   HugePageVector<float> weight(n + spatial::CellIndex::kRunPadding, 1.0f);
   if (!cloud.count.empty())
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 14), [&](const auto& r) {
       for (size_t s = r.begin(); s != r.end(); ++s)
         weight[s] = float(cloud.count[bricks.index()[s]]);
     });
+  return weight;
+}
 
-  // The runs around every brick, by sweeps through the bricks in key order.
-  // Sweeping each outer voxel's bricks apart restarted the cursors with
-  // every voxel and moved them far at every row of its bricks: 8 % of the
-  // denoiser's time.
+// The runs around every brick, by sweeps through the bricks in key order.
+// Sweeping each outer voxel's bricks apart restarted the cursors with every
+// voxel and moved them far at every row of its bricks.
+HugePageVector<RunsAround> RunsAroundBricks(const spatial::CellIndex& bricks) {
+  const size_t nb = bricks.cells();
   HugePageVector<RunsAround> around(nb);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1 << 12), [&](const auto& r) {
     spatial::CellIndex::Sweep sweep(bricks, 1);
@@ -320,11 +296,21 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       std::copy(first, first + a.count, a.first), std::copy(last, last + a.count, a.last);
     }
   });
+  return around;
+}
 
-  // Bricks grouped by outer voxel, the unit of work and of normalisation:
-  // each brick's voxel numbered densely in their box, above the brick, and
-  // sorted by it (a radix sort; sorting pairs of keys and bricks took 2 % of
-  // the denoiser's time).
+// Bricks grouped by outer voxel, the unit of work and of normalisation.
+struct OuterVoxels {
+  HugePageVector<uint64_t> by_outer;  // (voxel number) << 32 | brick, by voxel
+  std::vector<uint32_t> start;        // voxel g's: by_outer[start[g], start[g + 1])
+  size_t size() const { return start.size() - 1; }
+};
+
+// Each brick's outer voxel numbered densely in their box, above the brick,
+// and sorted by it (a radix sort); a box too large to number densely (a
+// stray point far away) ranks the voxels' keys instead.
+OuterVoxels GroupByOuterVoxel(const spatial::CellIndex& bricks, int64_t per_outer) {
+  const size_t nb = bricks.cells();
   auto outer_of = [&](size_t b) {
     int64_t bx, by, bz;
     UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
@@ -347,7 +333,9 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     outer_n[a] = FloorDiv(brick_hi[a], per_outer) - outer_lo[a] + 1;
     outer_span *= double(outer_n[a]);
   }
-  HugePageVector<uint64_t> by_outer(nb);  // (voxel number) << 32 | brick
+  OuterVoxels out;
+  HugePageVector<uint64_t>& by_outer = out.by_outer;
+  by_outer.resize(nb);
   if (outer_span < 0x1p32) {
     tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1 << 12), [&](const auto& r) {
       for (size_t b = r.begin(); b != r.end(); ++b) {
@@ -377,48 +365,240 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
       by_outer[j] = rank << 32 | keyed[j].second;
     }
   }
-  std::vector<uint32_t> group_start;
   for (size_t g = 0; g < nb; ++g)
-    if (g == 0 || by_outer[g] >> 32 != by_outer[g - 1] >> 32) group_start.push_back(uint32_t(g));
-  group_start.push_back(uint32_t(nb));
-  const size_t groups = group_start.size() - 1;
-  stats.outer_voxels = groups;
+    if (g == 0 || by_outer[g] >> 32 != by_outer[g - 1] >> 32) out.start.push_back(uint32_t(g));
+  out.start.push_back(uint32_t(nb));
+  return out;
+}
 
-  // Per thread: the gathers around a brick and the field where the points of
-  // an outer voxel start.
-  struct Work {
-    Near part;                        // the candidates of one of a brick's octants
-    std::vector<uint8_t> octant;      // of each point of a brick
-    std::vector<uint32_t> by_octant;  // a brick's slots, octant by octant, in order
-    std::vector<float> rho0;
-    std::vector<Vector3f> dir;
-    std::vector<PathModel> path;                       // where dir is not zero
-    std::vector<Climber> climbers;                     // (q, slot) where dir is not zero
-    std::vector<double> climbed;                       // how far each climbs
-    std::vector<std::pair<uint32_t, Vector3f>> moved;  // applied once every voxel is done
-    uint64_t shift_um = 0;  // summed in whole micrometres: the same in any order
-    FieldBatch batch;       // points waiting for their directions
+// What the work on every outer voxel reads.
+struct OuterVoxelWork {
+  const DenoiseOptions& o;
+  const Kernel& kernel;
+  const spatial::CellIndex& bricks;
+  const float* weight;       // per slot of bricks, padded
+  const RunsAround* around;  // per brick
+  const uint64_t* by_outer;  // OuterVoxels::by_outer
+  double brick_m;
+  double per_cm3;  // returns per inner voxel -> per cm^3
+};
 
-    void FlushBatch(double ridge_ratio) {
-      if (batch.size == 0) return;
-      float d[3][FieldBatch::kSize];
-      (UseAvx512() ? RidgeDirectionsAvx512 : RidgeDirections)(batch, ridge_ratio, d);
-      for (int i = 0; i < batch.size; ++i) {
-        const uint32_t q = batch.q[i];
-        dir[q] = Vector3f(d[0][i], d[1][i], d[2][i]);
-        if (dir[q].isZero()) continue;
-        Matrix3d hess;
-        hess << batch.h[0][i], batch.h[1][i], batch.h[2][i], batch.h[1][i], batch.h[3][i],
-            batch.h[4][i], batch.h[2][i], batch.h[4][i], batch.h[5][i];
-        path[q] = PathModel(dir[q].cast<double>(),
-                            Vector3d(batch.g[0][i], batch.g[1][i], batch.g[2][i]), hess, rho0[q]);
-      }
-      batch.size = 0;
+// Per thread: the gathers around a brick, the field where the points of an
+// outer voxel start, and the points moved.
+struct Work {
+  Near part;                        // the candidates of one of a brick's octants
+  std::vector<uint8_t> octant;      // of each point of a brick
+  std::vector<uint32_t> by_octant;  // a brick's slots, octant by octant, in order
+  std::vector<float> rho0;
+  std::vector<Vector3f> dir;
+  std::vector<PathModel> path;                       // where dir is not zero
+  std::vector<Climber> climbers;                     // (q, slot) where dir is not zero
+  std::vector<double> climbed;                       // how far each climbs
+  std::vector<std::pair<uint32_t, Vector3f>> moved;  // applied once every voxel is done
+  uint64_t shift_um = 0;  // summed in whole micrometres: the same in any order
+  FieldBatch batch;       // points waiting for their directions
+
+  void FlushBatch(double ridge_ratio) {
+    if (batch.size == 0) return;
+    float d[3][FieldBatch::kSize];
+    (UseAvx512() ? RidgeDirectionsAvx512 : RidgeDirections)(batch, ridge_ratio, d);
+    for (int i = 0; i < batch.size; ++i) {
+      const uint32_t q = batch.q[i];
+      dir[q] = Vector3f(d[0][i], d[1][i], d[2][i]);
+      if (dir[q].isZero()) continue;
+      Matrix3d hess;
+      hess << batch.h[0][i], batch.h[1][i], batch.h[2][i], batch.h[1][i], batch.h[3][i],
+          batch.h[4][i], batch.h[2][i], batch.h[4][i], batch.h[5][i];
+      path[q] = PathModel(dir[q].cast<double>(),
+                          Vector3d(batch.g[0][i], batch.g[1][i], batch.g[2][i]), hess, rho0[q]);
     }
-  };
+    batch.size = 0;
+  }
+
+  // 1. The field where each point of the outer voxel's bricks by_outer[g0,
+  // g1) starts: its density and its path's direction. Returns the voxel's
+  // peak density.
+  float StartFields(const OuterVoxelWork& v, uint32_t g0, uint32_t g1) {
+    // Sized once for the voxel's points: resizing them brick by brick took 4 % of the time.
+    size_t points = 0, q0 = 0;  // the brick's first place in rho0, dir and path
+    for (uint32_t j = g0; j < g1; ++j) {
+      const size_t b = uint32_t(v.by_outer[j]);
+      points += v.bricks.end(b) - v.bricks.begin(b);
+    }
+    rho0.resize(points), dir.resize(points), path.resize(points);
+    float peak = 0;
+    // Points already dense enough stay where they are, and need only the
+    // density, at a third of the cost of the field. A point whose neighbour
+    // (the previous point of its octant, or of the last octant before it)
+    // was above the target likely is too: its density comes first. Asking
+    // 1.5 times the target of the neighbour took 4 % longer: more fields
+    // were found dense than densities found sparse.
+    bool dense_before = false;
+    for (uint32_t j = g0; j < g1; ++j) {
+      const size_t b = uint32_t(v.by_outer[j]);
+      if (j + 1 < g1) {  // the next brick's runs and points, far apart in memory
+        const size_t next = uint32_t(v.by_outer[j + 1]);
+        __builtin_prefetch(&v.around[next]), __builtin_prefetch(&v.around[next].last[8]);
+        const uint32_t s = v.bricks.begin(next);
+        __builtin_prefetch(v.bricks.x() + s), __builtin_prefetch(v.bricks.y() + s);
+        __builtin_prefetch(v.bricks.z() + s);
+      }
+      int64_t bx, by, bz;
+      UnpackVoxelKey(v.bricks.key(b), &bx, &by, &bz);
+      // The brick's points octant by octant, each from the candidates
+      // within the window of some point of the octant (the box of its
+      // points widened by the window): half of the brick's.
+      const uint32_t s0 = v.bricks.begin(b), s1 = v.bricks.end(b);
+      if (octant.size() < s1 - s0) octant.resize(s1 - s0), by_octant.resize(s1 - s0);
+      const Vector3f centre =
+          (Vector3f(float(bx), float(by), float(bz)) + Vector3f::Constant(0.5f)) * float(v.brick_m);
+      // The octants' boxes, from empty ones: without a branch on a
+      // point's being its octant's first, which mispredicted.
+      constexpr float kInf = std::numeric_limits<float>::infinity();
+      Vector3f lo[8], hi[8];
+      std::fill(lo, lo + 8, Vector3f::Constant(kInf)), std::fill(hi, hi + 8, -lo[0]);
+      uint32_t first[9] = {};  // octant oc's slots: by_octant[first[oc], first[oc + 1])
+      for (uint32_t s = s0; s != s1; ++s) {
+        const Vector3f p(v.bricks.x()[s], v.bricks.y()[s], v.bricks.z()[s]);
+        const unsigned oc = unsigned(p.x() > centre.x()) | unsigned(p.y() > centre.y()) << 1 |
+                            unsigned(p.z() > centre.z()) << 2;
+        octant[s - s0] = uint8_t(oc);
+        lo[oc] = lo[oc].cwiseMin(p), hi[oc] = hi[oc].cwiseMax(p);
+        ++first[oc + 1];
+      }
+      unsigned present = 0;
+      for (unsigned oc = 0; oc < 8; ++oc) present |= unsigned(first[oc + 1] > 0) << oc;
+      // The slots sorted by octant (counting), in order within one: the
+      // loops below then visit an octant's points without testing all.
+      for (unsigned oc = 0; oc < 8; ++oc) first[oc + 1] += first[oc];
+      {
+        uint32_t next[8];
+        std::copy(first, first + 8, next);
+        for (uint32_t s = s0; s != s1; ++s) by_octant[next[octant[s - s0]]++] = s;
+      }
+      for (unsigned left = present; left != 0; left &= left - 1) {  // the octants present
+        const unsigned oc = unsigned(std::countr_zero(left));
+        const Vector3f half = Vector3f::Constant(v.kernel.half_m);
+        part.Filter(v.bricks, v.weight, v.around[b], lo[oc] - half, hi[oc] + half);
+        for (uint32_t at = first[oc]; at != first[oc + 1]; ++at) {
+          const uint32_t s = by_octant[at];
+          const Vector3f p(v.bricks.x()[s], v.bricks.y()[s], v.bricks.z()[s]);
+          const size_t q = q0 + (s - s0);
+          if (dense_before) {
+            const double rho = DensityAt(part, p, v.kernel);
+            if (rho * v.per_cm3 >= v.o.target_density_pts_cm3) {
+              dir[q] = Vector3f::Zero(), rho0[q] = float(rho);
+              peak = std::max(peak, rho0[q]);
+              continue;
+            }
+          }
+          const Field f = FieldAt(part, p, v.kernel);
+          dense_before = f.rho * v.per_cm3 >= v.o.target_density_pts_cm3;
+          rho0[q] = float(f.rho);
+          peak = std::max(peak, rho0[q]);
+          if (f.rho * v.per_cm3 >= v.o.target_density_pts_cm3)
+            dir[q] = Vector3f::Zero();
+          else if (!v.o.across_surface_only) {
+            dir[q] = GradientDirection(f);
+            path[q] = PathModel(dir[q].cast<double>(), f.grad, f.hess, f.rho);
+          } else if (batch.Add(f, uint32_t(q)), batch.size == FieldBatch::kSize)
+            FlushBatch(v.o.ridge_ratio);
+        }
+      }
+      q0 += s1 - s0;
+    }
+    FlushBatch(v.o.ridge_ratio);
+    return peak;
+  }
+
+  void Climb(const OuterVoxelWork& v, uint32_t g0, uint32_t g1, float peak) {
+    // 2. Each point on a ridge climbs along its direction, with steps
+    // inversely proportional to the normalised density, until the density
+    // is high enough or stops rising. The density along the path is the
+    // second-order model of its logarithm at the start: the field is
+    // computed once, as the ship-mapping paper says. Across a surface blurred by Gaussian
+    // noise and kernel alike the log-density is a parabola, so the model
+    // peaks where the surface is.
+    const double inv_peak = 1.0 / peak;
+    climbers.clear();
+    size_t q = 0;  // the point's place in rho0, dir and path
+    for (uint32_t j = g0; j < g1; ++j) {
+      const size_t b = uint32_t(v.by_outer[j]);
+      for (uint32_t s = v.bricks.begin(b); s != v.bricks.end(b); ++s, ++q)
+        if (!dir[q].isZero()) climbers.push_back({uint32_t(q), s});
+    }
+    climbed.resize(climbers.size());
+    const ClimbRule rule{v.o.target_density_pts_cm3 / v.per_cm3,
+                         v.o.step_scale_m,
+                         v.o.max_step_m,
+                         v.o.max_shift_m,
+                         v.o.max_iterations,
+                         inv_peak};
+    (UseAvx512() ? ClimbAvx512 : ClimbSideBySide)(path.data(), rho0.data(), climbers.data(),
+                                                  climbers.size(), rule, climbed.data());
+    for (size_t i = 0; i < climbers.size(); ++i) {
+      const double t = climbed[i];
+      if (t == 0) continue;
+      const auto [q, s] = climbers[i];
+      const Vector3f start(v.bricks.x()[s], v.bricks.y()[s], v.bricks.z()[s]);
+      const Vector3f p = start + dir[q] * float(t);
+      moved.emplace_back(v.bricks.index()[s], p);
+      shift_um += uint64_t(std::llround(1e6 * double((p - start).norm())));
+    }
+  }
+};
+
+}  // namespace
+
+Status DenoiseOptions::Validate() const {
+  const DenoiseOptions& o = *this;
+  const int cells = int(std::lround(o.outer_voxel_m / o.inner_voxel_m));
+  if (!(o.inner_voxel_m > 0) || cells < 4 ||
+      std::abs(cells * o.inner_voxel_m - o.outer_voxel_m) > 1e-9)
+    return InvalidArgument("denoise: outer_voxel_m must be a multiple (>= 4) of inner_voxel_m");
+  if (o.gaussian_window < 3 || o.gaussian_window % 2 == 0 || !(o.gaussian_sigma_cells > 0))
+    return InvalidArgument("denoise: gaussian_window must be odd and >= 3, sigma > 0");
+  // The exponent at the window's corners stays within ExpNegative's range.
+  if ((o.gaussian_window / 2 + 0.5) / o.gaussian_sigma_cells > 7)
+    return InvalidArgument("denoise: gaussian_window must be at most 14 sigma wide");
+  if (o.gaussian_window > cells)
+    return InvalidArgument("denoise: gaussian_window must not exceed the outer voxel's cells");
+  if (!(o.target_density_pts_cm3 > 0) || o.max_iterations < 1 || !(o.step_scale_m > 0) ||
+      !(o.max_step_m > 0) || !(o.max_shift_m > 0))
+    return InvalidArgument("denoise: positive target density, steps and iterations");
+  if (!(o.ridge_ratio >= 1)) return InvalidArgument("denoise: ridge_ratio must be >= 1");
+  return Status::Ok();
+}
+
+Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOptions& o,
+                                              const Interrupter& interrupter) {
+  HAZMAP_RETURN_IF_ERROR(o.Validate());
+  HAZMAP_RETURN_IF_ERROR(spatial::CheckVoxelKeyRange(cloud, o.inner_voxel_m, "denoise"));
+  DenoiseStats stats;
+  stats.points = cloud.size();
+  if (cloud.size() == 0) return stats;
+
+  const Kernel kernel = KernelOf(o);
+  // Bricks at least as wide as the window's half, a whole number to an outer
+  // voxel: the 27 around a point's brick hold its window.
+  const int64_t per_outer = int64_t(std::floor(o.outer_voxel_m / kernel.half_m));
+  const double brick_m = o.outer_voxel_m / double(per_outer);
+  const spatial::CellIndex bricks(cloud.xyz_m, brick_m);
+  const HugePageVector<float> weight = WeightsInBrickOrder(cloud, bricks);
+  const HugePageVector<RunsAround> around = RunsAroundBricks(bricks);
+  const OuterVoxels voxels = GroupByOuterVoxel(bricks, per_outer);
+  const size_t groups = voxels.size();
+  stats.outer_voxels = groups;
+  const OuterVoxelWork v{o,
+                         kernel,
+                         bricks,
+                         weight.data(),
+                         around.data(),
+                         voxels.by_outer.data(),
+                         brick_m,
+                         1e-6 / std::pow(o.inner_voxel_m, 3)};
+
   tbb::enumerable_thread_specific<Work> works;
-  const double per_cm3 =
-      1e-6 / std::pow(o.inner_voxel_m, 3);  // returns per inner voxel -> per cm^3
   std::atomic<bool> cancelled{false};
   std::atomic<size_t> done{0};
   std::mutex progress_mutex;
@@ -429,132 +609,9 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     }
     Work& w = works.local();
     for (size_t g = range.begin(); g != range.end(); ++g) {
-      const uint32_t g0 = group_start[g], g1 = group_start[g + 1];
-      // 1. The field where each point starts: its density and its path's
-      // direction; the outer voxel's peak density.
-      // Sized once for the voxel's points: resizing them brick by brick took 4 % of the time.
-      size_t points = 0, q0 = 0;  // the brick's first place in rho0, dir and path
-      for (uint32_t j = g0; j < g1; ++j) {
-        const size_t b = uint32_t(by_outer[j]);
-        points += bricks.end(b) - bricks.begin(b);
-      }
-      w.rho0.resize(points), w.dir.resize(points), w.path.resize(points);
-      float peak = 0;
-      // Points already dense enough stay where they are, and need only the
-      // density, at a third of the cost of the field. A point whose neighbour
-      // (the previous point of its octant, or of the last octant before it)
-      // was above the target likely is too: its density comes first. Asking
-      // 1.5 times the target of the neighbour took 4 % longer: more fields
-      // were found dense than densities found sparse.
-      bool dense_before = false;
-      for (uint32_t j = g0; j < g1; ++j) {
-        const size_t b = uint32_t(by_outer[j]);
-        if (j + 1 < g1) {  // the next brick's runs and points, far apart in memory
-          const size_t next = uint32_t(by_outer[j + 1]);
-          __builtin_prefetch(&around[next]), __builtin_prefetch(&around[next].last[8]);
-          const uint32_t s = bricks.begin(next);
-          __builtin_prefetch(bricks.x() + s), __builtin_prefetch(bricks.y() + s);
-          __builtin_prefetch(bricks.z() + s);
-        }
-        int64_t bx, by, bz;
-        UnpackVoxelKey(bricks.key(b), &bx, &by, &bz);
-        // The brick's points octant by octant, each from the candidates
-        // within the window of some point of the octant (the box of its
-        // points widened by the window): half of the brick's.
-        const uint32_t s0 = bricks.begin(b), s1 = bricks.end(b);
-        if (w.octant.size() < s1 - s0) w.octant.resize(s1 - s0), w.by_octant.resize(s1 - s0);
-        const Vector3f centre =
-            (Vector3f(float(bx), float(by), float(bz)) + Vector3f::Constant(0.5f)) * float(brick_m);
-        // The octants' boxes, from empty ones: without a branch on a
-        // point's being its octant's first, which mispredicted.
-        constexpr float kInf = std::numeric_limits<float>::infinity();
-        Vector3f lo[8], hi[8];
-        std::fill(lo, lo + 8, Vector3f::Constant(kInf)), std::fill(hi, hi + 8, -lo[0]);
-        uint32_t first[9] = {};  // octant oc's slots: by_octant[first[oc], first[oc + 1])
-        for (uint32_t s = s0; s != s1; ++s) {
-          const Vector3f p(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
-          const unsigned oc = unsigned(p.x() > centre.x()) | unsigned(p.y() > centre.y()) << 1 |
-                              unsigned(p.z() > centre.z()) << 2;
-          w.octant[s - s0] = uint8_t(oc);
-          lo[oc] = lo[oc].cwiseMin(p), hi[oc] = hi[oc].cwiseMax(p);
-          ++first[oc + 1];
-        }
-        unsigned present = 0;
-        for (unsigned oc = 0; oc < 8; ++oc) present |= unsigned(first[oc + 1] > 0) << oc;
-        // The slots sorted by octant (counting), in order within one: the
-        // loops below then visit an octant's points without testing all.
-        for (unsigned oc = 0; oc < 8; ++oc) first[oc + 1] += first[oc];
-        {
-          uint32_t next[8];
-          std::copy(first, first + 8, next);
-          for (uint32_t s = s0; s != s1; ++s) w.by_octant[next[w.octant[s - s0]]++] = s;
-        }
-        for (unsigned left = present; left != 0; left &= left - 1) {  // the octants present
-          const unsigned oc = unsigned(std::countr_zero(left));
-          const Vector3f half = Vector3f::Constant(kernel.half_m);
-          w.part.Filter(bricks, weight.data(), around[b], lo[oc] - half, hi[oc] + half);
-          for (uint32_t at = first[oc]; at != first[oc + 1]; ++at) {
-            const uint32_t s = w.by_octant[at];
-            const Vector3f p(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
-            const size_t q = q0 + (s - s0);
-            if (dense_before) {
-              const double rho = DensityAt(w.part, p, kernel);
-              if (rho * per_cm3 >= o.target_density_pts_cm3) {
-                w.dir[q] = Vector3f::Zero(), w.rho0[q] = float(rho);
-                peak = std::max(peak, w.rho0[q]);
-                continue;
-              }
-            }
-            const Field f = FieldAt(w.part, p, kernel);
-            dense_before = f.rho * per_cm3 >= o.target_density_pts_cm3;
-            w.rho0[q] = float(f.rho);
-            peak = std::max(peak, w.rho0[q]);
-            if (f.rho * per_cm3 >= o.target_density_pts_cm3)
-              w.dir[q] = Vector3f::Zero();
-            else if (!o.across_surface_only) {
-              w.dir[q] = GradientDirection(f);
-              w.path[q] = PathModel(w.dir[q].cast<double>(), f.grad, f.hess, f.rho);
-            } else if (w.batch.Add(f, uint32_t(q)), w.batch.size == FieldBatch::kSize)
-              w.FlushBatch(o.ridge_ratio);
-          }
-        }
-        q0 += s1 - s0;
-      }
-      w.FlushBatch(o.ridge_ratio);
-      if (!(peak > 0)) continue;
-      // 2. Each point on a ridge climbs along its direction, with steps
-      // inversely proportional to the normalised density, until the density
-      // is high enough or stops rising. The density along the path is the
-      // second-order model of its logarithm at the start: the field is
-      // computed once, as the ship-mapping paper says. Across a surface blurred by Gaussian
-      // noise and kernel alike the log-density is a parabola, so the model
-      // peaks where the surface is.
-      const double inv_peak = 1.0 / peak;
-      w.climbers.clear();
-      size_t q = 0;  // the point's place in rho0, dir and path
-      for (uint32_t j = g0; j < g1; ++j) {
-        const size_t b = uint32_t(by_outer[j]);
-        for (uint32_t s = bricks.begin(b); s != bricks.end(b); ++s, ++q)
-          if (!w.dir[q].isZero()) w.climbers.push_back({uint32_t(q), s});
-      }
-      w.climbed.resize(w.climbers.size());
-      const ClimbRule rule{o.target_density_pts_cm3 / per_cm3,
-                           o.step_scale_m,
-                           o.max_step_m,
-                           o.max_shift_m,
-                           o.max_iterations,
-                           inv_peak};
-      (UseAvx512() ? ClimbAvx512 : ClimbSideBySide)(w.path.data(), w.rho0.data(), w.climbers.data(),
-                                                    w.climbers.size(), rule, w.climbed.data());
-      for (size_t i = 0; i < w.climbers.size(); ++i) {
-        const double t = w.climbed[i];
-        if (t == 0) continue;
-        const auto [q, s] = w.climbers[i];
-        const Vector3f start(bricks.x()[s], bricks.y()[s], bricks.z()[s]);
-        const Vector3f p = start + w.dir[q] * float(t);
-        w.moved.emplace_back(bricks.index()[s], p);
-        w.shift_um += uint64_t(std::llround(1e6 * double((p - start).norm())));
-      }
+      const uint32_t g0 = voxels.start[g], g1 = voxels.start[g + 1];
+      const float peak = w.StartFields(v, g0, g1);
+      if (peak > 0) w.Climb(v, g0, g1, peak);
     }
     const size_t sofar = done += range.size();
     std::lock_guard<std::mutex> lock(progress_mutex);
@@ -567,7 +624,7 @@ Result<DenoiseStats> DenoiseByDensityGradient(PointCloud& cloud, const DenoiseOp
     stats.moved += w.moved.size();
     shift_um += w.shift_um;
   }
-  stats.mean_shift_m = 1e-6 * double(shift_um) / double(n);
+  stats.mean_shift_m = 1e-6 * double(shift_um) / double(cloud.size());
   return stats;
 }
 
