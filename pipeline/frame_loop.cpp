@@ -86,8 +86,6 @@ Result<FrameLoopResult> FrameLoop::Run(const Interrupter& interrupter) {
   out.points_added = acc.points_added();
   out.placed = std::move(placed_);
   out.rejected = rejected_;
-  // Free the registration map before the whole-cloud stages.
-  refiner_ = reconstruction::LocalMapRefiner(options_.refine_options);
   return out;
 }
 

@@ -24,11 +24,12 @@ struct Setter {
   }
   std::string operator()(int* t) const {
     if (!value.is_number_integer()) return "must be an integer";
-    const int64_t v = value.get<int64_t>();
-    if (v < std::numeric_limits<int>::min() || v > std::numeric_limits<int>::max() ||
-        (value.is_number_unsigned() && value.get<uint64_t>() > uint64_t(INT32_MAX)))
-      return "is out of range";
-    *t = int(v);
+    const bool fits = value.is_number_unsigned()
+                          ? value.get<uint64_t>() <= uint64_t(std::numeric_limits<int>::max())
+                          : value.get<int64_t>() >= std::numeric_limits<int>::min() &&
+                                value.get<int64_t>() <= std::numeric_limits<int>::max();
+    if (!fits) return "is out of range";
+    *t = value.get<int>();
     return {};
   }
   std::string operator()(uint64_t* t) const {

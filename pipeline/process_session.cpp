@@ -2,6 +2,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <memory>
 #include <optional>
@@ -53,9 +54,11 @@ struct SessionContext {
 
   // map.json.
   std::vector<std::string> stages;  // as run
+  bool Ran(std::string_view stage) const {
+    return std::find(stages.begin(), stages.end(), stage) != stages.end();
+  }
   json stats = json::object();
   json seconds = json::object();  // wall time per stage
-  bool labelled = false, gas = false;
 };
 
 // Where a stage's progress goes: its share [from, to] of the job.
@@ -243,7 +246,6 @@ Status BuildLabels(SessionContext& c, const StageProgress& progress) {
   }
   HAZMAP_RETURN_IF_ERROR(WriteLabelLayer(c.map_dir, labels, manifest));
   c.stages.push_back("labels");
-  c.labelled = true;
   c.stats["labels"] = {{"voxels", labels.voxels.size()}, {"instances", labels.instances.size()}};
   return Status::Ok();
 }
@@ -265,7 +267,6 @@ Status MapGasLayer(SessionContext& c, const StageProgress& progress) {
                         {"cells", sp.map.size()},
                         {"background", sp.map.background}};
   c.stats["gas"] = {{"readings", layer.stamp_s.size()}, {"species", species}};
-  c.gas = true;
   return Status::Ok();
 }
 
@@ -345,8 +346,8 @@ Status WriteManifest(const SessionContext& c) {
                          {"files",
                           {{"points", kPointsGrid},
                            {"points_raw", o.keep_raw && o.denoise ? kRawPointsGrid : ""},
-                           {"gas", c.gas ? kGasManifest : ""},
-                           {"labels", c.labelled ? kLabelManifest : ""}}}};
+                           {"gas", c.Ran("gas") ? kGasManifest : ""},
+                           {"labels", c.Ran("labels") ? kLabelManifest : ""}}}};
   return storage::WriteFileAtomic(c.map_dir / kMapManifest, manifest.dump(2) + "\n");
 }
 

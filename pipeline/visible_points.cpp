@@ -64,14 +64,6 @@ Result<SessionCameras> LoadSessionCameras(const SessionPoses& session) {
   return out;
 }
 
-Result<SessionCameras> LoadSessionCameras(const std::filesystem::path& raw_dir,
-                                          const std::vector<storage::FrameRecord>& frames,
-                                          const std::filesystem::path& map_dir) {
-  if (frames.empty()) return FailedPrecondition("the session has no lidar frames to place images");
-  HAZMAP_ASSIGN_OR_RETURN(SessionPoses poses, LoadSessionPoses(raw_dir, frames, map_dir));
-  return LoadSessionCameras(poses);
-}
-
 Result<PoseVolume> LoadPoseVolume(const std::filesystem::path& raw_dir,
                                   const std::vector<storage::FrameRecord>& frames,
                                   const std::filesystem::path& map_dir,

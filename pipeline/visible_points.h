@@ -64,10 +64,6 @@ struct SessionCameras {
 // The camera and images of `session.raw_dir`, placed on `session`'s
 // trajectory. INVALID_ARGUMENT when the session has no camera.
 Result<SessionCameras> LoadSessionCameras(const SessionPoses& session);
-// As above, loading the session's poses first (LoadSessionPoses).
-Result<SessionCameras> LoadSessionCameras(const std::filesystem::path& raw_dir,
-                                          const std::vector<storage::FrameRecord>& frames,
-                                          const std::filesystem::path& map_dir);
 // As below, from loaded session poses; safe to call from many threads.
 Result<PoseVolume> LoadPoseVolume(const SessionPoses& session, const PoseSelector& selector,
                                   double max_range_m,

@@ -4,11 +4,7 @@
 #include <nlohmann/json.hpp>
 
 namespace hazmap::server {
-namespace {
-
 namespace fs = std::filesystem;
-
-}  // namespace
 
 Core::Core(const CoreOptions& options) : options_(options), dir_(options.data_dir) {}
 

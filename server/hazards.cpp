@@ -327,7 +327,7 @@ Result<uint64_t> Hazards::LinkByRules(const std::string& ship_name, const std::s
     const ihm::HazardMaterial* m = ihm::MaterialByKey(a.item.material);
     if (m == nullptr || !a.location.place || a.item.status == "removed") continue;
     for (const ihm::Observation& o : obs) {
-      if (!ihm::RuleMatch(*m, a.location, o, options_.link_rules)) continue;
+      if (!ihm::RuleMatches(*m, a.location, o, options_.link_rules)) continue;
       storage::IhmLinkRecord l;
       l.item_id = a.item.id;
       l.kind = ihm::ObservationKindName(o.kind);

@@ -19,9 +19,13 @@ MapCache::MapCache(const CoreOptions& options, storage::Catalog& catalog,
                    const storage::DataDir& dir)
     : options_(options), catalog_(catalog), dir_(dir) {}
 
-Result<std::shared_ptr<const storage::PointGrid>> MapCache::Map(const std::string& session_id) {
-  HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_.GetSession(session_id));
-  return Map(session);
+Result<storage::MapRecord> MapCache::MapRecordOf(const storage::SessionRecord& session) {
+  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> record, catalog_.GetMap(session.id));
+  if (!record)
+    return FailedPrecondition("session " + session.id + " has no map yet (state " +
+                              storage::StateName(session.state) +
+                              "); wait for its job with 'hazmap jobs watch'");
+  return std::move(*record);
 }
 
 Result<std::shared_ptr<const storage::PointGrid>> MapCache::Map(
@@ -31,14 +35,9 @@ Result<std::shared_ptr<const storage::PointGrid>> MapCache::Map(
     std::lock_guard lock(mu_);
     if (auto hit = LruFind(maps_, session_id)) return hit;
   }
-  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> record, catalog_.GetMap(session_id));
-  if (!record) {
-    return FailedPrecondition("session " + session_id + " has no map yet (state " +
-                              storage::StateName(session.state) +
-                              "); wait for its job with 'hazmap jobs watch'");
-  }
+  HAZMAP_ASSIGN_OR_RETURN(storage::MapRecord record, MapRecordOf(session));
   Result<std::shared_ptr<const storage::PointGrid>> grid =
-      storage::PointGrid::Open(dir_.session(session_id) / record->file);
+      storage::PointGrid::Open(dir_.session(session_id) / record.file);
   if (!grid.ok()) return grid.status();
   std::lock_guard lock(mu_);
   LruPut(maps_, session_id, *grid, options_.map_cache_size);
@@ -61,11 +60,7 @@ Result<std::shared_ptr<const pipeline::GasLayer>> MapCache::Gas(const std::strin
     std::lock_guard lock(mu_);
     if (auto hit = LruFind(gas_, session_id)) return hit;
   }
-  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> record, catalog_.GetMap(session_id));
-  if (!record)
-    return FailedPrecondition("session " + session_id + " has no map yet (state " +
-                              storage::StateName(session.state) +
-                              "); wait for its job with 'hazmap jobs watch'");
+  HAZMAP_RETURN_IF_ERROR(MapRecordOf(session).status());
   Result<std::optional<pipeline::GasLayer>> layer =
       pipeline::ReadGasLayer(dir_.session_map(session_id));
   if (!layer.ok()) return layer.status();
@@ -85,11 +80,7 @@ Result<std::shared_ptr<const LabelLayerView>> MapCache::Labels(const std::string
     if (auto hit = LruFind(labels_, session_id)) return hit;
   }
   HAZMAP_ASSIGN_OR_RETURN(storage::SessionRecord session, catalog_.GetSession(session_id));
-  HAZMAP_ASSIGN_OR_RETURN(std::optional<storage::MapRecord> record, catalog_.GetMap(session_id));
-  if (!record)
-    return FailedPrecondition("session " + session_id + " has no map yet (state " +
-                              storage::StateName(session.state) +
-                              "); wait for its job with 'hazmap jobs watch'");
+  HAZMAP_RETURN_IF_ERROR(MapRecordOf(session).status());
   const std::filesystem::path map_dir = dir_.session_map(session_id);
   HAZMAP_ASSIGN_OR_RETURN(std::optional<pipeline::LabelManifest> manifest,
                           pipeline::ReadLabelManifest(map_dir));

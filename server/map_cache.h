@@ -66,7 +66,6 @@ class MapCache {
 
   // FAILED_PRECONDITION while the session has no map yet.
   Result<std::shared_ptr<const storage::PointGrid>> Map(const storage::SessionRecord& session);
-  Result<std::shared_ptr<const storage::PointGrid>> Map(const std::string& session_id);
   Result<std::shared_ptr<const pipeline::GasLayer>> Gas(const std::string& session_id);
   Result<std::shared_ptr<const LabelLayerView>> Labels(const std::string& session_id);
   // The distance to the map's structure (collision checks).
@@ -84,7 +83,9 @@ class MapCache {
   void Evict(const std::string& session_id);
 
  private:
-  Result<storage::SessionRecord> SessionWithMap(const std::string& session_id);
+  // The session's map record; FAILED_PRECONDITION, saying what to wait for, before its job wrote
+  // one.
+  Result<storage::MapRecord> MapRecordOf(const storage::SessionRecord& session);
 
   const CoreOptions& options_;
   storage::Catalog& catalog_;

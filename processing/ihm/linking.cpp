@@ -46,26 +46,24 @@ AxisAlignedBox TransformBox(const Eigen::Isometry3d& T, const AxisAlignedBox& b)
   return out;
 }
 
-std::optional<const char*> RuleMatch(const HazardMaterial& m, const ResolvedLocation& loc,
-                                     const Observation& o, const LinkRuleOptions& options) {
-  if (!loc.place) return std::nullopt;
+bool RuleMatches(const HazardMaterial& m, const ResolvedLocation& loc, const Observation& o,
+                 const LinkRuleOptions& options) {
+  if (!loc.place) return false;
   if (o.is_instance()) {
-    if (o.points < options.min_instance_points) return std::nullopt;  // label noise
+    if (o.points < options.min_instance_points) return false;  // label noise
     if (std::find(m.suspect_classes.begin(), m.suspect_classes.end(), o.class_name) ==
         m.suspect_classes.end())
-      return std::nullopt;
+      return false;
     const bool in_compartment =
         loc.parsed.compartment < 0 || o.compartment == loc.parsed.compartment;
-    if (in_compartment && loc.place->Contains(o.position_ship_m, options.margin_m, kDeckPlating_m))
-      return "class";
-    return std::nullopt;
+    return in_compartment &&
+           loc.place->Contains(o.position_ship_m, options.margin_m, kDeckPlating_m);
   }
   // Sessions name gas columns with their unit ("CH4_ppm"); the rules name the gas.
   const std::string gas = o.species.substr(0, o.species.find('_'));
   if (std::find(m.gas_species.begin(), m.gas_species.end(), gas) == m.gas_species.end())
-    return std::nullopt;
-  if (loc.place->Contains(o.position_ship_m, options.gas_margin_m, kDeckPlating_m)) return "gas";
-  return std::nullopt;
+    return false;
+  return loc.place->Contains(o.position_ship_m, options.gas_margin_m, kDeckPlating_m);
 }
 
 std::string RuleName(const HazardMaterial& m, const Observation& o) {

@@ -6,7 +6,6 @@
 
 #include <Eigen/Geometry>
 #include <cstdint>
-#include <optional>
 #include <string>
 #include <vector>
 
@@ -61,12 +60,10 @@ int AssignCompartment(const Eigen::Vector3d& p, const std::vector<ShipCompartmen
 // The axis-aligned bounds of `box` moved by T.
 AxisAlignedBox TransformBox(const Eigen::Isometry3d& T, const AxisAlignedBox& box);
 
-// Why `o` falls in the item's place by its material's rules: "class" (a
-// suspect class within the place) or "gas" (one of its gases' sources);
-// nullopt when it does not.
-std::optional<const char*> RuleMatch(const HazardMaterial& material,
-                                     const ResolvedLocation& location, const Observation& o,
-                                     const LinkRuleOptions& options = {});
+// Whether `o` falls in the item's place by its material's rules: a suspect
+// class within the place, or a source of one of its gases near it.
+bool RuleMatches(const HazardMaterial& material, const ResolvedLocation& location,
+                 const Observation& o, const LinkRuleOptions& options = {});
 
 // The rule's name as links record it: "asbestos~insulation", "oily_sludge~CH4_ppm".
 std::string RuleName(const HazardMaterial& material, const Observation& o);
